@@ -1,0 +1,77 @@
+//! Project automation for toad-rs: `cargo xtask <command>` (see `cargo xtask --help`).
+
+mod libtorch;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "cargo xtask", about = "toad-rs project automation")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Runs every check CI runs: rustfmt, clippy -D warnings, all tests (libtorch is installed
+    /// under target/ on first use unless LIBTORCH points at one).
+    Test,
+    /// Installs libtorch 2.15.0 for tch (once, under target/) and prints the environment to use it.
+    Libtorch,
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let root = workspace_root();
+    match cli.command {
+        Cmd::Test => run_tests(&root),
+        Cmd::Libtorch => {
+            let lt = libtorch::ensure(&root)?;
+            println!("export LIBTORCH={}", lt.root.display());
+            println!("export LD_LIBRARY_PATH={}", lt.lib_dir.display());
+            Ok(())
+        }
+    }
+}
+
+/// The workspace root: the parent of this crate's manifest directory.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives one level below the workspace root")
+        .to_path_buf()
+}
+
+/// A `cargo` command run from the workspace root, with the toolchain cargo that runs us.
+pub fn cargo(root: &Path) -> Command {
+    let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
+    cmd.current_dir(root);
+    cmd
+}
+
+/// Runs `cmd`, failing with its command line when it exits non-zero.
+pub fn run(cmd: &mut Command) -> Result<()> {
+    let line = format!("{cmd:?}");
+    eprintln!("$ {line}");
+    let status = cmd.status().with_context(|| format!("could not start {line}"))?;
+    if !status.success() {
+        bail!("{line} failed with {status}");
+    }
+    Ok(())
+}
+
+fn run_tests(root: &Path) -> Result<()> {
+    run(cargo(root).args(["fmt", "--all", "--check"]))?;
+    run(cargo(root).args(["clippy", "--all-targets", "--", "-D", "warnings"]))?;
+    run(cargo(root).args(["test"]))?;
+    let lt = libtorch::ensure(root)?;
+    run(lt
+        .apply(&mut cargo(root))
+        .args(["clippy", "-p", "toad-scorer-torch", "--all-targets", "--", "-D", "warnings"]))?;
+    run(lt.apply(&mut cargo(root)).args(["test", "-p", "toad-scorer-torch"]))?;
+    Ok(())
+}
