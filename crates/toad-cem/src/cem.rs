@@ -1,0 +1,449 @@
+use std::cmp::Ordering;
+
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_pcg::Pcg64Mcg;
+
+use crate::{BatchObjective, CemConfig, CemError, IterationStats, RunError};
+
+/// Box bounds, validated finite with `lower <= upper` per dimension.
+#[derive(Clone, Debug)]
+struct Bounds {
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+}
+
+/// A Cross-Entropy Method optimiser over R^d with a diagonal Gaussian N(μ, diag(σ²)).
+///
+/// One iteration is [`sample`](Cem::sample) (M draws, clamped to the optional bounds), an
+/// evaluation of all M rows by the caller, and [`refit`](Cem::refit) to the E highest-valued rows
+/// (maximisation). [`run`](Cem::run) and [`step`](Cem::step) drive that loop with a
+/// [`BatchObjective`].
+///
+/// Every buffer is allocated by [`new`](Cem::new); `sample`, `refit`, `step` and
+/// [`reset`](Cem::reset) do not allocate. The random stream is a `Pcg64Mcg` seeded with
+/// `seed_from_u64`, and standard normals are drawn row by row (row 0's dimensions first), so a
+/// seed fixes every result bit for bit.
+#[derive(Clone, Debug)]
+pub struct Cem {
+    config: CemConfig,
+    dim: usize,
+    /// μ, the current mean.
+    mean: Vec<f64>,
+    /// σ, the current per-dimension standard deviation (always >= ε).
+    std: Vec<f64>,
+    /// ε, the per-dimension std floor.
+    floor: Vec<f64>,
+    bounds: Option<Bounds>,
+    rng: Pcg64Mcg,
+    /// The population, row-major [M × d].
+    samples: Vec<f64>,
+    /// The values of the last [`Cem::step`], one per row.
+    values: Vec<f64>,
+    /// Row indices; after a refit its first E entries are the elites, best first.
+    order: Vec<usize>,
+    next_mean: Vec<f64>,
+    next_std: Vec<f64>,
+    /// Whether `samples` has been drawn since the last refit (or new/reset).
+    fresh: bool,
+    /// How many entries of `order` are valid elite indices (0 or E).
+    ranked: usize,
+}
+
+impl Cem {
+    /// Creates a CEM over R^d, d = `mean.len()`, with μ0 = `mean` and σ0 = `std`.
+    ///
+    /// σ0 is raised to the floor ε where it is below it; ε defaults to zeros (see
+    /// [`with_floor`](Cem::with_floor)). All buffers are allocated here.
+    ///
+    /// # Errors
+    /// An invalid `config` (see [`CemConfig::validate`]), an empty `mean`, a `std` of another
+    /// length, a non-finite mean entry, or a negative or non-finite std entry.
+    pub fn new(config: CemConfig, mean: &[f64], std: &[f64], seed: u64) -> Result<Cem, CemError> {
+        config.validate()?;
+        let dim = mean.len();
+        if dim == 0 {
+            return Err(CemError::ZeroDimension);
+        }
+        check_start(dim, mean, std)?;
+        let population = config.population;
+        Ok(Cem {
+            config,
+            dim,
+            mean: mean.to_vec(),
+            std: std.to_vec(),
+            floor: vec![0.0; dim],
+            bounds: None,
+            rng: Pcg64Mcg::seed_from_u64(seed),
+            samples: vec![0.0; population * dim],
+            values: vec![f64::NAN; population],
+            order: (0..population).collect(),
+            next_mean: vec![0.0; dim],
+            next_std: vec![0.0; dim],
+            fresh: false,
+            ranked: 0,
+        })
+    }
+
+    /// Sets the per-dimension std floor ε (σ never drops below it) and raises σ to it.
+    ///
+    /// # Errors
+    /// A `floor` whose length is not d, or with a negative or non-finite entry.
+    pub fn with_floor(mut self, floor: &[f64]) -> Result<Cem, CemError> {
+        check_len("floor", floor.len(), self.dim, "dimension")?;
+        check_std("floor", floor)?;
+        self.floor.copy_from_slice(floor);
+        raise_to_floor(&mut self.std, &self.floor);
+        Ok(self)
+    }
+
+    /// Sets box bounds: every sample is clamped into `[lower, upper]` per dimension.
+    ///
+    /// A mean outside the box is allowed; its samples are simply clamped.
+    ///
+    /// # Errors
+    /// `lower` or `upper` of a length other than d, a non-finite bound, or `lower > upper`.
+    pub fn with_bounds(mut self, lower: &[f64], upper: &[f64]) -> Result<Cem, CemError> {
+        check_len("lower bound", lower.len(), self.dim, "dimension")?;
+        check_len("upper bound", upper.len(), self.dim, "dimension")?;
+        for (index, (&lo, &hi)) in lower.iter().zip(upper).enumerate() {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(CemError::InvalidBounds {
+                    index,
+                    lower: lo,
+                    upper: hi,
+                });
+            }
+        }
+        self.bounds = Some(Bounds {
+            lower: lower.to_vec(),
+            upper: upper.to_vec(),
+        });
+        Ok(self)
+    }
+
+    /// Re-initialises for a new problem of the same dimension and configuration: μ0 = `mean`,
+    /// σ0 = max(`std`, ε), a fresh random stream from `seed`. The floor and bounds are kept and
+    /// no memory is allocated. Afterwards the CEM behaves exactly like a new one built with the
+    /// same arguments, floor and bounds.
+    ///
+    /// # Errors
+    /// As for [`new`](Cem::new), plus a `mean` whose length is not d. On error nothing changes.
+    pub fn reset(&mut self, mean: &[f64], std: &[f64], seed: u64) -> Result<(), CemError> {
+        check_len("mean", mean.len(), self.dim, "dimension")?;
+        check_start(self.dim, mean, std)?;
+        self.mean.copy_from_slice(mean);
+        self.std.copy_from_slice(std);
+        raise_to_floor(&mut self.std, &self.floor);
+        self.rng = Pcg64Mcg::seed_from_u64(seed);
+        self.values.fill(f64::NAN);
+        self.fresh = false;
+        self.ranked = 0;
+        Ok(())
+    }
+
+    /// d, the dimension of the search space.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The configuration (M, E, α).
+    pub fn config(&self) -> &CemConfig {
+        &self.config
+    }
+
+    /// μ, the current mean.
+    pub fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    /// σ, the current per-dimension standard deviation (never below the floor).
+    pub fn std(&self) -> &[f64] {
+        &self.std
+    }
+
+    /// ε, the per-dimension std floor (zeros unless set with [`with_floor`](Cem::with_floor)).
+    pub fn floor(&self) -> &[f64] {
+        &self.floor
+    }
+
+    /// The box bounds `(lower, upper)`, if any.
+    pub fn bounds(&self) -> Option<(&[f64], &[f64])> {
+        self.bounds
+            .as_ref()
+            .map(|b| (b.lower.as_slice(), b.upper.as_slice()))
+    }
+
+    /// Draws M samples x = μ + σ·ξ, ξ ~ N(0, I), clamps them to the bounds, stores them row-major
+    /// `[M × d]` and returns them.
+    ///
+    /// The caller may modify the returned rows (e.g. repair them, or put a warm-start proposal
+    /// in a row); [`refit`](Cem::refit) uses the rows as they are then. Does not allocate.
+    pub fn sample(&mut self) -> &mut [f64] {
+        for row in self.samples.chunks_exact_mut(self.dim) {
+            for ((x, &mu), &sigma) in row.iter_mut().zip(&self.mean).zip(&self.std) {
+                let xi: f64 = self.rng.sample(StandardNormal);
+                *x = mu + sigma * xi;
+            }
+            if let Some(bounds) = &self.bounds {
+                for ((x, &lo), &hi) in row.iter_mut().zip(&bounds.lower).zip(&bounds.upper) {
+                    *x = x.clamp(lo, hi);
+                }
+            }
+        }
+        self.fresh = true;
+        self.ranked = 0;
+        &mut self.samples
+    }
+
+    /// The current population, row-major `[M × d]` (zeros before the first
+    /// [`sample`](Cem::sample)).
+    pub fn samples(&self) -> &[f64] {
+        &self.samples
+    }
+
+    /// Row `index` of the current population, or `None` if `index >= M`.
+    pub fn sample_row(&self, index: usize) -> Option<&[f64]> {
+        (index < self.config.population)
+            .then(|| &self.samples[index * self.dim..(index + 1) * self.dim])
+    }
+
+    /// The row indices of the elites of the last [`refit`](Cem::refit), best first. Empty before
+    /// the first refit and after [`sample`](Cem::sample) or [`reset`](Cem::reset).
+    pub fn elite_indices(&self) -> &[usize] {
+        &self.order[..self.ranked]
+    }
+
+    /// The values the objective gave the population in the last [`step`](Cem::step) or
+    /// [`run`](Cem::run) iteration (NaN before any).
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
+    /// Refits the Gaussian to the E highest-valued rows of the current samples.
+    ///
+    /// `values` holds one value per sample row, higher is better. Any non-finite value (NaN,
+    /// +∞, −∞) ranks below every finite one; ties are broken by the lower row index, so the
+    /// ranking is a deterministic total order. With the elites' per-dimension mean m and
+    /// population std s (ddof = 0):
+    ///
+    /// * μ ← α·m + (1−α)·μ
+    /// * σ ← max(α·max(s, ε) + (1−α)·σ, ε), except that σ is kept unchanged when E = 1 (one
+    ///   elite has no spread; the public reference does the same).
+    ///
+    /// With α = 1 the new μ is exactly m. Does not allocate.
+    ///
+    /// # Errors
+    /// `values` of a length other than M; no [`sample`](Cem::sample) since the last refit,
+    /// `new` or `reset` ([`CemError::NotSampled`]); an elite row with a non-finite entry; an
+    /// update that overflows. On error μ and σ are unchanged.
+    pub fn refit(&mut self, values: &[f64]) -> Result<IterationStats, CemError> {
+        let population = self.config.population;
+        let elites = self.config.elites;
+        let alpha = self.config.smoothing;
+        let dim = self.dim;
+        check_len("values", values.len(), population, "sample row")?;
+        if !self.fresh {
+            return Err(CemError::NotSampled);
+        }
+
+        // Rank: the E best rows (value descending, then row ascending) go first, best first.
+        for (i, slot) in self.order.iter_mut().enumerate() {
+            *slot = i;
+        }
+        let by_rank = |a: &usize, b: &usize| rank_order(values, *a, *b);
+        if elites < population {
+            self.order.select_nth_unstable_by(elites - 1, by_rank);
+        }
+        self.order[..elites].sort_unstable_by(by_rank);
+        let elite_rows = &self.order[..elites];
+
+        for &row in elite_rows {
+            let x = &self.samples[row * dim..(row + 1) * dim];
+            if let Some((index, &value)) = x.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(CemError::NonFiniteSample { row, index, value });
+            }
+        }
+
+        // m: the elites' mean, summed in rank order.
+        self.next_mean.fill(0.0);
+        for &row in elite_rows {
+            let x = &self.samples[row * dim..(row + 1) * dim];
+            for (acc, &v) in self.next_mean.iter_mut().zip(x) {
+                *acc += v;
+            }
+        }
+        let count = elites as f64;
+        for acc in &mut self.next_mean {
+            *acc /= count;
+        }
+
+        if elites == 1 {
+            self.next_std.copy_from_slice(&self.std);
+        } else {
+            // s: the elites' population std (ddof = 0), two-pass around m.
+            self.next_std.fill(0.0);
+            for &row in elite_rows {
+                let x = &self.samples[row * dim..(row + 1) * dim];
+                for ((acc, &v), &m) in self.next_std.iter_mut().zip(x).zip(&self.next_mean) {
+                    let dv = v - m;
+                    *acc += dv * dv;
+                }
+            }
+            for ((s, &eps), &sigma) in self.next_std.iter_mut().zip(&self.floor).zip(&self.std) {
+                let fitted = (*s / count).sqrt().max(eps);
+                *s = if alpha == 1.0 {
+                    fitted
+                } else {
+                    (alpha * fitted + (1.0 - alpha) * sigma).max(eps)
+                };
+            }
+        }
+        if alpha != 1.0 {
+            for (m, &mu) in self.next_mean.iter_mut().zip(&self.mean) {
+                *m = alpha * *m + (1.0 - alpha) * mu;
+            }
+        }
+        let overflow = self
+            .next_mean
+            .iter()
+            .zip(&self.next_std)
+            .position(|(m, s)| !(m.is_finite() && s.is_finite()));
+        if let Some(index) = overflow {
+            return Err(CemError::NonFiniteUpdate { index });
+        }
+        std::mem::swap(&mut self.mean, &mut self.next_mean);
+        std::mem::swap(&mut self.std, &mut self.next_std);
+
+        let (mut sum, mut finite) = (0.0, 0usize);
+        for &v in values.iter().filter(|v| v.is_finite()) {
+            sum += v;
+            finite += 1;
+        }
+        let (mut elite_sum, mut elite_finite) = (0.0, 0usize);
+        for &v in elite_rows
+            .iter()
+            .map(|&r| &values[r])
+            .filter(|v| v.is_finite())
+        {
+            elite_sum += v;
+            elite_finite += 1;
+        }
+        let stats = IterationStats {
+            best_value: values[elite_rows[0]],
+            best_index: elite_rows[0],
+            mean_value: mean_or_nan(sum, finite),
+            elite_mean_value: mean_or_nan(elite_sum, elite_finite),
+            worst_elite_value: values[elite_rows[elites - 1]],
+            non_finite: population - finite,
+            elite_spread: self.std.iter().sum::<f64>() / dim as f64,
+        };
+        self.fresh = false;
+        self.ranked = elites;
+        Ok(stats)
+    }
+
+    /// One iteration: [`sample`](Cem::sample), one `objective.evaluate` call on the whole
+    /// population (its values buffer is pre-filled with NaN, so rows it leaves unwritten rank as
+    /// worst), then [`refit`](Cem::refit). Does not allocate (beyond what the objective does).
+    ///
+    /// # Errors
+    /// [`RunError::Objective`] if the objective fails (μ and σ are then unchanged), or
+    /// [`RunError::Cem`] if the refit does.
+    pub fn step<O: BatchObjective + ?Sized>(
+        &mut self,
+        objective: &mut O,
+    ) -> Result<IterationStats, RunError<O::Error>> {
+        self.sample();
+        self.values.fill(f64::NAN);
+        objective
+            .evaluate(&self.samples, self.dim, &mut self.values)
+            .map_err(RunError::Objective)?;
+        let values = std::mem::take(&mut self.values);
+        let result = self.refit(&values);
+        self.values = values;
+        result.map_err(RunError::Cem)
+    }
+
+    /// Drives `iterations` rounds of [`step`](Cem::step) (sample → one `objective.evaluate` on
+    /// the whole population → refit) and returns each round's statistics.
+    ///
+    /// # Errors
+    /// The first failing round's error; the rounds before it have updated μ and σ.
+    pub fn run<O: BatchObjective + ?Sized>(
+        &mut self,
+        objective: &mut O,
+        iterations: usize,
+    ) -> Result<Vec<IterationStats>, RunError<O::Error>> {
+        let mut stats = Vec::with_capacity(iterations.min(1024));
+        for _ in 0..iterations {
+            stats.push(self.step(objective)?);
+        }
+        Ok(stats)
+    }
+}
+
+/// The ranking order: finite values before non-finite ones, finite values descending, then row
+/// index ascending.
+fn rank_order(values: &[f64], a: usize, b: usize) -> Ordering {
+    let (va, vb) = (values[a], values[b]);
+    let by_value = match (va.is_finite(), vb.is_finite()) {
+        (true, true) => vb.partial_cmp(&va).unwrap_or(Ordering::Equal),
+        (true, false) => Ordering::Less,
+        (false, true) => Ordering::Greater,
+        (false, false) => Ordering::Equal,
+    };
+    by_value.then(a.cmp(&b))
+}
+
+fn mean_or_nan(sum: f64, count: usize) -> f64 {
+    if count == 0 {
+        f64::NAN
+    } else {
+        sum / count as f64
+    }
+}
+
+fn raise_to_floor(std: &mut [f64], floor: &[f64]) {
+    for (s, &eps) in std.iter_mut().zip(floor) {
+        *s = s.max(eps);
+    }
+}
+
+fn check_len(
+    what: &'static str,
+    got: usize,
+    expected: usize,
+    per: &'static str,
+) -> Result<(), CemError> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(CemError::LengthMismatch {
+            what,
+            expected,
+            got,
+            per,
+        })
+    }
+}
+
+/// Validates μ0 (length checked by the caller) and σ0 against the dimension.
+fn check_start(dim: usize, mean: &[f64], std: &[f64]) -> Result<(), CemError> {
+    check_len("std", std.len(), dim, "dimension")?;
+    if let Some((index, &value)) = mean.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(CemError::NonFiniteMean { index, value });
+    }
+    check_std("std", std)
+}
+
+fn check_std(what: &'static str, std: &[f64]) -> Result<(), CemError> {
+    match std
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
+    {
+        Some((index, &value)) => Err(CemError::InvalidStd { what, index, value }),
+        None => Ok(()),
+    }
+}
