@@ -202,6 +202,12 @@ impl Cem {
         &self.samples
     }
 
+    /// The current population, editable in place without drawing anew (e.g. to repair a row
+    /// after [`CemError::NonFiniteSample`] and refit the same samples).
+    pub fn samples_mut(&mut self) -> &mut [f64] {
+        &mut self.samples
+    }
+
     /// Row `index` of the current population, or `None` if `index >= M`.
     pub fn sample_row(&self, index: usize) -> Option<&[f64]> {
         (index < self.config.population)
