@@ -90,10 +90,7 @@ impl Cem {
     /// # Errors
     /// A `floor` whose length is not d, or with a negative or non-finite entry.
     pub fn with_floor(mut self, floor: &[f64]) -> Result<Cem, CemError> {
-        check_len("floor", floor.len(), self.dim, "dimension")?;
-        check_std("floor", floor)?;
-        self.floor.copy_from_slice(floor);
-        raise_to_floor(&mut self.std, &self.floor);
+        self.set_floor(floor)?;
         Ok(self)
     }
 
@@ -104,6 +101,30 @@ impl Cem {
     /// # Errors
     /// `lower` or `upper` of a length other than d, a non-finite bound, or `lower > upper`.
     pub fn with_bounds(mut self, lower: &[f64], upper: &[f64]) -> Result<Cem, CemError> {
+        self.set_bounds(lower, upper)?;
+        Ok(self)
+    }
+
+    /// In-place [`with_floor`](Cem::with_floor) for a reused CEM: replaces ε and raises σ to it.
+    /// Does not allocate.
+    ///
+    /// # Errors
+    /// As for `with_floor`; on error nothing changes.
+    pub fn set_floor(&mut self, floor: &[f64]) -> Result<(), CemError> {
+        check_len("floor", floor.len(), self.dim, "dimension")?;
+        check_std("floor", floor)?;
+        self.floor.copy_from_slice(floor);
+        raise_to_floor(&mut self.std, &self.floor);
+        Ok(())
+    }
+
+    /// In-place [`with_bounds`](Cem::with_bounds) for a reused CEM: replaces the box, which
+    /// applies from the next [`sample`](Cem::sample) on. Allocates only the first time a CEM gets
+    /// bounds.
+    ///
+    /// # Errors
+    /// As for `with_bounds`; on error nothing changes.
+    pub fn set_bounds(&mut self, lower: &[f64], upper: &[f64]) -> Result<(), CemError> {
         check_len("lower bound", lower.len(), self.dim, "dimension")?;
         check_len("upper bound", upper.len(), self.dim, "dimension")?;
         for (index, (&lo, &hi)) in lower.iter().zip(upper).enumerate() {
@@ -115,11 +136,42 @@ impl Cem {
                 });
             }
         }
-        self.bounds = Some(Bounds {
-            lower: lower.to_vec(),
-            upper: upper.to_vec(),
-        });
-        Ok(self)
+        match &mut self.bounds {
+            Some(bounds) => {
+                bounds.lower.copy_from_slice(lower);
+                bounds.upper.copy_from_slice(upper);
+            }
+            None => {
+                self.bounds = Some(Bounds {
+                    lower: lower.to_vec(),
+                    upper: upper.to_vec(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Removes the box bounds (samples are no longer clamped).
+    pub fn clear_bounds(&mut self) {
+        self.bounds = None;
+    }
+
+    /// Changes E and α of a reused CEM; M must stay the same (the buffers are sized by it).
+    /// Does not allocate. Takes effect at the next [`refit`](Cem::refit).
+    ///
+    /// # Errors
+    /// An invalid `config`, or [`CemError::PopulationChanged`]; on error nothing changes.
+    pub fn set_config(&mut self, config: CemConfig) -> Result<(), CemError> {
+        config.validate()?;
+        if config.population != self.config.population {
+            return Err(CemError::PopulationChanged {
+                current: self.config.population,
+                requested: config.population,
+            });
+        }
+        self.config = config;
+        self.ranked = 0;
+        Ok(())
     }
 
     /// Re-initialises for a new problem of the same dimension and configuration: μ0 = `mean`,

@@ -93,6 +93,17 @@ pub enum CemError {
         /// The offending value.
         value: f64,
     },
+    /// [`Cem::set_config`](crate::Cem::set_config) asked for another population size.
+    #[error(
+        "this CEM was built for a population of M = {current}, not {requested}; build a new Cem \
+         to change M"
+    )]
+    PopulationChanged {
+        /// The CEM's population size M.
+        current: usize,
+        /// The population size asked for.
+        requested: usize,
+    },
     /// The refitted mean or standard deviation overflowed.
     #[error(
         "the refit overflowed at dimension {index} (the elites are too far apart to represent \

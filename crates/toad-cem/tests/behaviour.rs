@@ -507,3 +507,42 @@ fn config_serde_round_trip_and_defaults() {
         serde_json::from_str(&serde_json::to_string(&stats).unwrap()).unwrap();
     assert_eq!(back, stats);
 }
+
+#[test]
+fn in_place_setters_reconfigure_a_reused_cem() {
+    let mut cem = Cem::new(config(8, 2, 1.0), &[0.0; 2], &[0.1, 1.0], 4).unwrap();
+    cem.set_floor(&[0.3, 0.2]).unwrap();
+    assert_eq!(cem.std(), &[0.3, 1.0]);
+    cem.set_bounds(&[-0.1, 0.0], &[0.1, 0.5]).unwrap();
+    assert!(
+        cem.sample()
+            .chunks_exact(2)
+            .all(|r| r[0].abs() <= 0.1 && (0.0..=0.5).contains(&r[1]))
+    );
+    cem.set_bounds(&[5.0, 5.0], &[5.0, 6.0]).unwrap();
+    assert!(
+        cem.sample()
+            .chunks_exact(2)
+            .all(|r| r[0] == 5.0 && r[1] >= 5.0)
+    );
+    cem.clear_bounds();
+    assert_eq!(cem.bounds(), None);
+    assert!(cem.sample().iter().any(|&v| v < 4.0));
+
+    cem.set_config(config(8, 3, 0.5)).unwrap();
+    assert_eq!(cem.config(), &config(8, 3, 0.5));
+    cem.refit(&[0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+        .unwrap();
+    assert_eq!(cem.elite_indices(), &[7, 6, 5]);
+
+    // A reused CEM with the same settings matches a fresh one exactly.
+    let mut fresh = Cem::new(config(8, 3, 0.5), &[1.0; 2], &[0.5; 2], 9)
+        .unwrap()
+        .with_floor(&[0.3, 0.2])
+        .unwrap();
+    cem.reset(&[1.0; 2], &[0.5; 2], 9).unwrap();
+    let a = cem.run(&mut PerSample::new(wavy), 4).unwrap();
+    let b = fresh.run(&mut PerSample::new(wavy), 4).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(bits(cem.mean()), bits(fresh.mean()));
+}

@@ -295,3 +295,49 @@ fn messages_say_what_to_fix() {
     );
     assert!(CemError::NotSampled.to_string().contains("sample()"));
 }
+
+#[test]
+fn in_place_setters_validate_and_change_nothing_on_error() {
+    let mut cem = ok_cem().with_floor(&[0.5; 3]).unwrap();
+    assert_eq!(
+        cem.set_floor(&[0.1; 2]).unwrap_err(),
+        length("floor", 3, 2, "dimension")
+    );
+    assert!(matches!(
+        cem.set_floor(&[0.1, f64::INFINITY, 0.1]).unwrap_err(),
+        CemError::InvalidStd {
+            what: "floor",
+            index: 1,
+            ..
+        }
+    ));
+    assert_eq!(cem.floor(), &[0.5; 3]);
+    assert_eq!(
+        cem.set_bounds(&[0.0; 3], &[1.0, -1.0, 1.0]).unwrap_err(),
+        CemError::InvalidBounds {
+            index: 1,
+            lower: 0.0,
+            upper: -1.0
+        }
+    );
+    assert_eq!(cem.bounds(), None);
+    assert_eq!(
+        cem.set_config(config(5, 2, 1.0)).unwrap_err(),
+        CemError::PopulationChanged {
+            current: 4,
+            requested: 5
+        }
+    );
+    assert_eq!(
+        cem.set_config(config(4, 5, 1.0)).unwrap_err(),
+        CemError::TooManyElites {
+            elites: 5,
+            population: 4
+        }
+    );
+    assert_eq!(
+        cem.set_config(config(4, 2, 2.0)).unwrap_err(),
+        CemError::InvalidSmoothing { smoothing: 2.0 }
+    );
+    assert_eq!(cem.config(), &config(4, 2, 1.0));
+}

@@ -1,4 +1,5 @@
-//! After construction, sampling, refitting, stepping and resetting never touch the heap.
+//! After construction, sampling, refitting, stepping, resetting and the in-place setters never
+//! touch the heap.
 //!
 //! A global allocator counts the allocations made on the current thread.
 
@@ -81,6 +82,8 @@ fn the_hot_loop_does_not_allocate() {
     let mut values = vec![0.0; config.population];
     let mean = vec![-0.25; dim];
     let std = vec![0.5; dim];
+    let floor = vec![0.02; dim];
+    let (lower, upper) = (vec![-2.0; dim], vec![2.5; dim]);
     let mut objective = Sphere;
     // The counter works: this allocation is seen.
     let before = allocations();
@@ -104,6 +107,9 @@ fn the_hot_loop_does_not_allocate() {
         }
         checksum += cem.step(&mut objective).unwrap().elite_spread;
         cem.reset(&mean, &std, round).unwrap();
+        cem.set_floor(&floor).unwrap();
+        cem.set_bounds(&lower, &upper).unwrap();
+        cem.set_config(config).unwrap();
     }
     assert_eq!(allocations() - before, 0, "allocations in the hot loop");
     assert!(checksum.is_finite());
