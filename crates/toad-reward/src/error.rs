@@ -37,6 +37,14 @@ pub enum RewardError {
         #[source]
         source: Option<Box<dyn std::error::Error + Send + Sync + 'static>>,
     },
+    /// A weight of the objective is negative or not finite.
+    #[error("the objective weight {name} must be finite and non-negative (got {value})")]
+    BadWeight {
+        /// Which weight.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
     /// A kinematic computation inside the objective got bad input.
     #[error(transparent)]
     Kin(#[from] toad_kin::KinError),

@@ -1,8 +1,34 @@
 //! The [`Scorer`] trait a learned reward implements, and TOAD's objective
 //! J(u) = S(BM(u, v0)) − λa·C_anchor(u) − λc·C_comf(u) with its closed-form regularisers.
+//!
+//! ```
+//! use toad_kin::{ComfortStep, Pose};
+//! use toad_reward::{FnScorer, Objective, Scorer, TrajectoryBatch};
+//!
+//! // A scorer rates a batch of trajectories for one frame; higher is better.
+//! let mut scorer = FnScorer::new(|poses: &[Pose]| poses[poses.len() - 1].x);
+//! let features = scorer.encode(&())?;
+//! let poses = [Pose::new(1.0, 0.0, 0.0), Pose::new(2.0, 0.0, 0.0), Pose::new(3.0, 0.5, 0.1)];
+//! let mut scores = [0.0; 3];
+//! scorer.score(&features, TrajectoryBatch::new(&poses, 1)?, &mut scores)?;
+//! assert_eq!(scores, [1.0, 2.0, 3.0]);
+//!
+//! // J = S − λa·C_anchor − λc·C_comf with the paper's λa = 0.5, λc = 0.05.
+//! let j = Objective::default();
+//! let harsh_brake = ComfortStep { lon_accel: -5.05, ..ComfortStep::default() };
+//! let c_comf = j.comfort_cost(&[harsh_brake]); // 1 m/s² beyond −4.05: (1.0)²
+//! assert!((j.value(3.0, 0.2, c_comf) - (3.0 - 0.1 - 0.05)).abs() < 1e-12);
+//! # Ok::<(), toad_reward::RewardError>(())
+//! ```
 
 mod error;
+mod objective;
 mod scorer;
+mod scorers;
 
 pub use error::RewardError;
+pub use objective::{
+    ComfortTerms, Objective, anchor_cost, comfort_cost, mean_squared_deviation, ranks_above,
+};
 pub use scorer::{Scorer, TrajectoryBatch, frame_split};
+pub use scorers::{Counting, FnScorer, ZeroScorer};

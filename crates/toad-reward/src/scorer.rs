@@ -13,7 +13,7 @@ pub struct TrajectoryBatch<'a> {
 impl<'a> TrajectoryBatch<'a> {
     /// A batch over `poses`, which must hold a whole number of trajectories of `steps` poses.
     pub fn new(poses: &'a [Pose], steps: usize) -> Result<Self, RewardError> {
-        if steps == 0 || poses.len() % steps != 0 {
+        if steps == 0 || !poses.len().is_multiple_of(steps) {
             return Err(RewardError::BatchShape {
                 poses: poses.len(),
                 steps,
@@ -108,25 +108,25 @@ pub trait Scorer {
         let per_frame = frame_split(features.len(), batch.len(), scores.len())?;
         for (b, frame) in features.iter().enumerate() {
             let rows = b * per_frame..(b + 1) * per_frame;
-            self.score(
-                frame,
-                batch.slice(rows.start, per_frame),
-                &mut scores[rows],
-            )?;
+            self.score(frame, batch.slice(rows.start, per_frame), &mut scores[rows])?;
         }
         Ok(())
     }
 }
 
 /// Checks a multi-frame call's shapes and returns the number of trajectories per frame.
-pub fn frame_split(frames: usize, trajectories: usize, scores: usize) -> Result<usize, RewardError> {
+pub fn frame_split(
+    frames: usize,
+    trajectories: usize,
+    scores: usize,
+) -> Result<usize, RewardError> {
     if scores != trajectories {
         return Err(RewardError::ScoresLength {
             expected: trajectories,
             got: scores,
         });
     }
-    if frames == 0 || trajectories % frames != 0 {
+    if frames == 0 || !trajectories.is_multiple_of(frames) {
         return Err(RewardError::FrameSplit {
             frames,
             trajectories,

@@ -1,0 +1,184 @@
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use toad_kin::Control;
+use toad_reward::Objective;
+
+use crate::ToadError;
+
+/// How the CEM Gaussian starts.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Init {
+    /// TOAD's warm start: μ0 = u_base, σ0 = max(β·std(U), ε), from the planner's proposals.
+    TrustRegion,
+    /// The ablation's "normal initialisation": μ0 = 0 and σ0 = `std` in every dimension. The
+    /// anchor term still measures deviation from u_base.
+    Normal {
+        /// σ0 in every dimension (the paper uses 1).
+        std: f64,
+    },
+}
+
+/// What the CEM samples.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum SearchSpace {
+    /// Control sequences (a_t, ω_t), rolled out by BM: every sample is smooth and feasible.
+    Controls,
+    /// Poses (x_t, y_t, θ_t) directly, the ablation's "trajectory space": no rollout, no clamp;
+    /// comfort is measured on BM⁻¹ of each sample.
+    Poses {
+        /// Std floor for x and y (metres).
+        std_floor_xy: f64,
+        /// Std floor for the heading (radians).
+        std_floor_heading: f64,
+    },
+}
+
+impl SearchSpace {
+    /// Pose-space search with the public reference's floors (0.1 m, 0.01 rad).
+    pub const POSES: SearchSpace = SearchSpace::Poses {
+        std_floor_xy: 0.1,
+        std_floor_heading: 0.01,
+    };
+}
+
+/// What [`crate::Optimizer::optimize`] does with the proposals.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// TOAD: CEM search, then the better of τ_mean and τ_base.
+    Search,
+    /// Baseline "smoothing": BM(clamp(BM⁻¹(τ_base))) is returned as it is (it may be worse).
+    Smoothing,
+    /// Baseline "re-scoring": the proposal with the highest S is returned.
+    Rescoring,
+}
+
+/// Every setting of the optimiser. Defaults are the paper's (§4.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ToadConfig {
+    /// K, CEM iterations (paper: 5 for on-the-fly planners, 100 for fixed vocabularies).
+    pub iterations: usize,
+    /// M, samples per iteration (64).
+    pub samples: usize,
+    /// E, elites per iteration (M/8 = 8).
+    pub elites: usize,
+    /// β, the initial-std scale on the proposals' spread (0.5).
+    pub init_std_scale: f64,
+    /// ε, the per-step std floor of (a, ω) (0.1 m/s², 0.025 rad/s).
+    pub std_floor: Control,
+    /// α, refit smoothing (1.0: the refit replaces the Gaussian).
+    pub smoothing: f64,
+    /// Samples and the final mean are clamped to this multiple of the comfort limits on a and
+    /// ω before the rollout (1.5, as the reference).
+    pub clamp_margin: f64,
+    /// J's weights and switches: λa = 0.5, λc = 0.05, all terms on.
+    pub objective: Objective,
+    /// How the Gaussian starts.
+    pub init: Init,
+    /// What is sampled.
+    pub space: SearchSpace,
+    /// Search or one of the baselines.
+    pub mode: Mode,
+    /// Seed of the sampler; one seed gives bit-identical results.
+    pub seed: u64,
+    /// Stop iterating once this much time has passed since the call began, and return the best
+    /// so far (still never worse than τ_base).
+    pub deadline: Option<Duration>,
+}
+
+impl Default for ToadConfig {
+    fn default() -> Self {
+        Self {
+            iterations: 5,
+            samples: 64,
+            elites: 8,
+            init_std_scale: 0.5,
+            std_floor: Control::new(0.1, 0.025),
+            smoothing: 1.0,
+            clamp_margin: 1.5,
+            objective: Objective::default(),
+            init: Init::TrustRegion,
+            space: SearchSpace::Controls,
+            mode: Mode::Search,
+            seed: 0,
+            deadline: None,
+        }
+    }
+}
+
+impl ToadConfig {
+    /// The paper's setting for fixed-vocabulary planners: K = 100.
+    pub fn fixed_vocabulary() -> Self {
+        Self {
+            iterations: 100,
+            ..Self::default()
+        }
+    }
+
+    /// Checks every value; the error names the field and what it must be.
+    pub fn validate(&self) -> Result<(), ToadError> {
+        let bad = |name: &'static str, value: f64, expected: &'static str| {
+            Err(ToadError::BadConfig {
+                name,
+                value,
+                expected,
+            })
+        };
+        if self.iterations == 0 {
+            return bad("iterations", 0.0, "at least 1");
+        }
+        if self.samples == 0 {
+            return bad("samples", 0.0, "at least 1");
+        }
+        if self.elites == 0 {
+            return bad("elites", 0.0, "at least 1");
+        }
+        if self.elites > self.samples {
+            return Err(ToadError::TooManyElites {
+                elites: self.elites,
+                samples: self.samples,
+            });
+        }
+        let positive_or_zero = [
+            ("init_std_scale", self.init_std_scale),
+            ("std_floor.accel", self.std_floor.accel),
+            ("std_floor.yaw_rate", self.std_floor.yaw_rate),
+        ];
+        for (name, v) in positive_or_zero {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, v, "finite and >= 0");
+            }
+        }
+        if !(self.smoothing > 0.0 && self.smoothing <= 1.0) {
+            return bad("smoothing", self.smoothing, "in (0, 1]");
+        }
+        if !(self.clamp_margin.is_finite() && self.clamp_margin > 0.0) {
+            return bad("clamp_margin", self.clamp_margin, "finite and > 0");
+        }
+        if let Init::Normal { std } = self.init
+            && !(std.is_finite() && std > 0.0)
+        {
+            return bad("init.normal.std", std, "finite and > 0");
+        }
+        if let SearchSpace::Poses {
+            std_floor_xy,
+            std_floor_heading,
+        } = self.space
+        {
+            for (name, v) in [
+                ("space.poses.std_floor_xy", std_floor_xy),
+                ("space.poses.std_floor_heading", std_floor_heading),
+            ] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return bad(name, v, "finite and >= 0");
+                }
+            }
+        }
+        self.objective.validate()?;
+        Ok(())
+    }
+}

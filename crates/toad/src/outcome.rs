@@ -1,0 +1,47 @@
+use std::time::Duration;
+
+use toad_cem::IterationStats;
+use toad_kin::{Control, Trajectory};
+use toad_reward::RewardError;
+
+/// Which trajectory the optimiser returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Choice {
+    /// τ_mean = BM(μ_K): the search improved on the base.
+    Mean,
+    /// τ_base, unchanged: the search did not beat it (or the scorer failed).
+    Base,
+    /// The smoothing baseline's BM(clamp(BM⁻¹(τ_base))).
+    Smoothed,
+    /// The re-scoring baseline's best proposal, with its index.
+    Proposal(usize),
+}
+
+/// What one call returns: the trajectory, why it was chosen, and how the search went.
+#[derive(Debug)]
+pub struct Outcome {
+    /// τ*, the returned trajectory (τ_base's own poses when the base won).
+    pub trajectory: Trajectory,
+    /// BM⁻¹ of τ* (for the search's mean: the clamped μ_K that produced it).
+    pub controls: Vec<Control>,
+    /// Which candidate τ* is.
+    pub choice: Choice,
+    /// S(τ_mean) (NaN when not computed or not finite).
+    pub mean_score: f64,
+    /// S(τ_mean) − λc·C_comf(τ_mean), the value the final choice compared.
+    pub mean_value: f64,
+    /// S(τ_base).
+    pub base_score: f64,
+    /// S(τ_base) − λc·C_comf(τ_base).
+    pub base_value: f64,
+    /// One entry per CEM iteration run: best and mean J, elite spread, non-finite count.
+    pub iterations: Vec<IterationStats>,
+    /// Trajectories the scorer rated for this frame.
+    pub evaluations: usize,
+    /// Whether the deadline cut the search short.
+    pub deadline_hit: bool,
+    /// The scorer's error, when it failed (τ_base is then returned).
+    pub scorer_error: Option<RewardError>,
+    /// Wall time of the call.
+    pub elapsed: Duration,
+}

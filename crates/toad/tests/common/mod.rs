@@ -1,0 +1,84 @@
+//! Shared builders for the optimiser's tests.
+#![allow(dead_code)]
+
+use toad::{
+    Control, Horizon, KinematicModel, Pose, RewardError, Scorer, Trajectory, TrajectoryBatch,
+};
+
+/// Proposals rolled out from `base` controls plus per-proposal offsets, with optional pose noise.
+pub fn fan(v0: f64, count: usize, spread: f64, noise: f64, seed: u64) -> Vec<Trajectory> {
+    let model = KinematicModel::new(Horizon::NAVSIM);
+    let mut state = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    };
+    (0..count)
+        .map(|_| {
+            let a = spread * next();
+            let w = 0.1 * spread * next();
+            let controls: Vec<Control> =
+                (0..8).map(|_| Control::new(a + 0.2 * next(), w)).collect();
+            let mut poses = model.rollout(&controls, v0).unwrap().into_parts().0;
+            for p in &mut poses {
+                p.x += noise * next();
+                p.y += noise * next();
+                p.heading += 0.1 * noise * next();
+            }
+            Trajectory::new(poses)
+        })
+        .collect()
+}
+
+/// A deterministic reward over poses: prefers ending near (x_goal, y_goal) with a small heading.
+pub fn goal_reward(x_goal: f64, y_goal: f64) -> impl FnMut(&[Pose]) -> f64 {
+    move |poses: &[Pose]| {
+        let end = poses[poses.len() - 1];
+        -((end.x - x_goal).powi(2) + (end.y - y_goal).powi(2)) / 10.0 - end.heading.powi(2)
+    }
+}
+
+/// A scorer that fails on its `fail_on`-th call (0-based), and rates by `goal_reward` otherwise.
+pub struct FailingScorer {
+    pub calls: usize,
+    pub fail_on: usize,
+}
+
+impl Scorer for FailingScorer {
+    type Observation = ();
+    type Features = ();
+    fn encode(&mut self, _: &()) -> Result<(), RewardError> {
+        Ok(())
+    }
+    fn score(
+        &mut self,
+        _: &(),
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        let call = self.calls;
+        self.calls += 1;
+        if call == self.fail_on {
+            return Err(RewardError::scorer("backend exploded"));
+        }
+        let mut rate = goal_reward(30.0, 2.0);
+        for (s, t) in scores.iter_mut().zip(batch.iter()) {
+            *s = rate(t);
+        }
+        Ok(())
+    }
+}
+
+/// Bitwise equality of two pose sequences.
+pub fn same_bits(a: &[Pose], b: &[Pose]) -> bool {
+    a.len() == b.len()
+        && a.iter().zip(b).all(|(p, q)| {
+            p.x.to_bits() == q.x.to_bits()
+                && p.y.to_bits() == q.y.to_bits()
+                && p.heading.to_bits() == q.heading.to_bits()
+        })
+}
