@@ -1,1 +1,40 @@
-//! placeholder
+//! Runs a PyTorch-trained scorer head, exported as TorchScript, as TOAD's reward on CPU.
+//!
+//! [`TorchScorer`] loads a TorchScript module that follows the contract of
+//! `docs/scorer-contract.md` (an `encode` run once per frame, a `forward` scoring `[M, n_p, 3]`
+//! float32 trajectories in the ego rear-axle frame, higher is better, and optionally
+//! `sub_scores` and a multi-frame `forward_frames`), checks it with a dry run, and implements
+//! [`toad_reward::Scorer`] on top of it through [tch](https://docs.rs/tch) and libtorch 2.15.0.
+//!
+//! Building needs libtorch: `cargo xtask libtorch` installs it under `target/` and prints the
+//! `LIBTORCH` and `LD_LIBRARY_PATH` to use; `cargo xtask test` does it by itself.
+//!
+//! ```
+//! use toad_kin::Pose;
+//! use toad_reward::{Scorer, TrajectoryBatch};
+//! use toad_scorer_torch::{TorchScorer, tch::Tensor};
+//!
+//! let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scorers/small.pt");
+//! let mut scorer = TorchScorer::options().intra_op_threads(1).load(path)?;
+//! assert_eq!(scorer.steps(), 8);
+//!
+//! // The small fixture's observation: 16 scene tokens of width 32, and an 11-value ego status.
+//! let observation = [Tensor::zeros([16, 32], tch::kind::FLOAT_CPU), Tensor::zeros([11], tch::kind::FLOAT_CPU)];
+//! let features = scorer.encode(&observation)?;
+//!
+//! // Two trajectories of 8 poses: one straight ahead at 5 m/s, one standing still.
+//! let mut poses: Vec<Pose> = (1..=8).map(|t| Pose::new(2.5 * t as f64, 0.0, 0.0)).collect();
+//! poses.extend([Pose::default(); 8]);
+//! let mut scores = [0.0; 2];
+//! scorer.score(&features, TrajectoryBatch::new(&poses, 8)?, &mut scores)?;
+//! assert!(scores.iter().all(|s| s.is_finite()));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+mod error;
+mod scorer;
+
+pub use error::TorchScorerError;
+pub use scorer::{LoadOptions, ScoreStats, TorchFeatures, TorchScorer, set_intra_op_threads};
+/// The tch version this crate is built on, for making observation tensors.
+pub use tch;

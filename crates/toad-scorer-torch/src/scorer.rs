@@ -1,0 +1,805 @@
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+use tch::jit::{CModule, IValue};
+use tch::{Device, Kind, TchError, Tensor};
+use toad_kin::Pose;
+use toad_reward::{RewardError, Scorer, TrajectoryBatch, frame_split};
+
+use crate::error::{TorchScorerError as Error, brief, is_missing_method};
+
+/// What the contract asks of each method, quoted in errors.
+mod sig {
+    pub const ENCODE: &str =
+        "encode(*observation: Tensor) -> Tensor | Tuple[Tensor, ...] (float32)";
+    pub const FORWARD: &str =
+        "forward(features, trajectories: Tensor[M, n_p, 3] float32) -> Tensor[M] float32";
+    pub const NUM_POSES: &str = "num_poses() -> int";
+    pub const EXAMPLE: &str = "example_observation() -> List[Tensor] (a valid observation, used for the load-time dry run)";
+}
+
+/// Trajectories per frame in the load-time dry run.
+const DRY_M: usize = 2;
+
+/// The features of one frame, as `encode` returned them (one tensor or a tuple of tensors).
+///
+/// Made by [`TorchScorer::encode_observation`] (or [`Scorer::encode`]); valid only with the
+/// scorer that made it.
+#[derive(Debug)]
+pub struct TorchFeatures {
+    /// Unique per scorer: lets a multi-frame call reuse its stacked features.
+    id: u64,
+    /// The value passed back to the module, built once.
+    value: IValue,
+    tuple: bool,
+}
+
+impl TorchFeatures {
+    /// The feature tensors: one, or the elements of the tuple `encode` returned.
+    pub fn tensors(&self) -> Vec<&Tensor> {
+        match &self.value {
+            IValue::Tensor(t) => vec![t],
+            IValue::Tuple(items) => items
+                .iter()
+                .filter_map(|v| match v {
+                    IValue::Tensor(t) => Some(t),
+                    _ => None,
+                })
+                .collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// The features as the value the module's `forward` takes first.
+    pub fn value(&self) -> &IValue {
+        &self.value
+    }
+
+    /// True when `encode` returned a tuple.
+    pub fn is_tuple(&self) -> bool {
+        self.tuple
+    }
+}
+
+/// Counters of a scorer's calls, for a user watching for bad outputs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ScoreStats {
+    /// Calls of `forward` or `forward_frames` made.
+    pub calls: u64,
+    /// Trajectories scored.
+    pub trajectories: u64,
+    /// Scores that came out NaN or ±∞ (including those of non-finite input poses).
+    pub non_finite: u64,
+    /// Trajectories whose input poses were not finite (scored NaN without reaching the module).
+    pub non_finite_inputs: u64,
+}
+
+/// How to load a [`TorchScorer`]: thread count, expected checksum.
+#[derive(Debug, Clone, Default)]
+pub struct LoadOptions {
+    threads: Option<usize>,
+    sha256: Option<String>,
+}
+
+impl LoadOptions {
+    /// Default options: libtorch's own thread count, no checksum.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sets libtorch's intra-op thread count (a process-wide libtorch setting) when loading.
+    pub fn intra_op_threads(mut self, threads: usize) -> Self {
+        self.threads = Some(threads);
+        self
+    }
+
+    /// Refuses the file unless its SHA-256 is `hex` (64 hex digits).
+    pub fn expect_sha256(mut self, hex: impl Into<String>) -> Self {
+        self.sha256 = Some(hex.into());
+        self
+    }
+
+    /// Loads, checks and dry-runs the module at `path`.
+    pub fn load(self, path: impl AsRef<Path>) -> Result<TorchScorer, Error> {
+        TorchScorer::load_with(path.as_ref(), self)
+    }
+}
+
+/// A TorchScript scorer head run on CPU through libtorch: the reward of TOAD's search.
+///
+/// Loading checks the module against the contract of `docs/scorer-contract.md` with a dry run;
+/// afterwards every call runs without autograd, and trajectory poses go to the module as a
+/// float32 `[M, n_p, 3]` tensor (a `[B, M, n_p, 3]` one for several frames) staged in a buffer
+/// reused from call to call.
+///
+/// Scores the module returns as NaN or ±∞ are passed on as they are (the optimiser ranks them
+/// last) and counted in [`TorchScorer::stats`]. A trajectory with a non-finite pose is not sent
+/// to the module as it is (in a head with attention among trajectories one NaN would spoil every
+/// score): its poses are replaced by zeros and its score is set to NaN.
+#[derive(Debug)]
+pub struct TorchScorer {
+    module: CModule,
+    path: PathBuf,
+    steps: usize,
+    frames: bool,
+    sub_scores: Option<Vec<String>>,
+    next_id: u64,
+    /// f32 copy of the poses of the current call, reused.
+    staging: Vec<f32>,
+    /// Rows whose poses are not finite, reused.
+    bad_rows: Vec<usize>,
+    /// f32 copy of the module's output, reused.
+    out: Vec<f32>,
+    /// The stacked features of the last multi-frame call, with the ids of its frames.
+    stacked: Option<(Vec<u64>, IValue)>,
+    stats: ScoreStats,
+    last_non_finite: usize,
+}
+
+impl TorchScorer {
+    /// Loads, checks and dry-runs the module at `path` with default [`LoadOptions`].
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, Error> {
+        Self::load_with(path.as_ref(), LoadOptions::default())
+    }
+
+    /// Options for [`LoadOptions::load`].
+    pub fn options() -> LoadOptions {
+        LoadOptions::default()
+    }
+
+    fn load_with(path: &Path, options: LoadOptions) -> Result<Self, Error> {
+        if let Some(n) = options.threads {
+            set_intra_op_threads(n)?;
+        }
+        let bytes = match std::fs::read(path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(Error::NotFound {
+                    path: path.to_owned(),
+                });
+            }
+            Err(source) => {
+                return Err(Error::Io {
+                    path: path.to_owned(),
+                    source,
+                });
+            }
+        };
+        if let Some(expected) = options.sha256 {
+            let expected = expected.trim().to_ascii_lowercase();
+            if expected.len() != 64 || !expected.bytes().all(|b| b.is_ascii_hexdigit()) {
+                return Err(Error::Setting(format!(
+                    "expected sha256 {expected:?} is not 64 hex digits"
+                )));
+            }
+            let actual = hex(&Sha256::digest(&bytes));
+            if actual != expected {
+                return Err(Error::Checksum {
+                    path: path.to_owned(),
+                    expected,
+                    actual,
+                });
+            }
+        }
+        let _guard = tch::no_grad_guard();
+        let mut module =
+            CModule::load_data_on_device(&mut bytes.as_slice(), Device::Cpu).map_err(|source| {
+                Error::Corrupt {
+                    path: path.to_owned(),
+                    message: brief(&source),
+                    source,
+                }
+            })?;
+        module.f_set_eval().map_err(|source| Error::Corrupt {
+            path: path.to_owned(),
+            message: brief(&source),
+            source,
+        })?;
+        let mut scorer = Self {
+            module,
+            path: path.to_owned(),
+            steps: 0,
+            frames: false,
+            sub_scores: None,
+            next_id: 0,
+            staging: Vec::new(),
+            bad_rows: Vec::new(),
+            out: Vec::new(),
+            stacked: None,
+            stats: ScoreStats::default(),
+            last_non_finite: 0,
+        };
+        scorer.dry_run()?;
+        Ok(scorer)
+    }
+
+    /// Checks every method of the contract on the module's example observation.
+    fn dry_run(&mut self) -> Result<(), Error> {
+        let steps = match self.call_required("num_poses", sig::NUM_POSES, &[])? {
+            IValue::Int(n) if n > 0 => n as usize,
+            other => {
+                return Err(Error::OutputType {
+                    method: "num_poses",
+                    expected: "a positive int",
+                    got: describe(&other),
+                });
+            }
+        };
+        self.steps = steps;
+        let observation = match self.call_required("example_observation", sig::EXAMPLE, &[])? {
+            IValue::TensorList(ts) => ts,
+            IValue::GenericList(items) => items
+                .into_iter()
+                .map(|v| match v {
+                    IValue::Tensor(t) => Ok(t),
+                    other => Err(Error::OutputType {
+                        method: "example_observation",
+                        expected: "List[Tensor]",
+                        got: format!("a list holding {}", describe(&other)),
+                    }),
+                })
+                .collect::<Result<_, _>>()?,
+            other => {
+                return Err(Error::OutputType {
+                    method: "example_observation",
+                    expected: "List[Tensor]",
+                    got: describe(&other),
+                });
+            }
+        };
+        let features = self.encode_observation(&observation)?;
+
+        // forward on a small batch of zero trajectories.
+        let zeros = vec![Pose::default(); DRY_M * steps];
+        let batch = TrajectoryBatch::new(&zeros, steps).expect("whole trajectories");
+        let mut single = vec![0.0; DRY_M];
+        self.score_batch(&features, batch, &mut single)?;
+
+        // Optional sub-scores with their names.
+        let names = match self.module.method_is::<IValue>("sub_score_names", &[]) {
+            Ok(IValue::StringList(names)) => Some(names),
+            Ok(IValue::GenericList(items)) => Some(
+                items
+                    .into_iter()
+                    .map(|v| match v {
+                        IValue::String(s) => Ok(s),
+                        other => Err(Error::OutputType {
+                            method: "sub_score_names",
+                            expected: "List[str]",
+                            got: format!("a list holding {}", describe(&other)),
+                        }),
+                    })
+                    .collect::<Result<Vec<_>, _>>()?,
+            ),
+            Ok(other) => {
+                return Err(Error::OutputType {
+                    method: "sub_score_names",
+                    expected: "List[str]",
+                    got: describe(&other),
+                });
+            }
+            Err(e) if is_missing_method(&e, "sub_score_names") => None,
+            Err(source) => return Err(module_error("sub_score_names", source)),
+        };
+        let traj = self.stage(batch, &[DRY_M as i64, steps as i64, 3])?;
+        match self
+            .module
+            .method_is("sub_scores", &[features.value(), &IValue::Tensor(traj)])
+        {
+            Ok(value) => {
+                let t = output_tensor("sub_scores", value)?;
+                let size = t.size();
+                if size.len() != 2 || size[0] != DRY_M as i64 {
+                    return Err(Error::OutputShape {
+                        method: "sub_scores",
+                        expected: format!("[M, k] = [{DRY_M}, k]"),
+                        got: size,
+                    });
+                }
+                let k = size[1] as usize;
+                let names = match names {
+                    Some(n) if n.len() != k => {
+                        return Err(Error::SubScoreNames {
+                            names: n.len(),
+                            columns: k,
+                        });
+                    }
+                    Some(n) => n,
+                    None => (0..k).map(|i| format!("sub_score_{i}")).collect(),
+                };
+                self.sub_scores = Some(names);
+            }
+            Err(e) if is_missing_method(&e, "sub_scores") => {}
+            Err(source) => return Err(module_error("sub_scores", source)),
+        }
+
+        // Optional multi-frame method: it must agree with forward frame by frame.
+        let two = TrajectoryBatch::new(&zeros, steps).expect("whole trajectories");
+        let value = stack_values(&[&features, &features])?;
+        let traj = self.stage(two, &[1, DRY_M as i64, steps as i64, 3])?;
+        let traj =
+            Tensor::f_cat(&[&traj, &traj], 0).map_err(|e| module_error("forward_frames", e))?;
+        match self
+            .module
+            .method_is("forward_frames", &[&value, &IValue::Tensor(traj)])
+        {
+            Ok(out) => {
+                let t = output_tensor("forward_frames", out)?;
+                check_shape("forward_frames", &t, &[2, DRY_M as i64], "[B, M]")?;
+                let mut got = vec![0.0f32; 2 * DRY_M];
+                t.f_copy_data(&mut got, 2 * DRY_M)
+                    .map_err(|e| module_error("forward_frames", e))?;
+                let max_diff = got
+                    .iter()
+                    .zip(single.iter().chain(single.iter()))
+                    .map(|(a, b)| (f64::from(*a) - b).abs())
+                    .fold(0.0, f64::max);
+                let scale = single.iter().fold(1.0f64, |m, s| m.max(s.abs()));
+                if max_diff.is_nan() || max_diff > 1e-4 * scale {
+                    return Err(Error::FramesDisagree { max_diff });
+                }
+                self.frames = true;
+            }
+            Err(e) if is_missing_method(&e, "forward_frames") => {}
+            Err(source) => return Err(module_error("forward_frames", source)),
+        }
+        self.stats = ScoreStats::default();
+        self.last_non_finite = 0;
+        Ok(())
+    }
+
+    fn call_required(
+        &self,
+        method: &'static str,
+        signature: &'static str,
+        args: &[&IValue],
+    ) -> Result<IValue, Error> {
+        self.module.method_is(method, args).map_err(|e| {
+            if is_missing_method(&e, method) {
+                Error::MissingMethod { method, signature }
+            } else {
+                module_error(method, e)
+            }
+        })
+    }
+
+    /// The module file this scorer was loaded from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Poses per trajectory the module scores (its `num_poses()`).
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// True when the module has `forward_frames`, so that [`Scorer::score_frames`] makes one call.
+    pub fn supports_frames(&self) -> bool {
+        self.frames
+    }
+
+    /// The names of the sub-score columns, when the module has `sub_scores`.
+    pub fn sub_score_names(&self) -> Option<&[String]> {
+        self.sub_scores.as_deref()
+    }
+
+    /// The counters since loading (or the last [`TorchScorer::reset_stats`]).
+    pub fn stats(&self) -> ScoreStats {
+        self.stats
+    }
+
+    /// Non-finite scores in the last scoring call.
+    pub fn last_non_finite(&self) -> usize {
+        self.last_non_finite
+    }
+
+    /// Sets the counters back to zero.
+    pub fn reset_stats(&mut self) {
+        self.stats = ScoreStats::default();
+        self.last_non_finite = 0;
+    }
+
+    /// The underlying module, for calls outside the contract.
+    pub fn module(&self) -> &CModule {
+        &self.module
+    }
+
+    /// Runs `encode` on one frame's observation (the inputs of `encode`, in order) and checks
+    /// that the features are float32 and finite.
+    pub fn encode_observation(&mut self, observation: &[Tensor]) -> Result<TorchFeatures, Error> {
+        let _guard = tch::no_grad_guard();
+        let args: Vec<IValue> = observation
+            .iter()
+            .map(|t| IValue::Tensor(t.shallow_clone()))
+            .collect();
+        let value = self.call_required("encode", sig::ENCODE, &args.iter().collect::<Vec<_>>())?;
+        let (value, tuple) = match value {
+            IValue::Tensor(t) => (IValue::Tensor(check_feature(t)?), false),
+            IValue::Tuple(items) if !items.is_empty() => {
+                let items = items
+                    .into_iter()
+                    .map(|v| match v {
+                        IValue::Tensor(t) => check_feature(t).map(IValue::Tensor),
+                        other => Err(Error::OutputType {
+                            method: "encode",
+                            expected: "a Tensor or a tuple of Tensors",
+                            got: format!("a tuple holding {}", describe(&other)),
+                        }),
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                (IValue::Tuple(items), true)
+            }
+            other => {
+                return Err(Error::OutputType {
+                    method: "encode",
+                    expected: "a Tensor or a tuple of Tensors",
+                    got: describe(&other),
+                });
+            }
+        };
+        self.next_id += 1;
+        Ok(TorchFeatures {
+            id: self.next_id,
+            value,
+            tuple,
+        })
+    }
+
+    /// Scores each trajectory of `batch` into `scores` with the module's `forward`.
+    pub fn score_batch(
+        &mut self,
+        features: &TorchFeatures,
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), Error> {
+        let m = batch.len();
+        self.check_call(batch, scores.len(), m)?;
+        if m == 0 {
+            self.last_non_finite = 0;
+            return Ok(());
+        }
+        let _guard = tch::no_grad_guard();
+        let traj = self.stage(batch, &[m as i64, self.steps as i64, 3])?;
+        let out = self
+            .module
+            .method_is("forward", &[features.value(), &IValue::Tensor(traj)])
+            .map_err(|e| {
+                if is_missing_method(&e, "forward") {
+                    Error::MissingMethod {
+                        method: "forward",
+                        signature: sig::FORWARD,
+                    }
+                } else {
+                    module_error("forward", e)
+                }
+            })?;
+        let t = output_tensor("forward", out)?;
+        check_shape("forward", &t, &[m as i64], "[M]")?;
+        self.finish("forward", &t, scores)
+    }
+
+    /// Scores B frames at once (see [`Scorer::score_frames`]): one `forward_frames` call when the
+    /// module has it, one `forward` call per frame otherwise.
+    pub fn score_frames_batch(
+        &mut self,
+        features: &[&TorchFeatures],
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), Error> {
+        if scores.len() != batch.len() {
+            return Err(Error::BufferLength {
+                expected: batch.len(),
+                got: scores.len(),
+            });
+        }
+        if features.is_empty() || batch.len() % features.len() != 0 {
+            return Err(Error::FrameFeatures(format!(
+                "{} trajectories do not split evenly over {} frames",
+                batch.len(),
+                features.len()
+            )));
+        }
+        let per_frame = batch.len() / features.len();
+        if !self.frames || features.len() == 1 {
+            let mut total = 0;
+            for (b, f) in features.iter().enumerate() {
+                let rows = b * per_frame..(b + 1) * per_frame;
+                self.score_batch(f, batch.slice(rows.start, per_frame), &mut scores[rows])?;
+                total += self.last_non_finite;
+            }
+            self.last_non_finite = total;
+            return Ok(());
+        }
+        self.check_call(batch, scores.len(), batch.len())?;
+        if per_frame == 0 {
+            self.last_non_finite = 0;
+            return Ok(());
+        }
+        let _guard = tch::no_grad_guard();
+        let ids: Vec<u64> = features.iter().map(|f| f.id).collect();
+        let reuse = matches!(&self.stacked, Some((cached, _)) if *cached == ids);
+        if !reuse {
+            self.stacked = Some((ids, stack_values(features)?));
+        }
+        let b = features.len() as i64;
+        let traj = self.stage(batch, &[b, per_frame as i64, self.steps as i64, 3])?;
+        let value = &self.stacked.as_ref().expect("just set").1;
+        let out = self
+            .module
+            .method_is("forward_frames", &[value, &IValue::Tensor(traj)])
+            .map_err(|e| module_error("forward_frames", e))?;
+        let t = output_tensor("forward_frames", out)?;
+        check_shape("forward_frames", &t, &[b, per_frame as i64], "[B, M]")?;
+        self.finish("forward_frames", &t, scores)
+    }
+
+    /// Writes the `sub_scores` of each trajectory into `out`, row-major `[M, k]` with the columns
+    /// of [`TorchScorer::sub_score_names`].
+    pub fn sub_scores(
+        &mut self,
+        features: &TorchFeatures,
+        batch: TrajectoryBatch<'_>,
+        out: &mut [f64],
+    ) -> Result<(), Error> {
+        let k = self.sub_scores.as_ref().ok_or(Error::NoSubScores)?.len();
+        let m = batch.len();
+        if batch.steps() != self.steps {
+            return Err(Error::Steps {
+                expected: self.steps,
+                got: batch.steps(),
+            });
+        }
+        if out.len() != m * k {
+            return Err(Error::BufferLength {
+                expected: m * k,
+                got: out.len(),
+            });
+        }
+        if m == 0 {
+            return Ok(());
+        }
+        let _guard = tch::no_grad_guard();
+        let traj = self.stage(batch, &[m as i64, self.steps as i64, 3])?;
+        let value = self
+            .module
+            .method_is("sub_scores", &[features.value(), &IValue::Tensor(traj)])
+            .map_err(|e| module_error("sub_scores", e))?;
+        let t = output_tensor("sub_scores", value)?;
+        check_shape("sub_scores", &t, &[m as i64, k as i64], "[M, k]")?;
+        self.out.resize(m * k, 0.0);
+        t.f_copy_data(&mut self.out, m * k)
+            .map_err(|e| module_error("sub_scores", e))?;
+        for (o, v) in out.iter_mut().zip(&self.out) {
+            *o = f64::from(*v);
+        }
+        for &row in &self.bad_rows {
+            out[row * k..(row + 1) * k].fill(f64::NAN);
+        }
+        Ok(())
+    }
+
+    fn check_call(&self, batch: TrajectoryBatch<'_>, slots: usize, m: usize) -> Result<(), Error> {
+        if batch.steps() != self.steps {
+            return Err(Error::Steps {
+                expected: self.steps,
+                got: batch.steps(),
+            });
+        }
+        if slots != m {
+            return Err(Error::BufferLength {
+                expected: m,
+                got: slots,
+            });
+        }
+        Ok(())
+    }
+
+    /// Copies the poses into the reused f32 buffer (zeros for a trajectory with a non-finite
+    /// pose, whose row is remembered) and makes the tensor of `shape` the module reads.
+    fn stage(&mut self, batch: TrajectoryBatch<'_>, shape: &[i64]) -> Result<Tensor, Error> {
+        self.staging.clear();
+        self.bad_rows.clear();
+        for (i, traj) in batch.iter().enumerate() {
+            if traj.iter().all(Pose::is_finite) {
+                self.staging.extend(
+                    traj.iter()
+                        .flat_map(|p| [p.x as f32, p.y as f32, p.heading as f32]),
+                );
+            } else {
+                self.bad_rows.push(i);
+                self.staging
+                    .extend(std::iter::repeat_n(0.0f32, 3 * traj.len()));
+            }
+        }
+        Tensor::f_from_slice(&self.staging)
+            .and_then(|t| t.f_view(shape))
+            .map_err(|e| module_error("forward", e))
+    }
+
+    /// Copies the module's output into `scores`, NaN for non-finite input rows, and counts.
+    fn finish(
+        &mut self,
+        method: &'static str,
+        t: &Tensor,
+        scores: &mut [f64],
+    ) -> Result<(), Error> {
+        let n = scores.len();
+        self.out.resize(n, 0.0);
+        t.f_copy_data(&mut self.out, n)
+            .map_err(|e| module_error(method, e))?;
+        for (s, v) in scores.iter_mut().zip(&self.out) {
+            *s = f64::from(*v);
+        }
+        for &row in &self.bad_rows {
+            scores[row] = f64::NAN;
+        }
+        let bad = scores.iter().filter(|s| !s.is_finite()).count();
+        self.last_non_finite = bad;
+        self.stats.calls += 1;
+        self.stats.trajectories += n as u64;
+        self.stats.non_finite += bad as u64;
+        self.stats.non_finite_inputs += self.bad_rows.len() as u64;
+        Ok(())
+    }
+}
+
+impl Scorer for TorchScorer {
+    /// The inputs of the module's `encode`, in order (see `docs/scorer-contract.md`).
+    type Observation = [Tensor];
+    type Features = TorchFeatures;
+
+    fn encode(&mut self, observation: &[Tensor]) -> Result<TorchFeatures, RewardError> {
+        self.encode_observation(observation).map_err(reward_error)
+    }
+
+    fn score(
+        &mut self,
+        features: &TorchFeatures,
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        self.score_batch(features, batch, scores)
+            .map_err(reward_error)
+    }
+
+    fn score_frames(
+        &mut self,
+        features: &[&TorchFeatures],
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        // The shape errors keep toad-reward's own variants.
+        frame_split(features.len(), batch.len(), scores.len())?;
+        self.score_frames_batch(features, batch, scores)
+            .map_err(reward_error)
+    }
+}
+
+/// Sets libtorch's intra-op thread count (process-wide).
+pub fn set_intra_op_threads(threads: usize) -> Result<(), Error> {
+    if threads == 0 || threads > i32::MAX as usize {
+        return Err(Error::Setting(format!(
+            "intra-op threads must be at least 1, got {threads}"
+        )));
+    }
+    tch::set_num_threads(threads as i32);
+    Ok(())
+}
+
+fn reward_error(e: Error) -> RewardError {
+    RewardError::scorer_source(format!("TorchScript scorer: {e}"), e)
+}
+
+fn module_error(method: &'static str, source: TchError) -> Error {
+    Error::Module {
+        method,
+        message: brief(&source),
+        source,
+    }
+}
+
+fn output_tensor(method: &'static str, value: IValue) -> Result<Tensor, Error> {
+    match value {
+        IValue::Tensor(t) => {
+            let kind = t.f_kind().map_err(|e| module_error(method, e))?;
+            if kind != Kind::Float {
+                return Err(Error::OutputDtype {
+                    method,
+                    got: format!("{kind:?}"),
+                });
+            }
+            Ok(t)
+        }
+        other => Err(Error::OutputType {
+            method,
+            expected: "a float32 Tensor",
+            got: describe(&other),
+        }),
+    }
+}
+
+fn check_shape(method: &'static str, t: &Tensor, want: &[i64], words: &str) -> Result<(), Error> {
+    let got = t.size();
+    if got != want {
+        return Err(Error::OutputShape {
+            method,
+            expected: format!("{words} = {want:?}"),
+            got,
+        });
+    }
+    Ok(())
+}
+
+/// Checks one feature tensor: float32 and finite. Returns it contiguous.
+fn check_feature(t: Tensor) -> Result<Tensor, Error> {
+    let kind = t.f_kind().map_err(|e| module_error("encode", e))?;
+    if kind != Kind::Float {
+        return Err(Error::OutputDtype {
+            method: "encode",
+            got: format!("{kind:?}"),
+        });
+    }
+    let total = t.numel();
+    let finite = t
+        .f_isfinite()
+        .and_then(|f| f.f_sum(Kind::Int64))
+        .and_then(|s| s.f_int64_value(&[]))
+        .map_err(|e| module_error("encode", e))?;
+    let count = total - finite as usize;
+    if count > 0 {
+        return Err(Error::NonFiniteFeatures { count, total });
+    }
+    t.f_contiguous().map_err(|e| module_error("encode", e))
+}
+
+/// Stacks frames' features along a new leading dimension, element by element for tuples.
+fn stack_values(features: &[&TorchFeatures]) -> Result<IValue, Error> {
+    let first = features[0];
+    let parts = first.tensors().len();
+    let mut columns: Vec<Vec<&Tensor>> = vec![Vec::with_capacity(features.len()); parts];
+    for f in features {
+        let ts = f.tensors();
+        if f.tuple != first.tuple || ts.len() != parts {
+            return Err(Error::FrameFeatures(
+                "the frames' features do not have the same structure".into(),
+            ));
+        }
+        for (col, t) in columns.iter_mut().zip(ts) {
+            col.push(t);
+        }
+    }
+    let stacked = columns
+        .iter()
+        .map(|col| {
+            Tensor::f_stack(col, 0)
+                .map(IValue::Tensor)
+                .map_err(|e| Error::FrameFeatures(brief(&e)))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(if first.tuple {
+        IValue::Tuple(stacked)
+    } else {
+        stacked.into_iter().next().expect("one tensor")
+    })
+}
+
+fn describe(v: &IValue) -> String {
+    match v {
+        IValue::None => "None".into(),
+        IValue::Tensor(t) => format!("a Tensor of shape {:?}", t.size()),
+        IValue::Double(x) => format!("the float {x}"),
+        IValue::Int(x) => format!("the int {x}"),
+        IValue::Bool(x) => format!("the bool {x}"),
+        IValue::Tuple(items) => format!("a tuple of {} values", items.len()),
+        IValue::String(s) => format!("the string {s:?}"),
+        IValue::StringList(l) => format!("a list of {} strings", l.len()),
+        IValue::TensorList(l) => format!("a list of {} Tensors", l.len()),
+        IValue::GenericList(l) => format!("a list of {} values", l.len()),
+        IValue::GenericDict(_) => "a dict".into(),
+        _ => "another value".into(),
+    }
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
