@@ -1,5 +1,7 @@
 //! Project automation for toad-rs: `cargo xtask <command>` (see `cargo xtask --help`).
 
+mod ablate;
+mod bench_latency;
 mod libtorch;
 
 use std::path::{Path, PathBuf};
@@ -20,6 +22,21 @@ enum Cmd {
     /// Runs every check CI runs: rustfmt, clippy -D warnings, all tests (libtorch is installed
     /// under target/ on first use unless LIBTORCH points at one).
     Test,
+    /// Runs the ablation table (the paper's Tab. 3 rows and the M/K/E/space grid).
+    Ablate {
+        /// Number of frames.
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+        /// Seed of the frames.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Runs the latency benchmarks and regenerates docs/performance.md.
+    BenchLatency {
+        /// Shorter measurement (noisier figures).
+        #[arg(long)]
+        quick: bool,
+    },
     /// Installs libtorch 2.15.0 for tch (once, under target/) and prints the environment to use it.
     Libtorch,
 }
@@ -29,6 +46,8 @@ fn main() -> Result<()> {
     let root = workspace_root();
     match cli.command {
         Cmd::Test => run_tests(&root),
+        Cmd::Ablate { frames, seed } => ablate::ablate(frames, seed),
+        Cmd::BenchLatency { quick } => bench_latency::bench_latency(&root, quick),
         Cmd::Libtorch => {
             let lt = libtorch::ensure(&root)?;
             println!("export LIBTORCH={}", lt.root.display());
@@ -57,7 +76,9 @@ pub fn cargo(root: &Path) -> Command {
 pub fn run(cmd: &mut Command) -> Result<()> {
     let line = format!("{cmd:?}");
     eprintln!("$ {line}");
-    let status = cmd.status().with_context(|| format!("could not start {line}"))?;
+    let status = cmd
+        .status()
+        .with_context(|| format!("could not start {line}"))?;
     if !status.success() {
         bail!("{line} failed with {status}");
     }
@@ -69,9 +90,17 @@ fn run_tests(root: &Path) -> Result<()> {
     run(cargo(root).args(["clippy", "--all-targets", "--", "-D", "warnings"]))?;
     run(cargo(root).args(["test"]))?;
     let lt = libtorch::ensure(root)?;
+    run(lt.apply(&mut cargo(root)).args([
+        "clippy",
+        "-p",
+        "toad-scorer-torch",
+        "--all-targets",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
     run(lt
         .apply(&mut cargo(root))
-        .args(["clippy", "-p", "toad-scorer-torch", "--all-targets", "--", "-D", "warnings"]))?;
-    run(lt.apply(&mut cargo(root)).args(["test", "-p", "toad-scorer-torch"]))?;
+        .args(["test", "-p", "toad-scorer-torch"]))?;
     Ok(())
 }
