@@ -165,7 +165,10 @@ pub enum TorchScorerError {
 
 /// libtorch's message without the C++ backtrace it appends ("Exception raised from …").
 pub(crate) fn brief(err: &TchError) -> String {
-    let text = err.to_string();
+    let text = match err {
+        TchError::Torch(msg) => msg.clone(),
+        other => other.to_string(),
+    };
     let cut = text.find("\nException raised from").unwrap_or(text.len());
     let text = text[..cut].trim();
     // Long TorchScript tracebacks end with the Python-side error line, the part worth reading.
