@@ -26,6 +26,11 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+pub struct ReadmeDoctests;
+
 mod config;
 mod error;
 mod outcome;
@@ -44,4 +49,5 @@ pub use toad_kin::{
 };
 pub use toad_reward::{
     ComfortTerms, Counting, FnScorer, Objective, RewardError, Scorer, TrajectoryBatch, ZeroScorer,
+    anchor_cost, comfort_cost,
 };
