@@ -1,1 +1,140 @@
-//! placeholder
+//! A synthetic NAVSIM-style driving benchmark: seeded scenes, NAVSIM's LQR + bicycle simulation
+//! and PDMS / EPDMS scoring, base planners, an oracle scorer and dataset export.
+//!
+//! Everything follows NAVSIM's definitions (see `docs/benchmark.md` for each metric and every
+//! departure). Scenes are in the ego rear-axle frame at t = 0, and trajectories are NAVSIM's
+//! 8 poses at 0.5 s in that frame.
+//!
+//! # Entry points
+//!
+//! ```
+//! use toad_sim::{Benchmark, MetricKind, PdmClosed, Planner, Split};
+//!
+//! let bench = Benchmark::new(Split::Navtest, 3, 42);
+//! for scene in bench.scenes() {
+//!     let scene = scene?;
+//!     let plan = PdmClosed { metric: MetricKind::Pdms }.plan(&scene)?;
+//!     let m = toad_sim::score(&scene, plan.base_trajectory())?;
+//!     assert!((0.0..=1.0).contains(&m.pdms()) && (0.0..=1.0).contains(&m.epdms()));
+//! }
+//! # Ok::<(), toad_sim::SimError>(())
+//! ```
+//!
+//! * [`Benchmark`]: `n` scenes of a split from a seed (or a fixed train / val / test subset).
+//! * [`score`] (= [`Scene::score`]): the [`Metrics`] of one trajectory, with `.pdms()`,
+//!   `.epdms()` and every sub-metric as a field.
+//! * [`Planner`]s ([`PdmClosed`], [`VocabularyPlanner`], [`ImitationPlanner`],
+//!   [`SingleTrajectoryPlanner`]) return [`Proposals`] (trajectories and the base index); the
+//!   [`Ranker`] they pick with is a parameter ([`OracleScorer`], or any [`toad_reward::Scorer`]
+//!   through [`SceneRanker`] / [`TokenRanker`]).
+//! * [`Observation`]: perception without the future, as fixed-size tokens; [`export_dataset`]
+//!   writes (tokens, trajectories, sub-score targets) as safetensors.
+
+// Numeric kernels index several arrays with one counter; iterators would obscure them.
+#![allow(clippy::needless_range_loop)]
+
+mod comfort;
+mod error;
+mod export;
+mod generate;
+mod geometry;
+mod idm;
+mod linalg;
+mod metrics;
+mod observation;
+mod planners;
+mod render;
+mod scene;
+mod sg;
+mod sim;
+
+use rayon::prelude::*;
+
+pub use comfort::{ComfortChecks, ComfortInput, comfort_checks, extended_comfort, is_comfortable};
+pub use error::SimError;
+pub use export::{DatasetConfig, export_dataset};
+pub use generate::{generate_scene, scene_seed};
+pub use geometry::{
+    Aabb, OrientedBox, Polygon, Polyline, Projection, Vec2, convex_intersect, point_in_ring,
+    rings_intersect, segment_intersects_convex, segments_intersect,
+};
+pub use idm::{IdmParams, Obstacle, idm_rollout};
+pub use metrics::{MetricKind, Metrics, TRAJ_DT, TRAJ_POSES, two_frame_comfort};
+pub use observation::{
+    MAX_AGENTS, MAX_LANES, Observation, PerceivedAgent, PerceptionNoise, ROUTE_TOKENS, TOKEN_DIM,
+    TOKENS,
+};
+pub use planners::{
+    ImitationFlaws, ImitationPlanner, OracleScorer, PdmClosed, Planner, Proposals, Ranker,
+    SceneRanker, SingleTrajectoryPlanner, TokenRanker, Vocabulary, VocabularyPlanner,
+};
+pub use render::render_svg;
+pub use scene::{
+    AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command, EgoHistoryState, EgoState,
+    Family, HISTORY_STEPS, Lane, LaneKind, Map, SCENE_DT, Scene, SceneId, Split, Subset,
+};
+pub use sg::SavGol;
+pub use sim::{
+    EgoSimState, SIM_DT, SIM_STATES, Simulation, VehicleParams, initial_state, simulate,
+};
+
+/// A reproducible sequence of scenes of one split.
+///
+/// Scene i has family `Family::ALL[i % 7]` (so every family is equally represented) and is
+/// generated from `scene_seed(seed, i)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Benchmark {
+    /// The split.
+    pub split: Split,
+    /// Number of scenes.
+    pub n_scenes: usize,
+    /// Base seed.
+    pub seed: u64,
+}
+
+impl Benchmark {
+    /// `n_scenes` scenes of `split` from `seed`.
+    pub fn new(split: Split, n_scenes: usize, seed: u64) -> Self {
+        Self {
+            split,
+            n_scenes,
+            seed,
+        }
+    }
+
+    /// The fixed train / val / test subset of `split` (its seed is [`Subset::base_seed`]).
+    pub fn subset(split: Split, subset: Subset, n_scenes: usize) -> Self {
+        Self::new(split, n_scenes, subset.base_seed(split))
+    }
+
+    /// Scene `index` (any index works; the sequence is infinite, `n_scenes` bounds iteration).
+    pub fn scene(&self, index: usize) -> Result<Scene, SimError> {
+        let family = Family::ALL[index % Family::ALL.len()];
+        generate_scene(
+            self.split,
+            index as u64,
+            scene_seed(self.seed, index as u64),
+            Some(family),
+        )
+    }
+
+    /// The scenes, one after another.
+    pub fn scenes(&self) -> impl Iterator<Item = Result<Scene, SimError>> + '_ {
+        (0..self.n_scenes).map(|i| self.scene(i))
+    }
+
+    /// All scenes, generated in parallel (rayon), in order.
+    pub fn generate_all(&self) -> Result<Vec<Scene>, SimError> {
+        (0..self.n_scenes)
+            .into_par_iter()
+            .map(|i| self.scene(i))
+            .collect()
+    }
+}
+
+/// The metrics of `trajectory` (8 poses at 0.5 s, ego frame) on `scene`; same as
+/// [`Scene::score`]. A trajectory of the wrong length or with NaN is an error (the
+/// [`OracleScorer`] turns it into a score of 0).
+pub fn score(scene: &Scene, trajectory: &toad_kin::Trajectory) -> Result<Metrics, SimError> {
+    scene.score(trajectory)
+}

@@ -1,0 +1,69 @@
+//! Scoring speed: one trajectory on one scene (target ≤ 50 µs), and generating and scoring
+//! 1 000 scenes × 64 trajectories with rayon (target ≤ 10 s on 2 cores).
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use rayon::prelude::*;
+use toad_sim::{Benchmark, Split, Vocabulary};
+
+fn bench(c: &mut Criterion) {
+    let vocab = Vocabulary::cluster(256, 3, 11).expect("vocabulary");
+    let trajs: Vec<_> = vocab
+        .trajectories()
+        .iter()
+        .step_by(4)
+        .take(64)
+        .cloned()
+        .collect();
+    let bench = Benchmark::new(Split::Navtest, 7, 3);
+    let scenes = bench.generate_all().expect("scenes");
+    for s in &scenes {
+        // Warm the per-scene caches (agent boxes, reference planner, expert).
+        s.score(&s.expert).expect("score");
+    }
+    let mut g = c.benchmark_group("score");
+    g.measurement_time(Duration::from_secs(5));
+    for s in &scenes {
+        g.bench_function(format!("one_trajectory/{}", s.family.name()), |b| {
+            let mut i = 0;
+            b.iter(|| {
+                i = (i + 1) % trajs.len();
+                black_box(s.score(&trajs[i]).expect("score"))
+            })
+        });
+    }
+    g.finish();
+
+    let mut g = c.benchmark_group("throughput");
+    g.sample_size(10).measurement_time(Duration::from_secs(60));
+    for split in [Split::Navtest, Split::Navhard] {
+        g.bench_function(format!("generate_and_score_1000x64/{split:?}"), |b| {
+            b.iter(|| {
+                let bench = Benchmark::new(split, 1000, 17);
+                let total: f64 = (0..1000)
+                    .into_par_iter()
+                    .map(|i| {
+                        let scene = bench.scene(i).expect("scene");
+                        trajs
+                            .iter()
+                            .map(|t| scene.score(t).expect("score").pdms())
+                            .sum::<f64>()
+                    })
+                    .sum();
+                black_box(total)
+            })
+        });
+    }
+    g.finish();
+}
+
+// criterion_group! generates an undocumented function.
+#[allow(missing_docs)]
+mod group {
+    use super::*;
+    criterion_group!(benches, bench);
+}
+use group::benches;
+criterion_main!(benches);

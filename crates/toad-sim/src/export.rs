@@ -1,0 +1,291 @@
+//! Dataset export for training scorers: (observation tokens, trajectories, sub-score targets) as
+//! a safetensors file (`safetensors.torch.load_file` reads it directly).
+//!
+//! Tensors (S scenes, M trajectories per scene):
+//!
+//! | name | dtype | shape | content |
+//! |---|---|---|---|
+//! | `tokens` | F32 | [S, TOKENS, TOKEN_DIM] | [`crate::Observation`] tokens |
+//! | `trajectories` | F32 | [S, M, 8, 3] | (x, y, heading) per pose |
+//! | `targets` | F32 | [S, M, 13] | columns of [`TARGET_COLUMNS`] |
+//! | `scene_seed` | I64 | [S] | the seed each scene was generated from |
+//! | `family` | I64 | [S] | index into `Family::ALL` |
+//! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert |
+//!
+//! `__metadata__` records the split, the base seed, S, M and the column names.
+
+use std::io::Write;
+use std::path::Path;
+
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+use toad_kin::{Control, Horizon, KinematicModel, Pose, Trajectory};
+
+use crate::observation::{Observation, TOKEN_DIM, TOKENS};
+use crate::planners::Vocabulary;
+use crate::scene::{Family, Split};
+use crate::{Benchmark, SimError};
+
+/// Columns of the `targets` tensor.
+pub const TARGET_COLUMNS: [&str; 13] = [
+    "nc", "dac", "ddc", "tlc", "ep", "ep_v1", "ttc", "ttc_v1", "lk", "c", "hc", "pdms", "epdms",
+];
+
+/// What to export.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetConfig {
+    /// The split.
+    pub split: Split,
+    /// Number of scenes.
+    pub n_scenes: usize,
+    /// Base seed of the scenes (e.g. [`crate::Subset::base_seed`]).
+    pub seed: u64,
+    /// Vocabulary trajectories per scene (a seeded random subset).
+    pub from_vocabulary: usize,
+    /// Control-space perturbations (around the PDM-Closed proposals and the expert).
+    pub control_perturbations: usize,
+    /// Position-space perturbations (smooth lateral and longitudinal noise on the same bases).
+    pub position_perturbations: usize,
+    /// Perception seed of the tokens.
+    pub perception_seed: u64,
+}
+
+impl DatasetConfig {
+    /// Trajectories per scene (M): the three counts plus the expert.
+    pub fn per_scene(&self) -> usize {
+        self.from_vocabulary + self.control_perturbations + self.position_perturbations + 1
+    }
+}
+
+/// One scene's rows.
+struct Rows {
+    tokens: Vec<f32>,
+    trajs: Vec<f32>,
+    targets: Vec<f32>,
+    source: Vec<i64>,
+    seed: i64,
+    family: i64,
+}
+
+fn perturb_controls(base: &Trajectory, v0: f64, rng: &mut Pcg64Mcg) -> Trajectory {
+    let model = KinematicModel::new(Horizon::NAVSIM);
+    let n = Normal::new(0.0, 1.0).expect("unit normal");
+    let Ok(mut u) = model.invert(base.poses(), v0) else {
+        return base.clone();
+    };
+    let (sa, sw) = (rng.random_range(0.2..1.5), rng.random_range(0.01..0.12));
+    for c in &mut u {
+        *c = Control::new(
+            c.accel + sa * n.sample(rng),
+            c.yaw_rate + sw * n.sample(rng),
+        );
+    }
+    model
+        .rollout(&u, v0)
+        .map_or_else(|_| base.clone(), |r| Trajectory::new(r.poses().to_vec()))
+}
+
+fn perturb_positions(base: &Trajectory, rng: &mut Pcg64Mcg) -> Trajectory {
+    let n = Normal::new(0.0, 1.0).expect("unit normal");
+    let (lat, lon) = (
+        rng.random_range(0.1..2.0) * n.sample(rng),
+        rng.random_range(0.05..0.3) * n.sample(rng),
+    );
+    let wobble = rng.random_range(0.0..0.3);
+    let poses = base
+        .poses()
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let f = (k + 1) as f64 / 8.0;
+            let (s, c) = p.heading.sin_cos();
+            let dl = lat * f + wobble * n.sample(rng);
+            let ds = lon * f * p.x.hypot(p.y);
+            Pose::new(
+                p.x + c * ds - s * dl,
+                p.y + s * ds + c * dl,
+                p.heading + lat * 0.05,
+            )
+        })
+        .collect();
+    Trajectory::new(poses)
+}
+
+/// Generates `config.n_scenes` scenes, draws the trajectories, scores them, and writes one
+/// safetensors file at `path`. Returns the number of rows (S·M).
+pub fn export_dataset(
+    path: &Path,
+    config: &DatasetConfig,
+    vocabulary: &Vocabulary,
+) -> Result<usize, SimError> {
+    if config.n_scenes == 0 || vocabulary.is_empty() {
+        return Err(SimError::InvalidArgument(
+            "need at least one scene and a vocabulary".into(),
+        ));
+    }
+    let bench = Benchmark::new(config.split, config.n_scenes, config.seed);
+    let m = config.per_scene();
+    let rows: Vec<Rows> = (0..config.n_scenes)
+        .into_par_iter()
+        .map(|i| -> Result<Rows, SimError> {
+            let scene = bench.scene(i)?;
+            let mut rng = Pcg64Mcg::seed_from_u64(scene.id.seed ^ 0xDA7A);
+            let mut trajs: Vec<(i64, Trajectory)> = Vec::with_capacity(m);
+            for _ in 0..config.from_vocabulary {
+                let k = rng.random_range(0..vocabulary.len());
+                trajs.push((0, vocabulary.trajectories()[k].clone()));
+            }
+            let mut bases = crate::planners::pdm_closed_proposals(&scene);
+            bases.push(scene.expert.clone());
+            for _ in 0..config.control_perturbations {
+                let b = &bases[rng.random_range(0..bases.len())];
+                trajs.push((1, perturb_controls(b, scene.ego.speed, &mut rng)));
+            }
+            for _ in 0..config.position_perturbations {
+                let b = &bases[rng.random_range(0..bases.len())];
+                trajs.push((2, perturb_positions(b, &mut rng)));
+            }
+            trajs.push((3, scene.expert.clone()));
+            let obs = Observation::perceive(&scene, config.perception_seed);
+            let mut out = Rows {
+                tokens: obs.tokens,
+                trajs: Vec::with_capacity(m * 24),
+                targets: Vec::with_capacity(m * TARGET_COLUMNS.len()),
+                source: Vec::with_capacity(m),
+                seed: scene.id.seed as i64,
+                family: Family::ALL
+                    .iter()
+                    .position(|f| *f == scene.family)
+                    .unwrap_or(0) as i64,
+            };
+            for (src, t) in &trajs {
+                for p in t.poses() {
+                    out.trajs.extend([p.x as f32, p.y as f32, p.heading as f32]);
+                }
+                let met = scene.score(t)?;
+                out.targets.extend(
+                    [
+                        met.nc,
+                        met.dac,
+                        met.ddc,
+                        met.tlc,
+                        met.ep,
+                        met.ep_v1,
+                        met.ttc,
+                        met.ttc_v1,
+                        met.lk,
+                        met.c,
+                        met.hc,
+                        met.pdms(),
+                        met.epdms(),
+                    ]
+                    .map(|v| v as f32),
+                );
+                out.source.push(*src);
+            }
+            Ok(out)
+        })
+        .collect::<Result<_, _>>()?;
+
+    let s = config.n_scenes;
+    let cat_f32 = |f: &dyn Fn(&Rows) -> &Vec<f32>| -> Vec<u8> {
+        rows.iter()
+            .flat_map(|r| f(r).iter().flat_map(|v| v.to_le_bytes()))
+            .collect()
+    };
+    let tensors: Vec<(&str, &str, Vec<usize>, Vec<u8>)> = vec![
+        (
+            "tokens",
+            "F32",
+            vec![s, TOKENS, TOKEN_DIM],
+            cat_f32(&|r| &r.tokens),
+        ),
+        (
+            "trajectories",
+            "F32",
+            vec![s, m, 8, 3],
+            cat_f32(&|r| &r.trajs),
+        ),
+        (
+            "targets",
+            "F32",
+            vec![s, m, TARGET_COLUMNS.len()],
+            cat_f32(&|r| &r.targets),
+        ),
+        (
+            "scene_seed",
+            "I64",
+            vec![s],
+            rows.iter().flat_map(|r| r.seed.to_le_bytes()).collect(),
+        ),
+        (
+            "family",
+            "I64",
+            vec![s],
+            rows.iter().flat_map(|r| r.family.to_le_bytes()).collect(),
+        ),
+        (
+            "source",
+            "I64",
+            vec![s, m],
+            rows.iter()
+                .flat_map(|r| r.source.iter().flat_map(|v| v.to_le_bytes()))
+                .collect(),
+        ),
+    ];
+    let mut meta = serde_json::Map::new();
+    meta.insert("split".into(), format!("{:?}", config.split).into());
+    meta.insert("seed".into(), config.seed.to_string().into());
+    meta.insert(
+        "perception_seed".into(),
+        config.perception_seed.to_string().into(),
+    );
+    meta.insert("n_scenes".into(), s.to_string().into());
+    meta.insert("per_scene".into(), m.to_string().into());
+    meta.insert("target_columns".into(), TARGET_COLUMNS.join(",").into());
+    meta.insert(
+        "generator".into(),
+        format!("toad-sim {}", env!("CARGO_PKG_VERSION")).into(),
+    );
+    write_safetensors(path, &tensors, meta)?;
+    Ok(s * m)
+}
+
+/// Writes tensors (name, dtype, shape, little-endian bytes) in the safetensors format: an
+/// 8-byte little-endian header length, a JSON header (padded with spaces to a multiple of 8),
+/// then the data.
+fn write_safetensors(
+    path: &Path,
+    tensors: &[(&str, &str, Vec<usize>, Vec<u8>)],
+    metadata: serde_json::Map<String, serde_json::Value>,
+) -> Result<(), SimError> {
+    let mut header = serde_json::Map::new();
+    header.insert("__metadata__".into(), serde_json::Value::Object(metadata));
+    let mut offset = 0usize;
+    for (name, dtype, shape, bytes) in tensors {
+        let mut e = serde_json::Map::new();
+        e.insert("dtype".into(), (*dtype).into());
+        e.insert("shape".into(), serde_json::json!(shape));
+        e.insert(
+            "data_offsets".into(),
+            serde_json::json!([offset, offset + bytes.len()]),
+        );
+        header.insert((*name).to_string(), serde_json::Value::Object(e));
+        offset += bytes.len();
+    }
+    let mut h = serde_json::to_vec(&serde_json::Value::Object(header))
+        .map_err(|e| SimError::Encode(e.to_string()))?;
+    while h.len() % 8 != 0 {
+        h.push(b' ');
+    }
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    f.write_all(&(h.len() as u64).to_le_bytes())?;
+    f.write_all(&h)?;
+    for (_, _, _, bytes) in tensors {
+        f.write_all(bytes)?;
+    }
+    f.flush()?;
+    Ok(())
+}

@@ -1,0 +1,893 @@
+//! Deterministic scene generation: road builder, scenario families, splits.
+
+use std::sync::OnceLock;
+
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use toad_kin::{Pose, Trajectory, wrap_angle};
+
+use crate::SimError;
+use crate::geometry::{Polygon, Polyline, Vec2};
+use crate::idm::{IdmParams, idm_rollout};
+use crate::scene::{
+    AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command, EgoHistoryState, EgoState,
+    Family, HISTORY_STEPS, Lane, LaneKind, Map, SCENE_DT, Scene, SceneId, Split,
+};
+use crate::sim::VehicleParams;
+
+/// Scene i of a sequence with base seed `base` is generated from `scene_seed(base, i)`.
+pub fn scene_seed(base: u64, index: u64) -> u64 {
+    let mut z = base ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The knobs that make a split easy or hard.
+#[derive(Debug, Clone, Copy)]
+struct Difficulty {
+    traffic: f64,
+    speed_spread: f64,
+    max_curvature: f64,
+    brake: (f64, f64),
+    cut_in_gap: (f64, f64),
+    lane_width: (f64, f64),
+    noise: f64,
+}
+
+fn difficulty(split: Split) -> Difficulty {
+    match split {
+        Split::Navtest => Difficulty {
+            traffic: 1.0,
+            speed_spread: 0.15,
+            max_curvature: 1.0 / 80.0,
+            brake: (2.0, 4.0),
+            cut_in_gap: (8.0, 16.0),
+            lane_width: (3.4, 3.8),
+            noise: 1.0,
+        },
+        Split::Navhard => Difficulty {
+            traffic: 2.0,
+            speed_spread: 0.45,
+            max_curvature: 1.0 / 25.0,
+            brake: (4.0, 7.0),
+            cut_in_gap: (3.0, 9.0),
+            lane_width: (3.0, 3.5),
+            noise: 3.0,
+        },
+    }
+}
+
+/// Samples a path through the origin (heading 0 there): `back` segments behind, `fwd` ahead,
+/// each (length m, curvature 1/m). Straight runs keep only their end points; arcs are sampled
+/// every 2 m.
+fn path_through_origin(back: &[(f64, f64)], fwd: &[(f64, f64)]) -> Vec<Vec2> {
+    fn run(start_heading: f64, segs: &[(f64, f64)], sign: f64) -> Vec<Vec2> {
+        let mut p = Vec2::new(0.0, 0.0);
+        let mut h = start_heading;
+        let mut out = vec![p];
+        for &(len, k) in segs {
+            let k = k * sign;
+            if k.abs() < 1e-9 {
+                p = p + Vec2::from_angle(h) * len;
+                out.push(p);
+                continue;
+            }
+            let n = (len / 2.0).ceil().max(1.0) as usize;
+            let ds = len / n as f64;
+            for _ in 0..n {
+                // Exact arc step.
+                let dh = k * ds;
+                let chord = 2.0 * (0.5 * dh).sin() / k;
+                p = p + Vec2::from_angle(h + 0.5 * dh) * chord;
+                h += dh;
+                out.push(p);
+            }
+        }
+        out
+    }
+    let mut b = run(std::f64::consts::PI, back, -1.0);
+    b.reverse();
+    b.pop();
+    b.extend(run(0.0, fwd, 1.0));
+    b
+}
+
+struct Builder {
+    lanes: Vec<Lane>,
+    areas: Vec<Area>,
+    next_id: u32,
+}
+
+impl Builder {
+    fn new() -> Self {
+        Self {
+            lanes: Vec::new(),
+            areas: Vec::new(),
+            next_id: 1,
+        }
+    }
+
+    fn lane(
+        &mut self,
+        centre: Polyline,
+        width: f64,
+        kind: LaneKind,
+        on_route: bool,
+        limit: f64,
+    ) -> Result<usize, SimError> {
+        let polygon = centre.buffer(width)?;
+        self.lanes.push(Lane {
+            id: self.next_id,
+            kind,
+            centerline: centre,
+            width,
+            on_route,
+            speed_limit: limit,
+            polygon,
+        });
+        self.next_id += 1;
+        Ok(self.lanes.len() - 1)
+    }
+
+    fn strip(
+        &mut self,
+        spine: &Polyline,
+        left: f64,
+        right: f64,
+        kind: AreaKind,
+    ) -> Result<(), SimError> {
+        let mut pts = spine.offset(left);
+        pts.extend(spine.offset(-right).into_iter().rev());
+        self.areas.push(Area {
+            kind,
+            polygon: Polygon::new(pts)?,
+        });
+        Ok(())
+    }
+
+    /// A road along `spine` (the ego-direction lane 0 centre): `left`/`right` extra same-direction
+    /// lanes, `oncoming` lanes beyond the left ones. Returns lane indices by offset slot:
+    /// (same-direction lanes from right to left, oncoming lanes).
+    #[allow(clippy::too_many_arguments)]
+    fn road(
+        &mut self,
+        spine: &Polyline,
+        width: f64,
+        left: usize,
+        right: usize,
+        oncoming: usize,
+        limit: f64,
+        on_route: bool,
+        shoulder: f64,
+    ) -> Result<(Vec<usize>, Vec<usize>), SimError> {
+        let mut same = Vec::new();
+        for i in -(right as i64)..=(left as i64) {
+            let c = Polyline::new(spine.offset(width * i as f64))?;
+            same.push(self.lane(c, width, LaneKind::Lane, on_route, limit)?);
+        }
+        let mut onc = Vec::new();
+        for j in 1..=oncoming {
+            let mut pts = spine.offset(width * (left + j) as f64);
+            pts.reverse();
+            onc.push(self.lane(Polyline::new(pts)?, width, LaneKind::Lane, false, limit)?);
+        }
+        let top = width * (left as f64 + 0.5);
+        let bottom = width * (right as f64 + 0.5);
+        self.strip(spine, top, bottom + shoulder, AreaKind::Roadblock)?;
+        if oncoming > 0 {
+            let far = width * ((left + oncoming) as f64 + 0.5) + shoulder;
+            let mut pts = spine.offset(far);
+            pts.extend(spine.offset(top).into_iter().rev());
+            self.areas.push(Area {
+                kind: AreaKind::Roadblock,
+                polygon: Polygon::new(pts)?,
+            });
+        }
+        Ok((same, onc))
+    }
+}
+
+/// Agent states following `path` from arc length `s0` at speed `v0`: `accel(t, v)` gives the
+/// acceleration, `lat(t)` the lateral offset (m, left positive).
+fn follow(
+    path: &Polyline,
+    s0: f64,
+    v0: f64,
+    accel: impl Fn(f64, f64) -> f64,
+    lat: impl Fn(f64) -> f64,
+) -> Vec<AgentState> {
+    let mut out = Vec::with_capacity(AGENT_STEPS);
+    let (mut s, mut v) = (s0, v0.max(0.0));
+    for k in 0..AGENT_STEPS {
+        let t = k as f64 * SCENE_DT;
+        let (p, h) = path.sample(s);
+        let d = lat(t);
+        let ds = (v * SCENE_DT).max(1e-3);
+        let slope = (lat(t + SCENE_DT) - d) / ds;
+        let q = p + Vec2::from_angle(h).perp() * d;
+        let heading = if v > 0.05 { h + slope.atan() } else { h };
+        out.push(AgentState {
+            x: q.x,
+            y: q.y,
+            heading: wrap_angle(heading),
+            speed: v,
+        });
+        let a = accel(t, v);
+        let v_new = (v + a * SCENE_DT).max(0.0);
+        s += 0.5 * (v + v_new) * SCENE_DT;
+        v = v_new;
+    }
+    out
+}
+
+fn smooth(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+struct Ctx<'a> {
+    rng: &'a mut Pcg64Mcg,
+    d: Difficulty,
+    agents: Vec<Agent>,
+    next_agent: u32,
+}
+
+impl Ctx<'_> {
+    fn push(&mut self, class: AgentClass, length: f64, width: f64, states: Vec<AgentState>) {
+        self.agents.push(Agent {
+            id: self.next_agent,
+            class,
+            length,
+            width,
+            states,
+        });
+        self.next_agent += 1;
+    }
+    fn vehicle(&mut self, states: Vec<AgentState>) {
+        let l = self.rng.random_range(4.2..5.2);
+        let w = self.rng.random_range(1.8..2.1);
+        self.push(AgentClass::Vehicle, l, w, states);
+    }
+    fn count(&mut self, base: f64) -> usize {
+        let lambda = base * self.d.traffic;
+        let whole = lambda.floor();
+        whole as usize + usize::from(self.rng.random::<f64>() < lambda - whole)
+    }
+    fn speed(&mut self, nominal: f64) -> f64 {
+        let s = self.d.speed_spread;
+        (nominal * self.rng.random_range(1.0 - s..1.0 + s)).max(0.0)
+    }
+}
+
+/// What a family generator returns.
+struct Layout {
+    map: Map,
+    route: Polyline,
+    limit: f64,
+    ego_speed: f64,
+    command: Command,
+}
+
+fn curvy(ctx: &mut Ctx, straight_prob: f64) -> Vec<(f64, f64)> {
+    if ctx.rng.random::<f64>() < straight_prob {
+        return vec![(200.0, 0.0)];
+    }
+    let k = ctx.rng.random_range(0.2..1.0)
+        * ctx.d.max_curvature
+        * if ctx.rng.random::<bool>() { 1.0 } else { -1.0 };
+    let first = ctx.rng.random_range(0.0..40.0);
+    vec![
+        (first, 0.0),
+        (ctx.rng.random_range(40.0..120.0), k),
+        (100.0, 0.0),
+    ]
+}
+
+/// Same-direction and oncoming background traffic on a road's lanes.
+fn background(
+    ctx: &mut Ctx,
+    b: &Builder,
+    lanes: &[usize],
+    base: f64,
+    limit: f64,
+    exclude_ego_lane: Option<usize>,
+) {
+    let n = ctx.count(base);
+    for _ in 0..n {
+        let li = lanes[ctx.rng.random_range(0..lanes.len())];
+        let lane = &b.lanes[li];
+        let s_ego = lane.centerline.project(Vec2::new(0.0, 0.0)).s;
+        let mut s0 = s_ego + ctx.rng.random_range(-35.0..70.0);
+        if Some(li) == exclude_ego_lane {
+            s0 = s_ego + ctx.rng.random_range(35.0..80.0);
+        }
+        if (s0 - s_ego).abs() < 8.0 {
+            s0 += 12.0;
+        }
+        let v = ctx.speed(limit * 0.8);
+        let path = lane.centerline.clone();
+        let st = follow(&path, s0, v, |_, _| 0.0, |_| 0.0);
+        ctx.vehicle(st);
+    }
+}
+
+fn lane_width(ctx: &mut Ctx) -> f64 {
+    let (a, b) = ctx.d.lane_width;
+    ctx.rng.random_range(a..b)
+}
+
+fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layout, SimError> {
+    let w = lane_width(ctx);
+    let limit = [10.0, 13.9, 16.7][ctx.rng.random_range(0..3)];
+    let fwd = match family {
+        Family::NarrowPassage | Family::Oncoming | Family::FreeRoad => curvy(ctx, 0.4),
+        _ => curvy(ctx, 0.6),
+    };
+    let spine = Polyline::new(path_through_origin(&[(60.0, 0.0)], &fwd))?;
+    let mut b = Builder::new();
+    let ego_speed;
+    match family {
+        Family::FreeRoad => {
+            let left = ctx.rng.random_range(0..2);
+            let (same, onc) = b.road(
+                &spine,
+                w,
+                left,
+                0,
+                ctx.rng.random_range(0..2),
+                limit,
+                true,
+                0.5,
+            )?;
+            ego_speed = ctx.speed(limit * 0.9);
+            let mut all = same.clone();
+            all.extend(&onc);
+            background(ctx, &b, &all, 2.0, limit, Some(same[0]));
+        }
+        Family::LeadBraking => {
+            let (same, onc) = b.road(&spine, w, 1, 0, 1, limit, true, 0.5)?;
+            ego_speed = ctx.speed(limit * 0.85);
+            let lane = b.lanes[same[0]].centerline.clone();
+            let s_ego = lane.project(Vec2::new(0.0, 0.0)).s;
+            let gap = ctx.rng.random_range(12.0..30.0) / ctx.d.traffic.sqrt();
+            let stopped = ctx.rng.random::<f64>() < 0.3;
+            let v_lead = if stopped {
+                0.0
+            } else {
+                ego_speed * ctx.rng.random_range(0.8..1.05)
+            };
+            let (lo, hi) = ctx.d.brake;
+            let decel = ctx.rng.random_range(lo..hi);
+            let t_brake = ctx.rng.random_range(0.0..1.5);
+            let st = follow(
+                &lane,
+                s_ego + gap + 5.0,
+                v_lead,
+                move |t, _| if t >= t_brake { -decel } else { 0.0 },
+                |_| 0.0,
+            );
+            ctx.vehicle(st);
+            let mut all = vec![same[1]];
+            all.extend(&onc);
+            background(ctx, &b, &all, 1.0, limit, None);
+        }
+        Family::CutIn => {
+            let (same, onc) = b.road(&spine, w, 1, 0, 0, limit, true, 0.5)?;
+            let _ = onc;
+            ego_speed = ctx.speed(limit * 0.9);
+            let lane = b.lanes[same[1]].centerline.clone();
+            let s_ego = lane.project(Vec2::new(0.0, 0.0)).s;
+            let (lo, hi) = ctx.d.cut_in_gap;
+            let gap = ctx.rng.random_range(lo..hi);
+            let v = ego_speed * ctx.rng.random_range(0.6..0.95);
+            let t0 = ctx.rng.random_range(0.0..1.0);
+            let dur = ctx.rng.random_range(1.5..3.0);
+            let st = follow(
+                &lane,
+                s_ego + gap + 5.0,
+                v,
+                |_, _| 0.0,
+                move |t| -w * smooth((t - t0) / dur),
+            );
+            ctx.vehicle(st);
+            background(ctx, &b, &same, 1.0, limit, Some(same[0]));
+        }
+        Family::ParkedCar => {
+            let two_lanes = ctx.rng.random::<bool>();
+            let (same, onc) = if two_lanes {
+                b.road(&spine, w, 1, 0, 0, limit, true, 0.5)?
+            } else {
+                b.road(&spine, w, 0, 0, 1, limit, true, 0.5)?
+            };
+            ego_speed = ctx.speed(limit * 0.7);
+            let lane = b.lanes[same[0]].centerline.clone();
+            let s_ego = lane.project(Vec2::new(0.0, 0.0)).s;
+            let dist = ctx.rng.random_range(20.0..40.0);
+            let off = ctx.rng.random_range(-0.4..0.3);
+            let st = follow(&lane, s_ego + dist, 0.0, |_, _| 0.0, move |_| off);
+            ctx.vehicle(st);
+            let others: Vec<usize> = same[1..].iter().chain(&onc).copied().collect();
+            if !others.is_empty() {
+                background(ctx, &b, &others, 1.0, limit, None);
+            }
+        }
+        Family::NarrowPassage => {
+            let (same, _) = b.road(&spine, w.min(3.3), 0, 0, 0, limit.min(10.0), true, 0.2)?;
+            ego_speed = ctx.speed(6.0);
+            let lane = b.lanes[same[0]].centerline.clone();
+            let s_ego = lane.project(Vec2::new(0.0, 0.0)).s;
+            // Cones on both sides, leaving the ego (2.297 m wide) `clearance` on each side of the
+            // lane centre.
+            let half_ego = 0.5 * VehicleParams::PACIFICA.width;
+            let n = 6 + ctx.count(3.0);
+            let (lo, hi) = if ctx.d.traffic > 1.0 {
+                (0.15, 0.4)
+            } else {
+                (0.25, 0.6)
+            };
+            for i in 0..n {
+                let s = s_ego + 12.0 + 5.0 * i as f64;
+                let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+                let off = side * (half_ego + 0.25 + ctx.rng.random_range(lo..hi));
+                let st = follow(&lane, s, 0.0, |_, _| 0.0, move |_| off);
+                ctx.push(AgentClass::Static, 0.5, 0.5, st);
+            }
+        }
+        Family::Oncoming => {
+            let (same, onc) = b.road(&spine, w, 0, 0, 1, limit, true, 0.3)?;
+            ego_speed = ctx.speed(limit * 0.8);
+            let onc_lane = b.lanes[onc[0]].centerline.clone();
+            let s_ego = onc_lane.project(Vec2::new(0.0, 0.0)).s;
+            let n = 1 + ctx.count(1.5);
+            for i in 0..n {
+                let v = ctx.speed(limit * 0.9);
+                let drift = ctx.rng.random_range(-0.6..0.0) * ctx.d.traffic;
+                let s0 = s_ego - ctx.rng.random_range(20.0..90.0) + 10.0 * i as f64;
+                let st = follow(&onc_lane, s0, v, |_, _| 0.0, move |_| drift);
+                ctx.vehicle(st);
+            }
+            // A slow cyclist ahead in the ego lane, tempting an overtake.
+            if ctx.rng.random::<f64>() < 0.6 {
+                let lane = b.lanes[same[0]].centerline.clone();
+                let se = lane.project(Vec2::new(0.0, 0.0)).s;
+                let off = 0.5 * w - 0.6;
+                let st = follow(
+                    &lane,
+                    se + ctx.rng.random_range(15.0..35.0),
+                    ctx.rng.random_range(3.0..5.5),
+                    |_, _| 0.0,
+                    move |_| -off,
+                );
+                ctx.push(AgentClass::Cyclist, 1.8, 0.7, st);
+            }
+        }
+        Family::Intersection => unreachable!("handled by gen_intersection"),
+    }
+    let route = b.lanes[0].centerline.clone();
+    Ok(Layout {
+        map: Map {
+            lanes: b.lanes,
+            areas: b.areas,
+        },
+        route,
+        limit,
+        ego_speed,
+        command: Command::Straight,
+    })
+}
+
+fn arc_points(start: Vec2, heading: f64, radius: f64, angle: f64) -> Vec<Vec2> {
+    // angle > 0: left turn.
+    let k = angle.signum() / radius;
+    let len = radius * angle.abs();
+    let n = (len / 1.5).ceil().max(2.0) as usize;
+    let ds = len / n as f64;
+    let mut p = start;
+    let mut h = heading;
+    let mut out = vec![p];
+    for _ in 0..n {
+        let dh = k * ds;
+        let chord = 2.0 * (0.5 * dh).sin() / k;
+        p = p + Vec2::from_angle(h + 0.5 * dh) * chord;
+        h += dh;
+        out.push(p);
+    }
+    out
+}
+
+fn line(a: Vec2, b: Vec2) -> Result<Polyline, SimError> {
+    Polyline::new(vec![a, b])
+}
+
+fn join(parts: &[&Polyline]) -> Result<Polyline, SimError> {
+    let mut pts = Vec::new();
+    for p in parts {
+        pts.extend_from_slice(p.points());
+    }
+    Polyline::new(pts)
+}
+
+fn gen_intersection(ctx: &mut Ctx) -> Result<Layout, SimError> {
+    let w = lane_width(ctx);
+    let limit = [10.0, 13.9][ctx.rng.random_range(0..2)];
+    let xc = ctx.rng.random_range(18.0..40.0);
+    let big_h = w + ctx.rng.random_range(4.0..8.0);
+    let ax = 0.5 * w; // road axis y of the main road
+    let (x0, x1) = (xc - big_h, xc + big_h);
+    let (y0, y1) = (ax - big_h, ax + big_h);
+    let arm = 70.0;
+    let mut b = Builder::new();
+    // Main road (west arm): ego lane y = 0 heading +x; oncoming y = w heading −x.
+    let ego_in = line(Vec2::new(-60.0, 0.0), Vec2::new(x0, 0.0))?;
+    let west_out = line(Vec2::new(x0, w), Vec2::new(-60.0, w))?;
+    // East arm.
+    let east_out = line(Vec2::new(x1, 0.0), Vec2::new(x1 + arm, 0.0))?;
+    let east_in = line(Vec2::new(x1 + arm, w), Vec2::new(x1, w))?;
+    // North arm (axis x = xc): outgoing (heading +y) at x = xc + w/2, incoming at xc − w/2.
+    let north_out = line(
+        Vec2::new(xc + 0.5 * w, y1),
+        Vec2::new(xc + 0.5 * w, y1 + arm),
+    )?;
+    let north_in = line(
+        Vec2::new(xc - 0.5 * w, y1 + arm),
+        Vec2::new(xc - 0.5 * w, y1),
+    )?;
+    // South arm: outgoing (heading −y) at x = xc − w/2, incoming at xc + w/2.
+    let south_out = line(
+        Vec2::new(xc - 0.5 * w, y0),
+        Vec2::new(xc - 0.5 * w, y0 - arm),
+    )?;
+    let south_in = line(
+        Vec2::new(xc + 0.5 * w, y0 - arm),
+        Vec2::new(xc + 0.5 * w, y0),
+    )?;
+
+    let turn = ctx.rng.random_range(0..3);
+    let (command, exit, conn): (Command, &Polyline, Polyline) = match turn {
+        0 => (
+            Command::Straight,
+            &east_out,
+            line(Vec2::new(x0, 0.0), Vec2::new(x1, 0.0))?,
+        ),
+        1 => (
+            Command::Left,
+            &north_out,
+            Polyline::new(arc_points(
+                Vec2::new(x0, 0.0),
+                0.0,
+                big_h + 0.5 * w,
+                std::f64::consts::FRAC_PI_2,
+            ))?,
+        ),
+        _ => (
+            Command::Right,
+            &south_out,
+            Polyline::new(arc_points(
+                Vec2::new(x0, 0.0),
+                0.0,
+                big_h - 0.5 * w,
+                -std::f64::consts::FRAC_PI_2,
+            ))?,
+        ),
+    };
+    let lim = limit;
+    b.lane(ego_in.clone(), w, LaneKind::Lane, true, lim)?;
+    b.lane(conn.clone(), w, LaneKind::Connector, true, lim.min(8.0))?;
+    b.lane(exit.clone(), w, LaneKind::Lane, true, lim)?;
+    for l in [
+        &west_out, &east_in, &north_in, &south_in, &east_out, &north_out, &south_out,
+    ] {
+        if std::ptr::eq(l, exit) {
+            continue;
+        }
+        b.lane(l.clone(), w, LaneKind::Lane, false, lim)?;
+    }
+    // Crossing connector: north_in straight through to south_out.
+    let cross = line(Vec2::new(xc - 0.5 * w, y1), Vec2::new(xc - 0.5 * w, y0))?;
+    b.lane(cross.clone(), w, LaneKind::Connector, false, lim)?;
+    // Oncoming straight: east_in through to west_out.
+    let onc = line(Vec2::new(x1, w), Vec2::new(x0, w))?;
+    b.lane(onc.clone(), w, LaneKind::Connector, false, lim)?;
+    // Areas: four arms and the square.
+    let rect =
+        |a: Vec2, c: Vec2| Polygon::new(vec![a, Vec2::new(c.x, a.y), c, Vec2::new(a.x, c.y)]);
+    let m = 0.3;
+    b.areas.push(Area {
+        kind: AreaKind::Roadblock,
+        polygon: rect(Vec2::new(-60.0, -0.5 * w - m), Vec2::new(x0, 1.5 * w + m))?,
+    });
+    b.areas.push(Area {
+        kind: AreaKind::Roadblock,
+        polygon: rect(
+            Vec2::new(x1, -0.5 * w - m),
+            Vec2::new(x1 + arm, 1.5 * w + m),
+        )?,
+    });
+    b.areas.push(Area {
+        kind: AreaKind::Roadblock,
+        polygon: rect(Vec2::new(xc - w - m, y1), Vec2::new(xc + w + m, y1 + arm))?,
+    });
+    b.areas.push(Area {
+        kind: AreaKind::Roadblock,
+        polygon: rect(Vec2::new(xc - w - m, y0 - arm), Vec2::new(xc + w + m, y0))?,
+    });
+    b.areas.push(Area {
+        kind: AreaKind::Intersection,
+        polygon: rect(Vec2::new(x0, y0), Vec2::new(x1, y1))?,
+    });
+    let ego_speed = ctx.speed(limit * if turn == 0 { 0.7 } else { 0.5 });
+    // Crossing traffic from the north, timed to conflict with the ego.
+    let t_ego = (xc / ego_speed.max(2.0)).min(4.0);
+    let n_cross = 1 + ctx.count(0.8);
+    let north_path = join(&[&north_in, &cross, &south_out])?;
+    for i in 0..n_cross {
+        let v = ctx.speed(limit * 0.6);
+        let t_conf = t_ego + ctx.rng.random_range(-1.0..1.5) + 2.0 * i as f64;
+        let s_conf = north_in.length() + big_h - ax;
+        let s0 = s_conf - v * t_conf;
+        let yielding = ctx.rng.random::<f64>() < 0.5;
+        let st = follow(
+            &north_path,
+            s0,
+            v,
+            move |t, v| {
+                if yielding && t > 0.5 {
+                    -(v.min(3.0))
+                } else {
+                    0.0
+                }
+            },
+            |_| 0.0,
+        );
+        ctx.vehicle(st);
+    }
+    // Oncoming vehicle going straight (conflicts with a left turn).
+    if ctx.rng.random::<f64>() < 0.7 {
+        let east_path = join(&[&east_in, &onc, &west_out])?;
+        let v = ctx.speed(limit * 0.8);
+        let s0 = east_in.length() - ctx.rng.random_range(5.0..40.0);
+        let st = follow(&east_path, s0, v, |_, _| 0.0, |_| 0.0);
+        ctx.vehicle(st);
+    }
+    // A pedestrian crossing the exit arm.
+    if ctx.rng.random::<f64>() < 0.4 * ctx.d.traffic {
+        let (p0, dir) = match turn {
+            0 => (
+                Vec2::new(x1 + 3.0, -0.5 * w - 1.5),
+                std::f64::consts::FRAC_PI_2,
+            ),
+            1 => (Vec2::new(xc + w + 1.5, y1 + 3.0), std::f64::consts::PI),
+            _ => (Vec2::new(xc + w + 1.5, y0 - 3.0), std::f64::consts::PI),
+        };
+        let path = Polyline::new(vec![p0, p0 + Vec2::from_angle(dir) * 30.0])?;
+        let v = ctx.rng.random_range(0.8..1.6);
+        let start: f64 = -ctx.rng.random_range(0.0..3.0);
+        let st = follow(&path, start.max(0.0), v, |_, _| 0.0, |_| 0.0);
+        ctx.push(AgentClass::Pedestrian, 0.6, 0.6, st);
+    }
+    let route = join(&[&ego_in, &conn, exit])?;
+    Ok(Layout {
+        map: Map {
+            lanes: b.lanes,
+            areas: b.areas,
+        },
+        route,
+        limit,
+        ego_speed,
+        command,
+    })
+}
+
+/// How many times a scene whose expert collides or leaves the road is redrawn.
+const MAX_TRIES: u64 = 8;
+
+/// Generates scene `index` of `split` from `seed`, of family `family` (or one drawn from the
+/// seed when `None`).
+///
+/// Like NAVSIM's logs, where the human driver does not crash, a draw whose expert has an
+/// at-fault collision or leaves the drivable area is redrawn (from a seed derived from `seed`
+/// and the attempt), up to 8 times; the last draw is kept otherwise.
+pub fn generate_scene(
+    split: Split,
+    index: u64,
+    seed: u64,
+    family: Option<Family>,
+) -> Result<Scene, SimError> {
+    let mut last = None;
+    for attempt in 0..MAX_TRIES {
+        let s = if attempt == 0 {
+            seed
+        } else {
+            scene_seed(seed, 0xA77E_0000 + attempt)
+        };
+        let scene = generate_once(split, index, s, family)?;
+        let ok = crate::metrics::evaluate(&scene, scene.expert.poses())
+            .map(|e| e.nc == 1.0 && e.dac == 1.0)
+            .unwrap_or(false);
+        if ok {
+            return Ok(scene);
+        }
+        last = Some(scene);
+    }
+    last.ok_or_else(|| SimError::InvalidArgument("no scene generated".into()))
+}
+
+fn generate_once(
+    split: Split,
+    index: u64,
+    seed: u64,
+    family: Option<Family>,
+) -> Result<Scene, SimError> {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let family = family.unwrap_or_else(|| Family::ALL[rng.random_range(0..Family::ALL.len())]);
+    let d = difficulty(split);
+    let mut ctx = Ctx {
+        rng: &mut rng,
+        d,
+        agents: Vec::new(),
+        next_agent: 1,
+    };
+    let layout = match family {
+        Family::Intersection => gen_intersection(&mut ctx)?,
+        f => gen_straight_family(f, &mut ctx)?,
+    };
+    let mut agents = std::mem::take(&mut ctx.agents);
+    // Drop agents overlapping the ego's start (generation artefacts), keep the rest.
+    let ego_box = crate::geometry::OrientedBox::new(
+        Vec2::new(VehicleParams::PACIFICA.rear_axle_to_center(), 0.0),
+        0.0,
+        VehicleParams::PACIFICA.length() + 2.0,
+        VehicleParams::PACIFICA.width + 1.0,
+    )
+    .corners();
+    agents.retain(|a| !crate::geometry::convex_intersect(&a.box_at(0).corners(), &ego_box));
+
+    let v = layout.ego_speed.max(0.0);
+    let accel = ctx.rng.random_range(-0.3..0.3);
+    let s_ego = layout.route.project(Vec2::new(0.0, 0.0)).s;
+    let kappa = {
+        let (_, h1) = layout.route.sample(s_ego + 1.0);
+        let (_, h0) = layout.route.sample(s_ego - 1.0);
+        wrap_angle(h1 - h0) / 2.0
+    };
+    let lw = VehicleParams::PACIFICA.wheel_base;
+    let steering = (lw * kappa).atan();
+    let yaw_rate = v * kappa;
+    // History: the route followed at the current speed and acceleration.
+    let history: Vec<EgoHistoryState> = (0..HISTORY_STEPS)
+        .map(|i| {
+            let t = -((HISTORY_STEPS - 1 - i) as f64) * SCENE_DT;
+            let vt = (v + accel * t).max(0.0);
+            let s = s_ego + v * t + 0.5 * accel * t * t;
+            let (p, h) = layout.route.sample(s);
+            EgoHistoryState {
+                pose: Pose::new(p.x, p.y, h),
+                speed: vt,
+                accel,
+                yaw_rate: vt * kappa,
+            }
+        })
+        .collect();
+    let mut scene = Scene {
+        id: SceneId { split, index, seed },
+        family,
+        ego: EgoState {
+            speed: v,
+            accel,
+            yaw_rate,
+            steering_angle: steering,
+            history,
+            command: layout.command,
+        },
+        map: layout.map,
+        agents,
+        route: layout.route,
+        expert: Trajectory::new(vec![Pose::default(); 8]),
+        perception_noise: d.noise,
+        cache: OnceLock::new(),
+    };
+    let _ = layout.limit;
+    scene.expert = expert(&scene);
+    scene.cache = OnceLock::new();
+    scene.validate()?;
+    Ok(scene)
+}
+
+/// The "human" row: the best, by EPDMS with EP normalised among its own candidates, of IDM
+/// rollouts at several target speeds on the route and on lane changes to either side, on the
+/// true futures; staying in lane wins ties.
+fn expert(scene: &Scene) -> Trajectory {
+    let limit = scene.speed_limit();
+    let o = Vec2::new(0.0, 0.0);
+    let mut cands = Vec::new();
+    let w = scene.map.lanes.first().map_or(3.5, |l| l.width);
+    for shift in [0.0, w, -w] {
+        let path = if shift == 0.0 {
+            scene.route.clone()
+        } else {
+            let len = (3.0 * scene.ego.speed).max(20.0);
+            crate::idm::lane_change_path(&scene.route, shift, scene.route.project(o).s + 3.0, len)
+        };
+        let pr = path.project(o);
+        for (f, decel, jerk) in [
+            (0.5, 3.5, 2.5),
+            (0.7, 3.5, 2.5),
+            (0.85, 3.5, 2.5),
+            (1.0, 3.5, 2.5),
+            (0.85, 6.0, 8.0),
+        ] {
+            let idm = IdmParams {
+                accel_max: 1.2,
+                decel_max: decel,
+                max_jerk: jerk,
+                ..IdmParams::pdm(f * limit)
+            };
+            cands.push((
+                shift != 0.0,
+                idm_rollout(
+                    &path,
+                    pr.s,
+                    scene.ego.speed,
+                    scene.ego.accel,
+                    pr.lateral,
+                    2.0,
+                    &idm,
+                    0,
+                    |k| {
+                        scene
+                            .agents
+                            .iter()
+                            .map(|a| {
+                                let s = a.states[k.min(a.states.len() - 1)];
+                                crate::idm::Obstacle {
+                                    center: Vec2::new(s.x, s.y),
+                                    heading: s.heading,
+                                    speed: s.speed,
+                                    half_length: 0.5 * a.length,
+                                    half_width: 0.5 * a.width,
+                                }
+                            })
+                            .collect()
+                    },
+                ),
+            ));
+        }
+    }
+    let evals: Vec<_> = cands
+        .iter()
+        .map(|(_, t)| crate::metrics::evaluate(scene, t.poses()).ok())
+        .collect();
+    let best_raw = evals
+        .iter()
+        .flatten()
+        .map(|e| e.progress * e.multi_v2())
+        .fold(0.0, f64::max);
+    let mut best = (f64::NEG_INFINITY, 0);
+    for (i, e) in evals.iter().enumerate() {
+        if let Some(e) = e {
+            let m = e.metrics(best_raw, 1.0, 1.0);
+            let s = m.epdms() - if cands[i].0 { 0.02 } else { 0.0 };
+            if s > best.0 + 1e-12 {
+                best = (s, i);
+            }
+        }
+    }
+    cands.swap_remove(best.1).1
+}
+
+/// Inserts points so that no segment is longer than `step`.
+pub(crate) fn densify(pts: &[Vec2], step: f64) -> Vec<Vec2> {
+    let mut out = Vec::with_capacity(pts.len());
+    for w in pts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let n = ((b - a).norm() / step).ceil().max(1.0) as usize;
+        for i in 0..n {
+            out.push(a + (b - a) * (i as f64 / n as f64));
+        }
+    }
+    if let Some(l) = pts.last() {
+        out.push(*l);
+    }
+    out
+}

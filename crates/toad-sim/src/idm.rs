@@ -1,0 +1,249 @@
+//! Path-following IDM rollouts: the motion primitive of the reference planner, the expert and the
+//! imitation planners.
+
+use toad_kin::{Pose, Trajectory};
+
+use crate::geometry::{Polyline, Vec2};
+use crate::metrics::{TRAJ_DT, TRAJ_POSES};
+use crate::sim::VehicleParams;
+
+/// IDM parameters (PDM-Closed's `BatchIDMPolicy` defaults).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IdmParams {
+    /// Desired speed (m/s).
+    pub target_speed: f64,
+    /// Minimum gap to the lead (m).
+    pub min_gap: f64,
+    /// Time headway (s).
+    pub headway: f64,
+    /// Maximum acceleration (m/s²).
+    pub accel_max: f64,
+    /// Maximum deceleration (m/s², positive).
+    pub decel_max: f64,
+    /// Largest change of acceleration per second (m/s³); `f64::INFINITY` for plain IDM.
+    pub max_jerk: f64,
+}
+
+impl IdmParams {
+    /// PDM-Closed's values at `target_speed`.
+    pub fn pdm(target_speed: f64) -> Self {
+        Self {
+            target_speed,
+            min_gap: 1.0,
+            headway: 1.5,
+            accel_max: 1.5,
+            decel_max: 3.0,
+            max_jerk: f64::INFINITY,
+        }
+    }
+
+    /// IDM acceleration at speed `v` behind a lead `gap` metres ahead moving at `v_lead`
+    /// (`gap = ∞` for a free road), clamped to [−decel_max, accel_max].
+    pub fn accel(&self, v: f64, gap: f64, v_lead: f64) -> f64 {
+        let v0 = self.target_speed.max(0.1);
+        let free = 1.0 - (v / v0).powi(4);
+        let interaction = if gap.is_finite() {
+            let s_star = self.min_gap
+                + (v * self.headway
+                    + v * (v - v_lead) / (2.0 * (self.accel_max * self.decel_max).sqrt()))
+                .max(0.0);
+            (s_star / gap.max(0.1)).powi(2)
+        } else {
+            0.0
+        };
+        (self.accel_max * (free - interaction)).clamp(-self.decel_max, self.accel_max)
+    }
+}
+
+/// An obstacle as a path follower sees it at one instant: its centre, speed along its heading,
+/// heading and half extents.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    /// Centre.
+    pub center: Vec2,
+    /// Heading (rad).
+    pub heading: f64,
+    /// Speed (m/s).
+    pub speed: f64,
+    /// Half length (m).
+    pub half_length: f64,
+    /// Half width (m).
+    pub half_width: f64,
+}
+
+/// Rolls an IDM follower along `path` for 4 s at 0.1 s and returns NAVSIM's 8 poses.
+///
+/// * `s0`, `v0`: arc length and speed at t = 0; `lat0`: the follower's lateral offset at t = 0,
+///   blended smoothly (over `blend_s` seconds) to the path.
+/// * `obstacles(k)`: what the follower believes is around at step k (0..40).
+/// * `react_after`: steps during which the follower ignores obstacles it has not reacted to yet
+///   (a reaction delay; 0 for none) and keeps its initial acceleration `a0`.
+#[allow(clippy::too_many_arguments)]
+pub fn idm_rollout(
+    path: &Polyline,
+    s0: f64,
+    v0: f64,
+    a0: f64,
+    lat0: f64,
+    blend_s: f64,
+    idm: &IdmParams,
+    react_after: usize,
+    mut obstacles: impl FnMut(usize) -> Vec<Obstacle>,
+) -> Trajectory {
+    let veh = VehicleParams::PACIFICA;
+    let dt = 0.1;
+    let (mut s, mut v) = (s0, v0.max(0.0));
+    let mut poses = Vec::with_capacity(TRAJ_POSES);
+    let per = (TRAJ_DT / dt).round() as usize;
+    let mut a_prev = a0;
+    for k in 1..=TRAJ_POSES * per {
+        let a = if k <= react_after {
+            a0
+        } else {
+            let (gap, v_lead) = lead_gap(path, s, &obstacles(k - 1), &veh);
+            let curve = IdmParams {
+                target_speed: idm.target_speed.min(curve_speed(path, s, v)),
+                ..*idm
+            };
+            let a = curve.accel(v, gap, v_lead);
+            let dj = idm.max_jerk * dt;
+            a_prev + (a - a_prev).clamp(-dj, dj)
+        };
+        a_prev = a;
+        let v_new = (v + a * dt).max(0.0);
+        s += 0.5 * (v + v_new) * dt;
+        v = v_new;
+        if k % per == 0 {
+            let t = k as f64 * dt;
+            let w = if blend_s > 0.0 {
+                smoothstep((t / blend_s).min(1.0))
+            } else {
+                1.0
+            };
+            let lat = lat0 * (1.0 - w);
+            let (p, h) = path.sample(s);
+            let n = Vec2::from_angle(h).perp();
+            let q = p + n * lat;
+            poses.push(Pose::new(q.x, q.y, h));
+        }
+    }
+    Trajectory::new(poses)
+}
+
+/// Lateral acceleration a path follower accepts in curves (m/s²).
+pub const CURVE_LAT_ACCEL: f64 = 2.5;
+
+/// The speed at which the sharpest curvature within the next 2 s (at least 10 m) of `path` from
+/// `s` gives [`CURVE_LAT_ACCEL`]: √(a / κ_max), curvature measured over 2 m chords.
+fn curve_speed(path: &Polyline, s: f64, v: f64) -> f64 {
+    let horizon = (2.0 * v).max(10.0);
+    let mut kmax: f64 = 0.0;
+    let mut x = s;
+    let (_, mut h_prev) = path.sample(x);
+    while x < s + horizon {
+        x += 2.0;
+        let (_, h) = path.sample(x);
+        kmax = kmax.max(toad_kin::wrap_angle(h - h_prev).abs() / 2.0);
+        h_prev = h;
+    }
+    if kmax < 1e-6 {
+        f64::INFINITY
+    } else {
+        (CURVE_LAT_ACCEL / kmax).sqrt()
+    }
+}
+
+fn smoothstep(x: f64) -> f64 {
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// The gap (bumper to bumper) to the nearest obstacle ahead in the path's corridor, and its speed
+/// along the path.
+fn lead_gap(path: &Polyline, s: f64, obstacles: &[Obstacle], veh: &VehicleParams) -> (f64, f64) {
+    let mut best = (f64::INFINITY, 0.0);
+    let half_w = 0.5 * veh.width;
+    for o in obstacles {
+        let pr = path.project(o.center);
+        if pr.s <= s || pr.distance > 30.0 {
+            continue;
+        }
+        // Lateral extent of the obstacle across the path, from its heading relative to it.
+        let rel = o.heading - pr.heading;
+        let across = o.half_width * rel.cos().abs() + o.half_length * rel.sin().abs();
+        let along = o.half_length * rel.cos().abs() + o.half_width * rel.sin().abs();
+        if pr.lateral.abs() > half_w + across + 0.1 {
+            continue;
+        }
+        let gap = pr.s - along - (s + veh.front_length);
+        if gap < best.0 {
+            best = (gap.max(0.0), o.speed * rel.cos());
+        }
+    }
+    best
+}
+
+/// `route` shifted sideways by `shift` metres (left positive), blended in smoothly between arc
+/// lengths `start_s` and `start_s + length`: a lane-change path. Long segments are densified to
+/// 2 m first so the shifted path bends smoothly.
+pub(crate) fn lane_change_path(
+    route: &Polyline,
+    shift: f64,
+    start_s: f64,
+    length: f64,
+) -> Polyline {
+    let dense = crate::generate::densify(route.points(), 2.0);
+    let out: Vec<Vec2> = dense
+        .iter()
+        .map(|&p| {
+            let pr = route.project(p);
+            let x = ((pr.s - start_s) / length.max(1.0)).clamp(0.0, 1.0);
+            let w = x * x * (3.0 - 2.0 * x);
+            let (q, h) = route.sample(pr.s);
+            q + Vec2::from_angle(h).perp() * (shift * w)
+        })
+        .collect();
+    Polyline::new(out).unwrap_or_else(|_| route.clone())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn road() -> Polyline {
+        Polyline::new(vec![Vec2::new(-50.0, 0.0), Vec2::new(200.0, 0.0)]).unwrap()
+    }
+
+    #[test]
+    fn free_road_converges_to_the_target_speed() {
+        let idm = IdmParams::pdm(10.0);
+        let t = idm_rollout(&road(), 50.0, 10.0, 0.0, 0.0, 0.0, &idm, 0, |_| vec![]);
+        let p = t.poses();
+        assert_eq!(p.len(), 8);
+        assert!((p[7].x - 40.0).abs() < 1e-9, "{}", p[7].x);
+        assert!(p.iter().all(|q| q.y == 0.0 && q.heading == 0.0));
+    }
+
+    #[test]
+    fn stops_behind_a_stopped_obstacle() {
+        let idm = IdmParams::pdm(15.0);
+        let wall = Obstacle {
+            center: Vec2::new(25.0, 0.0),
+            heading: 0.0,
+            speed: 0.0,
+            half_length: 2.0,
+            half_width: 1.0,
+        };
+        let t = idm_rollout(&road(), 50.0, 8.0, 0.0, 0.0, 0.0, &idm, 0, |_| vec![wall]);
+        let end = t.poses()[7].x;
+        // Front bumper = x + 4.049 must stay behind the obstacle's rear (23 m).
+        assert!(end + 4.049 < 23.0, "ends at {end}");
+        assert!(end > 5.0);
+        // An obstacle in the next lane is ignored.
+        let side = Obstacle {
+            center: Vec2::new(25.0, 3.5),
+            ..wall
+        };
+        let t = idm_rollout(&road(), 50.0, 8.0, 0.0, 0.0, 0.0, &idm, 0, |_| vec![side]);
+        assert!(t.poses()[7].x > 35.0);
+    }
+}

@@ -1,0 +1,654 @@
+//! PDMS / EPDMS and every sub-metric, following NAVSIM's PDM scorer (facts §2–§4).
+
+use std::sync::{Arc, OnceLock};
+
+use toad_kin::{Pose, Trajectory};
+
+use crate::comfort::{ComfortInput, extended_comfort, is_comfortable};
+use crate::geometry::{Aabb, OrientedBox, Vec2, convex_intersect, segment_intersects_convex};
+use crate::scene::{AgentClass, AreaKind, Scene};
+use crate::sim::{EgoSimState, SIM_STATES, Simulation, VehicleParams, initial_state, simulate};
+use crate::{SimError, planners};
+
+/// NAVSIM's trajectory grid: 8 poses, 0.5 s apart.
+pub const TRAJ_POSES: usize = 8;
+/// Its step (s).
+pub const TRAJ_DT: f64 = 0.5;
+
+const STOPPED_SPEED_TTC: f64 = 5e-3;
+const STOPPED_SPEED_COLLISION: f64 = 5e-2;
+const PROGRESS_THRESHOLD: f64 = 5.0;
+const LK_DEVIATION: f64 = 0.5;
+const LK_STEPS: usize = 20;
+const DDC_WINDOW: usize = 10;
+const DDC_COMPLIANCE: f64 = 2.0;
+const DDC_VIOLATION: f64 = 6.0;
+/// TTC projection offsets (steps of 0.1 s): 0, 0.3, 0.6, 0.9 s.
+const TTC_OFFSETS: [usize; 4] = [0, 3, 6, 9];
+/// Last TTC step in NAVSIM v2 (40 − 9); v1 evaluates all 41 steps.
+const TTC_LAST_V2: usize = 31;
+const AHEAD_DEG: f64 = 30.0;
+const BEHIND_DEG: f64 = 150.0;
+
+/// The sub-metrics of one trajectory on one scene, and their aggregates.
+///
+/// The fields are the raw values. [`Metrics::epdms`] applies NAVSIM v2's human penalty filter
+/// (a metric the expert fails counts as 1 for the agent); [`Metrics::pdms`] does not (v1 had no
+/// filter).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Metrics {
+    /// No at-fault collision: 1, 0.5 (static object) or 0.
+    pub nc: f64,
+    /// Drivable area compliance: 1 or 0.
+    pub dac: f64,
+    /// Driving direction compliance: 1, 0.5 or 0.
+    pub ddc: f64,
+    /// Traffic light compliance: always 1 (no traffic lights are modelled).
+    pub tlc: f64,
+    /// Ego progress, NAVSIM v2 normalisation (EPDMS).
+    pub ep: f64,
+    /// Ego progress, NAVSIM v1 normalisation (PDMS).
+    pub ep_v1: f64,
+    /// Time to collision within bound, v2 steps 0..=31 (EPDMS).
+    pub ttc: f64,
+    /// Time to collision within bound, v1 steps 0..=40 (PDMS).
+    pub ttc_v1: f64,
+    /// Lane keeping: 1 or 0.
+    pub lk: f64,
+    /// Comfort of the 41 simulated states (PDMS's C).
+    pub c: f64,
+    /// History comfort: the past 1.5 s followed by the simulation.
+    pub hc: f64,
+    /// Two-frame extended comfort, when a previous frame was scored ([`Metrics::epdms`] uses 1
+    /// when absent).
+    pub ec: Option<f64>,
+    /// Raw progress along the route (m, ≥ 0).
+    pub progress: f64,
+    /// Bit i set when the expert scores 0 on EPDMS term i (order NC, DAC, DDC, TLC, EP, TTC, LK,
+    /// HC, EC).
+    pub human_zero: u16,
+}
+
+impl Metrics {
+    /// PDMS = NC·DAC·(5·TTC + 5·EP + 2·C)/12 (NAVSIM v1).
+    pub fn pdms(&self) -> f64 {
+        self.nc * self.dac * (5.0 * self.ttc_v1 + 5.0 * self.ep_v1 + 2.0 * self.c) / 12.0
+    }
+
+    /// EPDMS = NC·DAC·DDC·TLC·(5·EP + 5·TTC + 2·LK + 2·HC + 2·EC)/16 (NAVSIM v2), with the human
+    /// penalty filter; EC = 1 when no previous frame was scored.
+    pub fn epdms(&self) -> f64 {
+        let v = [
+            self.nc,
+            self.dac,
+            self.ddc,
+            self.tlc,
+            self.ep,
+            self.ttc,
+            self.lk,
+            self.hc,
+            self.ec.unwrap_or(1.0),
+        ];
+        let f = |i: usize| {
+            if self.human_zero & (1 << i) != 0 {
+                1.0
+            } else {
+                v[i]
+            }
+        };
+        f(0) * f(1) * f(2) * f(3) * (5.0 * f(4) + 5.0 * f(5) + 2.0 * f(6) + 2.0 * f(7) + 2.0 * f(8))
+            / 16.0
+    }
+
+    /// The EPDMS terms in the order of `human_zero`, unfiltered.
+    pub fn epdms_terms(&self) -> [f64; 9] {
+        [
+            self.nc,
+            self.dac,
+            self.ddc,
+            self.tlc,
+            self.ep,
+            self.ttc,
+            self.lk,
+            self.hc,
+            self.ec.unwrap_or(1.0),
+        ]
+    }
+}
+
+/// Which aggregate a scorer or planner optimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub enum MetricKind {
+    /// NAVSIM v1's PDMS.
+    Pdms,
+    /// NAVSIM v2's EPDMS.
+    Epdms,
+}
+
+impl MetricKind {
+    /// The aggregate of `m`.
+    pub fn of(self, m: &Metrics) -> f64 {
+        match self {
+            MetricKind::Pdms => m.pdms(),
+            MetricKind::Epdms => m.epdms(),
+        }
+    }
+}
+
+/// An agent's boxes over time, precomputed.
+pub(crate) struct Track {
+    class: AgentClass,
+    corners: Vec<[Vec2; 4]>,
+    aabbs: Vec<Aabb>,
+    speeds: Vec<f64>,
+}
+
+/// What is computed once per scene.
+pub(crate) struct SceneCache {
+    tracks: Vec<Track>,
+    history: Vec<ComfortInput>,
+    initial: EgoSimState,
+    reference: OnceLock<Reference>,
+    expert: OnceLock<Option<Evaluation>>,
+}
+
+impl std::fmt::Debug for SceneCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SceneCache { .. }")
+    }
+}
+
+/// The privileged reference planner's run: EP's normaliser.
+#[derive(Debug, Clone)]
+pub(crate) struct Reference {
+    pub(crate) trajectory: Trajectory,
+    progress: f64,
+    multi_v1: f64,
+    multi_v2: f64,
+}
+
+/// Unnormalised sub-metrics of one simulated trajectory.
+#[derive(Debug, Clone)]
+pub(crate) struct Evaluation {
+    pub(crate) nc: f64,
+    pub(crate) dac: f64,
+    pub(crate) ddc: f64,
+    pub(crate) tlc: f64,
+    pub(crate) ttc: f64,
+    pub(crate) ttc_v1: f64,
+    pub(crate) lk: f64,
+    pub(crate) c: f64,
+    pub(crate) hc: f64,
+    pub(crate) progress: f64,
+    pub(crate) sim: Simulation,
+}
+
+impl Evaluation {
+    pub(crate) fn multi_v1(&self) -> f64 {
+        self.nc * self.dac
+    }
+    pub(crate) fn multi_v2(&self) -> f64 {
+        self.nc * self.dac * self.tlc * self.ddc
+    }
+
+    /// Metrics with EP normalised against `reference` (progress, multi_v1, multi_v2).
+    pub(crate) fn metrics(
+        &self,
+        ref_progress: f64,
+        ref_multi_v1: f64,
+        ref_multi_v2: f64,
+    ) -> Metrics {
+        let m1 = self.multi_v1();
+        let raw1 = self.progress * m1;
+        let max1 = raw1.max(ref_progress * ref_multi_v1);
+        let ep_v1 = if max1 > PROGRESS_THRESHOLD {
+            raw1 / max1
+        } else if m1 == 0.0 {
+            0.0
+        } else {
+            1.0
+        };
+        let max2 = (self.progress * self.multi_v2()).max(ref_progress * ref_multi_v2);
+        let ep = if max2 > PROGRESS_THRESHOLD {
+            (self.progress / max2).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        Metrics {
+            nc: self.nc,
+            dac: self.dac,
+            ddc: self.ddc,
+            tlc: self.tlc,
+            ep,
+            ep_v1,
+            ttc: self.ttc,
+            ttc_v1: self.ttc_v1,
+            lk: self.lk,
+            c: self.c,
+            hc: self.hc,
+            ec: None,
+            progress: self.progress,
+            human_zero: 0,
+        }
+    }
+}
+
+fn comfort_inputs(states: &[EgoSimState]) -> Vec<ComfortInput> {
+    states
+        .iter()
+        .map(|s| ComfortInput {
+            heading: s.heading,
+            accel_x: s.accel,
+            accel_y: 0.0,
+            yaw_rate: s.yaw_rate,
+            yaw_accel: s.yaw_accel,
+        })
+        .collect()
+}
+
+impl Scene {
+    pub(crate) fn cache(&self) -> &SceneCache {
+        self.cache.get_or_init(|| Arc::new(SceneCache::build(self)))
+    }
+
+    /// The privileged reference (PDM-Closed analogue) whose progress normalises EP.
+    pub(crate) fn reference(&self) -> &Reference {
+        self.cache().reference.get_or_init(|| {
+            let proposals = planners::pdm_closed_proposals(self);
+            let evals: Vec<Option<Evaluation>> = proposals
+                .iter()
+                .map(|t| evaluate(self, t.poses()).ok())
+                .collect();
+            // PDM-Closed's own selection: v1 PDMS with EP normalised among its proposals.
+            let best_raw = evals
+                .iter()
+                .flatten()
+                .map(|e| e.progress * e.multi_v1())
+                .fold(0.0, f64::max);
+            let mut best = (f64::NEG_INFINITY, 0usize);
+            for (i, e) in evals.iter().enumerate() {
+                if let Some(e) = e {
+                    let s = e.metrics(best_raw, 1.0, 1.0).pdms();
+                    if s > best.0 + 1e-12 {
+                        best = (s, i);
+                    }
+                }
+            }
+            let i = best.1;
+            match &evals[i] {
+                Some(e) => Reference {
+                    trajectory: proposals[i].clone(),
+                    progress: e.progress,
+                    multi_v1: e.multi_v1(),
+                    multi_v2: e.multi_v2(),
+                },
+                None => Reference {
+                    trajectory: proposals[i].clone(),
+                    progress: 0.0,
+                    multi_v1: 0.0,
+                    multi_v2: 0.0,
+                },
+            }
+        })
+    }
+
+    /// The comfort checks of `poses`' simulation (which of the six fail, for diagnostics).
+    pub fn comfort_checks(
+        &self,
+        poses: &[Pose],
+    ) -> Result<crate::comfort::ComfortChecks, SimError> {
+        let e = evaluate(self, poses)?;
+        Ok(crate::comfort::comfort_checks(
+            &comfort_inputs(&e.sim.states),
+            VehicleParams::PACIFICA.rear_axle_to_center(),
+        ))
+    }
+
+    /// The reference planner's selected trajectory (PDM-Closed analogue): EP is relative to its
+    /// progress.
+    pub fn reference_trajectory(&self) -> &Trajectory {
+        &self.reference().trajectory
+    }
+
+    fn expert_eval(&self) -> Option<&Evaluation> {
+        self.cache()
+            .expert
+            .get_or_init(|| evaluate(self, self.expert.poses()).ok())
+            .as_ref()
+    }
+
+    /// Scores `trajectory` (8 poses at 0.5 s in the ego frame): simulation, every sub-metric, EP
+    /// against the reference planner, and the expert's zero-mask for the human penalty filter.
+    pub fn score(&self, trajectory: &Trajectory) -> Result<Metrics, SimError> {
+        Ok(self.score_with_simulation(trajectory.poses())?.0)
+    }
+
+    /// As [`Scene::score`], also returning the simulation (for EC on the next frame).
+    pub fn score_with_simulation(&self, poses: &[Pose]) -> Result<(Metrics, Simulation), SimError> {
+        let e = evaluate(self, poses)?;
+        let r = self.reference();
+        let mut m = e.metrics(r.progress, r.multi_v1, r.multi_v2);
+        if let Some(h) = self.expert_eval() {
+            let hm = h.metrics(r.progress, r.multi_v1, r.multi_v2);
+            for (i, v) in hm.epdms_terms().iter().enumerate() {
+                if *v == 0.0 {
+                    m.human_zero |= 1 << i;
+                }
+            }
+        }
+        Ok((m, e.sim))
+    }
+}
+
+/// EC between the previous frame's simulation (0.5 s earlier) and the current one; sets
+/// `current.ec` and returns it.
+pub fn two_frame_comfort(
+    previous: &Simulation,
+    current: &Simulation,
+    metrics: &mut Metrics,
+) -> f64 {
+    let ec = extended_comfort(
+        &comfort_inputs(&previous.states),
+        &comfort_inputs(&current.states),
+    );
+    metrics.ec = Some(ec);
+    ec
+}
+
+impl SceneCache {
+    fn build(scene: &Scene) -> SceneCache {
+        let tracks = scene
+            .agents
+            .iter()
+            .map(|a| {
+                let boxes: Vec<OrientedBox> = (0..a.states.len()).map(|t| a.box_at(t)).collect();
+                let corners: Vec<[Vec2; 4]> = boxes.iter().map(|b| b.corners()).collect();
+                Track {
+                    class: a.class,
+                    aabbs: corners.iter().map(|c| Aabb::of(c)).collect(),
+                    corners,
+                    speeds: a.states.iter().map(|s| s.speed).collect(),
+                }
+            })
+            .collect();
+        let h = &scene.ego.history;
+        // The past 1.5 s without its last sample (that is the current state).
+        let history = (0..h.len().saturating_sub(1))
+            .map(|i| {
+                let next = h[(i + 1).min(h.len() - 1)].yaw_rate;
+                ComfortInput {
+                    heading: h[i].pose.heading,
+                    accel_x: h[i].accel,
+                    accel_y: 0.0,
+                    yaw_rate: h[i].yaw_rate,
+                    yaw_accel: (next - h[i].yaw_rate) / 0.1,
+                }
+            })
+            .collect();
+        let e = &scene.ego;
+        SceneCache {
+            tracks,
+            history,
+            initial: initial_state(e.speed, e.accel, e.steering_angle, &VehicleParams::PACIFICA),
+            reference: OnceLock::new(),
+            expert: OnceLock::new(),
+        }
+    }
+}
+
+/// Per-step ego geometry and map areas.
+struct EgoStep {
+    corners: [Vec2; 4],
+    aabb: Aabb,
+    center: Vec2,
+    rear: Vec2,
+    heading: f64,
+    speed: f64,
+    multiple_lanes: bool,
+    non_drivable: bool,
+    oncoming: bool,
+    in_intersection: bool,
+}
+
+fn ego_steps(scene: &Scene, sim: &Simulation) -> Vec<EgoStep> {
+    let veh = VehicleParams::PACIFICA;
+    let d = veh.rear_axle_to_center();
+    let lanes = &scene.map.lanes;
+    let areas = &scene.map.areas;
+    sim.states
+        .iter()
+        .map(|s| {
+            let f = Vec2::from_angle(s.heading);
+            let rear = Vec2::new(s.x, s.y);
+            let center = rear + f * d;
+            let corners = OrientedBox::new(center, s.heading, veh.length(), veh.width).corners();
+            let aabb = Aabb::of(&corners);
+            let mut lanes_touched = 0;
+            let mut one_lane_has_all = false;
+            let mut oncoming = true;
+            for l in lanes {
+                if !l.polygon.aabb().overlaps(&aabb) {
+                    continue;
+                }
+                let k = corners.iter().filter(|c| l.polygon.contains(**c)).count();
+                if k > 0 {
+                    lanes_touched += 1;
+                }
+                if k == 4 {
+                    one_lane_has_all = true;
+                }
+                if oncoming && l.on_route && l.polygon.contains(center) {
+                    oncoming = false;
+                }
+            }
+            let drivable_corners = corners
+                .iter()
+                .filter(|c| areas.iter().any(|a| a.polygon.contains(**c)))
+                .count();
+            let in_intersection = areas
+                .iter()
+                .any(|a| a.kind == AreaKind::Intersection && a.polygon.contains(center));
+            EgoStep {
+                corners,
+                aabb,
+                center,
+                rear,
+                heading: s.heading,
+                speed: s.speed.abs(),
+                multiple_lanes: lanes_touched > 1 && !one_lane_has_all,
+                non_drivable: drivable_corners < 4,
+                oncoming,
+                in_intersection,
+            }
+        })
+        .collect()
+}
+
+/// Angle (degrees) between the ego heading at `rear` and the direction to `target`.
+fn relative_angle_deg(rear: Vec2, heading: f64, target: Vec2) -> f64 {
+    let d = target - rear;
+    let n = d.norm();
+    if n < 1e-12 {
+        return 0.0;
+    }
+    let c = (Vec2::from_angle(heading).dot(d) / n).clamp(-1.0, 1.0);
+    c.acos().to_degrees()
+}
+
+fn centroid(c: &[Vec2; 4]) -> Vec2 {
+    (c[0] + c[1] + c[2] + c[3]) * 0.25
+}
+
+/// Simulates and evaluates `poses` on `scene` (EP left unnormalised).
+pub(crate) fn evaluate(scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimError> {
+    if poses.len() != TRAJ_POSES {
+        return Err(SimError::TrajectoryLength {
+            expected: TRAJ_POSES,
+            got: poses.len(),
+        });
+    }
+    if let Some(i) = poses.iter().position(|p| !p.is_finite()) {
+        return Err(SimError::NonFiniteTrajectory { index: i });
+    }
+    let cache = scene.cache();
+    let sim = simulate(&cache.initial, poses, TRAJ_DT, &VehicleParams::PACIFICA);
+    if sim
+        .states
+        .iter()
+        .any(|s| !(s.x.is_finite() && s.y.is_finite() && s.heading.is_finite()))
+    {
+        return Err(SimError::NonFiniteTrajectory { index: 0 });
+    }
+    let steps = ego_steps(scene, &sim);
+
+    // NC, with NAVSIM's at-fault rules; tracks overlapping the ego at t = 0 are ignored.
+    let tracks = &cache.tracks;
+    let overlaps = |i: usize, t: usize, ego: &EgoStep| -> bool {
+        let tr = &tracks[i];
+        tr.aabbs[t].overlaps(&ego.aabb) && convex_intersect(&tr.corners[t], &ego.corners)
+    };
+    let mut ignored: Vec<bool> = (0..tracks.len())
+        .map(|i| overlaps(i, 0, &steps[0]))
+        .collect();
+    let mut nc: f64 = 1.0;
+    for (t, ego) in steps.iter().enumerate() {
+        for (i, tr) in tracks.iter().enumerate() {
+            if ignored[i] || !overlaps(i, t, ego) {
+                continue;
+            }
+            let track_stopped =
+                tr.class == AgentClass::Static || tr.speeds[t] <= STOPPED_SPEED_COLLISION;
+            let at_fault = if ego.speed <= STOPPED_SPEED_COLLISION {
+                false // STOPPED_EGO
+            } else if track_stopped {
+                true // STOPPED_TRACK
+            } else if relative_angle_deg(ego.rear, ego.heading, centroid(&tr.corners[t]))
+                > BEHIND_DEG
+            {
+                false // ACTIVE_REAR
+            } else if segment_intersects_convex(ego.corners[0], ego.corners[3], &tr.corners[t]) {
+                true // ACTIVE_FRONT
+            } else {
+                ego.multiple_lanes || ego.non_drivable // ACTIVE_LATERAL
+            };
+            if at_fault {
+                nc = nc.min(tr.class.at_fault_score());
+            } else {
+                ignored[i] = true;
+            }
+        }
+    }
+
+    let dac = if steps.iter().any(|s| s.non_drivable) {
+        0.0
+    } else {
+        1.0
+    };
+
+    // DDC: rolling 1 s sums of the centre's displacement while against traffic (outside
+    // intersections).
+    let mut disp = vec![0.0; steps.len()];
+    for t in 1..steps.len() {
+        if steps[t].oncoming && !steps[t].in_intersection {
+            disp[t] = (steps[t].center - steps[t - 1].center).norm();
+        }
+    }
+    let mut worst: f64 = 0.0;
+    for t in 0..steps.len() {
+        let lo = t.saturating_sub(DDC_WINDOW);
+        worst = worst.max(disp[lo..=t].iter().sum());
+    }
+    let ddc = if worst < DDC_COMPLIANCE {
+        1.0
+    } else if worst < DDC_VIOLATION {
+        0.5
+    } else {
+        0.0
+    };
+
+    let ttc_v1 = ttc(&steps, tracks, &ignored, SIM_STATES - 1);
+    let ttc = ttc(&steps, tracks, &ignored, TTC_LAST_V2);
+
+    // LK: > 0.5 m from the route centreline for 20 consecutive non-intersection steps.
+    let mut run = 0;
+    let mut lk = 1.0;
+    for s in &steps {
+        if s.in_intersection {
+            continue;
+        }
+        if scene.route.project(s.center).distance > LK_DEVIATION {
+            run += 1;
+            if run >= LK_STEPS {
+                lk = 0.0;
+                break;
+            }
+        } else {
+            run = 0;
+        }
+    }
+
+    let d = VehicleParams::PACIFICA.rear_axle_to_center();
+    let sim_inputs = comfort_inputs(&sim.states);
+    let c = if is_comfortable(&sim_inputs, d) {
+        1.0
+    } else {
+        0.0
+    };
+    let mut padded = cache.history.clone();
+    padded.extend_from_slice(&sim_inputs);
+    let hc = if is_comfortable(&padded, d) { 1.0 } else { 0.0 };
+
+    let s0 = scene.route.project(steps[0].center).s;
+    let s1 = scene.route.project(steps[steps.len() - 1].center).s;
+    let progress = (s1 - s0).max(0.0);
+
+    Ok(Evaluation {
+        nc,
+        dac,
+        ddc,
+        tlc: 1.0,
+        ttc,
+        ttc_v1,
+        lk,
+        c,
+        hc,
+        progress,
+        sim,
+    })
+}
+
+/// TTC over steps 0..=last (agents are looked up at t + offset, clamped to their horizon).
+fn ttc(steps: &[EgoStep], tracks: &[Track], ignored: &[bool], last: usize) -> f64 {
+    let mut temp = ignored.to_vec();
+    for t in 0..=last.min(steps.len() - 1) {
+        let ego = &steps[t];
+        if ego.speed < STOPPED_SPEED_TTC {
+            continue;
+        }
+        let dir = Vec2::from_angle(ego.heading);
+        for off in TTC_OFFSETS {
+            let shift = dir * (ego.speed * off as f64 * 0.1);
+            let proj = ego.corners.map(|c| c + shift);
+            let aabb = Aabb {
+                min: ego.aabb.min + shift,
+                max: ego.aabb.max + shift,
+            };
+            for (i, tr) in tracks.iter().enumerate() {
+                if temp[i] {
+                    continue;
+                }
+                let k = (t + off).min(tr.corners.len() - 1);
+                if !tr.aabbs[k].overlaps(&aabb) || !convex_intersect(&tr.corners[k], &proj) {
+                    continue;
+                }
+                let angle = relative_angle_deg(ego.rear, ego.heading, centroid(&tr.corners[k]));
+                let special = ego.multiple_lanes || ego.non_drivable || ego.in_intersection;
+                if angle < AHEAD_DEG || (special && angle <= BEHIND_DEG) {
+                    return 0.0;
+                }
+                temp[i] = true;
+            }
+        }
+    }
+    1.0
+}

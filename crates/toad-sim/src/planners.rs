@@ -1,0 +1,609 @@
+//! Base planners behind one trait, the rankers they pick with, and the oracle scorer.
+
+use std::sync::Arc;
+
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use rand_pcg::Pcg64Mcg;
+use toad_kin::{Control, Horizon, KinematicModel, Pose, Trajectory};
+use toad_reward::{RewardError, Scorer, TrajectoryBatch};
+
+use crate::SimError;
+use crate::geometry::{Polyline, Vec2};
+use crate::idm::{IdmParams, Obstacle, idm_rollout};
+use crate::metrics::{MetricKind, TRAJ_POSES};
+use crate::observation::{Observation, PerceivedAgent};
+use crate::scene::{AgentClass, Scene};
+
+/// A planner's output: proposals T and the index of the one it would drive, τ_base.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Proposals {
+    /// The proposals (8 poses at 0.5 s each).
+    pub trajectories: Vec<Trajectory>,
+    /// Index of the selected proposal.
+    pub base: usize,
+}
+
+impl Proposals {
+    /// The selected trajectory.
+    pub fn base_trajectory(&self) -> &Trajectory {
+        &self.trajectories[self.base]
+    }
+}
+
+/// A base planner.
+pub trait Planner {
+    /// A short name for tables.
+    fn name(&self) -> &str;
+    /// Proposals and the selected index for `scene`. Planners that model perception see only
+    /// [`Observation::perceive`] of the scene (plus its map and route); privileged ones see all.
+    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError>;
+}
+
+/// Rates proposals for a scene (higher is better): the scorer a planner picks with.
+pub trait Ranker {
+    /// Writes one score per trajectory of `proposals` into `scores`.
+    fn rank(
+        &mut self,
+        scene: &Scene,
+        proposals: &[Trajectory],
+        scores: &mut [f64],
+    ) -> Result<(), SimError>;
+}
+
+fn flatten(proposals: &[Trajectory]) -> Result<Vec<Pose>, SimError> {
+    let mut poses = Vec::with_capacity(proposals.len() * TRAJ_POSES);
+    for t in proposals {
+        if t.len() != TRAJ_POSES {
+            return Err(SimError::TrajectoryLength {
+                expected: TRAJ_POSES,
+                got: t.len(),
+            });
+        }
+        poses.extend_from_slice(t.poses());
+    }
+    Ok(poses)
+}
+
+fn reward_err(e: RewardError) -> SimError {
+    SimError::InvalidArgument(format!("scorer failed: {e}"))
+}
+
+/// Adapts any [`Scorer`] whose observation is a [`Scene`] (such as [`OracleScorer`]).
+#[derive(Debug, Clone)]
+pub struct SceneRanker<S>(pub S);
+
+impl<S: Scorer<Observation = Scene>> Ranker for SceneRanker<S> {
+    fn rank(
+        &mut self,
+        scene: &Scene,
+        proposals: &[Trajectory],
+        scores: &mut [f64],
+    ) -> Result<(), SimError> {
+        let poses = flatten(proposals)?;
+        let f = self.0.encode(scene).map_err(reward_err)?;
+        let batch = TrajectoryBatch::new(&poses, TRAJ_POSES).map_err(reward_err)?;
+        self.0.score(&f, batch, scores).map_err(reward_err)
+    }
+}
+
+/// Adapts a [`Scorer`] that reads observation tokens (`[f32]`, the layout of
+/// [`crate::observation`]); the tokens are perceived with `seed`.
+#[derive(Debug, Clone)]
+pub struct TokenRanker<S> {
+    /// The scorer.
+    pub scorer: S,
+    /// Perception seed.
+    pub seed: u64,
+}
+
+impl<S: Scorer<Observation = [f32]>> Ranker for TokenRanker<S> {
+    fn rank(
+        &mut self,
+        scene: &Scene,
+        proposals: &[Trajectory],
+        scores: &mut [f64],
+    ) -> Result<(), SimError> {
+        let poses = flatten(proposals)?;
+        let obs = Observation::perceive(scene, self.seed);
+        let f = self.scorer.encode(&obs.tokens).map_err(reward_err)?;
+        let batch = TrajectoryBatch::new(&poses, TRAJ_POSES).map_err(reward_err)?;
+        self.scorer.score(&f, batch, scores).map_err(reward_err)
+    }
+}
+
+/// The privileged oracle: the true PDMS or EPDMS of each trajectory, optionally with seeded noise
+/// so it can stand in for an imperfect learned scorer.
+///
+/// The noise is a deterministic function of (seed, scene seed, trajectory bits): the same
+/// trajectory always gets the same score, as from a fixed network. Score = true + σ·z with
+/// z ~ N(0, 1). A trajectory that cannot be scored (NaN, wrong length) gets 0, the score of a
+/// plan that leaves the road.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OracleScorer {
+    /// Which aggregate.
+    pub metric: MetricKind,
+    /// Noise std (0 for the exact oracle).
+    pub noise_std: f64,
+    /// Noise seed.
+    pub seed: u64,
+}
+
+impl OracleScorer {
+    /// The exact oracle for `metric`.
+    pub fn exact(metric: MetricKind) -> Self {
+        Self {
+            metric,
+            noise_std: 0.0,
+            seed: 0,
+        }
+    }
+
+    /// A noisy oracle.
+    pub fn noisy(metric: MetricKind, noise_std: f64, seed: u64) -> Self {
+        Self {
+            metric,
+            noise_std,
+            seed,
+        }
+    }
+
+    fn noise(&self, scene_seed: u64, poses: &[Pose]) -> f64 {
+        if self.noise_std == 0.0 {
+            return 0.0;
+        }
+        let mut h = self.seed ^ 0x9E37_79B9_7F4A_7C15 ^ scene_seed.rotate_left(29);
+        for p in poses {
+            for v in [p.x, p.y, p.heading] {
+                h = splitmix(h ^ v.to_bits());
+            }
+        }
+        let mut rng = Pcg64Mcg::seed_from_u64(h);
+        self.noise_std * Normal::new(0.0, 1.0).expect("unit normal").sample(&mut rng)
+    }
+
+    /// The (noisy) score of one trajectory.
+    pub fn score_one(&self, scene: &Scene, poses: &[Pose]) -> f64 {
+        let truth = match scene.score_with_simulation(poses) {
+            Ok((m, _)) => self.metric.of(&m),
+            Err(_) => return 0.0,
+        };
+        truth + self.noise(scene.id.seed, poses)
+    }
+}
+
+fn splitmix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Scorer for OracleScorer {
+    type Observation = Scene;
+    type Features = Arc<Scene>;
+
+    fn encode(&mut self, observation: &Scene) -> Result<Arc<Scene>, RewardError> {
+        Ok(Arc::new(observation.clone()))
+    }
+
+    fn score(
+        &mut self,
+        features: &Arc<Scene>,
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        if scores.len() != batch.len() {
+            return Err(RewardError::ScoresLength {
+                expected: batch.len(),
+                got: scores.len(),
+            });
+        }
+        for (s, t) in scores.iter_mut().zip(batch.iter()) {
+            *s = self.score_one(features, t);
+        }
+        Ok(())
+    }
+}
+
+impl Ranker for OracleScorer {
+    fn rank(
+        &mut self,
+        scene: &Scene,
+        proposals: &[Trajectory],
+        scores: &mut [f64],
+    ) -> Result<(), SimError> {
+        if scores.len() != proposals.len() {
+            return Err(SimError::InvalidArgument(
+                "one score slot per proposal".into(),
+            ));
+        }
+        for (s, t) in scores.iter_mut().zip(proposals) {
+            *s = self.score_one(scene, t.poses());
+        }
+        Ok(())
+    }
+}
+
+fn argmax(scores: &[f64]) -> usize {
+    let mut best = 0;
+    for (i, s) in scores.iter().enumerate() {
+        // NaN never wins.
+        if s.total_cmp(&scores[best]).is_gt() && !s.is_nan() || scores[best].is_nan() {
+            best = i;
+        }
+    }
+    best
+}
+
+fn rank_and_pick(
+    ranker: &mut dyn Ranker,
+    scene: &Scene,
+    trajectories: Vec<Trajectory>,
+) -> Result<Proposals, SimError> {
+    let mut scores = vec![0.0; trajectories.len()];
+    ranker.rank(scene, &trajectories, &mut scores)?;
+    Ok(Proposals {
+        base: argmax(&scores),
+        trajectories,
+    })
+}
+
+/// PDM-Closed's speed fractions and lateral offsets.
+const PDM_SPEED_FRACTIONS: [f64; 5] = [0.2, 0.4, 0.6, 0.8, 1.0];
+const PDM_OFFSETS: [f64; 3] = [-1.0, 0.0, 1.0];
+
+/// The true obstacles at step k (privileged).
+fn true_obstacles(scene: &Scene, k: usize) -> Vec<Obstacle> {
+    scene
+        .agents
+        .iter()
+        .map(|a| {
+            let s = a.states[k.min(a.states.len() - 1)];
+            Obstacle {
+                center: Vec2::new(s.x, s.y),
+                heading: s.heading,
+                speed: s.speed,
+                half_length: 0.5 * a.length,
+                half_width: 0.5 * a.width,
+            }
+        })
+        .collect()
+}
+
+/// Constant-velocity forecasts of perceived agents at step k.
+fn forecast(agents: &[PerceivedAgent], k: usize) -> Vec<Obstacle> {
+    let t = k as f64 * 0.1;
+    agents
+        .iter()
+        .map(|a| {
+            let d = if a.class == AgentClass::Static {
+                0.0
+            } else {
+                a.speed * t
+            };
+            Obstacle {
+                center: a.center + Vec2::from_angle(a.heading) * d,
+                heading: a.heading,
+                speed: a.speed,
+                half_length: 0.5 * a.length,
+                half_width: 0.5 * a.width,
+            }
+        })
+        .collect()
+}
+
+fn offset_path(route: &Polyline, d: f64) -> Polyline {
+    if d == 0.0 {
+        return route.clone();
+    }
+    Polyline::new(route.offset(d)).unwrap_or_else(|_| route.clone())
+}
+
+/// The 15 PDM-Closed proposals: IDM at 5 target speeds (0.2 … 1.0 × the speed limit) × lateral
+/// offsets {−1, 0, +1} m of the route centreline, on the true agent futures.
+pub(crate) fn pdm_closed_proposals(scene: &Scene) -> Vec<Trajectory> {
+    let limit = scene.speed_limit();
+    let mut out = Vec::with_capacity(15);
+    let o = Vec2::new(0.0, 0.0);
+    for d in PDM_OFFSETS {
+        let path = offset_path(&scene.route, d);
+        let pr = path.project(o);
+        for f in PDM_SPEED_FRACTIONS {
+            let idm = IdmParams::pdm(f * limit);
+            out.push(idm_rollout(
+                &path,
+                pr.s,
+                scene.ego.speed,
+                scene.ego.accel,
+                pr.lateral,
+                2.0,
+                &idm,
+                0,
+                |k| true_obstacles(scene, k),
+            ));
+        }
+    }
+    out
+}
+
+/// The privileged PDM-Closed analogue: 15 IDM proposals on the true state, the best picked by
+/// the true metric (the upper-bound row of a table).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PdmClosed {
+    /// The metric it picks by.
+    pub metric: MetricKind,
+}
+
+impl Planner for PdmClosed {
+    fn name(&self) -> &str {
+        "pdm_closed"
+    }
+    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError> {
+        let mut oracle = OracleScorer::exact(self.metric);
+        rank_and_pick(&mut oracle, scene, pdm_closed_proposals(scene))
+    }
+}
+
+/// A fixed trajectory vocabulary (Hydra-MDP / GTRS style).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vocabulary {
+    trajectories: Vec<Trajectory>,
+}
+
+impl Vocabulary {
+    /// `size` trajectories clustered (k-means, `iterations` Lloyd steps, in pose space) from
+    /// `4 × size` expert-like samples: speeds 0–25 m/s, accelerations and yaw rates of everyday
+    /// driving, lane changes; rolled out with the kinematic model at 0.5 s. Deterministic in
+    /// `seed`.
+    pub fn cluster(size: usize, iterations: usize, seed: u64) -> Result<Vocabulary, SimError> {
+        if size == 0 {
+            return Err(SimError::InvalidArgument("an empty vocabulary".into()));
+        }
+        let model = KinematicModel::new(Horizon::NAVSIM);
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        let n = 4 * size;
+        let mut samples: Vec<[f64; 24]> = Vec::with_capacity(n);
+        while samples.len() < n {
+            let v0: f64 = rng.random_range(0.0..25.0);
+            let kind = rng.random_range(0..4);
+            let a0: f64 = rng.random_range(-3.0..1.5);
+            let w0: f64 = match kind {
+                0 => 0.0,
+                1 => rng.random_range(-0.05..0.05),
+                _ => rng.random_range(-0.35..0.35) * (6.0 / (v0 + 3.0)).min(1.0),
+            };
+            let controls: Vec<Control> = (0..8)
+                .map(|k| {
+                    let w = if kind == 3 {
+                        // Lane change: yaw one way, then back.
+                        let lc = rng.random_range(0.03..0.12) * if w0 >= 0.0 { 1.0 } else { -1.0 };
+                        if k < 4 { lc } else { -lc }
+                    } else {
+                        w0
+                    };
+                    Control::new(if k < 4 { a0 } else { a0 * 0.5 }, w)
+                })
+                .collect();
+            let r = model
+                .rollout(&controls, v0)
+                .map_err(|e| SimError::InvalidArgument(e.to_string()))?;
+            let mut row = [0.0; 24];
+            for (i, p) in r.poses().iter().enumerate() {
+                row[3 * i] = p.x;
+                row[3 * i + 1] = p.y;
+                row[3 * i + 2] = p.heading * 5.0; // heading weighted like 5 m
+            }
+            samples.push(row);
+        }
+        // k-means++-lite: evenly strided initial centres, then Lloyd.
+        let mut centres: Vec<[f64; 24]> = (0..size).map(|i| samples[i * 4]).collect();
+        let mut assign = vec![0usize; n];
+        for _ in 0..iterations {
+            for (i, s) in samples.iter().enumerate() {
+                let mut best = (f64::INFINITY, 0);
+                for (j, c) in centres.iter().enumerate() {
+                    let d: f64 = s.iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum();
+                    if d < best.0 {
+                        best = (d, j);
+                    }
+                }
+                assign[i] = best.1;
+            }
+            let mut sums = vec![[0.0; 24]; size];
+            let mut counts = vec![0usize; size];
+            for (i, s) in samples.iter().enumerate() {
+                counts[assign[i]] += 1;
+                for k in 0..24 {
+                    sums[assign[i]][k] += s[k];
+                }
+            }
+            for j in 0..size {
+                if counts[j] > 0 {
+                    for k in 0..24 {
+                        centres[j][k] = sums[j][k] / counts[j] as f64;
+                    }
+                }
+            }
+        }
+        let trajectories = centres
+            .iter()
+            .map(|c| {
+                Trajectory::new(
+                    (0..8)
+                        .map(|i| Pose::new(c[3 * i], c[3 * i + 1], c[3 * i + 2] / 5.0))
+                        .collect(),
+                )
+            })
+            .collect();
+        Ok(Vocabulary { trajectories })
+    }
+
+    /// The trajectories.
+    pub fn trajectories(&self) -> &[Trajectory] {
+        &self.trajectories
+    }
+
+    /// Number of trajectories.
+    pub fn len(&self) -> usize {
+        self.trajectories.len()
+    }
+
+    /// True when empty (never, by construction).
+    pub fn is_empty(&self) -> bool {
+        self.trajectories.is_empty()
+    }
+}
+
+/// The fixed-vocabulary planner: proposes every vocabulary trajectory, picks with its ranker.
+/// It fails where the vocabulary is coarse (no entry matches the current speed and the road) and
+/// where its scorer is wrong.
+pub struct VocabularyPlanner {
+    /// The vocabulary.
+    pub vocabulary: Arc<Vocabulary>,
+    /// The scorer it ranks with.
+    pub ranker: Box<dyn Ranker + Send>,
+}
+
+impl Planner for VocabularyPlanner {
+    fn name(&self) -> &str {
+        "vocabulary"
+    }
+    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError> {
+        rank_and_pick(
+            self.ranker.as_mut(),
+            scene,
+            self.vocabulary.trajectories.clone(),
+        )
+    }
+}
+
+/// How a noisy imitation policy errs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImitationFlaws {
+    /// Std of the relative target-speed error (e.g. 0.15: ±15 % of the speed limit).
+    pub speed_bias_std: f64,
+    /// Reaction delay: steps (0.1 s) before it responds to obstacles.
+    pub reaction_steps: usize,
+    /// Std of a lateral offset error of the whole plan (m).
+    pub lateral_std: f64,
+    /// Probability of attempting a lane change when the lane ahead is blocked (else it stops).
+    pub lane_change_prob: f64,
+    /// Lane-change duration range (s): short values give abrupt, uncomfortable changes.
+    pub lane_change_s: (f64, f64),
+}
+
+impl Default for ImitationFlaws {
+    fn default() -> Self {
+        Self {
+            speed_bias_std: 0.15,
+            reaction_steps: 5,
+            lateral_std: 0.3,
+            lane_change_prob: 0.6,
+            lane_change_s: (1.0, 4.0),
+        }
+    }
+}
+
+/// The nearest perceived static or stopped obstacle ahead within 40 m on the route.
+fn blocked_ahead(scene: &Scene, agents: &[PerceivedAgent]) -> bool {
+    let o = scene.route.project(Vec2::new(0.0, 0.0)).s;
+    agents.iter().any(|a| {
+        let p = scene.route.project(a.center);
+        a.speed < 0.5 && p.s > o && p.s - o < 40.0 && p.lateral.abs() < 1.5
+    })
+}
+
+/// One noisy imitation proposal.
+fn imitation_proposal(
+    scene: &Scene,
+    agents: &[PerceivedAgent],
+    flaws: &ImitationFlaws,
+    rng: &mut Pcg64Mcg,
+) -> Trajectory {
+    let n = Normal::new(0.0, 1.0).expect("unit normal");
+    let limit = scene.speed_limit();
+    let target = (limit * (1.0 + flaws.speed_bias_std * n.sample(rng))).max(0.5);
+    let lat_err = flaws.lateral_std * n.sample(rng);
+    let mut path = offset_path(&scene.route, lat_err);
+    let s_ego = scene.route.project(Vec2::new(0.0, 0.0)).s;
+    if blocked_ahead(scene, agents) && rng.random::<f64>() < flaws.lane_change_prob {
+        let side = if rng.random::<bool>() { 3.5 } else { -3.5 };
+        let (lo, hi) = flaws.lane_change_s;
+        let dur = rng.random_range(lo..hi.max(lo + 1e-6));
+        let len = dur * scene.ego.speed.max(3.0);
+        path = crate::idm::lane_change_path(&path, side, s_ego + rng.random_range(0.0..10.0), len);
+    }
+    let pr = path.project(Vec2::new(0.0, 0.0));
+    idm_rollout(
+        &path,
+        pr.s,
+        scene.ego.speed,
+        scene.ego.accel,
+        pr.lateral,
+        1.0,
+        &IdmParams::pdm(target),
+        flaws.reaction_steps,
+        |k| forecast(agents, k),
+    )
+}
+
+/// An on-the-fly imitation planner (iPad / DrivoR style): a handful of proposals from a noisy
+/// imitation policy that sees only perception (noisy positions, misses, constant-velocity
+/// forecasts), picked by its own scorer.
+pub struct ImitationPlanner {
+    /// Number of proposals.
+    pub proposals: usize,
+    /// How the policy errs.
+    pub flaws: ImitationFlaws,
+    /// The scorer it ranks with.
+    pub ranker: Box<dyn Ranker + Send>,
+    /// Seed of perception and policy noise.
+    pub seed: u64,
+}
+
+impl Planner for ImitationPlanner {
+    fn name(&self) -> &str {
+        "imitation"
+    }
+    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError> {
+        if self.proposals == 0 {
+            return Err(SimError::InvalidArgument("zero proposals".into()));
+        }
+        let obs = Observation::perceive(scene, self.seed);
+        let mut rng =
+            Pcg64Mcg::seed_from_u64(self.seed ^ scene.id.seed.wrapping_mul(0x2545_F491_4F6C_DD1D));
+        let ts = (0..self.proposals)
+            .map(|_| imitation_proposal(scene, &obs.agents, &self.flaws, &mut rng))
+            .collect();
+        rank_and_pick(self.ranker.as_mut(), scene, ts)
+    }
+}
+
+/// A single-trajectory planner: one imitation proposal, no scorer (base index 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SingleTrajectoryPlanner {
+    /// How the policy errs.
+    pub flaws: ImitationFlaws,
+    /// Seed of perception and policy noise.
+    pub seed: u64,
+}
+
+impl Planner for SingleTrajectoryPlanner {
+    fn name(&self) -> &str {
+        "single"
+    }
+    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError> {
+        let obs = Observation::perceive(scene, self.seed);
+        let mut rng = Pcg64Mcg::seed_from_u64(self.seed ^ scene.id.seed.wrapping_mul(0x9E37_79B9));
+        Ok(Proposals {
+            trajectories: vec![imitation_proposal(
+                scene,
+                &obs.agents,
+                &self.flaws,
+                &mut rng,
+            )],
+            base: 0,
+        })
+    }
+}

@@ -1,0 +1,127 @@
+//! SVG pictures of scenes.
+
+use std::fmt::Write;
+
+use toad_kin::Trajectory;
+
+use crate::geometry::{OrientedBox, Vec2};
+use crate::scene::{AgentClass, AreaKind, LaneKind, Scene};
+use crate::sim::VehicleParams;
+
+/// Draws `scene` as an SVG (x forward to the right, y up): drivable areas, lanes (route lanes
+/// tinted), agents at t = 0 with their 4 s futures dotted, the ego box, the route, the expert
+/// (green) and the extra `trajectories` (blue).
+pub fn render_svg(scene: &Scene, trajectories: &[Trajectory]) -> String {
+    let (xmin, xmax, ymin, ymax) = (-25.0, 95.0, -45.0, 45.0);
+    let scale = 6.0;
+    let (w, h) = ((xmax - xmin) * scale, (ymax - ymin) * scale);
+    let tx = |p: Vec2| ((p.x - xmin) * scale, (ymax - p.y) * scale);
+    let poly = |pts: &[Vec2]| {
+        pts.iter()
+            .map(|p| {
+                let (x, y) = tx(*p);
+                format!("{x:.1},{y:.1}")
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r##"<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0}" height="{h:.0}" viewBox="0 0 {w:.0} {h:.0}">"##
+    );
+    let _ = writeln!(s, r##"<rect width="100%" height="100%" fill="#f4f1e8"/>"##);
+    for a in &scene.map.areas {
+        let fill = match a.kind {
+            AreaKind::Intersection => "#b9b9c4",
+            _ => "#cfcfd6",
+        };
+        let _ = writeln!(
+            s,
+            r##"<polygon points="{}" fill="{fill}" stroke="none"/>"##,
+            poly(a.polygon.vertices())
+        );
+    }
+    for l in &scene.map.lanes {
+        let fill = if l.on_route { "#dfe8f7" } else { "none" };
+        let dash = if l.kind == LaneKind::Connector {
+            r#" stroke-dasharray="4 4""#
+        } else {
+            ""
+        };
+        let _ = writeln!(
+            s,
+            r##"<polygon points="{}" fill="{fill}" fill-opacity="0.6" stroke="#ffffff" stroke-width="1"{dash}/>"##,
+            poly(l.polygon.vertices())
+        );
+        let _ = writeln!(
+            s,
+            r##"<polyline points="{}" fill="none" stroke="#9a9aa8" stroke-width="0.8" stroke-dasharray="6 6"/>"##,
+            poly(l.centerline.points())
+        );
+    }
+    let _ = writeln!(
+        s,
+        r##"<polyline points="{}" fill="none" stroke="#3a6fd8" stroke-width="1.2" stroke-opacity="0.5"/>"##,
+        poly(scene.route.points())
+    );
+    for a in &scene.agents {
+        let color = match a.class {
+            AgentClass::Vehicle => "#d8643a",
+            AgentClass::Cyclist => "#b03ad8",
+            AgentClass::Pedestrian => "#d8b23a",
+            AgentClass::Static => "#555555",
+        };
+        for t in (10..a.states.len()).step_by(10) {
+            let _ = writeln!(
+                s,
+                r##"<polygon points="{}" fill="none" stroke="{color}" stroke-opacity="0.45" stroke-dasharray="2 2"/>"##,
+                poly(&a.box_at(t).corners())
+            );
+        }
+        let _ = writeln!(
+            s,
+            r##"<polygon points="{}" fill="{color}" stroke="#222"/>"##,
+            poly(&a.box_at(0).corners())
+        );
+    }
+    let veh = VehicleParams::PACIFICA;
+    let ego = OrientedBox::new(
+        Vec2::new(veh.rear_axle_to_center(), 0.0),
+        0.0,
+        veh.length(),
+        veh.width,
+    );
+    let _ = writeln!(
+        s,
+        r##"<polygon points="{}" fill="#2a9d5c" stroke="#111"/>"##,
+        poly(&ego.corners())
+    );
+    let traj_line = |t: &Trajectory| {
+        let mut pts = vec![Vec2::new(0.0, 0.0)];
+        pts.extend(t.poses().iter().map(|p| Vec2::new(p.x, p.y)));
+        poly(&pts)
+    };
+    for t in trajectories {
+        let _ = writeln!(
+            s,
+            r##"<polyline points="{}" fill="none" stroke="#2255cc" stroke-width="2"/>"##,
+            traj_line(t)
+        );
+    }
+    let _ = writeln!(
+        s,
+        r##"<polyline points="{}" fill="none" stroke="#138a36" stroke-width="3"/>"##,
+        traj_line(&scene.expert)
+    );
+    let _ = writeln!(
+        s,
+        r##"<text x="8" y="20" font-family="sans-serif" font-size="16">{} · {:?} · seed {:#x} · ego {:.1} m/s</text>"##,
+        scene.family.name(),
+        scene.id.split,
+        scene.id.seed,
+        scene.ego.speed
+    );
+    s.push_str("</svg>\n");
+    s
+}

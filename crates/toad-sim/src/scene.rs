@@ -1,0 +1,459 @@
+//! The scene model: ego state and history, map, agents with their futures, route and expert.
+//!
+//! Every scene lives in the ego rear-axle frame at t = 0 (ego at the origin, heading 0), so
+//! trajectories in NAVSIM's local format need no transformation.
+
+use std::sync::{Arc, OnceLock};
+
+use serde::{Deserialize, Serialize};
+use toad_kin::{Pose, Trajectory};
+
+use crate::SimError;
+use crate::geometry::{OrientedBox, Polygon, Polyline, Vec2};
+
+/// Agent states per agent: t = 0, 0.1, …, 5.0 s (4 s of scoring plus the 1 s TTC look-ahead).
+pub const AGENT_STEPS: usize = 51;
+/// Ego history states: t = −1.5, −1.4, …, 0 s (the last one is the current state).
+pub const HISTORY_STEPS: usize = 16;
+/// Time step of agent futures and ego history (s).
+pub const SCENE_DT: f64 = 0.1;
+
+/// What kind of object an agent is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum AgentClass {
+    /// A car, van, truck or bus (an nuPlan `Agent`, at-fault score 0).
+    Vehicle,
+    /// A bicycle (an `Agent`, at-fault score 0).
+    Cyclist,
+    /// A pedestrian (an `Agent`, at-fault score 0).
+    Pedestrian,
+    /// A static object: cone, barrier, debris (not an `Agent`; at-fault score 0.5; always
+    /// "stopped").
+    Static,
+}
+
+impl AgentClass {
+    /// All classes, in the order of the observation's one-hot encoding.
+    pub const ALL: [AgentClass; 4] = [
+        AgentClass::Vehicle,
+        AgentClass::Cyclist,
+        AgentClass::Pedestrian,
+        AgentClass::Static,
+    ];
+
+    /// NC's value for an at-fault collision with this class.
+    pub fn at_fault_score(self) -> f64 {
+        match self {
+            AgentClass::Static => 0.5,
+            _ => 0.0,
+        }
+    }
+}
+
+/// One state of an agent: the centre of its box, its heading and its speed.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct AgentState {
+    /// Box centre x (m).
+    pub x: f64,
+    /// Box centre y (m).
+    pub y: f64,
+    /// Heading (rad).
+    pub heading: f64,
+    /// Speed along the heading (m/s).
+    pub speed: f64,
+}
+
+/// Another road user or object, with its whole future (privileged; never in the observation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Agent {
+    /// Unique id within the scene.
+    pub id: u32,
+    /// What it is.
+    pub class: AgentClass,
+    /// Box length (m).
+    pub length: f64,
+    /// Box width (m).
+    pub width: f64,
+    /// [`AGENT_STEPS`] states at 0.1 s from t = 0.
+    pub states: Vec<AgentState>,
+}
+
+impl Agent {
+    /// The box at step `t` (clamped to the last state).
+    pub fn box_at(&self, t: usize) -> OrientedBox {
+        let s = self.states[t.min(self.states.len() - 1)];
+        OrientedBox::new(Vec2::new(s.x, s.y), s.heading, self.length, self.width)
+    }
+}
+
+/// Whether a lane is an ordinary lane or a connector through an intersection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LaneKind {
+    /// A lane of a road segment.
+    Lane,
+    /// A lane connector inside an intersection.
+    Connector,
+}
+
+/// A lane: its centreline (in the direction of travel), width and polygon.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Lane {
+    /// Unique id within the scene.
+    pub id: u32,
+    /// Lane or connector.
+    pub kind: LaneKind,
+    /// Centreline, in the direction of travel.
+    pub centerline: Polyline,
+    /// Width (m).
+    pub width: f64,
+    /// Whether the lane belongs to the route corridor (the same-direction lanes of the route's
+    /// road blocks, and the route's connector): what DDC's "on-route lanes" are.
+    pub on_route: bool,
+    /// Speed limit (m/s).
+    pub speed_limit: f64,
+    /// The lane's polygon (the centreline buffered by the width).
+    pub polygon: Polygon,
+}
+
+/// The map layers that count as drivable for DAC.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AreaKind {
+    /// A road block (all lanes of a road segment, both directions where it is two-way).
+    Roadblock,
+    /// An intersection.
+    Intersection,
+    /// Other drivable area (shoulders, bays).
+    DrivableArea,
+    /// A car park.
+    Carpark,
+}
+
+/// A drivable-area polygon of one layer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Area {
+    /// The layer.
+    pub kind: AreaKind,
+    /// Its polygon.
+    pub polygon: Polygon,
+}
+
+/// The map: lanes and drivable areas.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Map {
+    /// Lanes and lane connectors.
+    pub lanes: Vec<Lane>,
+    /// Drivable areas (road blocks, intersections, …).
+    pub areas: Vec<Area>,
+}
+
+/// NAVSIM's driving command (one-hot in the ego status).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Command {
+    /// Turn left at the next intersection.
+    Left,
+    /// Go straight.
+    Straight,
+    /// Turn right at the next intersection.
+    Right,
+    /// No command.
+    Unknown,
+}
+
+impl Command {
+    /// Index of the one-hot encoding (NAVSIM's order: left, straight, right, unknown).
+    pub fn index(self) -> usize {
+        match self {
+            Command::Left => 0,
+            Command::Straight => 1,
+            Command::Right => 2,
+            Command::Unknown => 3,
+        }
+    }
+}
+
+/// One past state of the ego (rear axle).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct EgoHistoryState {
+    /// Rear-axle pose in the t = 0 frame.
+    pub pose: Pose,
+    /// Longitudinal speed (m/s).
+    pub speed: f64,
+    /// Longitudinal acceleration (m/s²).
+    pub accel: f64,
+    /// Yaw rate (rad/s).
+    pub yaw_rate: f64,
+}
+
+/// The ego vehicle's current state and recent past.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EgoState {
+    /// Longitudinal speed at t = 0 (m/s), ≥ 0.
+    pub speed: f64,
+    /// Longitudinal acceleration at t = 0 (m/s²).
+    pub accel: f64,
+    /// Yaw rate at t = 0 (rad/s).
+    pub yaw_rate: f64,
+    /// Front-wheel steering angle at t = 0 (rad), consistent with speed and yaw rate.
+    pub steering_angle: f64,
+    /// [`HISTORY_STEPS`] states at 0.1 s, t = −1.5 … 0 s (the last one is the current state).
+    pub history: Vec<EgoHistoryState>,
+    /// The driving command.
+    pub command: Command,
+}
+
+/// The split a scene belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Split {
+    /// The easier, in-distribution split (like NAVSIM's navtest).
+    Navtest,
+    /// The hard, out-of-distribution split (like navhard): denser traffic, unusual speeds and
+    /// curvatures, noisier perception.
+    Navhard,
+}
+
+/// Train / val / test partition of a split; each has a fixed seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Subset {
+    /// Training scenes.
+    Train,
+    /// Validation scenes.
+    Val,
+    /// Test scenes.
+    Test,
+}
+
+impl Subset {
+    /// The fixed base seed of this subset of `split`: scene i is generated from
+    /// `scene_seed(base, i)`.
+    pub fn base_seed(self, split: Split) -> u64 {
+        match (split, self) {
+            (Split::Navtest, Subset::Train) => 0x7E57_0001,
+            (Split::Navtest, Subset::Val) => 0x7E57_0002,
+            (Split::Navtest, Subset::Test) => 0x7E57_0003,
+            (Split::Navhard, Subset::Train) => 0x4A2D_0001,
+            (Split::Navhard, Subset::Val) => 0x4A2D_0002,
+            (Split::Navhard, Subset::Test) => 0x4A2D_0003,
+        }
+    }
+}
+
+/// The scenario families; each stresses different sub-metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Family {
+    /// Free road, straight or curved (EP, LK, comfort).
+    FreeRoad,
+    /// A lead vehicle braking hard or already stopped (NC, TTC).
+    LeadBraking,
+    /// A vehicle cutting in from the adjacent lane (NC, TTC).
+    CutIn,
+    /// A parked car blocking the ego lane (lane change vs stop: NC, EP, LK, DDC).
+    ParkedCar,
+    /// A turn or crossing at an intersection, with crossing traffic (NC, TTC, DAC).
+    Intersection,
+    /// A narrow passage between static objects (DAC, NC with static objects).
+    NarrowPassage,
+    /// A two-way road with oncoming traffic and a slow lead (DDC, NC).
+    Oncoming,
+}
+
+impl Family {
+    /// All families, in generation order.
+    pub const ALL: [Family; 7] = [
+        Family::FreeRoad,
+        Family::LeadBraking,
+        Family::CutIn,
+        Family::ParkedCar,
+        Family::Intersection,
+        Family::NarrowPassage,
+        Family::Oncoming,
+    ];
+
+    /// A short lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::FreeRoad => "free_road",
+            Family::LeadBraking => "lead_braking",
+            Family::CutIn => "cut_in",
+            Family::ParkedCar => "parked_car",
+            Family::Intersection => "intersection",
+            Family::NarrowPassage => "narrow_passage",
+            Family::Oncoming => "oncoming",
+        }
+    }
+}
+
+/// Where a scene comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct SceneId {
+    /// The split.
+    pub split: Split,
+    /// The index within the generated sequence.
+    pub index: u64,
+    /// The seed the scene was generated from.
+    pub seed: u64,
+}
+
+/// One frame of the benchmark.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Scene {
+    /// Provenance.
+    pub id: SceneId,
+    /// Scenario family.
+    pub family: Family,
+    /// Ego state and history.
+    pub ego: EgoState,
+    /// Map.
+    pub map: Map,
+    /// Other agents with their futures.
+    pub agents: Vec<Agent>,
+    /// The route's centreline (the lane the ego follows, through its connector): EP and LK are
+    /// measured along it, as NAVSIM measures them along PDM-Closed's centreline.
+    pub route: Polyline,
+    /// The expert ("human") trajectory: 8 poses at 0.5 s.
+    pub expert: Trajectory,
+    /// Perception noise scale of this scene's split (1 on navtest; larger on navhard).
+    pub perception_noise: f64,
+    #[serde(skip)]
+    pub(crate) cache: OnceLock<Arc<crate::metrics::SceneCache>>,
+}
+
+impl PartialEq for Scene {
+    fn eq(&self, o: &Self) -> bool {
+        self.id == o.id
+            && self.family == o.family
+            && self.ego == o.ego
+            && self.map == o.map
+            && self.agents == o.agents
+            && self.route == o.route
+            && self.expert == o.expert
+            && self.perception_noise == o.perception_noise
+    }
+}
+
+const MAX_SCENE_BYTES: usize = 64 << 20;
+
+impl Scene {
+    /// A scene from its parts, validated (see [`Scene::validate`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        id: SceneId,
+        family: Family,
+        ego: EgoState,
+        map: Map,
+        agents: Vec<Agent>,
+        route: Polyline,
+        expert: Trajectory,
+        perception_noise: f64,
+    ) -> Result<Scene, SimError> {
+        let s = Scene {
+            id,
+            family,
+            ego,
+            map,
+            agents,
+            route,
+            expert,
+            perception_noise,
+            cache: OnceLock::new(),
+        };
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Checks every invariant the scorer relies on.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |m: String| Err(SimError::InvalidScene(m));
+        let e = &self.ego;
+        if !(e.speed.is_finite() && e.speed >= 0.0) {
+            return bad(format!("ego speed {} must be finite and ≥ 0", e.speed));
+        }
+        if !(e.accel.is_finite() && e.yaw_rate.is_finite() && e.steering_angle.is_finite()) {
+            return bad("ego acceleration, yaw rate or steering angle is not finite".into());
+        }
+        if e.history.len() != HISTORY_STEPS {
+            return bad(format!(
+                "ego history has {} states, expected {HISTORY_STEPS}",
+                e.history.len()
+            ));
+        }
+        if e.history.iter().any(|h| {
+            !(h.pose.is_finite()
+                && h.speed.is_finite()
+                && h.accel.is_finite()
+                && h.yaw_rate.is_finite())
+        }) {
+            return bad("ego history contains a non-finite value".into());
+        }
+        for a in &self.agents {
+            if a.states.len() != AGENT_STEPS {
+                return bad(format!(
+                    "agent {} has {} states, expected {AGENT_STEPS}",
+                    a.id,
+                    a.states.len()
+                ));
+            }
+            if !(a.length.is_finite() && a.width.is_finite() && a.length > 0.0 && a.width > 0.0) {
+                return bad(format!("agent {} has a degenerate box", a.id));
+            }
+            if a.states.iter().any(|s| {
+                !(s.x.is_finite()
+                    && s.y.is_finite()
+                    && s.heading.is_finite()
+                    && s.speed.is_finite())
+            }) {
+                return bad(format!("agent {} has a non-finite state", a.id));
+            }
+        }
+        for l in &self.map.lanes {
+            if !(l.width.is_finite()
+                && l.width > 0.0
+                && l.speed_limit.is_finite()
+                && l.speed_limit >= 0.0)
+            {
+                return bad(format!("lane {} has a bad width or speed limit", l.id));
+            }
+        }
+        if self.expert.len() != 8 || self.expert.first_non_finite().is_some() {
+            return bad("the expert trajectory must have 8 finite poses".into());
+        }
+        if !self.perception_noise.is_finite() || self.perception_noise < 0.0 {
+            return bad("perception noise must be finite and ≥ 0".into());
+        }
+        Ok(())
+    }
+
+    /// Encodes the scene with bincode (standard configuration).
+    pub fn to_bytes(&self) -> Result<Vec<u8>, SimError> {
+        bincode::serde::encode_to_vec(self, bincode::config::standard())
+            .map_err(|e| SimError::Encode(e.to_string()))
+    }
+
+    /// Decodes and validates a scene; corrupt or truncated input is a [`SimError::Decode`] or
+    /// [`SimError::InvalidScene`], never a panic (allocations are capped at 64 MiB).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Scene, SimError> {
+        let cfg = bincode::config::standard().with_limit::<MAX_SCENE_BYTES>();
+        let (scene, used): (Scene, usize) = bincode::serde::decode_from_slice(bytes, cfg)
+            .map_err(|e| SimError::Decode(e.to_string()))?;
+        if used != bytes.len() {
+            return Err(SimError::Decode(format!(
+                "{} trailing bytes after the scene",
+                bytes.len() - used
+            )));
+        }
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// The current speed limit: that of the first on-route lane containing the ego (or of the
+    /// first on-route lane).
+    pub fn speed_limit(&self) -> f64 {
+        let o = Vec2::new(0.0, 0.0);
+        self.map
+            .lanes
+            .iter()
+            .filter(|l| l.on_route)
+            .find(|l| l.polygon.contains(o))
+            .or_else(|| self.map.lanes.iter().find(|l| l.on_route))
+            .map_or(15.0, |l| l.speed_limit)
+    }
+}

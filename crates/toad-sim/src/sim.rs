@@ -1,0 +1,493 @@
+//! From an 8 × 0.5 s trajectory to 41 simulated ego states at 0.1 s, as NAVSIM's
+//! `PDMSimulator`: an LQR tracker (nuPlan's parameters) on a kinematic bicycle (Pacifica).
+//!
+//! 1. The origin and the 8 poses are linearly interpolated (heading unwrapped) at 0.1 s: 41
+//!    reference poses (velocities in the poses are ignored, as in NAVSIM).
+//! 2. Reference speed and curvature profiles are fitted once over those poses by nuPlan's
+//!    regularised least squares (jerk penalty 1e-4, curvature-rate penalty 1e-2, initial-curvature
+//!    penalty 1e-10).
+//! 3. For each of the 40 steps the tracker computes (acceleration, steering rate): a one-step
+//!    longitudinal LQR towards the reference speed 1 s (10 steps) ahead, a one-step lateral LQR
+//!    on [lateral error, heading error, steering angle] linearised over the 10-step horizon with
+//!    the curvature feed-forward, or the stopping P-controller below 0.2 m/s.
+//! 4. The kinematic bicycle propagates with the first-order command lags and forward Euler.
+
+use std::sync::OnceLock;
+
+use toad_kin::{Pose, wrap_angle};
+
+use crate::linalg::solve_spd;
+
+/// Simulated states per trajectory: t = 0, 0.1, …, 4.0 s.
+pub const SIM_STATES: usize = 41;
+/// Simulation step (s).
+pub const SIM_DT: f64 = 0.1;
+
+/// Ego vehicle parameters (nuPlan's Chrysler Pacifica).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleParams {
+    /// Rear axle to front axle (m).
+    pub wheel_base: f64,
+    /// Rear axle to front bumper (m).
+    pub front_length: f64,
+    /// Rear axle to rear bumper (m).
+    pub rear_length: f64,
+    /// Overall width (m).
+    pub width: f64,
+}
+
+impl VehicleParams {
+    /// `get_pacifica_parameters()`.
+    pub const PACIFICA: VehicleParams = VehicleParams {
+        wheel_base: 3.089,
+        front_length: 4.049,
+        rear_length: 1.127,
+        width: 2.297,
+    };
+
+    /// Overall length (m).
+    pub fn length(&self) -> f64 {
+        self.front_length + self.rear_length
+    }
+
+    /// Rear axle to the geometric centre (m): 1.461 for the Pacifica.
+    pub fn rear_axle_to_center(&self) -> f64 {
+        0.5 * self.length() - self.rear_length
+    }
+}
+
+/// One simulated ego state (rear axle).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EgoSimState {
+    /// Rear-axle x (m).
+    pub x: f64,
+    /// Rear-axle y (m).
+    pub y: f64,
+    /// Heading (rad), wrapped to [−π, π].
+    pub heading: f64,
+    /// Longitudinal speed (m/s; not clipped, as in nuPlan).
+    pub speed: f64,
+    /// Longitudinal acceleration after the command lag (m/s²).
+    pub accel: f64,
+    /// Front-wheel steering angle (rad).
+    pub steering: f64,
+    /// Applied steering rate (rad/s).
+    pub steering_rate: f64,
+    /// Yaw rate v·tan δ / L (rad/s).
+    pub yaw_rate: f64,
+    /// Yaw acceleration, finite difference of the yaw rate (rad/s²).
+    pub yaw_accel: f64,
+}
+
+/// The 41 simulated states of one trajectory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Simulation {
+    /// States at t = 0, 0.1, …, 4.0 s.
+    pub states: Vec<EgoSimState>,
+}
+
+// nuPlan's lqr_tracker.yaml and the bicycle model's constructor defaults.
+const Q_LON: f64 = 10.0;
+const R_LON: f64 = 1.0;
+const Q_LAT: [f64; 3] = [1.0, 10.0, 0.0];
+const R_LAT: f64 = 1.0;
+const HORIZON: usize = 10;
+const JERK_PENALTY: f64 = 1e-4;
+const CURVATURE_RATE_PENALTY: f64 = 1e-2;
+const INITIAL_CURVATURE_PENALTY: f64 = 1e-10;
+const STOP_GAIN: f64 = 0.5;
+const STOP_VELOCITY: f64 = 0.2;
+const MAX_STEERING: f64 = std::f64::consts::FRAC_PI_3;
+const ACCEL_TAU: f64 = 0.2;
+const STEER_TAU: f64 = 0.05;
+
+/// Number of displacements the profiles are fitted on (40) and their unknowns (1 + 39).
+const NF: usize = SIM_STATES - 1;
+
+/// The data-independent operator of the velocity fit: the normal matrix of
+/// min Σ‖d_k − v_k·dt·u_k‖² + λ‖Δa‖² does not depend on the headings u_k (they are unit vectors),
+/// so its inverse times Cᵀ is computed once; per trajectory only w_k = ⟨d_k, u_k⟩ changes.
+fn velocity_operator() -> &'static Vec<f64> {
+    static OP: OnceLock<Vec<f64>> = OnceLock::new();
+    OP.get_or_init(|| {
+        let dt = SIM_DT;
+        // C[k][0] = 1, C[k][j] = dt for 1 ≤ j ≤ k (v_k = v0 + Σ_{j<k} a_j dt).
+        let c = |k: usize, j: usize| -> f64 {
+            if j == 0 {
+                1.0
+            } else if j <= k {
+                dt
+            } else {
+                0.0
+            }
+        };
+        let mut g = vec![0.0; NF * NF];
+        for r in 0..NF {
+            for s in 0..NF {
+                let mut acc = 0.0;
+                for k in 0..NF {
+                    acc += c(k, r) * c(k, s);
+                }
+                g[r * NF + s] = dt * dt * acc;
+            }
+        }
+        add_difference_penalty(&mut g, JERK_PENALTY);
+        // Column k of the operator: G⁻¹ · dt · C[k, :]ᵀ.
+        let mut op = vec![0.0; NF * NF];
+        for k in 0..NF {
+            let rhs: Vec<f64> = (0..NF).map(|r| dt * c(k, r)).collect();
+            let col = solve_spd(&g, &rhs, NF).expect("the velocity normal matrix is finite");
+            for r in 0..NF {
+                op[r * NF + k] = col[r];
+            }
+        }
+        op
+    })
+}
+
+/// Adds λ·DᵀD for the first-difference operator D on unknowns 1..NF (the derivatives).
+fn add_difference_penalty(g: &mut [f64], lambda: f64) {
+    for i in 1..NF - 1 {
+        // (x_{i+1} − x_i)²
+        let (a, b) = (i, i + 1);
+        g[a * NF + a] += lambda;
+        g[b * NF + b] += lambda;
+        g[a * NF + b] -= lambda;
+        g[b * NF + a] -= lambda;
+    }
+}
+
+/// Reference poses at 0.1 s: the origin and the 8 poses interpolated linearly (heading unwrapped).
+fn interpolate_reference(poses: &[Pose], dt_in: f64) -> [Pose; SIM_STATES] {
+    let mut knots = Vec::with_capacity(poses.len() + 1);
+    knots.push(Pose::default());
+    let mut prev_h = 0.0;
+    for p in poses {
+        let h = prev_h + wrap_angle(p.heading - prev_h);
+        knots.push(Pose::new(p.x, p.y, h));
+        prev_h = h;
+    }
+    let mut out = [Pose::default(); SIM_STATES];
+    let last = knots.len() - 1;
+    for (i, o) in out.iter_mut().enumerate() {
+        let t = i as f64 * SIM_DT / dt_in;
+        let k = (t.floor() as usize).min(last.saturating_sub(1));
+        let f = (t - k as f64).clamp(0.0, 1.0);
+        let (a, b) = (knots[k], knots[(k + 1).min(last)]);
+        *o = Pose::new(
+            a.x + f * (b.x - a.x),
+            a.y + f * (b.y - a.y),
+            a.heading + f * (b.heading - a.heading),
+        );
+    }
+    out
+}
+
+/// nuPlan's `get_velocity_curvature_profiles_with_derivatives_from_poses` on 41 poses:
+/// returns (speed profile, curvature profile), 40 values each.
+fn fit_profiles(refp: &[Pose; SIM_STATES]) -> ([f64; NF], [f64; NF]) {
+    let dt = SIM_DT;
+    let op = velocity_operator();
+    let mut w = [0.0; NF];
+    for k in 0..NF {
+        let (dx, dy) = (refp[k + 1].x - refp[k].x, refp[k + 1].y - refp[k].y);
+        let (s, c) = refp[k].heading.sin_cos();
+        w[k] = dx * c + dy * s;
+    }
+    let mut sol = [0.0; NF];
+    for r in 0..NF {
+        let row = &op[r * NF..(r + 1) * NF];
+        sol[r] = row.iter().zip(&w).map(|(a, b)| a * b).sum();
+    }
+    let mut v = [0.0; NF];
+    v[0] = sol[0];
+    for k in 1..NF {
+        v[k] = v[k - 1] + sol[k] * dt;
+    }
+    // Curvature: Δθ_k ≈ v_k·κ_k·dt, κ_k = κ0 + Σ_{j<k} κ̇_j dt. A = diag(v·dt)·C.
+    // AᵀA and Aᵀy from suffix sums: with S(m) = Σ_{k≥m} (v_k dt)², (AᵀA)_{00} = S(0),
+    // (AᵀA)_{0j} = dt·S(j), (AᵀA)_{jl} = dt²·S(max(j, l)) for j, l ≥ 1.
+    let mut suffix = [0.0; NF + 1];
+    let mut suffix_y = [0.0; NF + 1];
+    for k in (0..NF).rev() {
+        let scale = v[k] * dt;
+        let y = wrap_angle(refp[k + 1].heading - refp[k].heading);
+        suffix[k] = suffix[k + 1] + scale * scale;
+        suffix_y[k] = suffix_y[k + 1] + scale * y;
+    }
+    let mut g = vec![0.0; NF * NF];
+    let mut rhs = vec![0.0; NF];
+    g[0] = suffix[0];
+    rhs[0] = suffix_y[0];
+    for j in 1..NF {
+        g[j] = dt * suffix[j];
+        g[j * NF] = dt * suffix[j];
+        rhs[j] = dt * suffix_y[j];
+        for l in 1..NF {
+            g[j * NF + l] = dt * dt * suffix[j.max(l)];
+        }
+    }
+    g[0] += INITIAL_CURVATURE_PENALTY;
+    add_difference_penalty(&mut g, CURVATURE_RATE_PENALTY);
+    let sol = solve_spd(&g, &rhs, NF).unwrap_or_else(|| vec![0.0; NF]);
+    let mut kappa = [0.0; NF];
+    kappa[0] = sol[0];
+    for k in 1..NF {
+        kappa[k] = kappa[k - 1] + sol[k] * dt;
+    }
+    (v, kappa)
+}
+
+/// Simulates `poses` (8 poses at `dt_in` = 0.5 s in the t = 0 frame) from `initial`.
+///
+/// `initial` must be finite (the scorer checks the trajectory and the scene beforehand).
+pub fn simulate(
+    initial: &EgoSimState,
+    poses: &[Pose],
+    dt_in: f64,
+    vehicle: &VehicleParams,
+) -> Simulation {
+    let refp = interpolate_reference(poses, dt_in);
+    let (v_ref, kappa) = fit_profiles(&refp);
+    let dt = SIM_DT;
+    let lw = vehicle.wheel_base;
+    let mut states = Vec::with_capacity(SIM_STATES);
+    states.push(*initial);
+    let mut s = *initial;
+    for t in 0..SIM_STATES - 1 {
+        // Tracking errors with respect to the reference at the current time.
+        let r = refp[t];
+        let (sr, cr) = r.heading.sin_cos();
+        let (ex, ey) = (s.x - r.x, s.y - r.y);
+        let lat_err = -ex * sr + ey * cr;
+        let head_err = wrap_angle(s.heading - r.heading);
+        let v0 = s.speed;
+        let vr = v_ref[(t + HORIZON).min(NF - 1)];
+        let (accel_cmd, steer_rate_cmd) = if vr <= STOP_VELOCITY && v0 <= STOP_VELOCITY {
+            (-STOP_GAIN * (v0 - vr), 0.0)
+        } else {
+            let b = HORIZON as f64 * dt;
+            let a = -(b * Q_LON) / (b * Q_LON * b + R_LON) * (v0 - vr);
+            // Lateral: compose the 10 linearised steps with the input held constant.
+            let mut am = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            let mut bm = [0.0; 3];
+            let mut gm = [0.0; 3];
+            for i in 0..HORIZON {
+                let vi = v0 + a * dt * i as f64;
+                let ki = kappa[(t + i).min(NF - 1)];
+                let step = [
+                    [1.0, vi * dt, 0.0],
+                    [0.0, 1.0, vi * dt / lw],
+                    [0.0, 0.0, 1.0],
+                ];
+                am = matmul3(&step, &am);
+                bm = matvec3(&step, &bm);
+                bm[2] += dt;
+                gm = matvec3(&step, &gm);
+                gm[1] -= vi * ki * dt;
+            }
+            let x0 = [lat_err, head_err, s.steering];
+            let mut e = matvec3(&am, &x0);
+            for i in 0..3 {
+                e[i] += gm[i];
+            }
+            e[1] = wrap_angle(e[1]);
+            e[2] = wrap_angle(e[2]);
+            let btqb: f64 = (0..3).map(|i| bm[i] * Q_LAT[i] * bm[i]).sum();
+            let btqe: f64 = (0..3).map(|i| bm[i] * Q_LAT[i] * e[i]).sum();
+            (a, -btqe / (btqb + R_LAT))
+        };
+        s = propagate(&s, accel_cmd, steer_rate_cmd, dt, lw);
+        states.push(s);
+    }
+    Simulation { states }
+}
+
+/// One step of nuPlan's kinematic bicycle model (§1.4 of the facts).
+fn propagate(
+    s: &EgoSimState,
+    accel_cmd: f64,
+    steer_rate_cmd: f64,
+    dt: f64,
+    lw: f64,
+) -> EgoSimState {
+    let a_new = s.accel + dt / (dt + ACCEL_TAU) * (accel_cmd - s.accel);
+    let ideal = s.steering + dt * steer_rate_cmd;
+    let tmp = s.steering + dt / (dt + STEER_TAU) * (ideal - s.steering);
+    let steer_rate = (tmp - s.steering) / dt;
+    let (sh, ch) = s.heading.sin_cos();
+    let yaw = s.speed * s.steering.tan() / lw;
+    let x = s.x + s.speed * ch * dt;
+    let y = s.y + s.speed * sh * dt;
+    let heading = wrap_angle(s.heading + yaw * dt);
+    let speed = s.speed + a_new * dt;
+    let steering = (s.steering + steer_rate * dt).clamp(-MAX_STEERING, MAX_STEERING);
+    let yaw_rate = speed * steering.tan() / lw;
+    EgoSimState {
+        x,
+        y,
+        heading,
+        speed,
+        accel: a_new,
+        steering,
+        steering_rate: steer_rate,
+        yaw_rate,
+        yaw_accel: (yaw_rate - s.yaw_rate) / dt,
+    }
+}
+
+fn matmul3(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let mut o = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            o[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j];
+        }
+    }
+    o
+}
+
+fn matvec3(a: &[[f64; 3]; 3], x: &[f64; 3]) -> [f64; 3] {
+    [
+        a[0][0] * x[0] + a[0][1] * x[1] + a[0][2] * x[2],
+        a[1][0] * x[0] + a[1][1] * x[1] + a[1][2] * x[2],
+        a[2][0] * x[0] + a[2][1] * x[1] + a[2][2] * x[2],
+    ]
+}
+
+/// The initial simulation state of an ego with `speed`, `accel` and `yaw_rate` at the origin;
+/// the steering angle is `steering` (the scene's), clipped to ±π/3.
+pub fn initial_state(
+    speed: f64,
+    accel: f64,
+    steering: f64,
+    vehicle: &VehicleParams,
+) -> EgoSimState {
+    let steering = steering.clamp(-MAX_STEERING, MAX_STEERING);
+    EgoSimState {
+        speed,
+        accel,
+        steering,
+        yaw_rate: speed * steering.tan() / vehicle.wheel_base,
+        ..EgoSimState::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use toad_kin::{Control, Horizon, KinematicModel};
+
+    fn straight(v: f64) -> Vec<Pose> {
+        (1..=8)
+            .map(|k| Pose::new(v * 0.5 * k as f64, 0.0, 0.0))
+            .collect()
+    }
+
+    #[test]
+    fn velocity_fit_recovers_a_constant_speed_and_a_ramp() {
+        let p = straight(10.0);
+        let refp = interpolate_reference(&p, 0.5);
+        let (v, kappa) = fit_profiles(&refp);
+        for k in 0..NF {
+            assert!((v[k] - 10.0).abs() < 1e-6, "v[{k}] = {}", v[k]);
+            assert!(kappa[k].abs() < 1e-9);
+        }
+        // Uniform acceleration: x = 5t + t² → v ≈ 5 + 2t at the mid-step.
+        let mut refp = [Pose::default(); SIM_STATES];
+        for (i, r) in refp.iter_mut().enumerate() {
+            let t = i as f64 * 0.1;
+            *r = Pose::new(5.0 * t + t * t, 0.0, 0.0);
+        }
+        let (v, _) = fit_profiles(&refp);
+        for k in 1..NF - 1 {
+            let t = k as f64 * 0.1;
+            assert!(
+                (v[k] - (5.0 + 2.0 * t + 0.1)).abs() < 0.02,
+                "v[{k}] = {}",
+                v[k]
+            );
+        }
+    }
+
+    #[test]
+    fn curvature_fit_recovers_a_circle() {
+        let r = 50.0;
+        let v = 10.0;
+        let mut refp = [Pose::default(); SIM_STATES];
+        for (i, p) in refp.iter_mut().enumerate() {
+            let th = v * i as f64 * 0.1 / r;
+            *p = Pose::new(r * th.sin(), r * (1.0 - th.cos()), th);
+        }
+        let (_, kappa) = fit_profiles(&refp);
+        for k in 2..NF - 2 {
+            assert!((kappa[k] - 1.0 / r).abs() < 2e-4, "κ[{k}] = {}", kappa[k]);
+        }
+    }
+
+    #[test]
+    fn tracker_follows_a_constant_speed_straight_line() {
+        let veh = VehicleParams::PACIFICA;
+        let sim = simulate(
+            &initial_state(10.0, 0.0, 0.0, &veh),
+            &straight(10.0),
+            0.5,
+            &veh,
+        );
+        assert_eq!(sim.states.len(), SIM_STATES);
+        let last = sim.states[40];
+        assert!((last.x - 40.0).abs() < 0.5, "x = {}", last.x);
+        assert!(last.y.abs() < 1e-9 && last.heading.abs() < 1e-9);
+        assert!(sim.states.iter().all(|s| (s.speed - 10.0).abs() < 0.2));
+    }
+
+    #[test]
+    fn tracker_follows_a_curve_and_a_stop() {
+        let veh = VehicleParams::PACIFICA;
+        let model = KinematicModel::new(Horizon::NAVSIM);
+        // Constant yaw rate 0.2 rad/s at 8 m/s.
+        let r = model.rollout(&[Control::new(0.0, 0.2); 8], 8.0).unwrap();
+        let init = initial_state(8.0, 0.0, (0.2 * veh.wheel_base / 8.0_f64).atan(), &veh);
+        let sim = simulate(&init, r.poses(), 0.5, &veh);
+        let end = r.poses()[7];
+        let last = sim.states[40];
+        let err = (last.x - end.x).hypot(last.y - end.y);
+        assert!(err < 1.0, "curve end error {err}");
+        assert!((last.heading - end.heading).abs() < 0.05);
+        // Stopping from 6 m/s with −3 m/s² (the reference stops at 6 m, t = 2 s). The tracker
+        // aims at the speed 1 s ahead with gain 10/11 behind a 0.2 s lag, so it brakes late
+        // and overshoots by about 2 m: NAVSIM's tracker does the same.
+        let r = model.rollout(&[Control::new(-3.0, 0.0); 8], 6.0).unwrap();
+        let sim = simulate(&initial_state(6.0, 0.0, 0.0, &veh), r.poses(), 0.5, &veh);
+        let last = sim.states[40];
+        assert!(last.x > 6.0 && last.x < 9.0, "stopped at {}", last.x);
+        assert!(last.speed.abs() < 0.3, "speed {}", last.speed);
+        let min_x = sim.states.iter().map(|s| s.x).fold(f64::INFINITY, f64::min);
+        assert!(min_x >= 0.0, "no reversing");
+    }
+
+    #[test]
+    fn bicycle_step_matches_the_documented_equations() {
+        let s = EgoSimState {
+            speed: 5.0,
+            accel: 1.0,
+            steering: 0.1,
+            heading: 0.3,
+            ..Default::default()
+        };
+        let n = propagate(&s, 2.0, 0.5, 0.1, 3.089);
+        let a_new = 1.0 + 0.1 / 0.3 * (2.0 - 1.0);
+        assert!((n.accel - a_new).abs() < 1e-12);
+        assert!((n.speed - (5.0 + a_new * 0.1)).abs() < 1e-12);
+        let rate = ((0.1 + 0.1 / 0.15 * 0.05) - 0.1) / 0.1;
+        assert!((n.steering_rate - rate).abs() < 1e-12);
+        assert!((n.x - 5.0 * 0.3_f64.cos() * 0.1).abs() < 1e-12);
+        assert!((n.heading - (0.3 + 5.0 * 0.1_f64.tan() / 3.089 * 0.1)).abs() < 1e-12);
+        // Steering saturates at π/3.
+        let s = EgoSimState {
+            steering: 1.04,
+            ..Default::default()
+        };
+        let n = propagate(&s, 0.0, 10.0, 0.1, 3.089);
+        assert!((n.steering - MAX_STEERING).abs() < 1e-12);
+    }
+}
