@@ -1,4 +1,6 @@
 use crate::types::first_non_finite_pose;
+use std::f64::consts::PI;
+
 use crate::{Control, Horizon, KinError, Pose, wrap_angle};
 
 /// The kinematic model BM and its inverse BM⁻¹ on a fixed [`Horizon`].
@@ -29,14 +31,25 @@ use crate::{Control, Horizon, KinError, Pose, wrap_angle};
 ///    m_k = ⟨Δp_k, (cos θ̄_k, sin θ̄_k)⟩/dt with θ̄_k = θ_{k−1} + ω_k·dt/2;
 /// 3. v_k = max(2·m_k − v_{k−1}, 0) and a_k = (v_k − v_{k−1})/dt.
 ///
+/// A step whose heading change is a half turn (|wrap(θ_k − θ_{k−1})| = π up to the rounding of the
+/// headings) is ambiguous: the headings cannot tell a left half turn from a right one, and
+/// rounding in BM can turn one into the other. Such a step is read as the half turn (ω_k·dt = ±π)
+/// whose mid-step heading the displacement points forward along (+π when it points along neither).
+///
 /// On every trajectory BM produces, this returns controls that reproduce it, and the original
 /// controls wherever the speed stayed positive (where it touched zero, many control sequences give
 /// the same motion and the one that keeps c_k = v_k is returned). On a trajectory BM cannot
 /// produce, each step is projected onto what the model can do: the sideways part of the motion
-/// (slip) is dropped, and motion against the heading becomes a stop. The result is always finite
-/// for finite input (also at v_0 = 0 and on stationary trajectories), and BM∘BM⁻¹ is idempotent.
-/// Position noise δ changes each speed by at most 2·Σ|δ|/dt, which is the conditioning of the
-/// midpoint rule, not of this solver: any exact inverse has it.
+/// (slip) is dropped, and motion against the heading becomes a stop. The result is finite for
+/// finite input that does not overflow (|Δp|/dt and the speeds within f64 range), also at v_0 = 0
+/// and on stationary trajectories, and BM∘BM⁻¹ is idempotent.
+///
+/// Position noise δ_j on pose j (δ_0 = 0, headings exact) changes the speed v_k by at most
+/// 2·Σ_{j≤k} (|δ_j| + |δ_{j−1}|)/dt ≤ 4·Σ_j |δ_j|/dt, and the bound is attained (a single pose
+/// moved back by ε along a straight path changes v_2 by 4ε/dt): each m_k moves by at most
+/// (|δ_k| + |δ_{k−1}|)/dt, and v_k = max(2·m_k − v_{k−1}, 0) doubles that and carries the previous
+/// error on. This is the conditioning of the midpoint rule, not of this solver: any exact inverse
+/// has it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KinematicModel {
     horizon: Horizon,
@@ -100,7 +113,11 @@ impl KinematicModel {
         self.horizon.check_len("poses", poses.len())?;
         self.horizon.check_len("speeds", speeds.len())?;
         if let Some((index, c)) = controls.iter().enumerate().find(|(_, c)| !c.is_finite()) {
-            let value = if c.accel.is_finite() { c.yaw_rate } else { c.accel };
+            let value = if c.accel.is_finite() {
+                c.yaw_rate
+            } else {
+                c.accel
+            };
             return Err(KinError::NonFinite {
                 what: "control",
                 index,
@@ -113,8 +130,9 @@ impl KinematicModel {
 
     /// BM without input validation, for hot loops whose inputs are valid by construction.
     ///
-    /// Lengths must match the horizon (checked only in debug builds); non-finite input gives
-    /// non-finite output rather than an error.
+    /// Lengths must match the horizon (checked only in debug builds; extra entries are ignored,
+    /// missing ones leave the outputs short); non-finite input gives non-finite output rather
+    /// than an error.
     #[inline]
     pub fn rollout_unchecked(
         &self,
@@ -126,26 +144,29 @@ impl KinematicModel {
         let n = self.horizon.steps();
         debug_assert!(controls.len() == n && poses.len() == n && speeds.len() == n);
         let dt = self.horizon.dt();
+        let half_dt = 0.5 * dt;
         let (mut x, mut y, mut theta) = (0.0_f64, 0.0_f64, 0.0_f64);
-        // (cos θ, sin θ) carried by rotation: one small-angle evaluation per step instead of a
-        // full sin/cos of the absolute heading.
+        // (cos θ, sin θ) carried by rotation: one small-angle polynomial per step instead of a
+        // full sin/cos of the absolute heading. The step's rotation comes from its half angle by
+        // the double-angle formulas, off the loop-carried dependency chain.
         let (mut cos_t, mut sin_t) = (1.0_f64, 0.0_f64);
         let mut cumulative = v0;
         let mut v_prev = v0;
-        for k in 0..n {
-            let u = controls[k];
+        for ((u, pose), speed) in controls.iter().zip(poses.iter_mut()).zip(speeds.iter_mut()) {
             cumulative += u.accel * dt;
-            let v = cumulative.max(0.0);
-            let half = 0.5 * u.yaw_rate * dt;
-            let (sh, ch) = sin_cos(half);
+            // max(c, 0), letting NaN through.
+            let v = if cumulative < 0.0 { 0.0 } else { cumulative };
+            let turn = u.yaw_rate * dt;
+            let (sh, ch) = sin_cos(0.5 * turn);
+            let (sf, cf) = (2.0 * sh * ch, ch * ch - sh * sh);
             let (cos_mid, sin_mid) = (cos_t * ch - sin_t * sh, sin_t * ch + cos_t * sh);
-            let step = 0.5 * (v_prev + v) * dt;
+            let step = (v_prev + v) * half_dt;
             x += step * cos_mid;
             y += step * sin_mid;
-            theta += u.yaw_rate * dt;
-            (cos_t, sin_t) = (cos_mid * ch - sin_mid * sh, sin_mid * ch + cos_mid * sh);
-            poses[k] = Pose::new(x, y, theta);
-            speeds[k] = v;
+            theta += turn;
+            (cos_t, sin_t) = (cos_t * cf - sin_t * sf, sin_t * cf + cos_t * sf);
+            *pose = Pose::new(x, y, theta);
+            *speed = v;
             v_prev = v;
         }
     }
@@ -184,24 +205,45 @@ impl KinematicModel {
     pub fn invert_unchecked(&self, poses: &[Pose], v0: f64, controls: &mut [Control]) {
         let n = self.horizon.steps();
         debug_assert!(poses.len() == n && controls.len() == n);
-        let dt = self.horizon.dt();
-        let inv_dt = 1.0 / dt;
+        let inv_dt = 1.0 / self.horizon.dt();
         let mut prev = Pose::default();
         let (mut cos_t, mut sin_t) = (1.0_f64, 0.0_f64);
         let mut v_prev = v0;
-        for k in 0..n {
-            let p = poses[k];
-            let turn = wrap_angle(p.heading - prev.heading);
-            let (sh, ch) = sin_cos(0.5 * turn);
+        for (p, control) in poses.iter().zip(controls.iter_mut()) {
+            let (dx, dy) = (p.x - prev.x, p.y - prev.y);
+            let mut turn = wrap_angle(p.heading - prev.heading);
+            let (mut sh, mut ch) = sin_cos(0.5 * turn);
             let (cos_mid, sin_mid) = (cos_t * ch - sin_t * sh, sin_t * ch + cos_t * sh);
-            let mid_speed = ((p.x - prev.x) * cos_mid + (p.y - prev.y) * sin_mid) * inv_dt;
-            let v = (2.0 * mid_speed - v_prev).max(0.0);
-            controls[k] = Control::new((v - v_prev) * inv_dt, turn * inv_dt);
-            (cos_t, sin_t) = (cos_mid * ch - sin_mid * sh, sin_mid * ch + cos_mid * sh);
+            let mut along = dx * cos_mid + dy * sin_mid;
+            if PI - turn.abs() <= half_turn_slack(p.heading, prev.heading) {
+                // A half turn up to rounding: take the side the displacement points forward along
+                // (the left one, +π, when it points along neither), at exactly ±π. The mid-step
+                // heading is then θ_{k−1} ± π/2, the direction ±(−sin θ_{k−1}, cos θ_{k−1}).
+                along = dy * cos_t - dx * sin_t;
+                (sh, ch, turn) = (1.0, 0.0, PI);
+                if along < 0.0 {
+                    (sh, along, turn) = (-1.0, -along, -PI);
+                }
+            }
+            // max(2·m − v_{k−1}, 0), letting NaN through.
+            let unclamped = 2.0 * along * inv_dt - v_prev;
+            let v = if unclamped < 0.0 { 0.0 } else { unclamped };
+            *control = Control::new((v - v_prev) * inv_dt, turn * inv_dt);
+            let (sf, cf) = (2.0 * sh * ch, ch * ch - sh * sh);
+            (cos_t, sin_t) = (cos_t * cf - sin_t * sf, sin_t * cf + cos_t * sf);
             v_prev = v;
-            prev = p;
+            prev = *p;
         }
     }
+}
+
+/// How far from π a wrapped heading difference may be and still be a half turn up to rounding:
+/// a few ulps of the headings it was computed from (and of π), but never more than 1e-9 rad, so
+/// that absurdly large headings (beyond ~5e5 rad, where a heading's ulp exceeds that) do not make
+/// every step a half turn.
+#[inline]
+fn half_turn_slack(heading: f64, prev_heading: f64) -> f64 {
+    (8.0 * f64::EPSILON * (PI + heading.abs() + prev_heading.abs())).min(1e-9)
 }
 
 fn check_speed(v0: f64) -> Result<(), KinError> {
@@ -219,29 +261,46 @@ fn check_speed(v0: f64) -> Result<(), KinError> {
 }
 
 /// sin and cos of an angle; a Taylor polynomial (error below 1e-16) for the small per-step angles
-/// the model sees, the library functions otherwise.
+/// the model sees, the library functions otherwise. The coefficients are the reciprocal
+/// factorials, so evaluating it takes multiplications and additions only (no divisions).
 #[inline]
-fn sin_cos(a: f64) -> (f64, f64) {
-    if a.abs() > 0.5 {
+pub(crate) fn sin_cos(a: f64) -> (f64, f64) {
+    if a.abs() > SMALL_ANGLE {
         return a.sin_cos();
     }
+    sin_cos_small(a)
+}
+
+/// Angles up to this size take the polynomial path of [`sin_cos`].
+pub(crate) const SMALL_ANGLE: f64 = 0.5;
+
+/// The polynomial of [`sin_cos`], branch-free (so loops over many angles vectorise); accurate for
+/// |a| ≤ [`SMALL_ANGLE`].
+#[inline]
+pub(crate) fn sin_cos_small(a: f64) -> (f64, f64) {
+    // (-1)^k / (2k+1)! and (-1)^k / (2k)! for k = 1..: the sine through a^13, the cosine
+    // through a^14; the first omitted terms are below 2.3e-17 and 7e-19 at |a| = 0.5.
+    const S: [f64; 6] = [
+        -1.0 / 6.0,
+        1.0 / 120.0,
+        -1.0 / 5040.0,
+        1.0 / 362_880.0,
+        -1.0 / 39_916_800.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    const C: [f64; 7] = [
+        -1.0 / 2.0,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40_320.0,
+        -1.0 / 3_628_800.0,
+        1.0 / 479_001_600.0,
+        -1.0 / 87_178_291_200.0,
+    ];
     let a2 = a * a;
-    let sin = a
-        * (1.0
-            - a2 / 6.0
-                * (1.0
-                    - a2 / 20.0
-                        * (1.0
-                            - a2 / 42.0
-                                * (1.0 - a2 / 72.0 * (1.0 - a2 / 110.0 * (1.0 - a2 / 156.0))))));
-    let cos = 1.0
-        - a2 / 2.0
-            * (1.0
-                - a2 / 12.0
-                    * (1.0
-                        - a2 / 30.0
-                            * (1.0 - a2 / 56.0 * (1.0 - a2 / 90.0 * (1.0 - a2 / 132.0 * (1.0 - a2 / 182.0))))));
-    (sin, cos)
+    let ps = S[0] + a2 * (S[1] + a2 * (S[2] + a2 * (S[3] + a2 * (S[4] + a2 * S[5]))));
+    let pc = C[0] + a2 * (C[1] + a2 * (C[2] + a2 * (C[3] + a2 * (C[4] + a2 * (C[5] + a2 * C[6])))));
+    (a + a * a2 * ps, 1.0 + a2 * pc)
 }
 
 #[cfg(test)]

@@ -195,9 +195,16 @@ pub(crate) fn first_non_finite_pose(poses: &[Pose]) -> Option<(usize, f64)> {
     })
 }
 
-/// Wraps an angle to (−π, π].
+/// Wraps an angle to (−π, π]. Angles already in (−π, π] are returned unchanged (bit for bit);
+/// NaN and ±∞ give NaN.
+#[inline]
 pub fn wrap_angle(angle: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
+    // Shifting by π and back would round away the low bits of small angles (1e-20 → 0), and the
+    // remainder is slow; most angles the model sees are in range already.
+    if angle > -PI && angle <= PI {
+        return angle;
+    }
     let wrapped = (angle + PI).rem_euclid(TAU) - PI;
-    if wrapped == -PI { PI } else { wrapped }
+    if wrapped <= -PI { PI } else { wrapped }
 }
