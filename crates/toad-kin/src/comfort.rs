@@ -137,7 +137,8 @@ impl KinematicModel {
                 lon_accel: u.accel,
                 lat_accel: lat,
                 lon_jerk,
-                jerk: lon_jerk.hypot(lat_jerk),
+                // Not hypot: its overflow care costs more than the whole step, and jerks are small.
+                jerk: (lon_jerk * lon_jerk + lat_jerk * lat_jerk).sqrt(),
                 yaw_rate: u.yaw_rate,
                 yaw_accel: (u.yaw_rate - prev.yaw_rate) * inv_dt,
             };

@@ -21,9 +21,11 @@
 mod comfort;
 mod error;
 mod model;
+mod rows;
 mod types;
 
 pub use comfort::{ComfortLimits, ComfortStep};
 pub use error::KinError;
 pub use model::{KinematicModel, Rollout};
+pub use rows::LANES;
 pub use types::{Control, Horizon, Pose, Trajectory, wrap_angle};

@@ -498,17 +498,31 @@ impl FrameState {
         let cem = self.cem.as_mut().expect("prepared for search");
         let d = cem.dim();
         let samples = cem.sample();
+        if config.space == SearchSpace::Controls {
+            // All M rollouts at once, lanes in lockstep (bit-identical to one by one).
+            model.rollout_rows(samples, self.speed, poses, &mut self.speeds);
+        }
         for (i, x) in samples.chunks_exact(d).enumerate() {
             let rows = i * n..(i + 1) * n;
-            decode(
-                config.space,
-                &model,
-                self.speed,
-                x,
-                &mut poses[rows.clone()],
-                &mut self.controls[rows.clone()],
-                &mut self.speeds[rows.clone()],
-            );
+            match config.space {
+                SearchSpace::Controls => {
+                    for (u, pair) in self.controls[rows.clone()]
+                        .iter_mut()
+                        .zip(x.chunks_exact(2))
+                    {
+                        *u = Control::new(pair[0], pair[1]);
+                    }
+                }
+                SearchSpace::Poses { .. } => decode(
+                    config.space,
+                    &model,
+                    self.speed,
+                    x,
+                    &mut poses[rows.clone()],
+                    &mut self.controls[rows.clone()],
+                    &mut self.speeds[rows.clone()],
+                ),
+            }
             model.comfort_profile_into(
                 &self.controls[rows.clone()],
                 &self.speeds[rows],
