@@ -2,6 +2,7 @@
 
 mod ablate;
 mod bench_latency;
+mod fixtures;
 mod libtorch;
 
 use std::path::{Path, PathBuf};
@@ -39,6 +40,12 @@ enum Cmd {
     },
     /// Installs libtorch 2.15.0 for tch (once, under target/) and prints the environment to use it.
     Libtorch,
+    /// Regenerates the TorchScript scorer fixtures (fixtures/scorers/) with PyTorch in target/torch-venv.
+    Fixtures {
+        /// Regenerate into target/fixtures-check and compare with the committed files instead.
+        #[arg(long)]
+        check: bool,
+    },
 }
 
 fn main() -> Result<()> {
@@ -48,6 +55,7 @@ fn main() -> Result<()> {
         Cmd::Test => run_tests(&root),
         Cmd::Ablate { frames, seed } => ablate::ablate(frames, seed),
         Cmd::BenchLatency { quick } => bench_latency::bench_latency(&root, quick),
+        Cmd::Fixtures { check } => fixtures::fixtures(&root, check),
         Cmd::Libtorch => {
             let lt = libtorch::ensure(&root)?;
             println!("export LIBTORCH={}", lt.root.display());

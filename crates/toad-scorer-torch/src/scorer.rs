@@ -103,6 +103,12 @@ impl LoadOptions {
     pub fn load(self, path: impl AsRef<Path>) -> Result<TorchScorer, Error> {
         TorchScorer::load_with(path.as_ref(), self)
     }
+
+    /// Loads, checks and dry-runs a module from the bytes of its file (`name` is used in
+    /// messages only).
+    pub fn load_bytes(self, bytes: &[u8], name: impl Into<PathBuf>) -> Result<TorchScorer, Error> {
+        TorchScorer::from_bytes(bytes, name.into(), self)
+    }
 }
 
 /// A TorchScript scorer head run on CPU through libtorch: the reward of TOAD's search.
@@ -148,9 +154,6 @@ impl TorchScorer {
     }
 
     fn load_with(path: &Path, options: LoadOptions) -> Result<Self, Error> {
-        if let Some(n) = options.threads {
-            set_intra_op_threads(n)?;
-        }
         let bytes = match std::fs::read(path) {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -165,6 +168,13 @@ impl TorchScorer {
                 });
             }
         };
+        Self::from_bytes(&bytes, path.to_owned(), options)
+    }
+
+    fn from_bytes(bytes: &[u8], path: PathBuf, options: LoadOptions) -> Result<Self, Error> {
+        if let Some(n) = options.threads {
+            set_intra_op_threads(n)?;
+        }
         if let Some(expected) = options.sha256 {
             let expected = expected.trim().to_ascii_lowercase();
             if expected.len() != 64 || !expected.bytes().all(|b| b.is_ascii_hexdigit()) {
@@ -172,32 +182,27 @@ impl TorchScorer {
                     "expected sha256 {expected:?} is not 64 hex digits"
                 )));
             }
-            let actual = hex(&Sha256::digest(&bytes));
+            let actual = hex(&Sha256::digest(bytes));
             if actual != expected {
                 return Err(Error::Checksum {
-                    path: path.to_owned(),
+                    path,
                     expected,
                     actual,
                 });
             }
         }
         let _guard = tch::no_grad_guard();
-        let mut module =
-            CModule::load_data_on_device(&mut bytes.as_slice(), Device::Cpu).map_err(|source| {
-                Error::Corrupt {
-                    path: path.to_owned(),
-                    message: brief(&source),
-                    source,
-                }
-            })?;
-        module.f_set_eval().map_err(|source| Error::Corrupt {
-            path: path.to_owned(),
+        let corrupt = |source: TchError| Error::Corrupt {
+            path: path.clone(),
             message: brief(&source),
             source,
-        })?;
+        };
+        let mut module =
+            CModule::load_data_on_device(&mut &bytes[..], Device::Cpu).map_err(corrupt)?;
+        module.f_set_eval().map_err(corrupt)?;
         let mut scorer = Self {
             module,
-            path: path.to_owned(),
+            path,
             steps: 0,
             frames: false,
             sub_scores: None,
@@ -492,7 +497,7 @@ impl TorchScorer {
                 got: scores.len(),
             });
         }
-        if features.is_empty() || batch.len() % features.len() != 0 {
+        if features.is_empty() || !batch.len().is_multiple_of(features.len()) {
             return Err(Error::FrameFeatures(format!(
                 "{} trajectories do not split evenly over {} frames",
                 batch.len(),
