@@ -1,103 +1,142 @@
-//! `cargo xtask ablate`: runs the optimiser's variants (the paper's Tab. 3 rows and the
-//! M/K/E/warm-start/space grid of Fig. 3) over a set of frames and prints one table.
+//! `cargo xtask ablate`: the paper's tables on the synthetic benchmark (toad-sim).
 //!
-//! Until the synthetic benchmark (toad-sim) provides scenes, planners and the true metric, the
-//! frames are a built-in demo: noisy planner proposals on a straight road with an analytic
-//! reward. The table then measures the search, not driving quality.
+//! - "What drives the gain" (paper Tab. 2): vanilla, smoothing, re-scoring and TOAD on top of an
+//!   on-the-fly imitation planner, a fixed-vocabulary planner and a single-trajectory planner,
+//!   scored by EPDMS on the navhard-like split and by PDMS on the navtest-like one.
+//! - Component ablation (paper Tab. 3) and the M / K / E grid (paper Fig. 3), on the imitation
+//!   planner and the navhard-like split.
+//!
+//! The reward TOAD searches is the benchmark's oracle with seeded per-trajectory noise, standing in
+//! for a learned scorer until the trained ones exist; the same scorer serves every planner, as in
+//! the paper. Results are written to docs/results/ablation.md and printed.
 
 use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
+use rayon::prelude::*;
 use toad::{
-    Choice, Control, FnScorer, Horizon, Init, KinematicModel, Mode, Optimizer, Pose, Problem,
-    SearchSpace, ToadConfig, Trajectory,
+    Choice, Control, Init, Mode, Objective, Optimizer, Problem, Scorer, SearchSpace, ToadConfig,
+};
+use toad_sim::{
+    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, Proposals,
+    Scene, SingleTrajectoryPlanner, Split, Vocabulary, VocabularyPlanner,
 };
 
-/// One row of the table: a name and the configuration it runs.
+/// Noise of the oracle standing in for a learned scorer (metric units, i.e. score points / 100).
+const SCORER_NOISE: f64 = 0.05;
+/// Seed of that noise.
+const SCORER_SEED: u64 = 7;
+/// Trajectories in the fixed vocabulary.
+const VOCABULARY: usize = 4096;
+/// Proposals of the on-the-fly planner.
+const IMITATION_PROPOSALS: usize = 16;
+
+/// One row of a table: a name and the configuration it runs (`None`: the planner's τ_base).
 pub struct Variant {
-    /// Row label.
-    pub name: String,
-    /// The optimiser's settings (`None`: the vanilla planner, τ_base as it is).
-    pub config: Option<ToadConfig>,
+    name: String,
+    config: Option<ToadConfig>,
 }
 
-/// The paper's component ablation (Tab. 3) plus the M, K, E, warm-start and space grid.
-pub fn variants() -> Vec<Variant> {
-    let base = ToadConfig::default();
-    let with = |name: &str, config: ToadConfig| Variant {
+fn row(name: &str, config: ToadConfig) -> Variant {
+    Variant {
         name: name.to_string(),
         config: Some(config),
-    };
-    let objective = base.objective;
-    let mut rows = vec![
-        Variant {
-            name: "vanilla planner".into(),
-            config: None,
-        },
-        with(
+    }
+}
+
+fn vanilla() -> Variant {
+    Variant {
+        name: "vanilla".into(),
+        config: None,
+    }
+}
+
+/// Tab. 2's rows for a planner whose TOAD setting is `toad`.
+fn gain_rows(toad: &ToadConfig) -> Vec<Variant> {
+    vec![
+        vanilla(),
+        row(
             "+ smoothing (BM)",
             ToadConfig {
                 mode: Mode::Smoothing,
-                ..base.clone()
+                ..toad.clone()
             },
         ),
-        with(
+        row(
             "+ re-scoring",
             ToadConfig {
                 mode: Mode::Rescoring,
-                ..base.clone()
+                ..toad.clone()
             },
         ),
-        with("TOAD (paper defaults)", base.clone()),
-        with(
+        row("+ TOAD", toad.clone()),
+    ]
+}
+
+/// Tab. 3's rows.
+fn component_rows() -> Vec<Variant> {
+    let base = ToadConfig::default();
+    let objective = base.objective;
+    vec![
+        vanilla(),
+        row(
             "normal init.",
             ToadConfig {
                 init: Init::Normal { std: 1.0 },
                 ..base.clone()
             },
         ),
-        with(
+        row(
             "traj. space",
             ToadConfig {
                 space: SearchSpace::POSES,
                 ..base.clone()
             },
         ),
-        with(
+        row(
             "w/o scorer reward",
             ToadConfig {
-                objective: toad::Objective {
+                objective: Objective {
                     use_scorer: false,
                     ..objective
                 },
                 ..base.clone()
             },
         ),
-        with(
+        row(
             "w/o comfort reward",
             ToadConfig {
-                objective: toad::Objective {
+                objective: Objective {
                     use_comfort: false,
                     ..objective
                 },
                 ..base.clone()
             },
         ),
-        with(
+        row(
             "w/o anchor reward",
             ToadConfig {
-                objective: toad::Objective {
+                objective: Objective {
                     use_anchor: false,
                     ..objective
                 },
                 ..base.clone()
             },
         ),
-    ];
-    for m in [2, 8, 16, 32, 128] {
-        rows.push(with(
-            &format!("M = {m} (E = max(1, M/8))"),
+        row("TOAD", base),
+    ]
+}
+
+/// Fig. 3's grid: M (with E = max(1, M/8)), K and E around the defaults.
+fn grid_rows() -> Vec<Variant> {
+    let base = ToadConfig::default();
+    let mut rows = vec![vanilla()];
+    for m in [2, 8, 16, 32, 64, 128] {
+        rows.push(row(
+            &format!("M = {m}, E = {}", (m / 8).max(1)),
             ToadConfig {
                 samples: m,
                 elites: (m / 8).max(1),
@@ -105,8 +144,8 @@ pub fn variants() -> Vec<Variant> {
             },
         ));
     }
-    for k in [1, 2, 10, 20] {
-        rows.push(with(
+    for k in [1, 2, 5, 10, 20] {
+        rows.push(row(
             &format!("K = {k}"),
             ToadConfig {
                 iterations: k,
@@ -114,8 +153,8 @@ pub fn variants() -> Vec<Variant> {
             },
         ));
     }
-    for e in [1, 4, 16, 32] {
-        rows.push(with(
+    for e in [1, 2, 4, 8, 16, 32] {
+        rows.push(row(
             &format!("E = {e}"),
             ToadConfig {
                 elites: e,
@@ -126,132 +165,211 @@ pub fn variants() -> Vec<Variant> {
     rows
 }
 
-/// One demo frame: proposals, the planner's pick, the ego speed and the last control.
-struct DemoFrame {
-    proposals: Vec<Trajectory>,
-    base_index: usize,
-    speed: f64,
-    last_control: Control,
-    lateral_goal: f64,
+/// Scenes of a split with one planner's proposals for each.
+struct Frames {
+    split: Split,
+    metric: MetricKind,
+    planner: String,
+    scenes: Vec<Scene>,
+    proposals: Vec<Proposals>,
 }
 
-/// Noisy, slightly wrong proposals around a lane change of `lateral_goal` metres.
-fn demo_frames(count: usize, seed: u64) -> Vec<DemoFrame> {
-    let model = KinematicModel::new(Horizon::NAVSIM);
-    let mut state = seed ^ 0x9e37_79b9_7f4a_7c15;
-    let mut uniform = move || {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
-    (0..count)
-        .map(|_| {
-            let speed = 3.0 + 12.0 * uniform();
-            let lateral_goal = 3.5 * (uniform() - 0.5);
-            let proposals = (0..16)
-                .map(|_| {
-                    let accel = 1.5 * (uniform() - 0.5);
-                    let turn = 0.08 * (uniform() - 0.5);
-                    let controls: Vec<Control> = (0..8)
-                        .map(|k| Control::new(accel, if k < 4 { turn } else { -turn }))
-                        .collect();
-                    let mut poses = model
-                        .rollout(&controls, speed)
-                        .expect("demo controls are finite")
-                        .into_parts()
-                        .0;
-                    for p in &mut poses {
-                        p.x += 0.05 * (uniform() - 0.5);
-                        p.y += 0.05 * (uniform() - 0.5);
-                    }
-                    Trajectory::new(poses)
-                })
-                .collect();
-            DemoFrame {
-                proposals,
-                base_index: 0,
-                speed,
-                last_control: Control::new(0.0, 0.0),
-                lateral_goal,
-            }
-        })
-        .collect()
-}
-
-/// The demo's analytic reward: reach the goal lane, keep the heading straight at the end.
-fn demo_reward(lateral_goal: f64) -> impl FnMut(&[Pose]) -> f64 {
-    move |poses: &[Pose]| {
-        let end = poses[poses.len() - 1];
-        -(end.y - lateral_goal).powi(2) - 4.0 * end.heading.powi(2)
+fn metric_of(split: Split) -> MetricKind {
+    match split {
+        Split::Navtest => MetricKind::Pdms,
+        Split::Navhard => MetricKind::Epdms,
     }
 }
 
-/// Runs every variant over the demo frames and prints the table.
-pub fn ablate(frames: usize, seed: u64) -> Result<()> {
-    let frames = demo_frames(frames, seed);
-    let mut out = String::new();
-    writeln!(
-        out,
-        "TOAD ablation on the built-in demo ({} frames, analytic reward; toad-sim's benchmark replaces it)\n",
-        frames.len()
-    )?;
-    writeln!(
-        out,
-        "| variant | mean reward S | mean C_comf | frames changed | µs / frame (optimizer only) |"
-    )?;
-    writeln!(out, "|---|---|---|---|---|")?;
-    for variant in variants() {
-        let (mut reward, mut comfort, mut won, mut micros) = (0.0, 0.0, 0usize, 0.0);
-        let mut optimizer = variant.config.clone().map(Optimizer::new).transpose()?;
-        for frame in &frames {
-            let mut scorer = FnScorer::new(demo_reward(frame.lateral_goal));
-            let problem = Problem::new(&frame.proposals, frame.base_index, frame.speed)
-                .with_last_control(frame.last_control);
-            let (trajectory, c_comf) = match optimizer.as_mut() {
-                None => {
-                    let model = KinematicModel::new(Horizon::NAVSIM);
-                    let base = problem.base();
-                    let u = model.invert(base.poses(), frame.speed)?;
-                    let profile = model.comfort_profile(&u, frame.speed, frame.last_control)?;
-                    (
-                        base.clone(),
-                        toad::Objective::default().comfort_cost(&profile),
-                    )
-                }
-                Some(opt) => {
-                    let start = Instant::now();
-                    let outcome = opt.optimize(&mut scorer, &(), &problem)?;
-                    micros += start.elapsed().as_secs_f64() * 1e6;
-                    if !matches!(outcome.choice, Choice::Base) {
-                        won += 1;
-                    }
-                    let model = KinematicModel::new(Horizon::NAVSIM);
-                    let profile = model.comfort_profile(
-                        &outcome.controls,
-                        frame.speed,
-                        frame.last_control,
-                    )?;
-                    (
-                        outcome.trajectory,
-                        toad::Objective::default().comfort_cost(&profile),
-                    )
-                }
+fn metric_name(metric: MetricKind) -> &'static str {
+    match metric {
+        MetricKind::Pdms => "PDMS",
+        MetricKind::Epdms => "EPDMS",
+    }
+}
+
+fn plan_all<P, F>(split: Split, scenes: &[Scene], make: F) -> Result<Frames>
+where
+    P: Planner,
+    F: Fn(usize) -> P + Sync,
+{
+    let metric = metric_of(split);
+    let name = make(0).name().to_string();
+    let proposals = scenes
+        .par_iter()
+        .enumerate()
+        .map(|(i, scene)| make(i).plan(scene))
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("planner {name} failed"))?;
+    Ok(Frames {
+        split,
+        metric,
+        planner: name,
+        scenes: scenes.to_vec(),
+        proposals,
+    })
+}
+
+/// The planners' own ranker: the noisy oracle (the learned scorers arrive with issue 5).
+fn ranker(metric: MetricKind, seed: u64) -> Box<OracleScorer> {
+    Box::new(OracleScorer::noisy(metric, SCORER_NOISE, seed))
+}
+
+struct RowResult {
+    mean: f64,
+    stderr: f64,
+    changed: f64,
+    micros: f64,
+}
+
+/// Runs one variant over all frames (in parallel) and scores the result with the true metric.
+fn evaluate(frames: &Frames, variant: &Variant) -> Result<RowResult> {
+    let per_frame = frames
+        .scenes
+        .par_iter()
+        .zip(&frames.proposals)
+        .map(|(scene, proposals)| -> Result<(f64, bool, f64)> {
+            let Some(config) = &variant.config else {
+                let m = scene.score(proposals.base_trajectory())?;
+                return Ok((frames.metric.of(&m), false, 0.0));
             };
-            reward += demo_reward(frame.lateral_goal)(trajectory.poses());
-            comfort += c_comf;
-        }
-        let n = frames.len() as f64;
+            let mut optimizer = Optimizer::new(config.clone())?;
+            let mut scorer = OracleScorer::noisy(frames.metric, SCORER_NOISE, SCORER_SEED);
+            let features: Arc<Scene> = scorer.encode(scene)?;
+            let ego = &scene.ego;
+            // The model drives forward only; the generator's speeds are ≥ 0 already.
+            let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
+                .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+            let start = Instant::now();
+            let outcome = optimizer.optimize(&mut scorer, &features, &problem)?;
+            let micros = start.elapsed().as_secs_f64() * 1e6;
+            let m = scene.score(&outcome.trajectory)?;
+            Ok((frames.metric.of(&m), outcome.choice != Choice::Base, micros))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let n = per_frame.len() as f64;
+    let mean = per_frame.iter().map(|r| r.0).sum::<f64>() / n;
+    let var = per_frame.iter().map(|r| (r.0 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    Ok(RowResult {
+        mean,
+        stderr: (var / n).sqrt(),
+        changed: per_frame.iter().filter(|r| r.1).count() as f64 / n,
+        micros: per_frame.iter().map(|r| r.2).sum::<f64>() / n,
+    })
+}
+
+fn table(out: &mut String, title: &str, frames: &Frames, variants: &[Variant]) -> Result<()> {
+    let metric = metric_name(frames.metric);
+    writeln!(out, "### {title}\n")?;
+    writeln!(
+        out,
+        "Planner: {}, split: {:?}-like, {} scenes.\n",
+        frames.planner,
+        frames.split,
+        frames.scenes.len()
+    )?;
+    writeln!(
+        out,
+        "| variant | {metric} (×100) | ± s.e. | vs vanilla | frames changed | µs / frame |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|")?;
+    let mut vanilla_mean = None;
+    for v in variants {
+        let r = evaluate(frames, v)?;
+        let base = *vanilla_mean.get_or_insert(r.mean);
+        let rel = if base > 0.0 {
+            100.0 * (r.mean - base) / base
+        } else {
+            f64::NAN
+        };
         writeln!(
             out,
-            "| {} | {:.4} | {:.4} | {:.0} % | {:.1} |",
-            variant.name,
-            reward / n,
-            comfort / n,
-            100.0 * won as f64 / n,
-            micros / n
+            "| {} | {:.1} | {:.1} | {:+.1} % | {:.0} % | {:.0} |",
+            v.name,
+            100.0 * r.mean,
+            100.0 * r.stderr,
+            rel,
+            100.0 * r.changed,
+            r.micros
         )?;
+        eprintln!("  {title} / {}: {:.2}", v.name, 100.0 * r.mean);
     }
+    writeln!(out)?;
+    Ok(())
+}
+
+/// Runs every table on `scenes` scenes per split and writes docs/results/ablation.md.
+pub fn ablate(root: &Path, scenes: usize, seed: u64) -> Result<()> {
+    let start = Instant::now();
+    let mut out = String::new();
+    writeln!(out, "# Ablations on the synthetic benchmark\n")?;
+    writeln!(
+        out,
+        "Generated by `cargo xtask ablate --scenes {scenes} --seed {seed}`; do not edit by hand.\n\n\
+         The reward TOAD searches is toad-sim's oracle (the true metric of the simulated trajectory) \
+         plus seeded Gaussian noise of σ = {SCORER_NOISE} per trajectory, a stand-in for a learned \
+         scorer; the planners rank their own proposals with an oracle of the same noise and another \
+         seed. TOAD runs with the paper's defaults (K = 5, M = 64, E = 8, β = 0.5, λa = 0.5, \
+         λc = 0.05) and K = 100 for the fixed-vocabulary planner. Means over scenes of the true \
+         metric, ×100, with their standard error.\n"
+    )?;
+    let vocabulary = Arc::new(Vocabulary::cluster(VOCABULARY, 10, seed)?);
+    for split in [Split::Navhard, Split::Navtest] {
+        let metric = metric_of(split);
+        let scenes = Benchmark::new(split, scenes, seed).generate_all()?;
+        let flaws = ImitationFlaws::default();
+        let imitation = plan_all(split, &scenes, |i| ImitationPlanner {
+            proposals: IMITATION_PROPOSALS,
+            flaws,
+            ranker: ranker(metric, 1000 + i as u64),
+            seed: seed ^ 0x1111,
+        })?;
+        let vocab = plan_all(split, &scenes, |i| VocabularyPlanner {
+            vocabulary: Arc::clone(&vocabulary),
+            ranker: ranker(metric, 2000 + i as u64),
+        })?;
+        let single = plan_all(split, &scenes, |_| SingleTrajectoryPlanner {
+            flaws,
+            seed: seed ^ 0x2222,
+        })?;
+        writeln!(out, "## {}: {:?}-like split\n", metric_name(metric), split)?;
+        table(
+            &mut out,
+            "What drives the gain (Tab. 2)",
+            &imitation,
+            &gain_rows(&ToadConfig::default()),
+        )?;
+        table(
+            &mut out,
+            "What drives the gain (Tab. 2)",
+            &vocab,
+            &gain_rows(&ToadConfig::fixed_vocabulary()),
+        )?;
+        table(
+            &mut out,
+            "What drives the gain (Tab. 2)",
+            &single,
+            &gain_rows(&ToadConfig::default()),
+        )?;
+        if split == Split::Navhard {
+            table(
+                &mut out,
+                "Component ablation (Tab. 3)",
+                &imitation,
+                &component_rows(),
+            )?;
+            table(&mut out, "M, K and E (Fig. 3)", &imitation, &grid_rows())?;
+        }
+    }
+    writeln!(
+        out,
+        "Machine: {}. Wall time of the whole run: {:.0} s.",
+        crate::bench_latency::machine_description(),
+        start.elapsed().as_secs_f64()
+    )?;
+    let dir = root.join("docs/results");
+    std::fs::create_dir_all(&dir)?;
+    std::fs::write(dir.join("ablation.md"), &out)?;
     print!("{out}");
     Ok(())
 }

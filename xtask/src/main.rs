@@ -23,12 +23,12 @@ enum Cmd {
     /// Runs every check CI runs: rustfmt, clippy -D warnings, all tests (libtorch is installed
     /// under target/ on first use unless LIBTORCH points at one).
     Test,
-    /// Runs the ablation table (the paper's Tab. 3 rows and the M/K/E/space grid).
+    /// Runs the paper's tables on the synthetic benchmark and writes docs/results/ablation.md.
     Ablate {
-        /// Number of frames.
-        #[arg(long, default_value_t = 200)]
-        frames: usize,
-        /// Seed of the frames.
+        /// Scenes per split.
+        #[arg(long, default_value_t = 140)]
+        scenes: usize,
+        /// Seed of the scenes.
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
@@ -53,7 +53,7 @@ fn main() -> Result<()> {
     let root = workspace_root();
     match cli.command {
         Cmd::Test => run_tests(&root),
-        Cmd::Ablate { frames, seed } => ablate::ablate(frames, seed),
+        Cmd::Ablate { scenes, seed } => ablate::ablate(&root, scenes, seed),
         Cmd::BenchLatency { quick } => bench_latency::bench_latency(&root, quick),
         Cmd::Fixtures { check } => fixtures::fixtures(&root, check),
         Cmd::Libtorch => {
