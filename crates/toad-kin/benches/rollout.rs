@@ -32,6 +32,38 @@ fn bench(c: &mut Criterion) {
             )
         })
     });
+    // A CEM population: 64 rows of 8 controls, rolled out one by one and in lanes.
+    let rows: Vec<f64> = (0..64 * 16)
+        .map(|j| {
+            if j % 2 == 0 {
+                0.01 * (j % 37) as f64 - 0.2
+            } else {
+                0.002 * (j % 23) as f64 - 0.02
+            }
+        })
+        .collect();
+    let mut many_poses = vec![Pose::default(); 64 * 8];
+    let mut many_speeds = vec![0.0; 64 * 8];
+    c.bench_function("bm_64_rows_one_by_one", |b| {
+        b.iter(|| {
+            for (r, row) in black_box(&rows).chunks_exact(16).enumerate() {
+                let mut u = [Control::default(); 8];
+                for (k, pair) in row.chunks_exact(2).enumerate() {
+                    u[k] = Control::new(pair[0], pair[1]);
+                }
+                let span = r * 8..(r + 1) * 8;
+                model.rollout_unchecked(
+                    &u,
+                    7.0,
+                    &mut many_poses[span.clone()],
+                    &mut many_speeds[span],
+                );
+            }
+        })
+    });
+    c.bench_function("bm_64_rows_in_lanes", |b| {
+        b.iter(|| model.rollout_rows(black_box(&rows), 7.0, &mut many_poses, &mut many_speeds))
+    });
     model
         .rollout_into(&controls, 7.0, &mut poses, &mut speeds)
         .expect("valid input");
