@@ -1,0 +1,238 @@
+//! Scene generation, serialisation, observation, planners, export and rendering.
+
+use std::sync::Arc;
+
+use toad_kin::{Pose, Trajectory};
+use toad_sim::{
+    Benchmark, DatasetConfig, Family, ImitationFlaws, ImitationPlanner, MAX_AGENTS, MetricKind,
+    Observation, OracleScorer, PdmClosed, Planner, Scene, SimError, SingleTrajectoryPlanner, Split,
+    Subset, TOKEN_DIM, TOKENS, Vocabulary, VocabularyPlanner, export_dataset, render_svg,
+};
+
+#[test]
+fn generation_is_deterministic_and_covers_every_family() {
+    let b = Benchmark::new(Split::Navtest, 7, 123);
+    let a: Vec<Scene> = b.generate_all().unwrap();
+    let again: Vec<Scene> = b.scenes().collect::<Result<_, _>>().unwrap();
+    assert_eq!(a, again, "parallel and sequential generation agree");
+    for (i, s) in a.iter().enumerate() {
+        assert_eq!(s.family, Family::ALL[i]);
+        assert_eq!(s.to_bytes().unwrap(), again[i].to_bytes().unwrap());
+        s.validate().unwrap();
+    }
+    let other = Benchmark::new(Split::Navtest, 7, 124).scene(0).unwrap();
+    assert_ne!(other, a[0], "another seed gives another scene");
+}
+
+#[test]
+fn subsets_have_distinct_fixed_seeds() {
+    let mut seeds = Vec::new();
+    for split in [Split::Navtest, Split::Navhard] {
+        for sub in [Subset::Train, Subset::Val, Subset::Test] {
+            seeds.push(Benchmark::subset(split, sub, 1).seed);
+        }
+    }
+    let mut d = seeds.clone();
+    d.sort_unstable();
+    d.dedup();
+    assert_eq!(d.len(), seeds.len());
+    assert_eq!(
+        Benchmark::subset(Split::Navhard, Subset::Test, 1).seed,
+        0x4A2D_0003
+    );
+}
+
+#[test]
+fn bincode_round_trip_and_corrupt_input() {
+    let s = Benchmark::new(Split::Navhard, 5, 9).scene(4).unwrap();
+    let bytes = s.to_bytes().unwrap();
+    let back = Scene::from_bytes(&bytes).unwrap();
+    assert_eq!(back, s);
+    // Scores agree after the round trip (caches are rebuilt).
+    assert_eq!(back.score(&s.expert).unwrap(), s.score(&s.expert).unwrap());
+    // Truncated, garbage, trailing bytes: typed errors, no panic.
+    assert!(matches!(
+        Scene::from_bytes(&bytes[..bytes.len() / 2]),
+        Err(SimError::Decode(_))
+    ));
+    assert!(Scene::from_bytes(&[0xFF; 64]).is_err());
+    assert!(Scene::from_bytes(&[]).is_err());
+    let mut longer = bytes.clone();
+    longer.push(0);
+    assert!(matches!(
+        Scene::from_bytes(&longer),
+        Err(SimError::Decode(_))
+    ));
+    // Flipping bytes anywhere never panics.
+    for i in (0..bytes.len()).step_by(bytes.len() / 97 + 1) {
+        let mut b = bytes.clone();
+        b[i] ^= 0xA5;
+        let _ = Scene::from_bytes(&b);
+    }
+}
+
+#[test]
+fn experts_are_clean_and_navhard_is_harder() {
+    let mut mean = [0.0; 2];
+    for (k, split) in [Split::Navtest, Split::Navhard].into_iter().enumerate() {
+        let b = Benchmark::new(split, 14, 5);
+        for s in b.scenes() {
+            let s = s.unwrap();
+            let m = s.score(&s.expert).unwrap();
+            assert_eq!(m.dac, 1.0, "{:?} {:?}", s.family, s.id);
+            let single = SingleTrajectoryPlanner {
+                flaws: ImitationFlaws::default(),
+                seed: 1,
+            }
+            .plan(&s)
+            .unwrap();
+            mean[k] += s.score(single.base_trajectory()).unwrap().pdms() / 14.0;
+        }
+    }
+    assert!(
+        mean[1] < mean[0] + 0.05,
+        "navtest {} navhard {}",
+        mean[0],
+        mean[1]
+    );
+}
+
+#[test]
+fn observation_tokens_have_the_documented_shape_and_no_future() {
+    let s = Benchmark::new(Split::Navhard, 2, 3).scene(1).unwrap();
+    let o = Observation::perceive(&s, 1);
+    assert_eq!(o.tokens.len(), TOKENS * TOKEN_DIM);
+    assert!(o.tokens.iter().all(|v| v.is_finite()));
+    assert_eq!(o.tokens[0], s.ego.speed as f32);
+    assert_eq!(Observation::perceive(&s, 1), o, "deterministic");
+    // Changing only the agents' futures changes nothing.
+    let mut future = s.clone();
+    for a in &mut future.agents {
+        for st in &mut a.states[1..] {
+            st.x += 50.0;
+        }
+    }
+    assert_eq!(Observation::perceive(&future, 1).tokens, o.tokens);
+    // Present flags of agent tokens ≤ agents in the scene.
+    let present = (0..MAX_AGENTS)
+        .filter(|i| o.tokens[(1 + i) * TOKEN_DIM] == 1.0)
+        .count();
+    assert_eq!(present, o.agents.len().min(MAX_AGENTS));
+    assert!(o.agents.len() <= s.agents.len());
+}
+
+#[test]
+fn planners_propose_and_pick() {
+    let s = Benchmark::new(Split::Navtest, 2, 8).scene(1).unwrap();
+    let vocab = Arc::new(Vocabulary::cluster(64, 2, 1).unwrap());
+    assert_eq!(vocab.len(), 64);
+    assert!(Vocabulary::cluster(0, 1, 1).is_err());
+    let mut planners: Vec<Box<dyn Planner>> = vec![
+        Box::new(PdmClosed {
+            metric: MetricKind::Epdms,
+        }),
+        Box::new(VocabularyPlanner {
+            vocabulary: vocab.clone(),
+            ranker: Box::new(OracleScorer::exact(MetricKind::Epdms)),
+        }),
+        Box::new(ImitationPlanner {
+            proposals: 6,
+            flaws: ImitationFlaws::default(),
+            ranker: Box::new(OracleScorer::noisy(MetricKind::Epdms, 0.2, 4)),
+            seed: 2,
+        }),
+        Box::new(SingleTrajectoryPlanner {
+            flaws: ImitationFlaws::default(),
+            seed: 2,
+        }),
+    ];
+    let sizes = [15, 64, 6, 1];
+    for (p, n) in planners.iter_mut().zip(sizes) {
+        let plan = p.plan(&s).unwrap();
+        assert_eq!(plan.trajectories.len(), n, "{}", p.name());
+        assert!(plan.base < n);
+        assert!(
+            plan.trajectories
+                .iter()
+                .all(|t| t.len() == 8 && t.first_non_finite().is_none())
+        );
+    }
+    // The exact oracle picks the best vocabulary entry.
+    let plan = planners[1].plan(&s).unwrap();
+    let best = plan
+        .trajectories
+        .iter()
+        .map(|t| s.score(t).unwrap().epdms())
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(s.score(plan.base_trajectory()).unwrap().epdms(), best);
+}
+
+#[test]
+fn noisy_oracle_is_a_deterministic_function_of_the_trajectory() {
+    let s = Benchmark::new(Split::Navtest, 1, 2).scene(0).unwrap();
+    let o = OracleScorer::noisy(MetricKind::Pdms, 0.1, 9);
+    let a = o.score_one(&s, s.expert.poses());
+    assert_eq!(a, o.score_one(&s, s.expert.poses()));
+    let exact = OracleScorer::exact(MetricKind::Pdms).score_one(&s, s.expert.poses());
+    assert_eq!(exact, s.score(&s.expert).unwrap().pdms());
+    assert!((a - exact).abs() < 0.6);
+    let nan = Trajectory::new(vec![Pose::new(f64::NAN, 0.0, 0.0); 8]);
+    assert_eq!(o.score_one(&s, nan.poses()), 0.0);
+}
+
+#[test]
+fn export_writes_a_readable_safetensors_file() {
+    let dir = std::env::temp_dir().join(format!("toad_sim_export_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("d.safetensors");
+    let cfg = DatasetConfig {
+        split: Split::Navtest,
+        n_scenes: 3,
+        seed: 77,
+        from_vocabulary: 4,
+        control_perturbations: 3,
+        position_perturbations: 2,
+        perception_seed: 1,
+    };
+    let vocab = Vocabulary::cluster(32, 1, 3).unwrap();
+    let rows = export_dataset(&path, &cfg, &vocab).unwrap();
+    assert_eq!(rows, 3 * cfg.per_scene());
+    let bytes = std::fs::read(&path).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    assert_eq!(n % 8, 0);
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    assert_eq!(header["__metadata__"]["split"], "Navtest");
+    assert_eq!(header["__metadata__"]["seed"], "77");
+    let m = cfg.per_scene() as u64;
+    assert_eq!(header["targets"]["shape"], serde_json::json!([3, m, 13]));
+    assert_eq!(
+        header["tokens"]["shape"],
+        serde_json::json!([3, TOKENS, TOKEN_DIM])
+    );
+    let end = header["source"]["data_offsets"][1].as_u64().unwrap() as usize;
+    assert_eq!(
+        8 + n + end,
+        bytes.len(),
+        "the data ends where the header says"
+    );
+    // Targets are within [0, 1].
+    let (a, b) = (
+        header["targets"]["data_offsets"][0].as_u64().unwrap() as usize,
+        header["targets"]["data_offsets"][1].as_u64().unwrap() as usize,
+    );
+    for c in bytes[8 + n + a..8 + n + b].chunks_exact(4) {
+        let v = f32::from_le_bytes(c.try_into().unwrap());
+        assert!((0.0..=1.0).contains(&v), "{v}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn render_produces_svg_for_each_family() {
+    for s in Benchmark::new(Split::Navtest, 7, 1).scenes() {
+        let s = s.unwrap();
+        let svg = render_svg(&s, &[s.reference_trajectory().clone()]);
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert!(svg.contains(s.family.name()));
+    }
+}
