@@ -10,8 +10,6 @@ use toad_sim::{
 };
 
 const W: f64 = 3.5;
-/// Rear axle to front bumper of the ego (Pacifica).
-const VEH_FRONT: f64 = 4.049;
 
 fn lane(id: u32, y: f64, reverse: bool, on_route: bool) -> Lane {
     let (a, b) = (Vec2::new(-100.0, y), Vec2::new(300.0, y));
