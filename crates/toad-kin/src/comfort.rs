@@ -127,23 +127,45 @@ impl KinematicModel {
         debug_assert!(controls.len() == n && speeds.len() == n && out.len() == n);
         let inv_dt = 1.0 / self.horizon().dt();
         let mut prev = last_control;
-        let mut prev_lat = v0 * last_control.yaw_rate;
+        let mut prev_lat = ComfortStep::initial_lat_accel(v0, last_control);
         for k in 0..n {
-            let u = controls[k];
-            let lat = speeds[k] * u.yaw_rate;
-            let lon_jerk = (u.accel - prev.accel) * inv_dt;
-            let lat_jerk = (lat - prev_lat) * inv_dt;
-            out[k] = ComfortStep {
-                lon_accel: u.accel,
-                lat_accel: lat,
-                lon_jerk,
-                // Not hypot: its overflow care costs more than the whole step, and jerks are small.
-                jerk: (lon_jerk * lon_jerk + lat_jerk * lat_jerk).sqrt(),
-                yaw_rate: u.yaw_rate,
-                yaw_accel: (u.yaw_rate - prev.yaw_rate) * inv_dt,
-            };
-            prev = u;
-            prev_lat = lat;
+            out[k] = ComfortStep::between(prev, prev_lat, controls[k], speeds[k], inv_dt);
+            prev = controls[k];
+            prev_lat = out[k].lat_accel;
+        }
+    }
+}
+
+impl ComfortStep {
+    /// The lateral acceleration before t = 0, the history of the first step's lateral jerk:
+    /// v0·ω_last.
+    #[inline]
+    pub fn initial_lat_accel(v0: f64, last_control: Control) -> f64 {
+        v0 * last_control.yaw_rate
+    }
+
+    /// The quantities of one step with control `control` ending at speed `speed`, after a step
+    /// with control `previous` and lateral acceleration `previous_lat_accel`; `inv_dt` is 1/dt.
+    /// The single definition every comfort computation uses.
+    #[inline]
+    pub fn between(
+        previous: Control,
+        previous_lat_accel: f64,
+        control: Control,
+        speed: f64,
+        inv_dt: f64,
+    ) -> ComfortStep {
+        let lat = speed * control.yaw_rate;
+        let lon_jerk = (control.accel - previous.accel) * inv_dt;
+        let lat_jerk = (lat - previous_lat_accel) * inv_dt;
+        ComfortStep {
+            lon_accel: control.accel,
+            lat_accel: lat,
+            lon_jerk,
+            // Not hypot: its overflow care costs more than the whole step, and jerks are small.
+            jerk: (lon_jerk * lon_jerk + lat_jerk * lat_jerk).sqrt(),
+            yaw_rate: control.yaw_rate,
+            yaw_accel: (control.yaw_rate - previous.yaw_rate) * inv_dt,
         }
     }
 }

@@ -28,7 +28,8 @@ mod scorers;
 
 pub use error::RewardError;
 pub use objective::{
-    ComfortTerms, Objective, anchor_cost, comfort_cost, mean_squared_deviation, ranks_above,
+    ComfortTerms, Objective, anchor_cost, comfort_cost, comfort_step_cost, mean_squared_deviation,
+    ranks_above,
 };
 pub use scorer::{Scorer, TrajectoryBatch, frame_split};
 pub use scorers::{Counting, FnScorer, ZeroScorer};

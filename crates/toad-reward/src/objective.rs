@@ -45,32 +45,38 @@ fn hinge_sq(excess: f64) -> f64 {
 /// C_comf: the sum over steps of squared violations of `limits` by the quantities in `profile`
 /// (zero inside the limits, quadratic in the excess outside).
 pub fn comfort_cost(profile: &[ComfortStep], limits: &ComfortLimits, terms: ComfortTerms) -> f64 {
-    profile
-        .iter()
-        .map(|q| {
-            let mut c = 0.0;
-            if terms.lon_accel {
-                c += hinge_sq(q.lon_accel - limits.max_lon_accel)
-                    + hinge_sq(limits.min_lon_accel - q.lon_accel);
-            }
-            if terms.lat_accel {
-                c += hinge_sq(q.lat_accel.abs() - limits.max_abs_lat_accel);
-            }
-            if terms.lon_jerk {
-                c += hinge_sq(q.lon_jerk.abs() - limits.max_abs_lon_jerk);
-            }
-            if terms.jerk {
-                c += hinge_sq(q.jerk - limits.max_abs_jerk);
-            }
-            if terms.yaw_rate {
-                c += hinge_sq(q.yaw_rate.abs() - limits.max_abs_yaw_rate);
-            }
-            if terms.yaw_accel {
-                c += hinge_sq(q.yaw_accel.abs() - limits.max_abs_yaw_accel);
-            }
-            c
-        })
-        .sum()
+    let mut total = 0.0;
+    for step in profile {
+        total += comfort_step_cost(step, limits, terms);
+    }
+    total
+}
+
+/// One step's share of C_comf: the squared violations of `limits` by `q` (summed in step order
+/// by [`comfort_cost`]).
+#[inline]
+pub fn comfort_step_cost(q: &ComfortStep, limits: &ComfortLimits, terms: ComfortTerms) -> f64 {
+    let mut c = 0.0;
+    if terms.lon_accel {
+        c += hinge_sq(q.lon_accel - limits.max_lon_accel)
+            + hinge_sq(limits.min_lon_accel - q.lon_accel);
+    }
+    if terms.lat_accel {
+        c += hinge_sq(q.lat_accel.abs() - limits.max_abs_lat_accel);
+    }
+    if terms.lon_jerk {
+        c += hinge_sq(q.lon_jerk.abs() - limits.max_abs_lon_jerk);
+    }
+    if terms.jerk {
+        c += hinge_sq(q.jerk - limits.max_abs_jerk);
+    }
+    if terms.yaw_rate {
+        c += hinge_sq(q.yaw_rate.abs() - limits.max_abs_yaw_rate);
+    }
+    if terms.yaw_accel {
+        c += hinge_sq(q.yaw_accel.abs() - limits.max_abs_yaw_accel);
+    }
+    c
 }
 
 /// C_anchor: the mean squared deviation of `controls` from the anchor u_base over its 2·n_p
@@ -174,6 +180,12 @@ impl Objective {
     /// C_comf of `profile` under this objective's limits and terms.
     pub fn comfort_cost(&self, profile: &[ComfortStep]) -> f64 {
         comfort_cost(profile, &self.limits, self.comfort_terms)
+    }
+
+    /// One step's share of C_comf under this objective's limits and terms.
+    #[inline]
+    pub fn comfort_step_cost(&self, step: &ComfortStep) -> f64 {
+        comfort_step_cost(step, &self.limits, self.comfort_terms)
     }
 
     /// Checks the weights: finite and non-negative.

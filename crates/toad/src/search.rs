@@ -497,6 +497,7 @@ impl FrameState {
         let model = KinematicModel::new(self.horizon);
         let cem = self.cem.as_mut().expect("prepared for search");
         let d = cem.dim();
+        let inv_dt = 1.0 / self.horizon.dt();
         let samples = cem.sample();
         if config.space == SearchSpace::Controls {
             // All M rollouts at once, lanes in lockstep (bit-identical to one by one).
@@ -523,14 +524,18 @@ impl FrameState {
                     &mut self.speeds[rows.clone()],
                 ),
             }
-            model.comfort_profile_into(
-                &self.controls[rows.clone()],
-                &self.speeds[rows],
-                self.speed,
-                self.last_control,
-                &mut self.comfort,
-            );
-            self.comfort_costs[i] = config.objective.comfort_cost(&self.comfort);
+            // C_comf in one pass over the steps: the same per-step definitions as
+            // `comfort_profile_into` + `comfort_cost`, without the intermediate buffer.
+            let mut previous = self.last_control;
+            let mut previous_lat = ComfortStep::initial_lat_accel(self.speed, self.last_control);
+            let mut c_comf = 0.0;
+            for (&u, &v) in self.controls[rows.clone()].iter().zip(&self.speeds[rows]) {
+                let q = ComfortStep::between(previous, previous_lat, u, v, inv_dt);
+                c_comf += config.objective.comfort_step_cost(&q);
+                previous = u;
+                previous_lat = q.lat_accel;
+            }
+            self.comfort_costs[i] = c_comf;
             self.anchor_costs[i] = toad_reward::mean_squared_deviation(x, &self.anchor);
         }
         self.evaluations += config.samples;
