@@ -76,7 +76,7 @@ impl Case {
         let traj = IValue::Tensor(self.prebuilt.shallow_clone());
         self.scorer
             .module()
-            .method_is("forward", &[self.features.value(), &traj])
+            .method_is("forward", &[self.features.to_value(), traj])
             .unwrap()
     }
 }

@@ -1,4 +1,5 @@
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use sha2::{Digest, Sha256};
 use tch::jit::{CModule, IValue};
@@ -24,40 +25,46 @@ const DRY_M: usize = 2;
 /// The features of one frame, as `encode` returned them (one tensor or a tuple of tensors).
 ///
 /// Made by [`TorchScorer::encode_observation`] (or [`Scorer::encode`]); valid only with the
-/// scorer that made it.
+/// scorer that made it. `Send`, so frames can be encoded on one thread and scored on another.
 #[derive(Debug)]
 pub struct TorchFeatures {
-    /// Unique per scorer: lets a multi-frame call reuse its stacked features.
+    /// Unique in the process: lets a multi-frame call reuse its stacked features.
     id: u64,
-    /// The value passed back to the module, built once.
-    value: IValue,
+    tensors: Vec<Tensor>,
     tuple: bool,
 }
 
+/// Source of [`TorchFeatures`] ids.
+static NEXT_ID: AtomicU64 = AtomicU64::new(1);
+
 impl TorchFeatures {
     /// The feature tensors: one, or the elements of the tuple `encode` returned.
-    pub fn tensors(&self) -> Vec<&Tensor> {
-        match &self.value {
-            IValue::Tensor(t) => vec![t],
-            IValue::Tuple(items) => items
-                .iter()
-                .filter_map(|v| match v {
-                    IValue::Tensor(t) => Some(t),
-                    _ => None,
-                })
-                .collect(),
-            _ => Vec::new(),
-        }
+    pub fn tensors(&self) -> &[Tensor] {
+        &self.tensors
     }
 
-    /// The features as the value the module's `forward` takes first.
-    pub fn value(&self) -> &IValue {
-        &self.value
+    /// The features as the value the module's `forward` takes first (tensors shared, not copied).
+    pub fn to_value(&self) -> IValue {
+        pack(&self.tensors, self.tuple)
     }
 
     /// True when `encode` returned a tuple.
     pub fn is_tuple(&self) -> bool {
         self.tuple
+    }
+}
+
+/// Tensors as one value: the tensor itself, or a tuple of them.
+fn pack(tensors: &[Tensor], tuple: bool) -> IValue {
+    if tuple {
+        IValue::Tuple(
+            tensors
+                .iter()
+                .map(|t| IValue::Tensor(t.shallow_clone()))
+                .collect(),
+        )
+    } else {
+        IValue::Tensor(tensors[0].shallow_clone())
     }
 }
 
@@ -129,7 +136,6 @@ pub struct TorchScorer {
     steps: usize,
     frames: bool,
     sub_scores: Option<Vec<String>>,
-    next_id: u64,
     /// f32 copy of the poses of the current call, reused.
     staging: Vec<f32>,
     /// Rows whose poses are not finite, reused.
@@ -137,7 +143,7 @@ pub struct TorchScorer {
     /// f32 copy of the module's output, reused.
     out: Vec<f32>,
     /// The stacked features of the last multi-frame call, with the ids of its frames.
-    stacked: Option<(Vec<u64>, IValue)>,
+    stacked: Option<(Vec<u64>, Vec<Tensor>)>,
     stats: ScoreStats,
     last_non_finite: usize,
 }
@@ -206,7 +212,6 @@ impl TorchScorer {
             steps: 0,
             frames: false,
             sub_scores: None,
-            next_id: 0,
             staging: Vec::new(),
             bad_rows: Vec::new(),
             out: Vec::new(),
@@ -289,7 +294,7 @@ impl TorchScorer {
         let traj = self.stage(batch, &[DRY_M as i64, steps as i64, 3])?;
         match self
             .module
-            .method_is("sub_scores", &[features.value(), &IValue::Tensor(traj)])
+            .method_is("sub_scores", &[features.to_value(), IValue::Tensor(traj)])
         {
             Ok(value) => {
                 let t = output_tensor("sub_scores", value)?;
@@ -320,7 +325,7 @@ impl TorchScorer {
 
         // Optional multi-frame method: it must agree with forward frame by frame.
         let two = TrajectoryBatch::new(&zeros, steps).expect("whole trajectories");
-        let value = stack_values(&[&features, &features])?;
+        let value = pack(&stack_tensors(&[&features, &features])?, features.tuple);
         let traj = self.stage(two, &[1, DRY_M as i64, steps as i64, 3])?;
         let traj =
             Tensor::f_cat(&[&traj, &traj], 0).map_err(|e| module_error("forward_frames", e))?;
@@ -418,13 +423,13 @@ impl TorchScorer {
             .map(|t| IValue::Tensor(t.shallow_clone()))
             .collect();
         let value = self.call_required("encode", sig::ENCODE, &args.iter().collect::<Vec<_>>())?;
-        let (value, tuple) = match value {
-            IValue::Tensor(t) => (IValue::Tensor(check_feature(t)?), false),
+        let (tensors, tuple) = match value {
+            IValue::Tensor(t) => (vec![check_feature(t)?], false),
             IValue::Tuple(items) if !items.is_empty() => {
                 let items = items
                     .into_iter()
                     .map(|v| match v {
-                        IValue::Tensor(t) => check_feature(t).map(IValue::Tensor),
+                        IValue::Tensor(t) => check_feature(t),
                         other => Err(Error::OutputType {
                             method: "encode",
                             expected: "a Tensor or a tuple of Tensors",
@@ -432,7 +437,7 @@ impl TorchScorer {
                         }),
                     })
                     .collect::<Result<Vec<_>, _>>()?;
-                (IValue::Tuple(items), true)
+                (items, true)
             }
             other => {
                 return Err(Error::OutputType {
@@ -442,10 +447,9 @@ impl TorchScorer {
                 });
             }
         };
-        self.next_id += 1;
         Ok(TorchFeatures {
-            id: self.next_id,
-            value,
+            id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
+            tensors,
             tuple,
         })
     }
@@ -467,7 +471,7 @@ impl TorchScorer {
         let traj = self.stage(batch, &[m as i64, self.steps as i64, 3])?;
         let out = self
             .module
-            .method_is("forward", &[features.value(), &IValue::Tensor(traj)])
+            .method_is("forward", &[features.to_value(), IValue::Tensor(traj)])
             .map_err(|e| {
                 if is_missing_method(&e, "forward") {
                     Error::MissingMethod {
@@ -524,14 +528,17 @@ impl TorchScorer {
         let ids: Vec<u64> = features.iter().map(|f| f.id).collect();
         let reuse = matches!(&self.stacked, Some((cached, _)) if *cached == ids);
         if !reuse {
-            self.stacked = Some((ids, stack_values(features)?));
+            self.stacked = Some((ids, stack_tensors(features)?));
         }
         let b = features.len() as i64;
         let traj = self.stage(batch, &[b, per_frame as i64, self.steps as i64, 3])?;
-        let value = &self.stacked.as_ref().expect("just set").1;
+        let value = pack(
+            &self.stacked.as_ref().expect("just set").1,
+            features[0].tuple,
+        );
         let out = self
             .module
-            .method_is("forward_frames", &[value, &IValue::Tensor(traj)])
+            .method_is("forward_frames", &[value, IValue::Tensor(traj)])
             .map_err(|e| module_error("forward_frames", e))?;
         let t = output_tensor("forward_frames", out)?;
         check_shape("forward_frames", &t, &[b, per_frame as i64], "[B, M]")?;
@@ -567,7 +574,7 @@ impl TorchScorer {
         let traj = self.stage(batch, &[m as i64, self.steps as i64, 3])?;
         let value = self
             .module
-            .method_is("sub_scores", &[features.value(), &IValue::Tensor(traj)])
+            .method_is("sub_scores", &[features.to_value(), IValue::Tensor(traj)])
             .map_err(|e| module_error("sub_scores", e))?;
         let t = output_tensor("sub_scores", value)?;
         check_shape("sub_scores", &t, &[m as i64, k as i64], "[M, k]")?;
@@ -758,34 +765,24 @@ fn check_feature(t: Tensor) -> Result<Tensor, Error> {
 }
 
 /// Stacks frames' features along a new leading dimension, element by element for tuples.
-fn stack_values(features: &[&TorchFeatures]) -> Result<IValue, Error> {
+fn stack_tensors(features: &[&TorchFeatures]) -> Result<Vec<Tensor>, Error> {
     let first = features[0];
-    let parts = first.tensors().len();
+    let parts = first.tensors.len();
     let mut columns: Vec<Vec<&Tensor>> = vec![Vec::with_capacity(features.len()); parts];
     for f in features {
-        let ts = f.tensors();
-        if f.tuple != first.tuple || ts.len() != parts {
+        if f.tuple != first.tuple || f.tensors.len() != parts {
             return Err(Error::FrameFeatures(
                 "the frames' features do not have the same structure".into(),
             ));
         }
-        for (col, t) in columns.iter_mut().zip(ts) {
+        for (col, t) in columns.iter_mut().zip(&f.tensors) {
             col.push(t);
         }
     }
-    let stacked = columns
+    columns
         .iter()
-        .map(|col| {
-            Tensor::f_stack(col, 0)
-                .map(IValue::Tensor)
-                .map_err(|e| Error::FrameFeatures(brief(&e)))
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    Ok(if first.tuple {
-        IValue::Tuple(stacked)
-    } else {
-        stacked.into_iter().next().expect("one tensor")
-    })
+        .map(|col| Tensor::f_stack(col, 0).map_err(|e| Error::FrameFeatures(brief(&e))))
+        .collect()
 }
 
 fn describe(v: &IValue) -> String {

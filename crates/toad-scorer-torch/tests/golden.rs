@@ -131,3 +131,10 @@ fn manifest_hashes_match() {
         .load(fixture("small.pt"))
         .expect("the manifest digest is the file's");
 }
+
+#[test]
+fn scorer_and_features_are_send() {
+    fn send<T: Send>() {}
+    send::<TorchScorer>();
+    send::<toad_scorer_torch::TorchFeatures>();
+}
