@@ -1,9 +1,6 @@
 use std::cmp::Ordering;
 
-use rand::{Rng, SeedableRng};
-use rand_distr::StandardNormal;
-use rand_pcg::Pcg64Mcg;
-
+use crate::normal::NormalSource;
 use crate::{BatchObjective, CemConfig, CemError, IterationStats, RunError};
 
 /// Box bounds, validated finite with `lower <= upper` per dimension.
@@ -21,9 +18,11 @@ struct Bounds {
 /// [`BatchObjective`].
 ///
 /// Every buffer is allocated by [`new`](Cem::new); `sample`, `refit`, `step` and
-/// [`reset`](Cem::reset) do not allocate. The random stream is a `Pcg64Mcg` seeded with
-/// `seed_from_u64`, and standard normals are drawn row by row (row 0's dimensions first), so a
-/// seed fixes every result bit for bit.
+/// [`reset`](Cem::reset) do not allocate. A seed fixes every result bit for bit: it seeds a
+/// `Pcg64Mcg` (`seed_from_u64`), which seeds the bulk standard-normal generator (a ziggurat over
+/// interleaved wyrand streams, see `src/normal.rs`), and each [`sample`](Cem::sample) fills the
+/// population with standard normals in row-major order (row 0's dimensions first), which then
+/// become μ + σ·ξ.
 #[derive(Clone, Debug)]
 pub struct Cem {
     config: CemConfig,
@@ -35,13 +34,17 @@ pub struct Cem {
     /// ε, the per-dimension std floor.
     floor: Vec<f64>,
     bounds: Option<Bounds>,
-    rng: Pcg64Mcg,
+    /// The seeded standard-normal generator.
+    normals: NormalSource,
     /// The population, row-major [M × d].
     samples: Vec<f64>,
     /// The values of the last [`Cem::step`], one per row.
     values: Vec<f64>,
     /// Row indices; after a refit its first E entries are the elites, best first.
     order: Vec<usize>,
+    /// Scratch for the ranking (M entries each): the candidate rows and their keys.
+    rank_candidates: Vec<usize>,
+    rank_keys: Vec<f64>,
     next_mean: Vec<f64>,
     next_std: Vec<f64>,
     /// Whether `samples` has been drawn since the last refit (or new/reset).
@@ -74,10 +77,12 @@ impl Cem {
             std: std.to_vec(),
             floor: vec![0.0; dim],
             bounds: None,
-            rng: Pcg64Mcg::seed_from_u64(seed),
+            normals: NormalSource::new(seed),
             samples: vec![0.0; population * dim],
             values: vec![f64::NAN; population],
             order: (0..population).collect(),
+            rank_candidates: vec![0; population],
+            rank_keys: vec![0.0; population],
             next_mean: vec![0.0; dim],
             next_std: vec![0.0; dim],
             fresh: false,
@@ -187,7 +192,7 @@ impl Cem {
         self.mean.copy_from_slice(mean);
         self.std.copy_from_slice(std);
         raise_to_floor(&mut self.std, &self.floor);
-        self.rng = Pcg64Mcg::seed_from_u64(seed);
+        self.normals = NormalSource::new(seed);
         self.values.fill(f64::NAN);
         self.fresh = false;
         self.ranked = 0;
@@ -232,15 +237,12 @@ impl Cem {
     /// The caller may modify the returned rows (e.g. repair them, or put a warm-start proposal
     /// in a row); [`refit`](Cem::refit) uses the rows as they are then. Does not allocate.
     pub fn sample(&mut self) -> &mut [f64] {
-        for row in self.samples.chunks_exact_mut(self.dim) {
-            for ((x, &mu), &sigma) in row.iter_mut().zip(&self.mean).zip(&self.std) {
-                let xi: f64 = self.rng.sample(StandardNormal);
-                *x = mu + sigma * xi;
-            }
-            if let Some(bounds) = &self.bounds {
-                for ((x, &lo), &hi) in row.iter_mut().zip(&bounds.lower).zip(&bounds.upper) {
-                    *x = x.clamp(lo, hi);
-                }
+        // ξ for the whole population at once (row-major), then x = μ + σ·ξ in place.
+        self.normals.fill(&mut self.samples);
+        match &self.bounds {
+            None => scale_columns::<false>(&mut self.samples, &self.mean, &self.std, &[], &[]),
+            Some(b) => {
+                scale_columns::<true>(&mut self.samples, &self.mean, &self.std, &b.lower, &b.upper)
             }
         }
         self.fresh = true;
@@ -305,20 +307,34 @@ impl Cem {
             return Err(CemError::NotSampled);
         }
 
+        // The population's value statistics first: a serial chain of additions that the CPU can
+        // overlap with the ranking below.
+        let (mut sum, mut finite) = (0.0, 0usize);
+        for &v in values.iter().filter(|v| v.is_finite()) {
+            sum += v;
+            finite += 1;
+        }
+
         // Rank: the E best rows (value descending, then row ascending) go first, best first.
-        for (i, slot) in self.order.iter_mut().enumerate() {
-            *slot = i;
-        }
-        let by_rank = |a: &usize, b: &usize| rank_order(values, *a, *b);
-        if elites < population {
-            self.order.select_nth_unstable_by(elites - 1, by_rank);
-        }
-        self.order[..elites].sort_unstable_by(by_rank);
+        rank_elites(
+            values,
+            elites,
+            &mut self.order,
+            &mut self.rank_keys,
+            &mut self.rank_candidates,
+        );
         let elite_rows = &self.order[..elites];
 
         for &row in elite_rows {
             let x = &self.samples[row * dim..(row + 1) * dim];
-            if let Some((index, &value)) = x.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            // A branch-free (vectorised) screen; the search for the offending entry only on
+            // failure.
+            if x.iter().fold(false, |bad, v| bad | !v.is_finite()) {
+                let (index, &value) = x
+                    .iter()
+                    .enumerate()
+                    .find(|(_, v)| !v.is_finite())
+                    .expect("a non-finite entry");
                 return Err(CemError::NonFiniteSample { row, index, value });
             }
         }
@@ -373,11 +389,6 @@ impl Cem {
         std::mem::swap(&mut self.mean, &mut self.next_mean);
         std::mem::swap(&mut self.std, &mut self.next_std);
 
-        let (mut sum, mut finite) = (0.0, 0usize);
-        for &v in values.iter().filter(|v| v.is_finite()) {
-            sum += v;
-            finite += 1;
-        }
         let (mut elite_sum, mut elite_finite) = (0.0, 0usize);
         for &v in elite_rows
             .iter()
@@ -439,6 +450,150 @@ impl Cem {
         }
         Ok(stats)
     }
+}
+
+/// x ← μ_j + σ_j·x for every entry of the row-major `samples` (d = `mean.len()` columns),
+/// clamped to `[lower_j, upper_j]` when `BOUNDED`.
+///
+/// Column blocks of four go down the rows with their parameters held in registers, so each
+/// entry costs one load, a multiply, an add, (a max and a min) and a store, with no
+/// per-row aliasing checks; a row-by-row loop reloads the four parameter vectors for every
+/// pair of entries. The clamp is written with comparisons rather than `f64::clamp`: x is never
+/// NaN (μ, σ and ξ are finite) and lower <= upper, so it is the same value and compiles to
+/// plain max/min.
+fn scale_columns<const BOUNDED: bool>(
+    samples: &mut [f64],
+    mean: &[f64],
+    std: &[f64],
+    lower: &[f64],
+    upper: &[f64],
+) {
+    const BLOCK: usize = 4;
+    let dim = mean.len();
+    let block = |params: &[f64], col: usize| -> [f64; BLOCK] {
+        let mut out = [0.0; BLOCK];
+        if !params.is_empty() {
+            out.copy_from_slice(&params[col..col + BLOCK]);
+        }
+        out
+    };
+    let transform = |x: f64, mu: f64, sigma: f64, lo: f64, hi: f64| {
+        let y = mu + sigma * x;
+        if BOUNDED {
+            let y = if y < lo { lo } else { y };
+            if y > hi { hi } else { y }
+        } else {
+            y
+        }
+    };
+    let mut col = 0;
+    while col + BLOCK <= dim {
+        let (mu, sigma) = (block(mean, col), block(std, col));
+        let (lo, hi) = (block(lower, col), block(upper, col));
+        for row in samples.chunks_exact_mut(dim) {
+            let x: &mut [f64; BLOCK] = (&mut row[col..col + BLOCK])
+                .try_into()
+                .expect("a block of columns");
+            for l in 0..BLOCK {
+                x[l] = transform(x[l], mu[l], sigma[l], lo[l], hi[l]);
+            }
+        }
+        col += BLOCK;
+    }
+    for col in col..dim {
+        let (mu, sigma) = (mean[col], std[col]);
+        let (lo, hi) = if BOUNDED {
+            (lower[col], upper[col])
+        } else {
+            (0.0, 0.0)
+        };
+        for row in samples.chunks_exact_mut(dim) {
+            row[col] = transform(row[col], mu, sigma, lo, hi);
+        }
+    }
+}
+
+/// The largest E for which [`rank_elites`] uses its insertion passes.
+const INSERTION_MAX_ELITES: usize = 32;
+
+/// Writes the E best rows in [`rank_order`], best first, to `order[..elites]`.
+///
+/// Quickselect with a comparator that has to look up, classify and tie-break two values per
+/// call is dominated by branch mispredictions at M = 64, so for the usual small E the ranking
+/// is done in three short branch-free passes instead:
+///
+/// 1. a lower bound on the E-th best key: the rows fall into E groups (row mod E), whose maxima
+///    are E distinct rows, so the smallest group maximum is at most the E-th best;
+/// 2. the candidates, the rows whose key reaches that bound (every elite is one; typically
+///    about 2E of them), collected in row order;
+/// 3. the rank of each candidate, counted against the other candidates.
+///
+/// Keys are the values with non-finite ones as −∞ (below every finite value, tied with each
+/// other; `>=` and `>` treat −0 and +0 as equal, as [`rank_order`] does). Large E (many
+/// candidates, and O(candidates²) counting) takes the quickselect.
+fn rank_elites(
+    values: &[f64],
+    elites: usize,
+    order: &mut [usize],
+    keys: &mut [f64],
+    candidates: &mut [usize],
+) {
+    if elites > INSERTION_MAX_ELITES {
+        for (i, slot) in order.iter_mut().enumerate() {
+            *slot = i;
+        }
+        let by_rank = |a: &usize, b: &usize| rank_order(values, *a, *b);
+        if elites < order.len() {
+            order.select_nth_unstable_by(elites - 1, by_rank);
+        }
+        order[..elites].sort_unstable_by(by_rank);
+        return;
+    }
+    let key = |value: f64| {
+        if value.is_finite() {
+            value
+        } else {
+            f64::NEG_INFINITY
+        }
+    };
+
+    // 1. The smallest of the group maxima.
+    let mut maxima = [f64::NEG_INFINITY; INSERTION_MAX_ELITES];
+    let maxima = &mut maxima[..elites];
+    for chunk in values.chunks(elites) {
+        for (max, &value) in maxima.iter_mut().zip(chunk) {
+            let k = key(value);
+            *max = if k > *max { k } else { *max };
+        }
+    }
+    let bound = maxima.iter().fold(
+        f64::INFINITY,
+        |bound, &max| if max < bound { max } else { bound },
+    );
+
+    // 2. The candidates, in row order (`count <= row`, so the write is in bounds).
+    let mut count = 0;
+    for (row, &value) in values.iter().enumerate() {
+        candidates[count] = row;
+        count += usize::from(key(value) >= bound);
+    }
+
+    // 3. Each candidate's rank among the candidates: the number that beat it, i.e. earlier
+    // ones with a key at least as high and later ones with a strictly higher key. These are
+    // independent counts over a short array (no branches, no chains), and the ranks are
+    // distinct, so the E smallest fill `order[..E]`.
+    let keys = &mut keys[..count];
+    for (k, &row) in keys.iter_mut().zip(candidates.iter()) {
+        *k = key(values[row]);
+    }
+    // Ranks >= E land in the spare slot.
+    let mut ranked = [0usize; INSERTION_MAX_ELITES + 1];
+    for (c, &k) in keys.iter().enumerate() {
+        let before = keys[..c].iter().filter(|&&other| other >= k).count();
+        let after = keys[c + 1..].iter().filter(|&&other| other > k).count();
+        ranked[(before + after).min(elites)] = candidates[c];
+    }
+    order[..elites].copy_from_slice(&ranked[..elites]);
 }
 
 /// The ranking order: finite values before non-finite ones, finite values descending, then row
@@ -503,5 +658,51 @@ fn check_std(what: &'static str, std: &[f64]) -> Result<(), CemError> {
     {
         Some((index, &value)) => Err(CemError::InvalidStd { what, index, value }),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64Mcg;
+
+    use super::{INSERTION_MAX_ELITES, rank_elites, rank_order};
+
+    /// The fast ranking passes agree with a full sort by `rank_order` (finite values
+    /// descending, non-finite last, ties by row) on populations full of ties, signed zeros,
+    /// infinities and NaNs, for every E on both sides of the insertion limit.
+    #[test]
+    fn rank_elites_matches_a_full_sort() {
+        let mut rng = Pcg64Mcg::seed_from_u64(7);
+        let specials = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for trial in 0..3000 {
+            let population = rng.random_range(1..120);
+            let elites = rng.random_range(1..=population.min(INSERTION_MAX_ELITES + 8));
+            let values: Vec<f64> = (0..population)
+                .map(|_| match rng.random_range(0..4) {
+                    0 => specials[rng.random_range(0..specials.len())],
+                    1 => f64::from(rng.random_range(-3i8..3)),
+                    _ => rng.random::<f64>() * 10.0 - 5.0,
+                })
+                .collect();
+            let mut expected: Vec<usize> = (0..population).collect();
+            expected.sort_by(|a, b| rank_order(&values, *a, *b));
+            let mut order = vec![usize::MAX; population];
+            let (mut keys, mut candidates) = (vec![0.0; population], vec![0; population]);
+            rank_elites(&values, elites, &mut order, &mut keys, &mut candidates);
+            assert_eq!(
+                order[..elites],
+                expected[..elites],
+                "trial {trial}: {values:?}, E = {elites}"
+            );
+        }
     }
 }

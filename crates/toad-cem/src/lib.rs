@@ -35,8 +35,10 @@
 mod cem;
 mod config;
 mod error;
+mod normal;
 mod objective;
 mod stats;
+mod ziggurat_tables;
 
 pub use cem::Cem;
 pub use config::CemConfig;

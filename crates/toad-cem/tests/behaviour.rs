@@ -1,8 +1,8 @@
 //! Sampling, refitting, ranking, determinism and the objective adapters.
 
-use rand::{Rng, SeedableRng};
-use rand_distr::StandardNormal;
-use rand_pcg::Pcg64Mcg;
+mod common;
+
+use common::tables::R;
 use toad_cem::{
     BatchObjective, Cem, CemConfig, CemError, Counting, FnObjective, IterationStats, PerSample,
     RunError,
@@ -47,25 +47,44 @@ fn overwrite(cem: &mut Cem, rows: &[f64]) {
 
 #[test]
 fn samples_are_mean_plus_std_times_row_major_standard_normals() {
+    // Against the plain scalar re-implementation of the generator in tests/common: row-major,
+    // x = μ + σ·ξ bit for bit, over several fills (the streams carry on between calls), with an
+    // odd population size (so the streams end a fill unevenly) and, later, bounds.
     let mean = [1.0, -2.0, 0.5];
     let std = [0.5, 2.0, 0.0];
-    let mut cem = Cem::new(config(5, 2, 1.0), &mean, &std, 99).unwrap();
-    let samples = cem.sample().to_vec();
-    let mut rng = Pcg64Mcg::seed_from_u64(99);
-    for r in 0..5 {
-        for j in 0..3 {
-            let xi: f64 = rng.sample(StandardNormal);
-            let expected = mean[j] + std[j] * xi;
-            assert_eq!(
-                samples[r * 3 + j].to_bits(),
-                expected.to_bits(),
-                "row {r} dim {j}"
-            );
+    let population = 2001;
+    let mut cem = Cem::new(config(population, 2, 1.0), &mean, &std, 99).unwrap();
+    let mut reference = common::Reference::new(99);
+    let mut tail_values = 0;
+    for fill in 0..8 {
+        let bounded = fill >= 4;
+        if bounded {
+            cem.set_bounds(&[0.0, -3.0, 0.5], &[1.5, 0.0, 0.5]).unwrap();
         }
+        let samples = cem.sample().to_vec();
+        let xi = reference.fill(population * 3);
+        for r in 0..population {
+            for j in 0..3 {
+                let mut expected = mean[j] + std[j] * xi[r * 3 + j];
+                if bounded {
+                    let (lo, hi) = cem.bounds().unwrap();
+                    expected = expected.clamp(lo[j], hi[j]);
+                }
+                assert_eq!(
+                    samples[r * 3 + j].to_bits(),
+                    expected.to_bits(),
+                    "fill {fill} row {r} dim {j}"
+                );
+            }
+        }
+        tail_values += xi.iter().filter(|v| v.abs() > R).count();
+        assert_eq!(cem.samples(), samples.as_slice());
+        assert_eq!(cem.sample_row(4).unwrap(), &samples[12..15]);
+        assert!(cem.sample_row(population).is_none());
     }
-    assert_eq!(cem.samples(), samples.as_slice());
-    assert_eq!(cem.sample_row(4).unwrap(), &samples[12..15]);
-    assert!(cem.sample_row(5).is_none());
+    // The comparison covered the slow path: wedges, the tail and further attempts.
+    assert!(reference.slow_values > 100, "{}", reference.slow_values);
+    assert!(tail_values > 0);
 }
 
 #[test]

@@ -132,4 +132,23 @@ fn the_hot_loop_does_not_allocate() {
             .unwrap();
     }
     assert_eq!(allocations() - before, 0);
+    // Neither does the ranking path for large E (a quickselect above 32 elites).
+    let mut many = Cem::new(
+        CemConfig {
+            population: 64,
+            elites: 40,
+            smoothing: 1.0,
+        },
+        &[0.0; 4],
+        &[1.0; 4],
+        2,
+    )
+    .unwrap();
+    let values: Vec<f64> = (0..64).map(|i| f64::from((i * 37) % 64)).collect();
+    let before = allocations();
+    for _ in 0..100 {
+        many.sample();
+        many.refit(&values).unwrap();
+    }
+    assert_eq!(allocations() - before, 0);
 }
