@@ -2,17 +2,17 @@
 //!
 //! # What it is
 //!
-//! A 512-layer ziggurat (Marsaglia & Tsang 2000, with Marsaglia's 1964 exact tail method)
+//! A 1024-layer ziggurat (Marsaglia & Tsang 2000, with Marsaglia's 1964 exact tail method)
 //! driven by [`STREAMS`] interleaved wyrand streams, with a `Pcg64Mcg` (from `rand_pcg`) as the
 //! seed source and as the supply of the extra uniforms of the rare slow path.
 //!
 //! Every value starts from one 64-bit word `b` of its stream:
 //!
-//! * `j = b & 0x3ff`: the layer `i = j >> 1` and the sign (`j & 1`, set = negative);
-//! * `k = b >> 11`: a 53-bit integer, `u = k·2⁻⁵³ ∈ [0, 1)` (bit 10 is unused).
+//! * `j = b & 0x7ff`: the layer `i = j >> 1` and the sign (`j & 1`, set = negative);
+//! * `k = b >> 11`: a 53-bit integer, `u = k·2⁻⁵³ ∈ [0, 1)`.
 //!
 //! The candidate is `x = ±u·ZX[i]`. If `u < ZX[i + 1] / ZX[i]` it lies inside the layer's
-//! rectangle, entirely under the density, and is returned (99.2 % of values). Otherwise the
+//! rectangle, entirely under the density, and is returned (99.6 % of values). Otherwise the
 //! slow path finishes the ziggurat exactly: for the base layer (`i = 0`) it draws from the tail
 //! beyond `R`; for the others it accepts `x` when a uniform height in the layer falls under
 //! `exp(-x²/2)`, and if not starts a new attempt from the fallback `Pcg64Mcg`. This is the exact
@@ -27,9 +27,10 @@
 //!
 //! The crate is built for baseline x86-64 (SSE2, no FMA) and may not use `unsafe`, so neither
 //! wider SIMD nor runtime-dispatched intrinsics are available. Under that constraint a ziggurat
-//! fast path is the cheapest exact normal: one random word, one table load, an integer compare
-//! and one multiply per value, about 15 instructions with the random word included (the old
-//! `rand_distr::StandardNormal` + `Pcg64Mcg` path costs ≈ 2.5× as much). A vectorised
+//! fast path is the cheapest exact normal: one random word, two table loads, an integer compare
+//! and one multiply per value, about 15 instructions with the random word included, ≈ 0.6 ns
+//! per value on the 2-core benchmark machines (the old `rand_distr::StandardNormal` +
+//! `Pcg64Mcg` path, ≈ 3.8 ns, is benchmarked next to it in `benches/cem.rs`). A vectorised
 //! Box–Muller or polar method needs a log, a square root and a sine/cosine (or a rejection and
 //! a division) per pair; with only two f64 lanes that is ≈ 30 instructions per value, and a
 //! vectorised ziggurat is dominated by the scalar gathers and the random state traffic. The
@@ -37,10 +38,16 @@
 //! test on the integer units while the FP units multiply, and the tables fold the sign and the
 //! 2⁻⁵³ scale into the multiplier (both exact), so `x` is rounded once, exactly as `±u·ZX[i]`.
 //!
+//! Every value that misses the fast path costs a mispredicted branch, a call, fallback draws
+//! and usually an `exp` (tens of nanoseconds), so the layer count trades that against the
+//! tables' cache footprint: 1024 layers (99.6 % fast, 32 KiB of tables) measured ≈ 8 % faster
+//! per `Cem::sample` + `Cem::refit` than 512 (99.2 %, 16 KiB), and separate `scaled` / `limit`
+//! arrays beat interleaved entries (one index scale fewer).
+//!
 //! wyrand (Wang Yi: a Weyl sequence mixed by one 64×64→128-bit multiply, folded by xor) passes
 //! BigCrush and PractRand, costs five instructions per word, and its only loop-carried
-//! dependency is the Weyl add, so its streams pipeline freely; two streams fill the core's
-//! integer units best. Its period, 2⁶⁴ per stream, is far beyond any CEM run.
+//! dependency is the Weyl add, so its streams pipeline freely; two streams measured faster than
+//! one or four. Its period, 2⁶⁴ per stream, is far beyond any CEM run.
 //!
 //! Every operation of the fast path is a correctly rounded IEEE operation or an integer one, so
 //! a seed fixes every value bit for bit (the rare slow path uses `f64::exp` and `f64::ln`, which
@@ -64,22 +71,22 @@ const TWO_POW_M53: f64 = 1.0 / (1u64 << 53) as f64;
 /// 2⁵³.
 const TWO_POW_53: f64 = (1u64 << 53) as f64;
 
-/// The fast-path tables, indexed by `j = b & 0x3ff` (layer `j >> 1`, sign `j & 1`).
+/// The fast-path tables, indexed by `j = b & 0x7ff` (layer `j >> 1`, sign `j & 1`).
 struct FastTables {
     /// `±ZX[i]·2⁻⁵³`: `k as f64 * scaled[j]` is `±u·ZX[i]`, rounded once.
-    scaled: [f64; 1024],
+    scaled: [f64; 2048],
     /// `⌈ZX[i + 1] / ZX[i] · 2⁵³⌉`: `k < limit[j]` exactly when `u < ZX[i + 1] / ZX[i]`.
-    limit: [u64; 1024],
+    limit: [u64; 2048],
 }
 
 /// The fast-path tables, built at compile time from the shared edges.
 static FAST: FastTables = fast_tables();
 
 const fn fast_tables() -> FastTables {
-    let mut scaled = [0.0; 1024];
-    let mut limit = [0u64; 1024];
+    let mut scaled = [0.0; 2048];
+    let mut limit = [0u64; 2048];
     let mut j = 0;
-    while j < 1024 {
+    while j < 2048 {
         let i = j >> 1;
         let width = ZX[i] * TWO_POW_M53;
         scaled[j] = if j & 1 == 1 { -width } else { width };
@@ -142,7 +149,7 @@ impl NormalSource {
 /// The ziggurat value for one word: the fast path inline, the rest out of line.
 #[inline(always)]
 fn fast_or_slow(fast: &FastTables, bits: u64, fallback: &mut Pcg64Mcg) -> f64 {
-    let j = (bits & 0x3ff) as usize;
+    let j = (bits & 0x7ff) as usize;
     let k = bits >> 11;
     if k < fast.limit[j] {
         // k < 2⁵³, so the signed conversion is exact (and a single instruction).
@@ -163,7 +170,7 @@ fn fallback_uniform(fallback: &mut Pcg64Mcg) -> f64 {
 #[inline(never)]
 fn slow_path(mut bits: u64, fallback: &mut Pcg64Mcg) -> f64 {
     loop {
-        let j = (bits & 0x3ff) as usize;
+        let j = (bits & 0x7ff) as usize;
         let i = j >> 1;
         let k = bits >> 11;
         let signed = |v: f64| if j & 1 == 1 { -v } else { v };

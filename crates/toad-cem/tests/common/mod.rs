@@ -56,7 +56,7 @@ impl Reference {
     /// One standard normal by the ziggurat whose first attempt uses `word`.
     fn normal_from(&mut self, mut word: u64) -> f64 {
         for attempt in 0.. {
-            let layer = ((word & 0x3ff) >> 1) as usize;
+            let layer = ((word & 0x7ff) >> 1) as usize;
             let sign = if word & 1 == 1 { -1.0 } else { 1.0 };
             let u = (word >> 11) as f64 / 9_007_199_254_740_992.0;
             let x = u * ZX[layer];
