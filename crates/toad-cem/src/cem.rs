@@ -364,8 +364,12 @@ impl Cem {
                     *acc += dv * dv;
                 }
             }
+            // The divisions and square roots in a loop of their own, which vectorises.
+            for s in &mut self.next_std {
+                *s = (*s / count).sqrt();
+            }
             for ((s, &eps), &sigma) in self.next_std.iter_mut().zip(&self.floor).zip(&self.std) {
-                let fitted = (*s / count).sqrt().max(eps);
+                let fitted = s.max(eps);
                 *s = if alpha == 1.0 {
                     fitted
                 } else {
