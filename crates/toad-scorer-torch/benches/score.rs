@@ -4,6 +4,7 @@
 //! Run: `cargo xtask libtorch` for the environment, then
 //! `cargo bench -p toad-scorer-torch --bench score`. After criterion's groups, an interleaved
 //! A/B run prints the ratio of the medians (robust to other load on a shared machine).
+//! `TOAD_BENCH_THREADS=n` sets libtorch's intra-op threads (default 2).
 
 #![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
 
@@ -18,7 +19,13 @@ use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::tch::{IValue, Tensor};
 use toad_scorer_torch::{TorchFeatures, TorchScorer};
 
-const THREADS: usize = 2;
+/// libtorch intra-op threads: `TOAD_BENCH_THREADS`, 2 by default (the machines' core count).
+fn threads() -> usize {
+    std::env::var("TOAD_BENCH_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2)
+}
 
 struct Case {
     name: &'static str,
@@ -37,7 +44,7 @@ fn case(name: &'static str) -> Case {
             .into_iter()
             .collect();
     let mut scorer = TorchScorer::options()
-        .intra_op_threads(THREADS)
+        .intra_op_threads(threads())
         .load(dir.join(format!("{name}.pt")))
         .expect("fixture loads");
     let observation: Vec<Tensor> = (0..)
@@ -137,7 +144,7 @@ fn interleaved(case: &mut Case) {
         b,
         (b.as_secs_f64() / a.as_secs_f64() - 1.0) * 100.0,
         rounds,
-        THREADS
+        threads()
     );
 }
 

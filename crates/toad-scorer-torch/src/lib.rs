@@ -7,7 +7,14 @@
 //! [`toad_reward::Scorer`] on top of it through [tch](https://docs.rs/tch) and libtorch 2.15.0.
 //!
 //! Building needs libtorch: `cargo xtask libtorch` installs it under `target/` and prints the
-//! `LIBTORCH` and `LD_LIBRARY_PATH` to use; `cargo xtask test` does it by itself.
+//! `LIBTORCH` and `LD_LIBRARY_PATH` to use; `cargo xtask test` does it by itself. This crate's
+//! build script bakes the libtorch library folder into its own test, bench and example binaries
+//! as an rpath, so they start without `LD_LIBRARY_PATH`; a binary of another crate that links
+//! this one needs `LD_LIBRARY_PATH` (or an rpath of its own).
+//!
+//! Calls run under `no_grad` (tch 0.27 has no inference-mode guard) with the module in eval
+//! mode. Errors are [`TorchScorerError`]s; through the [`toad_reward::Scorer`] trait they become
+//! `RewardError::Scorer` with the typed error as their source.
 //!
 //! ```
 //! use toad_kin::Pose;

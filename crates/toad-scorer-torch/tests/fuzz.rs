@@ -67,6 +67,13 @@ impl Example for TorchScorer {
     }
 }
 
+fn scale() -> usize {
+    std::env::var("TOAD_FUZZ_SCALE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1)
+}
+
 fn fuzz(
     name: &str,
     seed: u64,
@@ -75,6 +82,8 @@ fn fuzz(
     overwrites: usize,
     tail: usize,
 ) -> Tally {
+    let (flips, truncations, overwrites) =
+        (flips * scale(), truncations * scale(), overwrites * scale());
     let good = std::fs::read(fixture(name)).unwrap();
     let mut rng = Rng(seed);
     let mut tally = Tally::default();
