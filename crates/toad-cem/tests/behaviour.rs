@@ -49,42 +49,64 @@ fn overwrite(cem: &mut Cem, rows: &[f64]) {
 fn samples_are_mean_plus_std_times_row_major_standard_normals() {
     // Against the plain scalar re-implementation of the generator in tests/common: row-major,
     // x = μ + σ·ξ bit for bit, over several fills (the streams carry on between calls), with an
-    // odd population size (so the streams end a fill unevenly) and, later, bounds.
-    let mean = [1.0, -2.0, 0.5];
-    let std = [0.5, 2.0, 0.0];
-    let population = 2001;
-    let mut cem = Cem::new(config(population, 2, 1.0), &mean, &std, 99).unwrap();
-    let mut reference = common::Reference::new(99);
-    let mut tail_values = 0;
-    for fill in 0..8 {
-        let bounded = fill >= 4;
-        if bounded {
-            cem.set_bounds(&[0.0, -3.0, 0.5], &[1.5, 0.0, 0.5]).unwrap();
-        }
-        let samples = cem.sample().to_vec();
-        let xi = reference.fill(population * 3);
-        for r in 0..population {
-            for j in 0..3 {
-                let mut expected = mean[j] + std[j] * xi[r * 3 + j];
-                if bounded {
-                    let (lo, hi) = cem.bounds().unwrap();
-                    expected = expected.clamp(lo[j], hi[j]);
-                }
-                assert_eq!(
-                    samples[r * 3 + j].to_bits(),
-                    expected.to_bits(),
-                    "fill {fill} row {r} dim {j}"
-                );
+    // odd population size (so the streams end a fill unevenly) and, later, bounds; in 3
+    // dimensions and in 6 (a block of four columns plus two, as `sample` splits them).
+    // (μ, σ, lower, upper)
+    type Case = (
+        &'static [f64],
+        &'static [f64],
+        &'static [f64],
+        &'static [f64],
+    );
+    let cases: [Case; 2] = [
+        (
+            &[1.0, -2.0, 0.5],
+            &[0.5, 2.0, 0.0],
+            &[0.0, -3.0, 0.5],
+            &[1.5, 0.0, 0.5],
+        ),
+        (
+            &[1.0, -2.0, 0.5, 0.0, 3.0, -0.25],
+            &[0.5, 2.0, 0.0, 1.0, 1e-3, 4.0],
+            &[0.0, -3.0, 0.5, -1.0, 2.0, -5.0],
+            &[1.5, 0.0, 0.5, 2.0, 3.0, 1.0],
+        ),
+    ];
+    for (mean, std, lower, upper) in cases {
+        let dim = mean.len();
+        let population = 2001;
+        let mut cem = Cem::new(config(population, 2, 1.0), mean, std, 99).unwrap();
+        let mut reference = common::Reference::new(99);
+        let mut tail_values = 0;
+        for fill in 0..8 {
+            let bounded = fill >= 4;
+            if bounded {
+                cem.set_bounds(lower, upper).unwrap();
             }
+            let samples = cem.sample().to_vec();
+            let xi = reference.fill(population * dim);
+            for r in 0..population {
+                for j in 0..dim {
+                    let mut expected = mean[j] + std[j] * xi[r * dim + j];
+                    if bounded {
+                        expected = expected.clamp(lower[j], upper[j]);
+                    }
+                    assert_eq!(
+                        samples[r * dim + j].to_bits(),
+                        expected.to_bits(),
+                        "d {dim} fill {fill} row {r} dim {j}"
+                    );
+                }
+            }
+            tail_values += xi.iter().filter(|v| v.abs() > R).count();
+            assert_eq!(cem.samples(), samples.as_slice());
+            assert_eq!(cem.sample_row(4).unwrap(), &samples[4 * dim..5 * dim]);
+            assert!(cem.sample_row(population).is_none());
         }
-        tail_values += xi.iter().filter(|v| v.abs() > R).count();
-        assert_eq!(cem.samples(), samples.as_slice());
-        assert_eq!(cem.sample_row(4).unwrap(), &samples[12..15]);
-        assert!(cem.sample_row(population).is_none());
+        // The comparison covered the slow path: wedges, the tail and further attempts.
+        assert!(reference.slow_values > 100, "{}", reference.slow_values);
+        assert!(tail_values > 0);
     }
-    // The comparison covered the slow path: wedges, the tail and further attempts.
-    assert!(reference.slow_values > 100, "{}", reference.slow_values);
-    assert!(tail_values > 0);
 }
 
 #[test]
