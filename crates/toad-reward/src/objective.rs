@@ -39,7 +39,9 @@ impl Default for ComfortTerms {
 
 #[inline]
 fn hinge_sq(excess: f64) -> f64 {
-    if excess > 0.0 { excess * excess } else { 0.0 }
+    // Branch-free (max is one instruction); NaN excess counts 0 either way.
+    let e = excess.max(0.0);
+    e * e
 }
 
 /// C_comf: the sum over steps of squared violations of `limits` by the quantities in `profile`
