@@ -259,11 +259,16 @@ impl TorchScorer {
         };
         let features = self.encode_observation(&observation)?;
 
-        // forward on a small batch of zero trajectories.
-        let zeros = vec![Pose::default(); DRY_M * steps];
-        let batch = TrajectoryBatch::new(&zeros, steps).expect("whole trajectories");
-        let mut single = vec![0.0; DRY_M];
-        self.score_batch(&features, batch, &mut single)?;
+        // forward on two small batches of straight trajectories at different speeds.
+        let poses: Vec<Pose> = (0..2 * DRY_M)
+            .flat_map(|i| (1..=steps).map(move |k| Pose::new((k * (i + 1)) as f64, 0.0, 0.0)))
+            .collect();
+        let all = TrajectoryBatch::new(&poses, steps).expect("whole trajectories");
+        let batch = all.slice(0, DRY_M);
+        let mut single = vec![0.0; 2 * DRY_M];
+        let (first, second) = single.split_at_mut(DRY_M);
+        self.score_batch(&features, batch, first)?;
+        self.score_batch(&features, all.slice(DRY_M, DRY_M), second)?;
 
         // Optional sub-scores with their names.
         let names = match self.module.method_is::<IValue>("sub_score_names", &[]) {
@@ -323,12 +328,10 @@ impl TorchScorer {
             Err(source) => return Err(module_error("sub_scores", source)),
         }
 
-        // Optional multi-frame method: it must agree with forward frame by frame.
-        let two = TrajectoryBatch::new(&zeros, steps).expect("whole trajectories");
+        // Optional multi-frame method: it must agree with forward frame by frame (two frames,
+        // each with its own trajectories, so that mixing frames up shows).
         let value = pack(&stack_tensors(&[&features, &features])?, features.tuple);
-        let traj = self.stage(two, &[1, DRY_M as i64, steps as i64, 3])?;
-        let traj =
-            Tensor::f_cat(&[&traj, &traj], 0).map_err(|e| module_error("forward_frames", e))?;
+        let traj = self.stage(all, &[2, DRY_M as i64, steps as i64, 3])?;
         match self
             .module
             .method_is("forward_frames", &[&value, &IValue::Tensor(traj)])
@@ -341,8 +344,12 @@ impl TorchScorer {
                     .map_err(|e| module_error("forward_frames", e))?;
                 let max_diff = got
                     .iter()
-                    .zip(single.iter().chain(single.iter()))
-                    .map(|(a, b)| (f64::from(*a) - b).abs())
+                    .zip(&single)
+                    .map(|(a, b)| match (f64::from(*a), *b) {
+                        (a, b) if a.is_nan() && b.is_nan() => 0.0,
+                        (a, b) if a == b => 0.0, // equal infinities
+                        (a, b) => (a - b).abs(),
+                    })
                     .fold(0.0, f64::max);
                 let scale = single.iter().fold(1.0f64, |m, s| m.max(s.abs()));
                 if max_diff.is_nan() || max_diff > 1e-4 * scale {

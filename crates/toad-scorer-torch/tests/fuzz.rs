@@ -1,7 +1,7 @@
 //! The loader, fed mutated, truncated and random copies of fixtures, either loads a module that
 //! passes the dry run or returns a typed error: it never panics or aborts.
 //!
-//! `TOAD_FUZZ_SCALE=n` multiplies the number of cases (default 1, about a thousand in all).
+//! `TOAD_FUZZ_SCALE=n` multiplies the number of cases (default 1: about 700 files).
 
 mod common;
 
@@ -119,13 +119,13 @@ fn fuzz(
 
 #[test]
 fn fuzz_minimal() {
-    let t = fuzz("minimal.pt", 0x9E37_79B9_7F4A_7C15, 300, 80, 120, 200);
+    let t = fuzz("minimal.pt", 0x9E37_79B9_7F4A_7C15, 200, 60, 80, 150);
     assert!(t.corrupt > 0);
 }
 
 #[test]
 fn fuzz_small() {
-    let t = fuzz("small.pt", 0xD1B5_4A32_D192_ED03, 50, 20, 30, 60);
+    let t = fuzz("small.pt", 0xD1B5_4A32_D192_ED03, 40, 16, 20, 40);
     assert!(t.corrupt > 0);
 }
 

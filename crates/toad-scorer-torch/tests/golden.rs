@@ -138,3 +138,28 @@ fn scorer_and_features_are_send() {
     send::<TorchScorer>();
     send::<toad_scorer_torch::TorchFeatures>();
 }
+
+#[test]
+fn stacked_features_follow_the_frames_passed() {
+    let g = golden("small");
+    let mut scorer = TorchScorer::load(fixture("small.pt")).unwrap();
+    let a = scorer
+        .encode(&observation(&g, "frames.observation.0."))
+        .unwrap();
+    let b = scorer
+        .encode(&observation(&g, "frames.observation.1."))
+        .unwrap();
+    let traj = poses(&g["frames.trajectories"]);
+    let m = 64;
+    let batch = TrajectoryBatch::new(&traj[..2 * m * 8], 8).unwrap();
+    let mut ab = vec![0.0; 2 * m];
+    let mut ba = vec![0.0; 2 * m];
+    scorer.score_frames(&[&a, &b], batch, &mut ab).unwrap();
+    scorer.score_frames(&[&b, &a], batch, &mut ba).unwrap();
+    // Frame order swapped, trajectories not: row block 0 is now scored against b.
+    let mut b_first = vec![0.0; m];
+    scorer.score(&b, batch.slice(0, m), &mut b_first).unwrap();
+    let b_first: Vec<f32> = b_first.iter().map(|&v| v as f32).collect();
+    assert!(max_err(&ba[..m], &b_first) <= TOL);
+    assert_ne!(&ab[..m], &ba[..m]);
+}
