@@ -176,7 +176,12 @@ impl Optimizer {
                 }
             }
             for (slot, &b) in live.iter().enumerate() {
-                let mut error = scorer_error.as_ref().map(copy_error);
+                // The last frame gets the scorer's error itself, the others a copy.
+                let mut error = if slot + 1 == live.len() {
+                    scorer_error.take()
+                } else {
+                    scorer_error.as_ref().map(copy_error)
+                };
                 let scores = if error.is_some() {
                     [f64::NAN; 2]
                 } else {
@@ -282,10 +287,13 @@ fn score_all<S: Scorer>(
     }
 }
 
-/// A scorer error is reported to every frame of the failed call; the first frame keeps the
-/// original, the others a message copy.
+/// A scorer error is reported to every frame of the failed call: a copy of its message (the
+/// error itself need not be `Clone`).
 fn copy_error(e: &RewardError) -> RewardError {
-    RewardError::scorer(e.to_string())
+    match e {
+        RewardError::Scorer { message, .. } => RewardError::scorer(message.clone()),
+        other => RewardError::scorer(other.to_string()),
+    }
 }
 
 /// Per-frame search state and scratch buffers, reused across calls.

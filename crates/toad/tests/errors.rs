@@ -221,3 +221,38 @@ fn a_bad_frame_fails_alone_in_a_batch() {
     ));
     assert!(results[3].is_ok());
 }
+
+#[test]
+fn a_failing_scorer_is_reported_to_every_frame_of_the_call() {
+    let a = fan(5.0, 4, 1.0, 0.0, 5);
+    let b = fan(7.0, 4, 1.0, 0.0, 6);
+    let requests = [
+        toad::FrameRequest {
+            features: &(),
+            problem: Problem::new(&a, 1, 5.0),
+            seed: 1,
+        },
+        toad::FrameRequest {
+            features: &(),
+            problem: Problem::new(&b, 2, 7.0),
+            seed: 2,
+        },
+    ];
+    let mut scorer = common::FailingScorer {
+        calls: 0,
+        fail_on: 1,
+    };
+    let results = Optimizer::new(ToadConfig::default())
+        .unwrap()
+        .optimize_frames(&mut scorer, &requests);
+    for (result, (proposals, base)) in results.into_iter().zip([(&a, 1), (&b, 2)]) {
+        let outcome = result.expect("a scorer failure is not an input error");
+        assert_eq!(outcome.choice, toad::Choice::Base);
+        assert!(common::same_bits(
+            outcome.trajectory.poses(),
+            proposals[base].poses()
+        ));
+        let message = outcome.scorer_error.expect("recorded").to_string();
+        assert_eq!(message, "the scorer failed: backend exploded");
+    }
+}
