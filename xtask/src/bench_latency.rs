@@ -60,6 +60,13 @@ const HEADS: &[(&str, &str)] = &[
     ),
 ];
 
+/// The heads of the lockstep bench: the float32 heads and the bf16 DrivoR-size head.
+const FRAME_HEADS: &[(&str, &str)] = &[
+    ("small", "small head, float32"),
+    ("drivor", "DrivoR-size head, float32"),
+    ("drivor_bf16", "DrivoR-size head, bfloat16 network"),
+];
+
 /// Frames per call in the lockstep bench (benches/frames.rs of toad-scorer-torch).
 const FRAMES: [usize; 4] = [1, 4, 16, 64];
 
@@ -144,7 +151,7 @@ pub fn bench_latency(root: &Path, quick: bool) -> Result<()> {
         "| head | B | time per call | frames / s | vs B = 1 (target at B = 16, DrivoR size: ≥ 3×) |"
     )?;
     writeln!(frames, "|---|---|---|---|---|")?;
-    for (name, what) in HEADS {
+    for (name, what) in FRAME_HEADS {
         let mut single = None;
         for b in FRAMES {
             let e = read_estimate(root, &format!("frames_{name}/{b}"))?;
@@ -175,7 +182,8 @@ pub fn bench_latency(root: &Path, quick: bool) -> Result<()> {
          2.15.0 on 2 intra-op threads.\n\n{torch}\n\
          ## Frames in lockstep (Optimizer::optimize_frames with a TorchScript scorer)\n\n\
          B frames optimised together, K = 5, M = 64, 16 proposals each: every iteration makes one\n\
-         `forward_frames` call for all B × 64 samples. float32 (no bf16 head yet).\n\n{frames}"
+         `forward_frames` call for all B × 64 samples. The bf16 head (fixtures/scorers/make_bf16.py)\n\
+         runs its network in bfloat16 and aggregates the scores in float32.\n\n{frames}"
     );
     let path = root.join("docs/performance.md");
     fs::write(&path, doc)?;

@@ -76,7 +76,7 @@ fn bench(c: &mut Criterion) {
     let plans: Vec<Vec<Trajectory>> = (0..max_frames)
         .map(|b| proposals(5.0 + 0.1 * b as f64, b))
         .collect();
-    for head in ["small", "drivor"] {
+    for head in ["small", "drivor", "drivor_bf16"] {
         let (mut scorer, features) = load(head, max_frames);
         let mut group = c.benchmark_group(format!("frames_{head}"));
         group.sample_size(10).warm_up_time(Duration::from_secs(1));
