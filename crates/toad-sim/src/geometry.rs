@@ -11,6 +11,26 @@ use crate::SimError;
 /// Tolerance for "on the boundary" and for orientation tests, in metres.
 pub const GEOM_EPS: f64 = 1e-9;
 
+/// The largest coordinate a map polygon or polyline may have (10 000 km): beyond it squared
+/// distances lose all precision, so such input is rejected as degenerate.
+pub const MAX_COORD: f64 = 1e7;
+
+fn check_range(points: &[Vec2], what: &'static str) -> Result<(), SimError> {
+    if let Some(i) = points.iter().position(|p| !p.is_finite()) {
+        return Err(SimError::NonFinite { what, index: i });
+    }
+    if points
+        .iter()
+        .any(|p| p.x.abs() > MAX_COORD || p.y.abs() > MAX_COORD)
+    {
+        return Err(SimError::Degenerate {
+            what,
+            reason: "a coordinate is beyond 1e7 m",
+        });
+    }
+    Ok(())
+}
+
 /// A point or vector in the plane.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Vec2 {
@@ -38,9 +58,13 @@ impl Vec2 {
     pub fn cross(self, o: Vec2) -> f64 {
         self.x * o.y - self.y * o.x
     }
-    /// Euclidean norm.
+    /// Euclidean norm (√(x² + y²); no overflow protection, coordinates are metres).
     pub fn norm(self) -> f64 {
-        self.x.hypot(self.y)
+        (self.x * self.x + self.y * self.y).sqrt()
+    }
+    /// Squared norm.
+    pub fn norm2(self) -> f64 {
+        self.x * self.x + self.y * self.y
     }
     /// The vector rotated by +90°.
     pub fn perp(self) -> Vec2 {
@@ -123,9 +147,104 @@ pub struct Polygon {
     /// Runs of up to [`CHAIN`] consecutive edges with their bounding boxes, so that
     /// point-in-polygon skips the runs a horizontal ray cannot cross.
     chains: Vec<(Aabb, u32, u32)>,
+    /// A coarse occupancy grid over the bounding box: cells the boundary does not touch are
+    /// wholly inside or outside, so most queries need no edge test at all.
+    grid: Grid,
 }
 
 const CHAIN: usize = 8;
+
+const CELL_OUT: u8 = 0;
+const CELL_IN: u8 = 1;
+const CELL_EDGE: u8 = 2;
+
+#[derive(Debug, Clone, PartialEq)]
+struct Grid {
+    origin: Vec2,
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    state: Vec<u8>,
+}
+
+impl Grid {
+    /// Cells of at least 0.5 m, at most about 4 096 of them; a cell is "edge" when any edge piece's
+    /// (slightly inflated) bounding box overlaps it, else classified by a scanline through its
+    /// centre.
+    fn build(v: &[Vec2], bb: &Aabb) -> Grid {
+        let (w, h) = (bb.max.x - bb.min.x, bb.max.y - bb.min.y);
+        let cell = (w * h / 4096.0).sqrt().max(0.5).max(w.max(h) / 1024.0);
+        let nx = ((w / cell).floor() as usize + 1).max(1);
+        let ny = ((h / cell).floor() as usize + 1).max(1);
+        let mut state = vec![CELL_OUT; nx * ny];
+        let origin = bb.min;
+        let n = v.len();
+        let pad = 1e-7;
+        for i in 0..n {
+            let (a, b) = (v[i], v[(i + 1) % n]);
+            let pieces = ((b - a).norm() / (0.5 * cell)).ceil().clamp(1.0, 8192.0) as usize;
+            for k in 0..pieces {
+                let p = a + (b - a) * (k as f64 / pieces as f64);
+                let q = a + (b - a) * ((k + 1) as f64 / pieces as f64);
+                let (x0, x1) = (p.x.min(q.x) - pad, p.x.max(q.x) + pad);
+                let (y0, y1) = (p.y.min(q.y) - pad, p.y.max(q.y) + pad);
+                let ix0 = (((x0 - origin.x) / cell).floor().max(0.0) as usize).min(nx - 1);
+                let ix1 = (((x1 - origin.x) / cell).floor().max(0.0) as usize).min(nx - 1);
+                let iy0 = (((y0 - origin.y) / cell).floor().max(0.0) as usize).min(ny - 1);
+                let iy1 = (((y1 - origin.y) / cell).floor().max(0.0) as usize).min(ny - 1);
+                for iy in iy0..=iy1 {
+                    for ix in ix0..=ix1 {
+                        state[iy * nx + ix] = CELL_EDGE;
+                    }
+                }
+            }
+        }
+        let mut xs = Vec::new();
+        for iy in 0..ny {
+            let yc = origin.y + (iy as f64 + 0.5) * cell;
+            xs.clear();
+            for i in 0..n {
+                let (a, b) = (v[i], v[(i + 1) % n]);
+                if (a.y > yc) != (b.y > yc) {
+                    xs.push(a.x + (yc - a.y) / (b.y - a.y) * (b.x - a.x));
+                }
+            }
+            xs.sort_by(f64::total_cmp);
+            let mut left = 0; // crossings at x ≤ xc
+            for ix in 0..nx {
+                let xc = origin.x + (ix as f64 + 0.5) * cell;
+                while left < xs.len() && xs[left] <= xc {
+                    left += 1;
+                }
+                let idx = iy * nx + ix;
+                if state[idx] != CELL_EDGE && (xs.len() - left) % 2 == 1 {
+                    state[idx] = CELL_IN;
+                }
+            }
+        }
+        Grid {
+            origin,
+            cell,
+            nx,
+            ny,
+            state,
+        }
+    }
+
+    #[inline]
+    fn state(&self, p: Vec2) -> u8 {
+        let fx = (p.x - self.origin.x) / self.cell;
+        let fy = (p.y - self.origin.y) / self.cell;
+        if !(fx >= 0.0 && fy >= 0.0) {
+            return CELL_EDGE;
+        }
+        let (ix, iy) = (fx as usize, fy as usize);
+        if ix >= self.nx || iy >= self.ny {
+            return CELL_EDGE;
+        }
+        self.state[iy * self.nx + ix]
+    }
+}
 
 impl TryFrom<Vec<Vec2>> for Polygon {
     type Error = SimError;
@@ -143,14 +262,10 @@ impl From<Polygon> for Vec<Vec2> {
 impl Polygon {
     /// A polygon from its vertices (either orientation; a repeated closing vertex is dropped).
     ///
-    /// Errors: fewer than 3 distinct vertices, a non-finite coordinate, or |area| < 1e-9 m².
+    /// Errors: fewer than 3 distinct vertices, a non-finite coordinate or one beyond
+    /// [`MAX_COORD`], or |area| < 1e-9 m².
     pub fn new(mut vertices: Vec<Vec2>) -> Result<Self, SimError> {
-        if let Some(i) = vertices.iter().position(|p| !p.is_finite()) {
-            return Err(SimError::NonFinite {
-                what: "polygon vertex",
-                index: i,
-            });
-        }
+        check_range(&vertices, "polygon vertex")?;
         vertices.dedup_by(|a, b| (*a - *b).norm() < GEOM_EPS);
         if vertices.len() > 1 && (vertices[0] - vertices[vertices.len() - 1]).norm() < GEOM_EPS {
             vertices.pop();
@@ -183,10 +298,12 @@ impl Polygon {
             chains.push((Aabb::of(&pts), start as u32, end as u32));
             start = end;
         }
+        let grid = Grid::build(&vertices, &aabb);
         Ok(Self {
             vertices,
             aabb,
             chains,
+            grid,
         })
     }
 
@@ -210,6 +327,15 @@ impl Polygon {
         if !self.aabb.contains(p) {
             return false;
         }
+        match self.grid.state(p) {
+            CELL_IN => true,
+            CELL_OUT => false,
+            _ => self.contains_exact(p),
+        }
+    }
+
+    /// Point in polygon by the chained crossing-number test (no grid).
+    fn contains_exact(&self, p: Vec2) -> bool {
         let v = &self.vertices;
         let n = v.len();
         let mut inside = false;
@@ -220,7 +346,7 @@ impl Polygon {
             let near = bb.contains(p);
             for i in *start as usize..*end as usize {
                 let (a, b) = (v[i], v[(i + 1) % n]);
-                if near && point_segment_distance(p, a, b) <= GEOM_EPS {
+                if near && point_segment_distance2(p, a, b) <= GEOM_EPS * GEOM_EPS {
                     return true;
                 }
                 if (a.y > p.y) != (b.y > p.y) {
@@ -260,7 +386,7 @@ pub fn point_in_ring(ring: &[Vec2], p: Vec2) -> bool {
     let mut j = n - 1;
     for i in 0..n {
         let (a, b) = (ring[i], ring[j]);
-        if point_segment_distance(p, a, b) <= GEOM_EPS {
+        if point_segment_distance2(p, a, b) <= GEOM_EPS * GEOM_EPS {
             return true;
         }
         if (a.y > p.y) != (b.y > p.y) {
@@ -276,13 +402,18 @@ pub fn point_in_ring(ring: &[Vec2], p: Vec2) -> bool {
 
 /// Distance from `p` to the segment a–b (a degenerate segment is its point).
 pub fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
+    point_segment_distance2(p, a, b).sqrt()
+}
+
+/// Squared distance from `p` to the segment a–b.
+pub fn point_segment_distance2(p: Vec2, a: Vec2, b: Vec2) -> f64 {
     let d = b - a;
     let len2 = d.dot(d);
     if len2 <= 0.0 {
-        return (p - a).norm();
+        return (p - a).norm2();
     }
     let t = ((p - a).dot(d) / len2).clamp(0.0, 1.0);
-    (p - (a + d * t)).norm()
+    (p - (a + d * t)).norm2()
 }
 
 fn orient(a: Vec2, b: Vec2, c: Vec2) -> f64 {
@@ -431,6 +562,8 @@ pub struct Projection {
 pub struct Polyline {
     points: Vec<Vec2>,
     cumulative: Vec<f64>,
+    /// Runs of up to [`CHAIN`] segments with their bounding boxes, for pruning projections.
+    chains: Vec<(Aabb, u32, u32)>,
 }
 
 impl TryFrom<Vec<Vec2>> for Polyline {
@@ -447,15 +580,10 @@ impl From<Polyline> for Vec<Vec2> {
 }
 
 impl Polyline {
-    /// A polyline from its points. Errors: a non-finite point, fewer than 2 distinct points
-    /// (which includes a zero-length line).
+    /// A polyline from its points. Errors: a non-finite point or one beyond [`MAX_COORD`],
+    /// fewer than 2 distinct points (which includes a zero-length line).
     pub fn new(mut points: Vec<Vec2>) -> Result<Self, SimError> {
-        if let Some(i) = points.iter().position(|p| !p.is_finite()) {
-            return Err(SimError::NonFinite {
-                what: "polyline point",
-                index: i,
-            });
-        }
+        check_range(&points, "polyline point")?;
         points.dedup_by(|a, b| (*a - *b).norm() < 1e-6);
         if points.len() < 2 {
             return Err(SimError::Degenerate {
@@ -470,7 +598,19 @@ impl Polyline {
             s += (w[1] - w[0]).norm();
             cumulative.push(s);
         }
-        Ok(Self { points, cumulative })
+        let segs = points.len() - 1;
+        let mut chains = Vec::with_capacity(segs.div_ceil(CHAIN));
+        let mut start = 0;
+        while start < segs {
+            let end = (start + CHAIN).min(segs);
+            chains.push((Aabb::of(&points[start..=end]), start as u32, end as u32));
+            start = end;
+        }
+        Ok(Self {
+            points,
+            cumulative,
+            chains,
+        })
     }
 
     /// The points.
@@ -485,30 +625,50 @@ impl Polyline {
 
     /// The closest point of the polyline to `p`.
     pub fn project(&self, p: Vec2) -> Projection {
-        let mut best = Projection {
-            s: 0.0,
-            distance: f64::INFINITY,
-            lateral: 0.0,
-            heading: 0.0,
+        // Squared distance from p to a chain's box: a lower bound for its segments.
+        let lower = |bb: &Aabb| {
+            let dx = (bb.min.x - p.x).max(p.x - bb.max.x).max(0.0);
+            let dy = (bb.min.y - p.y).max(p.y - bb.max.y).max(0.0);
+            dx * dx + dy * dy
         };
-        for i in 0..self.points.len() - 1 {
-            let (a, b) = (self.points[i], self.points[i + 1]);
-            let d = b - a;
-            let len = self.cumulative[i + 1] - self.cumulative[i];
-            let t = ((p - a).dot(d) / (len * len)).clamp(0.0, 1.0);
-            let c = a + d * t;
-            let dist = (p - c).norm();
-            if dist < best.distance {
-                let lateral = d.cross(p - a) / len;
-                best = Projection {
-                    s: self.cumulative[i] + t * len,
-                    distance: dist,
-                    lateral,
-                    heading: d.y.atan2(d.x),
-                };
+        let mut best_d2 = f64::INFINITY;
+        let mut best_i = 0;
+        let mut best_t = 0.0;
+        let mut scan = |i0: usize, i1: usize, best_d2: &mut f64| {
+            for i in i0..i1 {
+                let (a, b) = (self.points[i], self.points[i + 1]);
+                let d = b - a;
+                let len = self.cumulative[i + 1] - self.cumulative[i];
+                let t = ((p - a).dot(d) / (len * len)).clamp(0.0, 1.0);
+                let d2 = (p - (a + d * t)).norm2();
+                if d2 < *best_d2 {
+                    *best_d2 = d2;
+                    best_i = i;
+                    best_t = t;
+                }
+            }
+        };
+        // Start with the nearest box, then visit the others that could still hold a closer point
+        // (ties go to the earlier segment, as a plain scan would give).
+        let first = (0..self.chains.len())
+            .min_by(|&a, &b| lower(&self.chains[a].0).total_cmp(&lower(&self.chains[b].0)))
+            .unwrap_or(0);
+        let (_, s0, e0) = self.chains[first];
+        scan(s0 as usize, e0 as usize, &mut best_d2);
+        for (k, (bb, s, e)) in self.chains.iter().enumerate() {
+            if k != first && lower(bb) <= best_d2 {
+                scan(*s as usize, *e as usize, &mut best_d2);
             }
         }
-        best
+        let (a, b) = (self.points[best_i], self.points[best_i + 1]);
+        let d = b - a;
+        let len = self.cumulative[best_i + 1] - self.cumulative[best_i];
+        Projection {
+            s: self.cumulative[best_i] + best_t * len,
+            distance: best_d2.sqrt(),
+            lateral: d.cross(p - a) / len,
+            heading: d.y.atan2(d.x),
+        }
     }
 
     /// The point and heading at arc length `s`; beyond the ends it extends the end segments
@@ -662,6 +822,51 @@ mod tests {
         }
         for v in &ring {
             assert!(p.contains(*v));
+        }
+    }
+
+    #[test]
+    fn pruned_projection_agrees_with_a_plain_scan() {
+        let pts: Vec<Vec2> = (0..200)
+            .map(|i| {
+                let a = i as f64 * 0.04;
+                Vec2::new(30.0 * a.cos() + i as f64 * 0.2, 30.0 * a.sin())
+            })
+            .collect();
+        let pl = Polyline::new(pts.clone()).unwrap();
+        let mut seed = 99u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..2000 {
+            let q = Vec2::new(rnd() * 120.0 - 50.0, rnd() * 100.0 - 50.0);
+            let got = pl.project(q);
+            let brute = pts
+                .windows(2)
+                .map(|w| point_segment_distance(q, w[0], w[1]))
+                .fold(f64::INFINITY, f64::min);
+            assert!((got.distance - brute).abs() < 1e-9, "{q:?}");
+        }
+    }
+
+    #[test]
+    fn grid_accelerated_containment_agrees_with_the_ring_test() {
+        let ring: Vec<Vec2> = (0..90)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / 90.0;
+                let r = if i % 2 == 0 { 20.0 } else { 9.0 };
+                Vec2::new(r * a.cos(), r * a.sin())
+            })
+            .collect();
+        let p = Polygon::new(ring.clone()).unwrap();
+        for i in 0..200 {
+            for j in 0..200 {
+                let q = Vec2::new(-22.0 + i as f64 * 0.22, -22.0 + j as f64 * 0.22);
+                assert_eq!(p.contains(q), point_in_ring(&ring, q), "{q:?}");
+            }
         }
     }
 

@@ -204,38 +204,88 @@ fn fit_profiles(refp: &[Pose; SIM_STATES]) -> ([f64; NF], [f64; NF]) {
     for k in 1..NF {
         v[k] = v[k - 1] + sol[k] * dt;
     }
-    // Curvature: Δθ_k ≈ v_k·κ_k·dt, κ_k = κ0 + Σ_{j<k} κ̇_j dt. A = diag(v·dt)·C.
-    // AᵀA and Aᵀy from suffix sums: with S(m) = Σ_{k≥m} (v_k dt)², (AᵀA)_{00} = S(0),
-    // (AᵀA)_{0j} = dt·S(j), (AᵀA)_{jl} = dt²·S(max(j, l)) for j, l ≥ 1.
-    let mut suffix = [0.0; NF + 1];
-    let mut suffix_y = [0.0; NF + 1];
-    for k in (0..NF).rev() {
-        let scale = v[k] * dt;
+    (v, fit_curvature(refp, &v))
+}
+
+/// nuPlan's curvature fit: min Σ_k (v_k·dt·κ_k − Δθ_k)² + ε·κ_0² + λ·Σ_j κ̇_j², with
+/// κ_k = κ_0 + Σ_{j<k} κ̇_j·dt (ε = 1e-10 the initial-curvature penalty, λ = 1e-2 the
+/// curvature-rate penalty). Solved in the curvatures themselves (κ̇_j = (κ_{j+1} − κ_j)/dt), where
+/// the same objective has a tridiagonal normal matrix: O(n) instead of a dense 40 × 40 solve.
+fn fit_curvature(refp: &[Pose; SIM_STATES], v: &[f64; NF]) -> [f64; NF] {
+    let dt = SIM_DT;
+    let c = CURVATURE_RATE_PENALTY / (dt * dt);
+    let mut diag = [0.0; NF];
+    let mut rhs = [0.0; NF];
+    for k in 0..NF {
+        let s = v[k] * dt;
         let y = wrap_angle(refp[k + 1].heading - refp[k].heading);
-        suffix[k] = suffix[k + 1] + scale * scale;
-        suffix_y[k] = suffix_y[k + 1] + scale * y;
+        let deg = if k == 0 || k == NF - 1 { 1.0 } else { 2.0 };
+        diag[k] = s * s + c * deg;
+        rhs[k] = s * y;
     }
+    diag[0] += INITIAL_CURVATURE_PENALTY;
+    // Thomas algorithm; the matrix is symmetric positive definite (off-diagonal −c).
+    let mut cp = [0.0; NF];
+    let mut dp = [0.0; NF];
+    cp[0] = -c / diag[0];
+    dp[0] = rhs[0] / diag[0];
+    for k in 1..NF {
+        let m = diag[k] + c * cp[k - 1];
+        cp[k] = -c / m;
+        dp[k] = (rhs[k] + c * dp[k - 1]) / m;
+    }
+    let mut kappa = [0.0; NF];
+    kappa[NF - 1] = dp[NF - 1];
+    for k in (0..NF - 1).rev() {
+        kappa[k] = dp[k] - cp[k] * kappa[k + 1];
+    }
+    if kappa.iter().all(|k| k.is_finite()) {
+        kappa
+    } else {
+        [0.0; NF]
+    }
+}
+
+/// The same fit in nuPlan's own unknowns (κ_0, κ̇_0 … κ̇_38) with a dense solve: the reference
+/// the tridiagonal version is tested against.
+#[cfg(test)]
+fn fit_curvature_dense(refp: &[Pose; SIM_STATES], v: &[f64; NF]) -> [f64; NF] {
+    let dt = SIM_DT;
     let mut g = vec![0.0; NF * NF];
     let mut rhs = vec![0.0; NF];
-    g[0] = suffix[0];
-    rhs[0] = suffix_y[0];
-    for j in 1..NF {
-        g[j] = dt * suffix[j];
-        g[j * NF] = dt * suffix[j];
-        rhs[j] = dt * suffix_y[j];
-        for l in 1..NF {
-            g[j * NF + l] = dt * dt * suffix[j.max(l)];
+    for k in 0..NF {
+        // Row k of A: scale at column 0, scale·dt at columns 1..=k.
+        let scale = v[k] * dt;
+        let y = wrap_angle(refp[k + 1].heading - refp[k].heading);
+        let row: Vec<f64> = (0..NF)
+            .map(|j| {
+                if j == 0 {
+                    scale
+                } else if j <= k {
+                    scale * dt
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        for r in 0..NF {
+            rhs[r] += row[r] * y;
+            for q in 0..NF {
+                g[r * NF + q] += row[r] * row[q];
+            }
         }
     }
     g[0] += INITIAL_CURVATURE_PENALTY;
-    add_difference_penalty(&mut g, CURVATURE_RATE_PENALTY);
-    let sol = solve_spd(&g, &rhs, NF).unwrap_or_else(|| vec![0.0; NF]);
+    for j in 1..NF {
+        g[j * NF + j] += CURVATURE_RATE_PENALTY;
+    }
+    let sol = solve_spd(&g, &rhs, NF).unwrap();
     let mut kappa = [0.0; NF];
     kappa[0] = sol[0];
     for k in 1..NF {
         kappa[k] = kappa[k - 1] + sol[k] * dt;
     }
-    (v, kappa)
+    kappa
 }
 
 /// Simulates `poses` (8 poses at `dt_in` = 0.5 s in the t = 0 frame) from `initial`.
@@ -407,6 +457,35 @@ mod tests {
                 v[k]
             );
         }
+    }
+
+    #[test]
+    fn tridiagonal_curvature_fit_equals_nuplans_parameterisation() {
+        let model = KinematicModel::new(Horizon::NAVSIM);
+        let u: Vec<Control> = (0..8)
+            .map(|k| {
+                Control::new(
+                    if k < 4 { -1.0 } else { 0.5 },
+                    0.3 * ((k as f64) * 0.9).sin(),
+                )
+            })
+            .collect();
+        let r = model.rollout(&u, 7.0).unwrap();
+        let refp = interpolate_reference(r.poses(), 0.5);
+        let (v, _) = fit_profiles(&refp);
+        let fast = fit_curvature(&refp, &v);
+        let dense = fit_curvature_dense(&refp, &v);
+        for k in 0..NF {
+            assert!(
+                (fast[k] - dense[k]).abs() < 1e-7,
+                "κ[{k}]: {} vs {}",
+                fast[k],
+                dense[k]
+            );
+        }
+        // Standing still: all-zero speeds give zero curvature, not NaN.
+        let still = [Pose::default(); SIM_STATES];
+        assert!(fit_curvature(&still, &[0.0; NF]).iter().all(|k| *k == 0.0));
     }
 
     #[test]

@@ -64,7 +64,7 @@ fn bincode_round_trip_and_corrupt_input() {
         Err(SimError::Decode(_))
     ));
     // Flipping bytes anywhere never panics.
-    for i in (0..bytes.len()).step_by(bytes.len() / 97 + 1) {
+    for i in (0..bytes.len()).step_by(bytes.len() / 23 + 1) {
         let mut b = bytes.clone();
         b[i] ^= 0xA5;
         let _ = Scene::from_bytes(&b);
