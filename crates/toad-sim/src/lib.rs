@@ -55,8 +55,9 @@ pub use error::SimError;
 pub use export::{DatasetConfig, export_dataset};
 pub use generate::{generate_scene, scene_seed};
 pub use geometry::{
-    Aabb, OrientedBox, Polygon, Polyline, Projection, Vec2, convex_intersect, point_in_ring,
-    rings_intersect, segment_intersects_convex, segments_intersect,
+    Aabb, MAX_COORD, OrientedBox, Polygon, Polyline, Projection, Vec2, convex_intersect,
+    point_in_ring, point_segment_distance, rings_intersect, segment_intersects_convex,
+    segments_intersect,
 };
 pub use idm::{IdmParams, Obstacle, idm_rollout};
 pub use metrics::{MetricKind, Metrics, TRAJ_DT, TRAJ_POSES, two_frame_comfort};
