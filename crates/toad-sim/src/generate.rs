@@ -15,6 +15,9 @@ use crate::scene::{
 };
 use crate::sim::VehicleParams;
 
+/// Steps between the previous frame and the current one (0.5 s).
+const PREV_STEPS: usize = 5;
+
 /// Scene i of a sequence with base seed `base` is generated from `scene_seed(base, i)`.
 pub fn scene_seed(base: u64, index: u64) -> u64 {
     let mut z = base ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
@@ -197,10 +200,13 @@ fn follow(
     accel: impl Fn(f64, f64) -> f64,
     lat: impl Fn(f64) -> f64,
 ) -> Vec<AgentState> {
-    let mut out = Vec::with_capacity(AGENT_STEPS);
-    let (mut s, mut v) = (s0, v0.max(0.0));
-    for k in 0..AGENT_STEPS {
-        let t = k as f64 * SCENE_DT;
+    // The world starts 0.5 s before the current frame (for the previous frame of EC); the agent
+    // is placed so that it is at s0 with speed v0 at t = 0 when it cruises before then.
+    let mut out = Vec::with_capacity(AGENT_STEPS + PREV_STEPS);
+    let v0 = v0.max(0.0);
+    let (mut s, mut v) = (s0 - v0 * PREV_STEPS as f64 * SCENE_DT, v0);
+    for k in 0..AGENT_STEPS + PREV_STEPS {
+        let t = (k as f64 - PREV_STEPS as f64) * SCENE_DT;
         let (p, h) = path.sample(s);
         let d = lat(t);
         let ds = (v * SCENE_DT).max(1e-3);
@@ -264,7 +270,6 @@ impl Ctx<'_> {
 struct Layout {
     map: Map,
     route: Polyline,
-    limit: f64,
     ego_speed: f64,
     command: Command,
 }
@@ -471,7 +476,6 @@ fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layout, SimError
             areas: b.areas,
         },
         route,
-        limit,
         ego_speed,
         command: Command::Straight,
     })
@@ -673,7 +677,6 @@ fn gen_intersection(ctx: &mut Ctx) -> Result<Layout, SimError> {
             areas: b.areas,
         },
         route,
-        limit,
         ego_speed,
         command,
     })
@@ -694,6 +697,29 @@ pub fn generate_scene(
     seed: u64,
     family: Option<Family>,
 ) -> Result<Scene, SimError> {
+    Ok(accepted_world(split, index, seed, family)?.1)
+}
+
+/// The scene of [`generate_scene`] and its previous frame, 0.5 s earlier, as
+/// `(previous, current)`: the same world (map, agents, ego motion) seen from the ego's pose at
+/// t = −0.5 s, with its own expert. Plan and score both, then
+/// [`crate::two_frame_comfort`] gives EC for the current frame.
+pub fn generate_scene_pair(
+    split: Split,
+    index: u64,
+    seed: u64,
+    family: Option<Family>,
+) -> Result<(Scene, Scene), SimError> {
+    let (world, current) = accepted_world(split, index, seed, family)?;
+    Ok((world.frame(PREV_STEPS)?, current))
+}
+
+fn accepted_world(
+    split: Split,
+    index: u64,
+    seed: u64,
+    family: Option<Family>,
+) -> Result<(World, Scene), SimError> {
     let mut last = None;
     for attempt in 0..MAX_TRIES {
         let s = if attempt == 0 {
@@ -701,24 +727,38 @@ pub fn generate_scene(
         } else {
             scene_seed(seed, 0xA77E_0000 + attempt)
         };
-        let scene = generate_once(split, index, s, family)?;
+        let world = draw_world(split, index, s, family)?;
+        let scene = world.frame(0)?;
         let ok = crate::metrics::evaluate(&scene, scene.expert.poses())
             .map(|e| e.nc == 1.0 && e.dac == 1.0)
             .unwrap_or(false);
         if ok {
-            return Ok(scene);
+            return Ok((world, scene));
         }
-        last = Some(scene);
+        last = Some((world, scene));
     }
     last.ok_or_else(|| SimError::InvalidArgument("no scene generated".into()))
 }
 
-fn generate_once(
+/// Everything drawn for a scene, in the current frame's coordinates, over t = −0.5 … 5 s.
+struct World {
+    id: SceneId,
+    family: Family,
+    layout: Layout,
+    /// Agents with `AGENT_STEPS + PREV_STEPS` states from t = −0.5 s.
+    agents: Vec<Agent>,
+    /// Ego states every 0.1 s from t = −2.0 s to 0 (21 states).
+    ego_track: Vec<EgoHistoryState>,
+    kappa: f64,
+    noise: f64,
+}
+
+fn draw_world(
     split: Split,
     index: u64,
     seed: u64,
     family: Option<Family>,
-) -> Result<Scene, SimError> {
+) -> Result<World, SimError> {
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let family = family.unwrap_or_else(|| Family::ALL[rng.random_range(0..Family::ALL.len())]);
     let d = difficulty(split);
@@ -733,31 +773,21 @@ fn generate_once(
         f => gen_straight_family(f, &mut ctx)?,
     };
     let mut agents = std::mem::take(&mut ctx.agents);
-    // Drop agents overlapping the ego's start (generation artefacts), keep the rest.
-    let ego_box = crate::geometry::OrientedBox::new(
-        Vec2::new(VehicleParams::PACIFICA.rear_axle_to_center(), 0.0),
-        0.0,
-        VehicleParams::PACIFICA.length() + 2.0,
-        VehicleParams::PACIFICA.width + 1.0,
-    )
-    .corners();
-    agents.retain(|a| !crate::geometry::convex_intersect(&a.box_at(0).corners(), &ego_box));
-
+    // Drop agents overlapping the ego's start in either frame (generation artefacts).
+    let veh = VehicleParams::PACIFICA;
     let v = layout.ego_speed.max(0.0);
-    let accel = ctx.rng.random_range(-0.3..0.3);
+    let accel: f64 = ctx.rng.random_range(-0.3..0.3);
     let s_ego = layout.route.project(Vec2::new(0.0, 0.0)).s;
     let kappa = {
         let (_, h1) = layout.route.sample(s_ego + 1.0);
         let (_, h0) = layout.route.sample(s_ego - 1.0);
         wrap_angle(h1 - h0) / 2.0
     };
-    let lw = VehicleParams::PACIFICA.wheel_base;
-    let steering = (lw * kappa).atan();
-    let yaw_rate = v * kappa;
-    // History: the route followed at the current speed and acceleration.
-    let history: Vec<EgoHistoryState> = (0..HISTORY_STEPS)
+    // The ego followed the route at the current speed and acceleration.
+    let n_track = HISTORY_STEPS + PREV_STEPS;
+    let ego_track: Vec<EgoHistoryState> = (0..n_track)
         .map(|i| {
-            let t = -((HISTORY_STEPS - 1 - i) as f64) * SCENE_DT;
+            let t = -((n_track - 1 - i) as f64) * SCENE_DT;
             let vt = (v + accel * t).max(0.0);
             let s = s_ego + v * t + 0.5 * accel * t * t;
             let (p, h) = layout.route.sample(s);
@@ -769,29 +799,163 @@ fn generate_once(
             }
         })
         .collect();
-    let mut scene = Scene {
+    let prev = ego_track[n_track - 1 - PREV_STEPS].pose;
+    let boxes = [Pose::new(0.0, 0.0, 0.0), prev].map(|p| {
+        let f = Vec2::from_angle(p.heading);
+        crate::geometry::OrientedBox::new(
+            Vec2::new(p.x, p.y) + f * veh.rear_axle_to_center(),
+            p.heading,
+            veh.length() + 2.0,
+            veh.width + 1.0,
+        )
+        .corners()
+    });
+    agents.retain(|a| {
+        !crate::geometry::convex_intersect(&a.box_at(PREV_STEPS).corners(), &boxes[0])
+            && !crate::geometry::convex_intersect(&a.box_at(0).corners(), &boxes[1])
+    });
+    Ok(World {
         id: SceneId { split, index, seed },
         family,
-        ego: EgoState {
-            speed: v,
-            accel,
-            yaw_rate,
-            steering_angle: steering,
-            history,
-            command: layout.command,
-        },
-        map: layout.map,
+        layout,
         agents,
-        route: layout.route,
-        expert: Trajectory::new(vec![Pose::default(); 8]),
-        perception_noise: d.noise,
-        cache: OnceLock::new(),
-    };
-    let _ = layout.limit;
-    scene.expert = expert(&scene);
-    scene.cache = OnceLock::new();
-    scene.validate()?;
-    Ok(scene)
+        ego_track,
+        kappa,
+        noise: d.noise,
+    })
+}
+
+/// A rigid transform into the frame of `origin`.
+#[derive(Clone, Copy)]
+struct Frame {
+    origin: Vec2,
+    cos: f64,
+    sin: f64,
+    heading: f64,
+}
+
+impl Frame {
+    fn at(p: Pose) -> Frame {
+        Frame {
+            origin: Vec2::new(p.x, p.y),
+            cos: p.heading.cos(),
+            sin: p.heading.sin(),
+            heading: p.heading,
+        }
+    }
+    fn point(&self, q: Vec2) -> Vec2 {
+        let d = q - self.origin;
+        Vec2::new(
+            self.cos * d.x + self.sin * d.y,
+            -self.sin * d.x + self.cos * d.y,
+        )
+    }
+    fn pose(&self, p: Pose) -> Pose {
+        let q = self.point(Vec2::new(p.x, p.y));
+        Pose::new(q.x, q.y, wrap_angle(p.heading - self.heading))
+    }
+    fn polyline(&self, l: &Polyline) -> Result<Polyline, SimError> {
+        Polyline::new(l.points().iter().map(|p| self.point(*p)).collect())
+    }
+    fn polygon(&self, l: &Polygon) -> Result<Polygon, SimError> {
+        Polygon::new(l.vertices().iter().map(|p| self.point(*p)).collect())
+    }
+}
+
+impl World {
+    /// The scene `back` steps (0.1 s) before the current frame, in the ego frame of that time.
+    fn frame(&self, back: usize) -> Result<Scene, SimError> {
+        let n_track = self.ego_track.len();
+        let now = n_track - 1 - back;
+        let ego_now = self.ego_track[now];
+        let f = Frame::at(ego_now.pose);
+        let history: Vec<EgoHistoryState> = self.ego_track[now + 1 - HISTORY_STEPS..=now]
+            .iter()
+            .map(|h| EgoHistoryState {
+                pose: f.pose(h.pose),
+                ..*h
+            })
+            .collect();
+        let start = PREV_STEPS - back;
+        let agents = self
+            .agents
+            .iter()
+            .map(|a| Agent {
+                states: a.states[start..start + AGENT_STEPS]
+                    .iter()
+                    .map(|s| {
+                        let q = f.point(Vec2::new(s.x, s.y));
+                        AgentState {
+                            x: q.x,
+                            y: q.y,
+                            heading: wrap_angle(s.heading - f.heading),
+                            speed: s.speed,
+                        }
+                    })
+                    .collect(),
+                ..a.clone()
+            })
+            .collect();
+        let map = if back == 0 {
+            self.layout.map.clone()
+        } else {
+            Map {
+                lanes: self
+                    .layout
+                    .map
+                    .lanes
+                    .iter()
+                    .map(|l| -> Result<Lane, SimError> {
+                        Ok(Lane {
+                            centerline: f.polyline(&l.centerline)?,
+                            polygon: f.polygon(&l.polygon)?,
+                            ..l.clone()
+                        })
+                    })
+                    .collect::<Result<_, _>>()?,
+                areas: self
+                    .layout
+                    .map
+                    .areas
+                    .iter()
+                    .map(|a| -> Result<Area, SimError> {
+                        Ok(Area {
+                            kind: a.kind,
+                            polygon: f.polygon(&a.polygon)?,
+                        })
+                    })
+                    .collect::<Result<_, _>>()?,
+            }
+        };
+        let route = if back == 0 {
+            self.layout.route.clone()
+        } else {
+            f.polyline(&self.layout.route)?
+        };
+        let lw = VehicleParams::PACIFICA.wheel_base;
+        let mut scene = Scene {
+            id: self.id,
+            family: self.family,
+            ego: EgoState {
+                speed: ego_now.speed,
+                accel: ego_now.accel,
+                yaw_rate: ego_now.yaw_rate,
+                steering_angle: (lw * self.kappa).atan(),
+                history,
+                command: self.layout.command,
+            },
+            map,
+            agents,
+            route,
+            expert: Trajectory::new(vec![Pose::default(); 8]),
+            perception_noise: self.noise,
+            cache: OnceLock::new(),
+        };
+        scene.expert = expert(&scene);
+        scene.cache = OnceLock::new();
+        scene.validate()?;
+        Ok(scene)
+    }
 }
 
 /// The "human" row: the best, by EPDMS with EP normalised among its own candidates, of IDM

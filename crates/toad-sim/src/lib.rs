@@ -53,7 +53,7 @@ use rayon::prelude::*;
 pub use comfort::{ComfortChecks, ComfortInput, comfort_checks, extended_comfort, is_comfortable};
 pub use error::SimError;
 pub use export::{DatasetConfig, export_dataset};
-pub use generate::{generate_scene, scene_seed};
+pub use generate::{generate_scene, generate_scene_pair, scene_seed};
 pub use geometry::{
     Aabb, MAX_COORD, OrientedBox, Polygon, Polyline, Projection, Vec2, convex_intersect,
     point_in_ring, point_segment_distance, rings_intersect, segment_intersects_convex,
@@ -112,6 +112,18 @@ impl Benchmark {
     pub fn scene(&self, index: usize) -> Result<Scene, SimError> {
         let family = Family::ALL[index % Family::ALL.len()];
         generate_scene(
+            self.split,
+            index as u64,
+            scene_seed(self.seed, index as u64),
+            Some(family),
+        )
+    }
+
+    /// Scene `index` and its previous frame (0.5 s earlier, in its own ego frame), as
+    /// `(previous, current)`, for EC (see [`generate_scene_pair`] and [`two_frame_comfort`]).
+    pub fn scene_pair(&self, index: usize) -> Result<(Scene, Scene), SimError> {
+        let family = Family::ALL[index % Family::ALL.len()];
+        generate_scene_pair(
             self.split,
             index as u64,
             scene_seed(self.seed, index as u64),

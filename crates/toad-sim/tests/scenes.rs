@@ -236,3 +236,38 @@ fn render_produces_svg_for_each_family() {
         assert!(svg.contains(s.family.name()));
     }
 }
+
+#[test]
+fn previous_frames_see_the_same_world_and_give_extended_comfort() {
+    let b = Benchmark::new(Split::Navtest, 7, 31);
+    let mut ec_sum = 0.0;
+    for i in 0..7 {
+        let (prev, cur) = b.scene_pair(i).unwrap();
+        assert_eq!(
+            cur,
+            b.scene(i).unwrap(),
+            "the current frame is the plain scene"
+        );
+        assert_eq!(prev.agents.len(), cur.agents.len());
+        // The current ego pose, seen from the previous frame, is its history's last state.
+        let h = cur.ego.history[cur.ego.history.len() - 6].pose;
+        assert!(h.x.abs() + h.y.abs() > 0.0 || cur.ego.speed == 0.0);
+        // Agent state 5 of the previous frame is agent state 0 of the current one, moved by the
+        // ego's motion: distances between agents are preserved.
+        if cur.agents.len() >= 2 {
+            let d = |s: &Scene, k: usize| {
+                let (a, c) = (s.agents[0].states[k], s.agents[1].states[k]);
+                (a.x - c.x).hypot(a.y - c.y)
+            };
+            assert!((d(&prev, 5) - d(&cur, 0)).abs() < 1e-9);
+        }
+        let (_, sp) = prev.score_with_simulation(prev.expert.poses()).unwrap();
+        let (mut m, sc) = cur.score_with_simulation(cur.expert.poses()).unwrap();
+        ec_sum += toad_sim::two_frame_comfort(&sp, &sc, &mut m);
+        assert!(m.ec.is_some());
+    }
+    assert!(
+        ec_sum >= 4.0,
+        "consecutive expert plans are mostly consistent ({ec_sum}/7)"
+    );
+}
