@@ -20,9 +20,11 @@
 //! # Ok::<(), toad_sim::SimError>(())
 //! ```
 //!
-//! * [`Benchmark`]: `n` scenes of a split from a seed (or a fixed train / val / test subset).
+//! * [`Benchmark`]: `n` scenes of a split from a seed (or a fixed train / val / test subset);
+//!   [`Benchmark::scene_pair`] adds the previous frame (0.5 s earlier) for EC.
 //! * [`score`] (= [`Scene::score`]): the [`Metrics`] of one trajectory, with `.pdms()`,
-//!   `.epdms()` and every sub-metric as a field.
+//!   `.epdms()` and every sub-metric as a field; [`Scene::score_with_simulation`] also returns
+//!   the 41 simulated states, and [`two_frame_comfort`] sets EC from two consecutive frames.
 //! * [`Planner`]s ([`PdmClosed`], [`VocabularyPlanner`], [`ImitationPlanner`],
 //!   [`SingleTrajectoryPlanner`]) return [`Proposals`] (trajectories and the base index); the
 //!   [`Ranker`] they pick with is a parameter ([`OracleScorer`], or any [`toad_reward::Scorer`]

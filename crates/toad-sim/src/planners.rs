@@ -88,7 +88,7 @@ impl<S: Scorer<Observation = Scene>> Ranker for SceneRanker<S> {
 }
 
 /// Adapts a [`Scorer`] that reads observation tokens (`[f32]`, the layout of
-/// [`crate::observation`]); the tokens are perceived with `seed`.
+/// [`Observation`]); the tokens are perceived with `seed`.
 #[derive(Debug, Clone)]
 pub struct TokenRanker<S> {
     /// The scorer.
