@@ -490,7 +490,13 @@ pub(crate) fn evaluate(scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimE
     if let Some(i) = poses.iter().position(|p| !p.is_finite()) {
         return Err(SimError::NonFiniteTrajectory { index: i });
     }
+    scene.validate()?;
     let cache = scene.cache();
+    if cache.tracks.len() != scene.agents.len() {
+        return Err(SimError::InvalidScene(
+            "the agents changed after the scene's caches were built; call invalidate_cache".into(),
+        ));
+    }
     let sim = simulate(&cache.initial, poses, TRAJ_DT, &VehicleParams::PACIFICA);
     if sim
         .states

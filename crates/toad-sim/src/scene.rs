@@ -79,9 +79,13 @@ pub struct Agent {
 }
 
 impl Agent {
-    /// The box at step `t` (clamped to the last state).
+    /// The box at step `t` (clamped to the last state; an agent without states is at the origin).
     pub fn box_at(&self, t: usize) -> OrientedBox {
-        let s = self.states[t.min(self.states.len() - 1)];
+        let s = self
+            .states
+            .get(t.min(self.states.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or_default();
         OrientedBox::new(Vec2::new(s.x, s.y), s.heading, self.length, self.width)
     }
 }
@@ -294,6 +298,12 @@ pub struct SceneId {
 }
 
 /// One frame of the benchmark.
+///
+/// Built by the generator, [`Scene::new`] or [`Scene::from_bytes`], all of which validate it. The
+/// fields are public for reading and for building variants: a scene keeps per-scene caches (agent
+/// boxes, the reference planner's run, the expert's evaluation) that clones share, so after
+/// editing a field call [`Scene::invalidate_cache`]. Scoring re-validates the scene and returns
+/// [`SimError::InvalidScene`] rather than panicking on an inconsistent edit.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Scene {
     /// Provenance.
@@ -358,6 +368,11 @@ impl Scene {
         };
         s.validate()?;
         Ok(s)
+    }
+
+    /// Drops the per-scene caches (call after editing a field; they are rebuilt on demand).
+    pub fn invalidate_cache(&mut self) {
+        self.cache = OnceLock::new();
     }
 
     /// Checks every invariant the scorer relies on.

@@ -113,6 +113,27 @@ fn observation_tokens_have_the_documented_shape_and_no_future() {
         }
     }
     assert_eq!(Observation::perceive(&future, 1).tokens, o.tokens);
+    // Edited scenes: stale caches are refused, invalidated ones rescored, broken ones rejected.
+    let mut fewer = s.clone();
+    s.score(&s.expert).unwrap();
+    fewer.agents.pop();
+    if !s.agents.is_empty() {
+        assert!(matches!(
+            fewer.score(&s.expert),
+            Err(SimError::InvalidScene(_))
+        ));
+    }
+    fewer.invalidate_cache();
+    fewer.score(&s.expert).unwrap();
+    let mut broken = s.clone();
+    if let Some(a) = broken.agents.first_mut() {
+        a.states.clear();
+        broken.invalidate_cache();
+        assert!(matches!(
+            broken.score(&s.expert),
+            Err(SimError::InvalidScene(_))
+        ));
+    }
     // Present flags of agent tokens ≤ agents in the scene.
     let present = (0..MAX_AGENTS)
         .filter(|i| o.tokens[(1 + i) * TOKEN_DIM] == 1.0)
