@@ -918,6 +918,38 @@ mod tests {
     }
 
     #[test]
+    fn sat_agrees_with_the_generic_test_on_random_boxes() {
+        let mut seed = 4242u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut hits = 0;
+        for _ in 0..5000 {
+            let mut b = || {
+                OrientedBox::new(
+                    Vec2::new(rnd() * 10.0 - 5.0, rnd() * 10.0 - 5.0),
+                    rnd() * 7.0 - 3.5,
+                    0.2 + rnd() * 5.0,
+                    0.2 + rnd() * 2.5,
+                )
+                .corners()
+            };
+            let (a, c) = (b(), b());
+            let sat = convex_intersect(&a, &c);
+            assert_eq!(sat, rings_intersect(&a, &c), "{a:?} {c:?}");
+            assert_eq!(sat, convex_intersect(&c, &a), "symmetric");
+            hits += sat as usize;
+        }
+        assert!(
+            hits > 500 && hits < 4500,
+            "both outcomes exercised ({hits})"
+        );
+    }
+
+    #[test]
     fn segments_and_segment_vs_box() {
         let o = Vec2::new(0.0, 0.0);
         assert!(segments_intersect(

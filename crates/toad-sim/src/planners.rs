@@ -345,8 +345,9 @@ impl Planner for PdmClosed {
     }
 }
 
-/// A fixed trajectory vocabulary (Hydra-MDP / GTRS style).
-#[derive(Debug, Clone, PartialEq)]
+/// A fixed trajectory vocabulary (Hydra-MDP / GTRS style). Serde-serialisable, so a large one
+/// can be clustered once and stored.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Vocabulary {
     trajectories: Vec<Trajectory>,
 }
@@ -437,6 +438,12 @@ impl Vocabulary {
             })
             .collect();
         Ok(Vocabulary { trajectories })
+    }
+
+    /// The project's standard vocabulary: 4 096 trajectories, 6 Lloyd iterations, seed
+    /// 0x70AD (about 2 s in a release build; store it if used often).
+    pub fn standard() -> Result<Vocabulary, SimError> {
+        Self::cluster(4096, 6, 0x70AD)
     }
 
     /// The trajectories.
