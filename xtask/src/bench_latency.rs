@@ -53,7 +53,7 @@ const BENCHES: &[Bench] = &[
 
 /// The TorchScript heads the scorer bench runs (fixtures/scorers/<name>.pt).
 const HEADS: &[(&str, &str)] = &[
-    ("small", "small head (d 64, 2 blocks)"),
+    ("small", "small head (d 32, 2 blocks, 16 scene tokens)"),
     (
         "drivor",
         "DrivoR-size head (d 256, 4 blocks, 64 scene tokens)",
@@ -71,7 +71,14 @@ const FRAME_HEADS: &[(&str, &str)] = &[
 const FRAMES: [usize; 4] = [1, 4, 16, 64];
 
 /// Runs the benches and regenerates docs/performance.md.
-pub fn bench_latency(root: &Path, quick: bool) -> Result<()> {
+pub fn bench_latency(root: &Path, quick: bool, report_only: bool) -> Result<()> {
+    if !report_only {
+        run_benches(root, quick)?;
+    }
+    report(root)
+}
+
+fn run_benches(root: &Path, quick: bool) -> Result<()> {
     let mut seen = Vec::new();
     for b in BENCHES {
         if seen.contains(&(b.package, b.bench)) {
@@ -103,6 +110,11 @@ pub fn bench_latency(root: &Path, quick: bool) -> Result<()> {
         "--",
     ]);
     run(&mut cmd)?;
+    Ok(())
+}
+
+/// Writes docs/performance.md from the results criterion left under target/criterion.
+fn report(root: &Path) -> Result<()> {
     let machine = machine_description();
     let mut table = String::new();
     writeln!(
@@ -131,18 +143,24 @@ pub fn bench_latency(root: &Path, quick: bool) -> Result<()> {
     let mut torch = String::new();
     writeln!(
         torch,
-        "| head | module forward | TorchScorer::score | wrapper overhead (target ≤ 2 %) |"
+        "| head | module forward | TorchScorer::score | wrapper overhead (target ≤ 2 %) | rounds |"
     )?;
-    writeln!(torch, "|---|---|---|---|")?;
+    writeln!(torch, "|---|---|---|---|---|")?;
     for (name, what) in HEADS {
-        let module = read_estimate(root, &format!("score_64_{name}/module_forward"))?;
-        let wrapper = read_estimate(root, &format!("score_64_{name}/torch_scorer"))?;
+        let path = root
+            .join("target/criterion")
+            .join(format!("score_64_{name}/interleaved.json"));
+        let json: serde_json::Value = serde_json::from_str(&fs::read_to_string(&path)?)
+            .with_context(|| format!("malformed {}", path.display()))?;
+        let get = |k: &str| json[k].as_f64().context("malformed interleaved.json");
+        let (module, wrapper) = (get("module_ns")?, get("wrapper_ns")?);
         writeln!(
             torch,
-            "| {what} | {} | {} | {:+.1} % |",
-            human(module.mean),
-            human(wrapper.mean),
-            100.0 * (wrapper.mean / module.mean - 1.0)
+            "| {what} | {} | {} | {:+.2} % | {} |",
+            human(module),
+            human(wrapper),
+            100.0 * (wrapper / module - 1.0),
+            get("rounds")?
         )?;
     }
     let mut frames = String::new();
@@ -178,8 +196,8 @@ pub fn bench_latency(root: &Path, quick: bool) -> Result<()> {
          `shared/notes/cpu_measurements.md`; not re-run by this command).\n\n\
          ## Scoring 64 trajectories with a TorchScript head (toad-scorer-torch)\n\n\
          The module's own `forward` on a prebuilt float32 tensor, and `TorchScorer::score` (pose\n\
-         conversion, the call, reading the scores back), measured side by side in one run, libtorch\n\
-         2.15.0 on 2 intra-op threads.\n\n{torch}\n\
+         conversion, the call, reading the scores back): medians of calls alternated one by one in\n\
+         the same run (robust to load from other processes), libtorch 2.15.0 on 2 intra-op threads.\n\n{torch}\n\
          ## Frames in lockstep (Optimizer::optimize_frames with a TorchScript scorer)\n\n\
          B frames optimised together, K = 5, M = 64, 16 proposals each: every iteration makes one\n\
          `forward_frames` call for all B × 64 samples. The bf16 head (fixtures/scorers/make_bf16.py)\n\

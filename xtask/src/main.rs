@@ -37,6 +37,9 @@ enum Cmd {
         /// Shorter measurement (noisier figures).
         #[arg(long)]
         quick: bool,
+        /// Only regenerate docs/performance.md from the last results.
+        #[arg(long)]
+        report_only: bool,
     },
     /// Installs libtorch 2.15.0 for tch (once, under target/) and prints the environment to use it.
     Libtorch,
@@ -54,7 +57,9 @@ fn main() -> Result<()> {
     match cli.command {
         Cmd::Test => run_tests(&root),
         Cmd::Ablate { scenes, seed } => ablate::ablate(&root, scenes, seed),
-        Cmd::BenchLatency { quick } => bench_latency::bench_latency(&root, quick),
+        Cmd::BenchLatency { quick, report_only } => {
+            bench_latency::bench_latency(&root, quick, report_only)
+        }
         Cmd::Fixtures { check } => fixtures::fixtures(&root, check),
         Cmd::Libtorch => {
             let lt = libtorch::ensure(&root)?;

@@ -137,6 +137,21 @@ fn interleaved(case: &mut Case) {
         v[v.len() / 2]
     };
     let (a, b) = (median(&mut module), median(&mut wrapper));
+    // Beside criterion's own results, for `cargo xtask bench-latency` to report.
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../target/criterion")
+        .join(format!("score_64_{}", case.name));
+    let json = format!(
+        "{{\"module_ns\": {}, \"wrapper_ns\": {}, \"rounds\": {rounds}, \"threads\": {}}}\n",
+        a.as_nanos(),
+        b.as_nanos(),
+        threads()
+    );
+    if let Err(e) = std::fs::create_dir_all(&dir)
+        .and_then(|()| std::fs::write(dir.join("interleaved.json"), json))
+    {
+        eprintln!("could not record the interleaved medians: {e}");
+    }
     eprintln!(
         "interleaved {}: module forward {:?}, TorchScorer::score {:?}, overhead {:+.2} % ({} rounds, {} threads)",
         case.name,
