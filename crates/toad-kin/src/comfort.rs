@@ -96,17 +96,7 @@ impl KinematicModel {
         last_control: Control,
     ) -> Result<Vec<ComfortStep>, KinError> {
         let rollout = self.rollout(controls, v0)?;
-        if !last_control.is_finite() {
-            return Err(KinError::NonFinite {
-                what: "last executed control",
-                index: 0,
-                value: if last_control.accel.is_finite() {
-                    last_control.yaw_rate
-                } else {
-                    last_control.accel
-                },
-            });
-        }
+        last_control.check_finite("last executed control", 0)?;
         let mut out = vec![ComfortStep::default(); controls.len()];
         self.comfort_profile_into(controls, rollout.speeds(), v0, last_control, &mut out);
         Ok(out)

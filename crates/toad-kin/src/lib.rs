@@ -26,6 +26,6 @@ mod types;
 
 pub use comfort::{ComfortLimits, ComfortStep};
 pub use error::KinError;
-pub use model::{KinematicModel, Rollout};
+pub use model::{KinematicModel, Rollout, check_speed};
 pub use rows::LANES;
 pub use types::{Control, Horizon, Pose, Trajectory, wrap_angle};

@@ -112,17 +112,8 @@ impl KinematicModel {
         self.horizon.check_len("controls", controls.len())?;
         self.horizon.check_len("poses", poses.len())?;
         self.horizon.check_len("speeds", speeds.len())?;
-        if let Some((index, c)) = controls.iter().enumerate().find(|(_, c)| !c.is_finite()) {
-            let value = if c.accel.is_finite() {
-                c.yaw_rate
-            } else {
-                c.accel
-            };
-            return Err(KinError::NonFinite {
-                what: "control",
-                index,
-                value,
-            });
+        for (index, c) in controls.iter().enumerate() {
+            c.check_finite("control", index)?;
         }
         self.rollout_unchecked(controls, v0, poses, speeds);
         Ok(())
@@ -246,7 +237,8 @@ fn half_turn_slack(heading: f64, prev_heading: f64) -> f64 {
     (8.0 * f64::EPSILON * (PI + heading.abs() + prev_heading.abs())).min(1e-9)
 }
 
-fn check_speed(v0: f64) -> Result<(), KinError> {
+/// `Ok` for a speed the model can start from: finite and ≥ 0 (the model drives forward only).
+pub fn check_speed(v0: f64) -> Result<(), KinError> {
     if !v0.is_finite() {
         return Err(KinError::NonFinite {
             what: "initial speed",

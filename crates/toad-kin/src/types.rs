@@ -47,6 +47,20 @@ impl Control {
     pub fn is_finite(&self) -> bool {
         self.accel.is_finite() && self.yaw_rate.is_finite()
     }
+
+    /// `Ok` when both components are finite; otherwise a [`KinError::NonFinite`] naming `what`,
+    /// `index` and the bad component.
+    pub fn check_finite(&self, what: &'static str, index: usize) -> Result<(), KinError> {
+        if self.is_finite() {
+            return Ok(());
+        }
+        let value = if self.accel.is_finite() {
+            self.yaw_rate
+        } else {
+            self.accel
+        };
+        Err(KinError::NonFinite { what, index, value })
+    }
 }
 
 /// The time grid of a trajectory: `steps` poses at t = dt, 2·dt, …, steps·dt.

@@ -1,4 +1,4 @@
-use toad_kin::{Control, Horizon, KinError, Trajectory};
+use toad_kin::{Control, Horizon, Trajectory};
 
 use crate::ToadError;
 
@@ -78,30 +78,8 @@ impl<'a> Problem<'a> {
                 });
             }
         }
-        if !self.speed.is_finite() {
-            return Err(KinError::NonFinite {
-                what: "initial speed",
-                index: 0,
-                value: self.speed,
-            }
-            .into());
-        }
-        if self.speed < 0.0 {
-            return Err(KinError::NegativeSpeed { speed: self.speed }.into());
-        }
-        if !self.last_control.is_finite() {
-            let c = self.last_control;
-            return Err(KinError::NonFinite {
-                what: "last executed control",
-                index: 0,
-                value: if c.accel.is_finite() {
-                    c.yaw_rate
-                } else {
-                    c.accel
-                },
-            }
-            .into());
-        }
+        toad_kin::check_speed(self.speed)?;
+        self.last_control.check_finite("last executed control", 0)?;
         Ok(horizon)
     }
 }
