@@ -18,7 +18,8 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use toad::{
-    Choice, Control, Init, Mode, Objective, Optimizer, Problem, Scorer, SearchSpace, ToadConfig,
+    Choice, Control, Init, Inverse, Mode, Objective, Optimizer, Problem, Scorer, SearchSpace,
+    ToadConfig,
 };
 use toad_sim::{
     Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, Proposals,
@@ -56,6 +57,10 @@ fn vanilla() -> Variant {
 
 /// Tab. 2's rows for a planner whose TOAD setting is `toad`.
 fn gain_rows(toad: &ToadConfig) -> Vec<Variant> {
+    let smoothed = ToadConfig {
+        inverse: Inverse::Smoothed { jerk_weight: 1.0 },
+        ..toad.clone()
+    };
     vec![
         vanilla(),
         row(
@@ -73,6 +78,14 @@ fn gain_rows(toad: &ToadConfig) -> Vec<Variant> {
             },
         ),
         row("+ TOAD", toad.clone()),
+        row(
+            "+ smoothing, smoothed BM⁻¹ (ρ = 1)",
+            ToadConfig {
+                mode: Mode::Smoothing,
+                ..smoothed.clone()
+            },
+        ),
+        row("+ TOAD, smoothed BM⁻¹ (ρ = 1)", smoothed),
     ]
 }
 
@@ -310,7 +323,9 @@ pub fn ablate(root: &Path, scenes: usize, seed: u64) -> Result<()> {
          plus seeded Gaussian noise of σ = {SCORER_NOISE} per trajectory, a stand-in for a learned \
          scorer; the planners rank their own proposals with an oracle of the same noise and another \
          seed. TOAD runs with the paper's defaults (K = 5, M = 64, E = 8, β = 0.5, λa = 0.5, \
-         λc = 0.05) and K = 100 for the fixed-vocabulary planner. Means over scenes of the true \
+         λc = 0.05) and K = 100 for the fixed-vocabulary planner; the \
+         \"smoothed BM⁻¹\" rows map proposals to controls by least squares with a jerk penalty \
+         (toad::Inverse::Smoothed) instead of the exact inverse. Means over scenes of the true \
          metric, ×100, with their standard error.\n"
     )?;
     let vocabulary = Arc::new(Vocabulary::cluster(VOCABULARY, 10, seed)?);

@@ -33,6 +33,12 @@ pub enum KinError {
         /// The value itself.
         value: f64,
     },
+    /// The smoothed inverse's jerk weight is negative or not finite.
+    #[error("the jerk weight of the smoothed inverse must be finite and >= 0 (got {value})")]
+    InvalidJerkWeight {
+        /// The offending weight.
+        value: f64,
+    },
     /// The model drives forward only.
     #[error(
         "the initial speed {speed} m/s is negative; the model drives forward only, so clamp small \

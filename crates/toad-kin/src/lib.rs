@@ -22,6 +22,7 @@ mod comfort;
 mod error;
 mod model;
 mod rows;
+mod smoothed;
 mod types;
 
 pub use comfort::{ComfortLimits, ComfortStep};

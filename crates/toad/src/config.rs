@@ -44,6 +44,22 @@ impl SearchSpace {
     };
 }
 
+/// How the proposals are mapped to controls (BM⁻¹).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Inverse {
+    /// The exact inverse of BM (see `toad_kin::KinematicModel`): proposals BM can produce are
+    /// reproduced exactly.
+    Exact,
+    /// Least-squares speeds with a jerk penalty of weight `jerk_weight`
+    /// (`KinematicModel::invert_smoothed_into`): for noisy or off-model proposals, whose exact
+    /// controls are jerky and whose C_comf is then inflated.
+    Smoothed {
+        /// ρ ≥ 0 (0 is the exact inverse).
+        jerk_weight: f64,
+    },
+}
+
 /// What [`crate::Optimizer::optimize`] does with the proposals.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -81,6 +97,8 @@ pub struct ToadConfig {
     pub init: Init,
     /// What is sampled.
     pub space: SearchSpace,
+    /// How proposals (and τ_base) become controls.
+    pub inverse: Inverse,
     /// Search or one of the baselines.
     pub mode: Mode,
     /// Seed of the sampler; one seed gives bit-identical results.
@@ -103,6 +121,7 @@ impl Default for ToadConfig {
             objective: Objective::default(),
             init: Init::TrustRegion,
             space: SearchSpace::Controls,
+            inverse: Inverse::Exact,
             mode: Mode::Search,
             seed: 0,
             deadline: None,
@@ -163,6 +182,15 @@ impl ToadConfig {
             && !(std.is_finite() && std > 0.0)
         {
             return bad("init.normal.std", std, "finite and > 0");
+        }
+        if let Inverse::Smoothed { jerk_weight } = self.inverse
+            && !(jerk_weight.is_finite() && jerk_weight >= 0.0)
+        {
+            return bad(
+                "inverse.smoothed.jerk_weight",
+                jerk_weight,
+                "finite and >= 0",
+            );
         }
         if let SearchSpace::Poses {
             std_floor_xy,

@@ -37,7 +37,7 @@ mod outcome;
 mod problem;
 mod search;
 
-pub use config::{Init, Mode, SearchSpace, ToadConfig};
+pub use config::{Init, Inverse, Mode, SearchSpace, ToadConfig};
 pub use error::ToadError;
 pub use outcome::{Choice, Outcome};
 pub use problem::Problem;

@@ -17,7 +17,7 @@ use toad_cem::{Cem, CemConfig, IterationStats};
 use toad_kin::{ComfortStep, Control, Horizon, KinematicModel, Pose, Trajectory};
 use toad_reward::{RewardError, Scorer, TrajectoryBatch, ranks_above};
 
-use crate::{Choice, Init, Mode, Outcome, Problem, SearchSpace, ToadConfig, ToadError};
+use crate::{Choice, Init, Inverse, Mode, Outcome, Problem, SearchSpace, ToadConfig, ToadError};
 
 /// One frame of a multi-frame call: its scorer features, its problem and its sampler seed.
 #[derive(Debug)]
@@ -373,11 +373,13 @@ impl FrameState {
         self.stats.clear();
         self.stats.reserve(config.iterations);
         self.base_controls.resize(n, Control::default());
-        model.invert_unchecked(
+        invert(
+            config,
+            &model,
+            problem,
             problem.base().poses(),
-            problem.speed,
             &mut self.base_controls,
-        );
+        )?;
         // Sample buffers: M rows for the search, one row for the final candidates.
         let m = if config.mode == Mode::Search {
             config.samples
@@ -436,7 +438,7 @@ impl FrameState {
                 let scratch = &mut self.controls[..n];
                 for (i, t) in problem.proposals.iter().enumerate() {
                     let count = (i + 1) as f64;
-                    model.invert_unchecked(t.poses(), problem.speed, scratch);
+                    invert(config, &model, problem, t.poses(), scratch)?;
                     for j in 0..d {
                         let x = match config.space {
                             SearchSpace::Controls => {
@@ -685,6 +687,27 @@ impl FrameState {
             elapsed: Default::default(),
         }
     }
+}
+
+/// BM⁻¹ of a (validated) proposal with the configured inverse.
+fn invert(
+    config: &ToadConfig,
+    model: &KinematicModel,
+    problem: &Problem<'_>,
+    poses: &[Pose],
+    controls: &mut [Control],
+) -> Result<(), ToadError> {
+    match config.inverse {
+        Inverse::Exact => model.invert_unchecked(poses, problem.speed, controls),
+        Inverse::Smoothed { jerk_weight } => model.invert_smoothed_into(
+            poses,
+            problem.speed,
+            problem.last_control.accel,
+            jerk_weight,
+            controls,
+        )?,
+    }
+    Ok(())
 }
 
 /// Decodes one search-space vector into poses, controls and end-of-step speeds.

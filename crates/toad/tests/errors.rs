@@ -160,6 +160,13 @@ fn bad_configs_are_typed_errors_naming_the_field() {
         ),
         (
             ToadConfig {
+                inverse: toad::Inverse::Smoothed { jerk_weight: -1.0 },
+                ..ToadConfig::default()
+            },
+            "inverse.smoothed.jerk_weight",
+        ),
+        (
+            ToadConfig {
                 objective: toad::Objective {
                     anchor_weight: -0.5,
                     ..Default::default()

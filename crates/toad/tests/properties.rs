@@ -5,8 +5,8 @@ mod common;
 use common::{fan, same_bits};
 use proptest::prelude::*;
 use toad::{
-    Choice, FrameRequest, Init, Optimizer, Pose, Problem, RewardError, Scorer, SearchSpace,
-    ToadConfig, Trajectory, TrajectoryBatch,
+    Choice, FrameRequest, Init, Inverse, Optimizer, Pose, Problem, RewardError, Scorer,
+    SearchSpace, ToadConfig, Trajectory, TrajectoryBatch,
 };
 
 /// A deterministic but hostile scorer: a random smooth function of the poses, except that a
@@ -65,27 +65,35 @@ fn config_strategy() -> impl Strategy<Value = ToadConfig> {
         0usize..3,
         0usize..2,
         0.1f64..=1.0,
+        0.0f64..3.0,
     )
-        .prop_flat_map(|(iterations, samples, seed, space, init, smoothing)| {
-            (1..=samples).prop_map(move |elites| ToadConfig {
-                iterations,
-                samples,
-                elites,
-                seed,
-                smoothing,
-                space: if space == 2 {
-                    SearchSpace::POSES
-                } else {
-                    SearchSpace::Controls
-                },
-                init: if init == 1 {
-                    Init::Normal { std: 1.0 }
-                } else {
-                    Init::TrustRegion
-                },
-                ..ToadConfig::default()
-            })
-        })
+        .prop_flat_map(
+            |(iterations, samples, seed, space, init, smoothing, jerk_weight)| {
+                (1..=samples).prop_map(move |elites| ToadConfig {
+                    iterations,
+                    samples,
+                    elites,
+                    seed,
+                    smoothing,
+                    space: if space == 2 {
+                        SearchSpace::POSES
+                    } else {
+                        SearchSpace::Controls
+                    },
+                    init: if init == 1 {
+                        Init::Normal { std: 1.0 }
+                    } else {
+                        Init::TrustRegion
+                    },
+                    inverse: if seed % 2 == 0 {
+                        Inverse::Exact
+                    } else {
+                        Inverse::Smoothed { jerk_weight }
+                    },
+                    ..ToadConfig::default()
+                })
+            },
+        )
 }
 
 fn hostile_strategy() -> impl Strategy<Value = Hostile> {

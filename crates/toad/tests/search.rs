@@ -257,6 +257,7 @@ fn config_round_trips_through_json_and_rejects_unknown_fields() {
         iterations: 100,
         space: SearchSpace::POSES,
         init: Init::Normal { std: 1.0 },
+        inverse: toad::Inverse::Smoothed { jerk_weight: 2.0 },
         deadline: Some(Duration::from_millis(3)),
         ..ToadConfig::default()
     };

@@ -1,0 +1,299 @@
+//! A regularised BM⁻¹ for trajectories BM cannot produce exactly (noisy network outputs,
+//! vocabulary centroids): the speeds are fitted by least squares with a jerk penalty instead of
+//! solved exactly, which damps the alternating speed mode the midpoint rule cannot observe.
+
+use crate::{Control, KinError, KinematicModel, Pose, model::check_speed, wrap_angle};
+
+/// Largest horizon the solver handles without allocating.
+const MAX_STACK_STEPS: usize = 32;
+
+impl KinematicModel {
+    /// BM⁻¹ with a jerk penalty of weight `jerk_weight` (ρ ≥ 0, dimensionless).
+    ///
+    /// Yaw rates are the exact inverse's, ω_k = wrap(θ_k − θ_{k−1})/dt. The end-of-step speeds
+    /// v_1..v_n minimise
+    ///
+    /// ```text
+    /// Σ_k (m_k − ½(v_{k−1} + v_k))²  +  ρ · Σ_k (v_k − 2·v_{k−1} + v_{k−2})²
+    /// ```
+    ///
+    /// with m_k the displacement projected on the mid-step heading (as in the exact inverse),
+    /// v_0 = `v0` and v_{−1} = v0 − a_last·dt (the last executed acceleration `last_accel`), so
+    /// the second differences are (a_k − a_{k−1})·dt. At ρ = 0 the minimiser is the exact
+    /// inverse's; larger ρ trades fidelity to the poses for smoother accelerations. Speeds are
+    /// then kept ≥ 0 and a_k = (v_k − v_{k−1})/dt.
+    pub fn invert_smoothed_into(
+        &self,
+        poses: &[Pose],
+        v0: f64,
+        last_accel: f64,
+        jerk_weight: f64,
+        controls: &mut [Control],
+    ) -> Result<(), KinError> {
+        check_speed(v0)?;
+        let h = self.horizon();
+        let n = h.steps();
+        if poses.len() != n || controls.len() != n {
+            return Err(KinError::LengthMismatch {
+                what: if poses.len() != n {
+                    "poses"
+                } else {
+                    "controls"
+                },
+                expected: n,
+                got: if poses.len() != n {
+                    poses.len()
+                } else {
+                    controls.len()
+                },
+            });
+        }
+        if let Some((index, p)) = poses.iter().enumerate().find(|(_, p)| !p.is_finite()) {
+            let value = [p.x, p.y, p.heading]
+                .into_iter()
+                .find(|v| !v.is_finite())
+                .unwrap_or(f64::NAN);
+            return Err(KinError::NonFinite {
+                what: "pose",
+                index,
+                value,
+            });
+        }
+        if !last_accel.is_finite() {
+            return Err(KinError::NonFinite {
+                what: "last acceleration",
+                index: 0,
+                value: last_accel,
+            });
+        }
+        if !(jerk_weight.is_finite() && jerk_weight >= 0.0) {
+            return Err(KinError::InvalidJerkWeight { value: jerk_weight });
+        }
+        // The exact inverse gives the yaw rates and, through its speeds, the projected
+        // mid-step speeds m_k = ½(v_{k−1} + v_k) before the clamp; recompute them directly.
+        self.invert_unchecked(poses, v0, controls);
+        let dt = h.dt();
+        let mut stack = [0.0_f64; MAX_STACK_STEPS * (MAX_STACK_STEPS + 2)];
+        let mut heap = Vec::new();
+        let scratch: &mut [f64] = if n <= MAX_STACK_STEPS {
+            &mut stack[..n * (n + 2)]
+        } else {
+            heap.resize(n * (n + 2), 0.0);
+            &mut heap
+        };
+        let (normal, rest) = scratch.split_at_mut(n * n);
+        let (rhs, mids) = rest.split_at_mut(n);
+        mid_speeds(poses, dt, mids);
+
+        // Normal equations H v = g of the quadratic above, H pentadiagonal and positive definite.
+        normal.fill(0.0);
+        rhs.fill(0.0);
+        let v_before = v0 - last_accel * dt;
+        for (k, &mid) in mids.iter().enumerate() {
+            // Fidelity: ½v_{k−1} + ½v_k ≈ m_k (v_{−1+1} = v0 is known).
+            let mut row = [(k, 0.5), (usize::MAX, 0.0)];
+            let mut known = 0.0;
+            if k == 0 {
+                known += 0.5 * v0;
+            } else {
+                row[1] = (k - 1, 0.5);
+            }
+            accumulate(normal, rhs, n, &row, mid - known, 1.0);
+            // Jerk: v_k − 2·v_{k−1} + v_{k−2} ≈ 0.
+            let mut row = [(k, 1.0), (usize::MAX, 0.0), (usize::MAX, 0.0)];
+            let mut known = 0.0;
+            match k {
+                0 => known += -2.0 * v0 + v_before,
+                1 => {
+                    row[1] = (0, -2.0);
+                    known += v0;
+                }
+                _ => {
+                    row[1] = (k - 1, -2.0);
+                    row[2] = (k - 2, 1.0);
+                }
+            }
+            accumulate(normal, rhs, n, &row, -known, jerk_weight);
+        }
+        cholesky_solve(normal, rhs, n);
+        let inv_dt = 1.0 / dt;
+        let mut v_prev = v0;
+        for (c, &v) in controls.iter_mut().zip(rhs.iter()) {
+            let v = v.max(0.0);
+            c.accel = (v - v_prev) * inv_dt;
+            v_prev = v;
+        }
+        Ok(())
+    }
+}
+
+/// m_k: each step's displacement projected on its mid-step heading, per second.
+fn mid_speeds(poses: &[Pose], dt: f64, out: &mut [f64]) {
+    let mut prev = Pose::default();
+    let mut heading = 0.0_f64;
+    for (m, p) in out.iter_mut().zip(poses) {
+        let turn = wrap_angle(p.heading - prev.heading);
+        let mid = heading + 0.5 * turn;
+        *m = ((p.x - prev.x) * mid.cos() + (p.y - prev.y) * mid.sin()) / dt;
+        heading += turn;
+        prev = *p;
+    }
+}
+
+/// Adds weight·(row·v − target)² to the normal equations (row: (index, coefficient) pairs,
+/// `usize::MAX` marking unused slots).
+fn accumulate(
+    normal: &mut [f64],
+    rhs: &mut [f64],
+    n: usize,
+    row: &[(usize, f64)],
+    target: f64,
+    weight: f64,
+) {
+    for &(i, a) in row.iter().filter(|(i, _)| *i != usize::MAX) {
+        rhs[i] += weight * a * target;
+        for &(j, b) in row.iter().filter(|(j, _)| *j != usize::MAX) {
+            normal[i * n + j] += weight * a * b;
+        }
+    }
+}
+
+/// Solves H x = g in place (x overwrites g) for symmetric positive definite H by Cholesky.
+fn cholesky_solve(h: &mut [f64], g: &mut [f64], n: usize) {
+    for j in 0..n {
+        let mut d = h[j * n + j];
+        for k in 0..j {
+            d -= h[j * n + k] * h[j * n + k];
+        }
+        let d = d.max(f64::MIN_POSITIVE).sqrt();
+        h[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = h[i * n + j];
+            for k in 0..j {
+                s -= h[i * n + k] * h[j * n + k];
+            }
+            h[i * n + j] = s / d;
+        }
+    }
+    for i in 0..n {
+        let mut s = g[i];
+        for k in 0..i {
+            s -= h[i * n + k] * g[k];
+        }
+        g[i] = s / h[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = g[i];
+        for k in i + 1..n {
+            s -= h[k * n + i] * g[k];
+        }
+        g[i] = s / h[i * n + i];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::{Control, Horizon, KinError, KinematicModel, Pose};
+
+    fn lcg(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        }
+    }
+
+    fn jerk_energy(u: &[Control], last_accel: f64) -> f64 {
+        let mut prev = last_accel;
+        u.iter()
+            .map(|c| {
+                let d = c.accel - prev;
+                prev = c.accel;
+                d * d
+            })
+            .sum()
+    }
+
+    #[test]
+    fn zero_weight_is_the_exact_inverse_and_a_positive_weight_lowers_the_jerk() {
+        let mut next = lcg(7);
+        let model = KinematicModel::new(Horizon::NAVSIM);
+        for case in 0..500 {
+            let v0 = 4.0 + 10.0 * (next() + 1.0);
+            let u: Vec<Control> = (0..8)
+                .map(|_| Control::new(1.5 * next(), 0.3 * next()))
+                .collect();
+            let mut poses = model.rollout(&u, v0).unwrap().into_parts().0;
+            let noise = if case % 2 == 0 { 0.0 } else { 0.05 };
+            for p in &mut poses {
+                p.x += noise * next();
+                p.y += noise * next();
+            }
+            let exact = model.invert(&poses, v0).unwrap();
+            let mut smooth = vec![Control::default(); 8];
+            model
+                .invert_smoothed_into(&poses, v0, 0.3, 0.0, &mut smooth)
+                .unwrap();
+            for (a, b) in exact.iter().zip(&smooth) {
+                assert!(
+                    (a.accel - b.accel).abs() < 1e-8,
+                    "case {case}: {} vs {}",
+                    a.accel,
+                    b.accel
+                );
+                assert_eq!(a.yaw_rate.to_bits(), b.yaw_rate.to_bits());
+            }
+            model
+                .invert_smoothed_into(&poses, v0, 0.3, 1.0, &mut smooth)
+                .unwrap();
+            assert!(smooth.iter().all(Control::is_finite));
+            // The exact speeds are feasible for the penalised problem, so the optimum's jerk
+            // term cannot exceed theirs (no clamping happens at these speeds).
+            assert!(
+                jerk_energy(&smooth, 0.3) <= jerk_energy(&exact, 0.3) + 1e-9,
+                "case {case}"
+            );
+        }
+    }
+
+    #[test]
+    fn noisy_standstill_and_bad_input() {
+        let mut next = lcg(3);
+        let model = KinematicModel::new(Horizon::NAVSIM);
+        let poses: Vec<Pose> = (0..8)
+            .map(|_| Pose::new(0.01 * next(), 0.01 * next(), 0.001 * next()))
+            .collect();
+        let mut u = vec![Control::default(); 8];
+        model
+            .invert_smoothed_into(&poses, 0.0, 0.0, 5.0, &mut u)
+            .unwrap();
+        assert!(u.iter().all(|c| c.is_finite() && c.accel.abs() < 1.0));
+        assert!(matches!(
+            model.invert_smoothed_into(&poses, 0.0, 0.0, -1.0, &mut u),
+            Err(KinError::InvalidJerkWeight { .. })
+        ));
+        assert!(matches!(
+            model.invert_smoothed_into(&poses[..7], 0.0, 0.0, 1.0, &mut u),
+            Err(KinError::LengthMismatch { what: "poses", .. })
+        ));
+        let mut bad = poses.clone();
+        bad[2].y = f64::NAN;
+        assert!(matches!(
+            model.invert_smoothed_into(&bad, 0.0, 0.0, 1.0, &mut u),
+            Err(KinError::NonFinite {
+                what: "pose",
+                index: 2,
+                ..
+            })
+        ));
+        assert!(matches!(
+            model.invert_smoothed_into(&poses, 0.0, f64::INFINITY, 1.0, &mut u),
+            Err(KinError::NonFinite {
+                what: "last acceleration",
+                ..
+            })
+        ));
+    }
+}
