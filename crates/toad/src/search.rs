@@ -516,14 +516,7 @@ impl FrameState {
         for (i, x) in samples.chunks_exact(d).enumerate() {
             let rows = i * n..(i + 1) * n;
             match config.space {
-                SearchSpace::Controls => {
-                    for (u, pair) in self.controls[rows.clone()]
-                        .iter_mut()
-                        .zip(x.chunks_exact(2))
-                    {
-                        *u = Control::new(pair[0], pair[1]);
-                    }
-                }
+                SearchSpace::Controls => controls_from_flat(x, &mut self.controls[rows.clone()]),
                 SearchSpace::Poses { .. } => decode(
                     config.space,
                     &model,
@@ -722,9 +715,7 @@ fn decode(
 ) {
     match space {
         SearchSpace::Controls => {
-            for (u, pair) in controls.iter_mut().zip(x.chunks_exact(2)) {
-                *u = Control::new(pair[0], pair[1]);
-            }
+            controls_from_flat(x, controls);
             model.rollout_unchecked(controls, speed, poses, speeds);
         }
         SearchSpace::Poses { .. } => {
@@ -734,6 +725,13 @@ fn decode(
             model.invert_unchecked(poses, speed, controls);
             inverse_speeds(controls, speed, model.horizon().dt(), speeds);
         }
+    }
+}
+
+/// Controls from a flat `[a_1, ω_1, a_2, ω_2, …]` search vector.
+fn controls_from_flat(x: &[f64], controls: &mut [Control]) {
+    for (u, pair) in controls.iter_mut().zip(x.chunks_exact(2)) {
+        *u = Control::new(pair[0], pair[1]);
     }
 }
 
