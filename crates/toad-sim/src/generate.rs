@@ -11,7 +11,8 @@ use crate::geometry::{Polygon, Polyline, Vec2};
 use crate::idm::{IdmParams, idm_rollout};
 use crate::scene::{
     AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command, EgoHistoryState, EgoState,
-    Family, HISTORY_STEPS, Lane, LaneKind, Map, SCENE_DT, Scene, SceneId, Split,
+    Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Reaction, SCENE_DT, Scene, SceneId,
+    Split,
 };
 use crate::sim::VehicleParams;
 
@@ -237,6 +238,9 @@ struct Ctx<'a> {
     d: Difficulty,
     agents: Vec<Agent>,
     next_agent: u32,
+    /// Ids of background traffic (the candidates for IDM reactions; the families' scripted
+    /// protagonists always replay their script).
+    background: Vec<u32>,
 }
 
 impl Ctx<'_> {
@@ -247,6 +251,7 @@ impl Ctx<'_> {
             length,
             width,
             states,
+            reaction: Reaction::Replay,
         });
         self.next_agent += 1;
     }
@@ -313,7 +318,58 @@ fn background(
         let v = ctx.speed(limit * 0.8);
         let path = lane.centerline.clone();
         let st = follow(&path, s0, v, |_, _| 0.0, |_| 0.0);
+        ctx.background.push(ctx.next_agent);
         ctx.vehicle(st);
+    }
+}
+
+/// Adds, with a probability that grows with traffic, a vehicle following the ego on its route
+/// at about the ego's speed, 1–2 s behind. It is drawn from its own generator (seeded from the
+/// scene seed) so the rest of the scene is what it was before followers existed.
+fn ego_follower(ctx: &mut Ctx, family: Family, layout: &Layout, seed: u64) {
+    let mut rng = Pcg64Mcg::seed_from_u64(scene_seed(seed, 0xF011_0000));
+    if family == Family::NarrowPassage || rng.random::<f64>() >= 0.4 * ctx.d.traffic {
+        return;
+    }
+    let veh = VehicleParams::PACIFICA;
+    let v = layout.ego_speed * rng.random_range(0.9..1.1);
+    let gap = 2.0 + v * rng.random_range(1.0..2.0);
+    let length = rng.random_range(4.2..5.2);
+    let width = rng.random_range(1.8..2.1);
+    let s_ego = layout.route.project(Vec2::new(0.0, 0.0)).s;
+    let s0 = s_ego - veh.rear_length - gap - 0.5 * length;
+    let states = follow(&layout.route, s0, v, |_, _| 0.0, |_| 0.0);
+    ctx.background.push(ctx.next_agent);
+    ctx.push(AgentClass::Vehicle, length, width, states);
+}
+
+/// Marks the background vehicles an ego trajectory can get in front of as IDM-reactive: moving
+/// in the route's direction, in the ego lane or a neighbouring one, and behind the ego's front
+/// bumper at t = 0 or slow enough for the ego to overtake them within the 4 s horizon.
+fn mark_reactive(agents: &mut [Agent], background: &[u32], layout: &Layout) {
+    let veh = VehicleParams::PACIFICA;
+    let origin = Vec2::new(0.0, 0.0);
+    let s_ego = layout.route.project(origin).s;
+    let lane_width = layout
+        .map
+        .lanes
+        .iter()
+        .find(|l| l.on_route && l.polygon.contains(origin))
+        .or_else(|| layout.map.lanes.first())
+        .map_or(3.5, |l| l.width);
+    for a in agents.iter_mut() {
+        if a.class != AgentClass::Vehicle || !background.contains(&a.id) {
+            continue;
+        }
+        let st = a.states[PREV_STEPS];
+        let pr = layout.route.project(Vec2::new(st.x, st.y));
+        let same_direction = wrap_angle(st.heading - pr.heading).abs() < 45f64.to_radians();
+        let near_lane = pr.lateral.abs() < 1.5 * lane_width;
+        let overtake = 4.0 * (layout.ego_speed - st.speed).max(0.0);
+        let rear = pr.s - s_ego - 0.5 * a.length;
+        if st.speed > 0.5 && same_direction && near_lane && rear < veh.front_length + overtake {
+            a.reaction = Reaction::Idm(IdmReaction::follower(lane_width));
+        }
     }
 }
 
@@ -767,12 +823,15 @@ fn draw_world(
         d,
         agents: Vec::new(),
         next_agent: 1,
+        background: Vec::new(),
     };
     let layout = match family {
         Family::Intersection => gen_intersection(&mut ctx)?,
         f => gen_straight_family(f, &mut ctx)?,
     };
+    ego_follower(&mut ctx, family, &layout, seed);
     let mut agents = std::mem::take(&mut ctx.agents);
+    mark_reactive(&mut agents, &ctx.background, &layout);
     // Drop agents overlapping the ego's start in either frame (generation artefacts).
     let veh = VehicleParams::PACIFICA;
     let v = layout.ego_speed.max(0.0);

@@ -45,6 +45,7 @@ mod linalg;
 mod metrics;
 mod observation;
 mod planners;
+mod reactive;
 mod render;
 mod scene;
 mod sg;
@@ -74,7 +75,8 @@ pub use planners::{
 pub use render::render_svg;
 pub use scene::{
     AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command, EgoHistoryState, EgoState,
-    Family, HISTORY_STEPS, Lane, LaneKind, Map, SCENE_DT, Scene, SceneId, Split, Subset,
+    Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Reaction, SCENE_DT,
+    SCENE_FORMAT_VERSION, Scene, SceneId, Split, Subset,
 };
 pub use sg::SavGol;
 pub use sim::{

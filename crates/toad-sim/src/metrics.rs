@@ -6,7 +6,8 @@ use toad_kin::{Pose, Trajectory};
 
 use crate::comfort::{ComfortInput, extended_comfort, is_comfortable};
 use crate::geometry::{Aabb, OrientedBox, Vec2, convex_intersect, segment_intersects_convex};
-use crate::scene::{AgentClass, AreaKind, Scene};
+use crate::reactive::{ReactivePath, ReactiveScratch, resimulate};
+use crate::scene::{Agent, AgentClass, AgentState, AreaKind, Reaction, Scene};
 use crate::sim::{EgoSimState, SIM_STATES, Simulation, VehicleParams, initial_state, simulate};
 use crate::{SimError, planners};
 
@@ -143,9 +144,57 @@ pub(crate) struct Track {
     speeds: Vec<f64>,
 }
 
+impl Default for Track {
+    fn default() -> Self {
+        Track {
+            class: AgentClass::Vehicle,
+            corners: Vec::new(),
+            aabbs: Vec::new(),
+            speeds: Vec::new(),
+        }
+    }
+}
+
+impl Track {
+    /// Refills the track from `states`, reusing its buffers.
+    fn fill(&mut self, class: AgentClass, length: f64, width: f64, states: &[AgentState]) {
+        self.class = class;
+        self.corners.clear();
+        self.aabbs.clear();
+        self.speeds.clear();
+        for s in states {
+            let c = OrientedBox::new(Vec2::new(s.x, s.y), s.heading, length, width).corners();
+            self.corners.push(c);
+            self.aabbs.push(Aabb::of(&c));
+            self.speeds.push(s.speed);
+        }
+    }
+
+    fn of(agent: &Agent) -> Track {
+        let mut t = Track::default();
+        t.fill(agent.class, agent.length, agent.width, &agent.states);
+        t
+    }
+}
+
+/// Per-thread buffers of the reactive re-simulation, reused across evaluations.
+#[derive(Default)]
+struct ReactiveBuffers {
+    scratch: ReactiveScratch,
+    states: Vec<Vec<AgentState>>,
+    tracks: Vec<Track>,
+}
+
+thread_local! {
+    static REACTIVE_BUFFERS: std::cell::Cell<Option<Box<ReactiveBuffers>>> =
+        const { std::cell::Cell::new(None) };
+}
+
 /// What is computed once per scene.
 pub(crate) struct SceneCache {
     tracks: Vec<Track>,
+    /// The reactive agents' paths (empty when every agent is replayed).
+    reactive: Vec<ReactivePath>,
     history: Vec<ComfortInput>,
     initial: EgoSimState,
     reference: OnceLock<Reference>,
@@ -357,19 +406,12 @@ pub fn two_frame_comfort(
 
 impl SceneCache {
     fn build(scene: &Scene) -> SceneCache {
-        let tracks = scene
+        let tracks = scene.agents.iter().map(Track::of).collect();
+        let reactive = scene
             .agents
             .iter()
-            .map(|a| {
-                let boxes: Vec<OrientedBox> = (0..a.states.len()).map(|t| a.box_at(t)).collect();
-                let corners: Vec<[Vec2; 4]> = boxes.iter().map(|b| b.corners()).collect();
-                Track {
-                    class: a.class,
-                    aabbs: corners.iter().map(|c| Aabb::of(c)).collect(),
-                    corners,
-                    speeds: a.states.iter().map(|s| s.speed).collect(),
-                }
-            })
+            .enumerate()
+            .filter_map(|(i, a)| ReactivePath::of(i, a))
             .collect();
         let h = &scene.ego.history;
         // The past 1.5 s without its last sample (that is the current state).
@@ -388,6 +430,7 @@ impl SceneCache {
         let e = &scene.ego;
         SceneCache {
             tracks,
+            reactive,
             history,
             initial: initial_state(e.speed, e.accel, e.steering_angle, &VehicleParams::PACIFICA),
             reference: OnceLock::new(),
@@ -481,6 +524,18 @@ fn centroid(c: &[Vec2; 4]) -> Vec2 {
 
 /// Simulates and evaluates `poses` on `scene` (EP left unnormalised).
 pub(crate) fn evaluate(scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimError> {
+    let (cache, sim) = simulate_ego(scene, poses)?;
+    let mut buffers = REACTIVE_BUFFERS.take().unwrap_or_default();
+    let result = evaluate_with(scene, cache, sim, &mut buffers);
+    REACTIVE_BUFFERS.set(Some(buffers));
+    Ok(result)
+}
+
+/// Checks `poses` and the scene and simulates the ego.
+fn simulate_ego<'a>(
+    scene: &'a Scene,
+    poses: &[Pose],
+) -> Result<(&'a SceneCache, Simulation), SimError> {
     if poses.len() != TRAJ_POSES {
         return Err(SimError::TrajectoryLength {
             expected: TRAJ_POSES,
@@ -492,7 +547,14 @@ pub(crate) fn evaluate(scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimE
     }
     scene.validate()?;
     let cache = scene.cache();
-    if cache.tracks.len() != scene.agents.len() {
+    if cache.tracks.len() != scene.agents.len()
+        || cache.reactive.len()
+            != scene
+                .agents
+                .iter()
+                .filter(|a| a.reaction != Reaction::Replay)
+                .count()
+    {
         return Err(SimError::InvalidScene(
             "the agents changed after the scene's caches were built; call invalidate_cache".into(),
         ));
@@ -505,10 +567,68 @@ pub(crate) fn evaluate(scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimE
     {
         return Err(SimError::NonFiniteTrajectory { index: 0 });
     }
+    Ok((cache, sim))
+}
+
+impl Scene {
+    /// The agents' futures as `poses` is scored: the replayed [`Agent::states`] of
+    /// non-reactive agents, the re-simulated ones of reactive agents (see [`Reaction::Idm`]),
+    /// one vector of [`crate::AGENT_STEPS`] states per agent, in the order of
+    /// [`Scene::agents`].
+    pub fn agent_futures(&self, poses: &[Pose]) -> Result<Vec<Vec<AgentState>>, SimError> {
+        let (cache, sim) = simulate_ego(self, poses)?;
+        let mut out: Vec<Vec<AgentState>> = self.agents.iter().map(|a| a.states.clone()).collect();
+        if !cache.reactive.is_empty() {
+            let mut states = Vec::new();
+            resimulate(
+                &self.agents,
+                &cache.reactive,
+                &sim.states,
+                &mut ReactiveScratch::default(),
+                &mut states,
+            );
+            for (p, st) in cache.reactive.iter().zip(states) {
+                out[p.agent] = st;
+            }
+        }
+        Ok(out)
+    }
+}
+
+fn evaluate_with(
+    scene: &Scene,
+    cache: &SceneCache,
+    sim: Simulation,
+    buffers: &mut ReactiveBuffers,
+) -> Evaluation {
     let steps = ego_steps(scene, &sim);
 
+    // Reactive agents' tracks replace their replayed ones for this trajectory.
+    let mut tracks: Vec<&Track> = cache.tracks.iter().collect();
+    if !cache.reactive.is_empty() {
+        let ReactiveBuffers {
+            scratch,
+            states,
+            tracks: reactive_tracks,
+        } = buffers;
+        resimulate(&scene.agents, &cache.reactive, &sim.states, scratch, states);
+        reactive_tracks.resize_with(cache.reactive.len(), Track::default);
+        for ((p, st), tr) in cache
+            .reactive
+            .iter()
+            .zip(states.iter())
+            .zip(reactive_tracks.iter_mut())
+        {
+            let a = &scene.agents[p.agent];
+            tr.fill(a.class, a.length, a.width, st);
+        }
+        for (p, tr) in cache.reactive.iter().zip(reactive_tracks.iter()) {
+            tracks[p.agent] = tr;
+        }
+    }
+    let tracks = &tracks[..];
+
     // NC, with NAVSIM's at-fault rules; tracks overlapping the ego at t = 0 are ignored.
-    let tracks = &cache.tracks;
     let overlaps = |i: usize, t: usize, ego: &EgoStep| -> bool {
         let tr = &tracks[i];
         tr.aabbs[t].overlaps(&ego.aabb) && convex_intersect(&tr.corners[t], &ego.corners)
@@ -608,7 +728,7 @@ pub(crate) fn evaluate(scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimE
     let s1 = scene.route.project(steps[steps.len() - 1].center).s;
     let progress = (s1 - s0).max(0.0);
 
-    Ok(Evaluation {
+    Evaluation {
         nc,
         dac,
         ddc,
@@ -620,11 +740,11 @@ pub(crate) fn evaluate(scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimE
         hc,
         progress,
         sim,
-    })
+    }
 }
 
 /// TTC over steps 0..=last (agents are looked up at t + offset, clamped to their horizon).
-fn ttc(steps: &[EgoStep], tracks: &[Track], ignored: &[bool], last: usize) -> f64 {
+fn ttc(steps: &[EgoStep], tracks: &[&Track], ignored: &[bool], last: usize) -> f64 {
     let mut temp = ignored.to_vec();
     for t in 0..=last.min(steps.len() - 1) {
         let ego = &steps[t];

@@ -74,8 +74,81 @@ pub struct Agent {
     pub length: f64,
     /// Box width (m).
     pub width: f64,
-    /// [`AGENT_STEPS`] states at 0.1 s from t = 0.
+    /// [`AGENT_STEPS`] states at 0.1 s from t = 0: the replayed ("logged") future.
     pub states: Vec<AgentState>,
+    /// Whether the future is replayed as is or re-simulated against each scored trajectory
+    /// (absent in older serde data: replayed).
+    #[serde(default)]
+    pub reaction: Reaction,
+}
+
+/// How an agent's future responds to the ego's simulated motion when a trajectory is scored.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub enum Reaction {
+    /// Non-reactive log replay: [`Agent::states`] as they are (NAVSIM v1).
+    #[default]
+    Replay,
+    /// Re-simulated at 0.1 s along the path of its replayed future: it tracks the replayed
+    /// speed and brakes by IDM behind the nearest box ahead on that path overlapping its lane
+    /// (the simulated ego or another agent).
+    Idm(IdmReaction),
+}
+
+/// The IDM parameters of a reactive agent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IdmReaction {
+    /// Width of the agent's lane (m): a box ahead is a leader when it overlaps the corridor of
+    /// this width around the agent's path.
+    pub lane_width: f64,
+    /// Minimum bumper-to-bumper gap (m).
+    pub min_gap: f64,
+    /// Desired time headway (s).
+    pub headway: f64,
+    /// Maximum acceleration (m/s²).
+    pub accel_max: f64,
+    /// Comfortable and maximum deceleration (m/s², positive): IDM's b and the braking limit.
+    pub decel_max: f64,
+}
+
+impl IdmReaction {
+    /// A human-like follower in a lane of `lane_width`: 2 m minimum gap, 1 s headway,
+    /// 1.5 m/s² acceleration, braking up to 4 m/s².
+    pub fn follower(lane_width: f64) -> Self {
+        Self {
+            lane_width,
+            min_gap: 2.0,
+            headway: 1.0,
+            accel_max: 1.5,
+            decel_max: 4.0,
+        }
+    }
+
+    /// IDM's interaction term at speed `v` behind a leader `gap` metres ahead moving at
+    /// `v_lead` (∞ without a leader), in [−decel_max, accel_max]: the free-road term is left
+    /// out because a reactive agent tracks its replayed speed instead of a desired speed.
+    pub fn interaction(&self, v: f64, gap: f64, v_lead: f64) -> f64 {
+        if !gap.is_finite() {
+            return f64::INFINITY;
+        }
+        let s_star = self.min_gap
+            + (v * self.headway
+                + v * (v - v_lead) / (2.0 * (self.accel_max * self.decel_max).sqrt()))
+            .max(0.0);
+        (self.accel_max * (1.0 - (s_star / gap.max(0.1)).powi(2)))
+            .clamp(-self.decel_max, self.accel_max)
+    }
+
+    fn is_valid(&self) -> bool {
+        let ok = |x: f64| x.is_finite() && x >= 0.0;
+        ok(self.lane_width)
+            && ok(self.min_gap)
+            && ok(self.headway)
+            && ok(self.accel_max)
+            && ok(self.decel_max)
+            && self.lane_width > 0.0
+            && self.accel_max > 0.0
+            && self.decel_max > 0.0
+    }
 }
 
 impl Agent {
@@ -342,6 +415,76 @@ impl PartialEq for Scene {
 
 const MAX_SCENE_BYTES: usize = 64 << 20;
 
+/// The first bytes of [`Scene::to_bytes`]' output.
+const SCENE_MAGIC: [u8; 4] = *b"TSCN";
+
+/// The version of [`Scene::to_bytes`]' format: 2 added [`Agent::reaction`] and the header;
+/// 1 (headerless) is still read.
+pub const SCENE_FORMAT_VERSION: u32 = 2;
+
+/// Decodes one `T` that must use every byte.
+fn decode_exact<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, SimError> {
+    let cfg = bincode::config::standard().with_limit::<MAX_SCENE_BYTES>();
+    let (value, used): (T, usize) = bincode::serde::decode_from_slice(bytes, cfg)
+        .map_err(|e| SimError::Decode(e.to_string()))?;
+    if used != bytes.len() {
+        return Err(SimError::Decode(format!(
+            "{} trailing bytes after the scene",
+            bytes.len() - used
+        )));
+    }
+    Ok(value)
+}
+
+/// Format 1's layout (bincode is positional: the agents had no `reaction`).
+#[derive(Deserialize)]
+struct LegacyScene {
+    id: SceneId,
+    family: Family,
+    ego: EgoState,
+    map: Map,
+    agents: Vec<LegacyAgent>,
+    route: Polyline,
+    expert: Trajectory,
+    perception_noise: f64,
+}
+
+#[derive(Deserialize)]
+struct LegacyAgent {
+    id: u32,
+    class: AgentClass,
+    length: f64,
+    width: f64,
+    states: Vec<AgentState>,
+}
+
+impl From<LegacyScene> for Scene {
+    fn from(l: LegacyScene) -> Scene {
+        Scene {
+            id: l.id,
+            family: l.family,
+            ego: l.ego,
+            map: l.map,
+            agents: l
+                .agents
+                .into_iter()
+                .map(|a| Agent {
+                    id: a.id,
+                    class: a.class,
+                    length: a.length,
+                    width: a.width,
+                    states: a.states,
+                    reaction: Reaction::Replay,
+                })
+                .collect(),
+            route: l.route,
+            expert: l.expert,
+            perception_noise: l.perception_noise,
+            cache: OnceLock::new(),
+        }
+    }
+}
+
 impl Scene {
     /// A scene from its parts, validated (see [`Scene::validate`]).
     #[allow(clippy::too_many_arguments)]
@@ -418,6 +561,14 @@ impl Scene {
             }) {
                 return bad(format!("agent {} has a non-finite state", a.id));
             }
+            if let Reaction::Idm(p) = &a.reaction
+                && !p.is_valid()
+            {
+                return bad(format!(
+                    "agent {} has IDM parameters that are not finite and positive",
+                    a.id
+                ));
+            }
         }
         for l in &self.map.lanes {
             if !(l.width.is_finite()
@@ -437,24 +588,38 @@ impl Scene {
         Ok(())
     }
 
-    /// Encodes the scene with bincode (standard configuration).
+    /// Encodes the scene: the 4 bytes `TSCN`, the format version ([`SCENE_FORMAT_VERSION`],
+    /// u32 little endian), then the scene with bincode (standard configuration).
     pub fn to_bytes(&self) -> Result<Vec<u8>, SimError> {
-        bincode::serde::encode_to_vec(self, bincode::config::standard())
-            .map_err(|e| SimError::Encode(e.to_string()))
+        let mut out = Vec::with_capacity(4096);
+        out.extend_from_slice(&SCENE_MAGIC);
+        out.extend_from_slice(&SCENE_FORMAT_VERSION.to_le_bytes());
+        bincode::serde::encode_into_std_write(self, &mut out, bincode::config::standard())
+            .map_err(|e| SimError::Encode(e.to_string()))?;
+        Ok(out)
     }
 
-    /// Decodes and validates a scene; corrupt or truncated input is a [`SimError::Decode`] or
-    /// [`SimError::InvalidScene`], never a panic (allocations are capped at 64 MiB).
+    /// Decodes and validates a scene; corrupt, truncated or unknown-version input is a
+    /// [`SimError::Decode`] or [`SimError::InvalidScene`], never a panic (allocations are capped
+    /// at 64 MiB). Data without the `TSCN` header is read as format 1 (before reactive agents):
+    /// its agents are replayed.
     pub fn from_bytes(bytes: &[u8]) -> Result<Scene, SimError> {
-        let cfg = bincode::config::standard().with_limit::<MAX_SCENE_BYTES>();
-        let (scene, used): (Scene, usize) = bincode::serde::decode_from_slice(bytes, cfg)
-            .map_err(|e| SimError::Decode(e.to_string()))?;
-        if used != bytes.len() {
-            return Err(SimError::Decode(format!(
-                "{} trailing bytes after the scene",
-                bytes.len() - used
-            )));
-        }
+        let scene = match bytes.strip_prefix(&SCENE_MAGIC) {
+            Some(rest) => {
+                let (version, body) = rest.split_first_chunk::<4>().ok_or_else(|| {
+                    SimError::Decode("truncated scene header (no format version)".into())
+                })?;
+                let version = u32::from_le_bytes(*version);
+                if version != SCENE_FORMAT_VERSION {
+                    return Err(SimError::Decode(format!(
+                        "scene format version {version} is not supported (this build reads 1 \
+                         and {SCENE_FORMAT_VERSION})"
+                    )));
+                }
+                decode_exact::<Scene>(body)?
+            }
+            None => decode_exact::<LegacyScene>(bytes)?.into(),
+        };
         scene.validate()?;
         Ok(scene)
     }
@@ -470,5 +635,49 @@ impl Scene {
             .find(|l| l.polygon.contains(o))
             .or_else(|| self.map.lanes.iter().find(|l| l.on_route))
             .map_or(15.0, |l| l.speed_limit)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn headerless_format_1_reads_as_replayed_agents() {
+        let mut s = crate::Benchmark::new(Split::Navtest, 1, 5)
+            .scene(0)
+            .unwrap();
+        s.agents[0].reaction = Reaction::Idm(IdmReaction::follower(3.5));
+        // Format 1 wrote the same fields in the same order, the agents without `reaction`
+        // (bincode encodes a struct and the tuple of its fields alike).
+        let agents: Vec<_> = s
+            .agents
+            .iter()
+            .map(|a| (a.id, a.class, a.length, a.width, &a.states))
+            .collect();
+        let v1 = (
+            s.id,
+            s.family,
+            &s.ego,
+            &s.map,
+            agents,
+            &s.route,
+            &s.expert,
+            s.perception_noise,
+        );
+        let bytes = bincode::serde::encode_to_vec(&v1, bincode::config::standard()).unwrap();
+        let back = Scene::from_bytes(&bytes).unwrap();
+        assert!(back.agents.iter().all(|a| a.reaction == Reaction::Replay));
+        assert_eq!(back.agents.len(), s.agents.len());
+        assert_eq!(back.agents[0].states, s.agents[0].states);
+        assert_eq!(back.map, s.map);
+        // The current format keeps the reaction.
+        let now = Scene::from_bytes(&s.to_bytes().unwrap()).unwrap();
+        assert_eq!(now.agents[0].reaction, s.agents[0].reaction);
+        // A truncated format-1 stream is still a decode error.
+        assert!(matches!(
+            Scene::from_bytes(&bytes[..bytes.len() - 5]),
+            Err(SimError::Decode(_))
+        ));
     }
 }

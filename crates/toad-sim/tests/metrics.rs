@@ -6,7 +6,7 @@ use toad_kin::{Pose, Trajectory};
 use toad_sim::{
     AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command, EgoHistoryState, EgoState,
     Family, HISTORY_STEPS, Lane, LaneKind, Map, MetricKind, OracleScorer, Planner, Polygon,
-    Polyline, Scene, SceneId, SimError, Split, Vec2, two_frame_comfort,
+    Polyline, Reaction, Scene, SceneId, SimError, Split, Vec2, two_frame_comfort,
 };
 
 const W: f64 = 3.5;
@@ -78,6 +78,7 @@ fn cruising(id: u32, class: AgentClass, x0: f64, y: f64, v: f64, heading: f64) -
                 }
             })
             .collect(),
+        reaction: Reaction::Replay,
     }
 }
 
