@@ -3,6 +3,20 @@ use std::cmp::Ordering;
 use crate::normal::NormalSource;
 use crate::{BatchObjective, CemConfig, CemError, IterationStats, RunError};
 
+/// How a [`Cem`] stores its population of M samples in R^d.
+///
+/// The layout changes where each value is stored, never which value it is: a seed gives the same
+/// samples, the same μ and σ and the same statistics bit for bit in both layouts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Layout {
+    /// `[M × d]`: row i (sample i) at `i·d..(i+1)·d`. The default.
+    #[default]
+    RowMajor,
+    /// `[d × M]`: column j (dimension j of every sample) at `j·M..(j+1)·M`, for callers that
+    /// evaluate the population with straight-line loops over samples.
+    ColumnMajor,
+}
+
 /// Box bounds, validated finite with `lower <= upper` per dimension.
 #[derive(Clone, Debug)]
 struct Bounds {
@@ -34,9 +48,10 @@ pub struct Cem {
     /// ε, the per-dimension std floor.
     floor: Vec<f64>,
     bounds: Option<Bounds>,
+    layout: Layout,
     /// The seeded standard-normal generator.
     normals: NormalSource,
-    /// The population, row-major [M × d].
+    /// The population, [M × d] or [d × M] by `layout`.
     samples: Vec<f64>,
     /// The values of the last [`Cem::step`], one per row.
     values: Vec<f64>,
@@ -47,6 +62,9 @@ pub struct Cem {
     rank_keys: Vec<f64>,
     next_mean: Vec<f64>,
     next_std: Vec<f64>,
+    /// The elites gathered row-major `[E × d]` for a refit in the column-major layout (empty in
+    /// the row-major one).
+    gathered: Vec<f64>,
     /// Whether `samples` has been drawn since the last refit (or new/reset).
     fresh: bool,
     /// How many entries of `order` are valid elite indices (0 or E).
@@ -77,6 +95,7 @@ impl Cem {
             std: std.to_vec(),
             floor: vec![0.0; dim],
             bounds: None,
+            layout: Layout::RowMajor,
             normals: NormalSource::new(seed),
             samples: vec![0.0; population * dim],
             values: vec![f64::NAN; population],
@@ -85,6 +104,7 @@ impl Cem {
             rank_keys: vec![0.0; population],
             next_mean: vec![0.0; dim],
             next_std: vec![0.0; dim],
+            gathered: Vec::new(),
             fresh: false,
             ranked: 0,
         })
@@ -108,6 +128,28 @@ impl Cem {
     pub fn with_bounds(mut self, lower: &[f64], upper: &[f64]) -> Result<Cem, CemError> {
         self.set_bounds(lower, upper)?;
         Ok(self)
+    }
+
+    /// Stores the population in `layout` from the next [`sample`](Cem::sample) on (the current
+    /// samples are discarded: [`refit`](Cem::refit) needs a fresh `sample` first).
+    pub fn with_layout(mut self, layout: Layout) -> Cem {
+        if layout != self.layout {
+            self.layout = layout;
+            self.samples.fill(0.0);
+            // E <= M always, also after `set_config`.
+            self.gathered = match layout {
+                Layout::RowMajor => Vec::new(),
+                Layout::ColumnMajor => vec![0.0; self.samples.len()],
+            };
+            self.fresh = false;
+            self.ranked = 0;
+        }
+        self
+    }
+
+    /// How the population is stored.
+    pub fn layout(&self) -> Layout {
+        self.layout
     }
 
     /// In-place [`with_floor`](Cem::with_floor) for a reused CEM: replaces ε and raises σ to it.
@@ -231,18 +273,36 @@ impl Cem {
             .map(|b| (b.lower.as_slice(), b.upper.as_slice()))
     }
 
-    /// Draws M samples x = μ + σ·ξ, ξ ~ N(0, I), clamps them to the bounds, stores them row-major
-    /// `[M × d]` and returns them.
+    /// Draws M samples x = μ + σ·ξ, ξ ~ N(0, I), clamps them to the bounds, stores them in the
+    /// CEM's [`Layout`] (row-major `[M × d]` unless set otherwise) and returns them.
     ///
     /// The caller may modify the returned rows (e.g. repair them, or put a warm-start proposal
     /// in a row); [`refit`](Cem::refit) uses the rows as they are then. Does not allocate.
     pub fn sample(&mut self) -> &mut [f64] {
-        // ξ for the whole population at once (row-major), then x = μ + σ·ξ in place.
-        self.normals.fill(&mut self.samples);
-        match &self.bounds {
-            None => scale_columns::<false>(&mut self.samples, &self.mean, &self.std, &[], &[]),
-            Some(b) => {
-                scale_columns::<true>(&mut self.samples, &self.mean, &self.std, &b.lower, &b.upper)
+        // ξ for the whole population at once (drawn in row-major order in either layout), then
+        // x = μ + σ·ξ in place.
+        let (lower, upper) = match &self.bounds {
+            None => (&[][..], &[][..]),
+            Some(b) => (&b.lower[..], &b.upper[..]),
+        };
+        let bounded = self.bounds.is_some();
+        match self.layout {
+            Layout::RowMajor => {
+                self.normals.fill(&mut self.samples);
+                if bounded {
+                    scale_columns::<true>(&mut self.samples, &self.mean, &self.std, lower, upper);
+                } else {
+                    scale_columns::<false>(&mut self.samples, &self.mean, &self.std, lower, upper);
+                }
+            }
+            Layout::ColumnMajor => {
+                let population = self.config.population;
+                self.normals.fill_columns(&mut self.samples, population);
+                if bounded {
+                    scale_rows::<true>(&mut self.samples, &self.mean, &self.std, lower, upper);
+                } else {
+                    scale_rows::<false>(&mut self.samples, &self.mean, &self.std, lower, upper);
+                }
             }
         }
         self.fresh = true;
@@ -250,7 +310,7 @@ impl Cem {
         &mut self.samples
     }
 
-    /// The current population, row-major `[M × d]` (zeros before the first
+    /// The current population in the CEM's [`Layout`] (zeros before the first
     /// [`sample`](Cem::sample)).
     pub fn samples(&self) -> &[f64] {
         &self.samples
@@ -262,10 +322,25 @@ impl Cem {
         &mut self.samples
     }
 
-    /// Row `index` of the current population, or `None` if `index >= M`.
+    /// Row `index` of the current population, or `None` if `index >= M` or the layout is
+    /// [`Layout::ColumnMajor`] (whose rows are not contiguous; see [`sample_value`](Cem::sample_value)).
     pub fn sample_row(&self, index: usize) -> Option<&[f64]> {
-        (index < self.config.population)
+        (index < self.config.population && self.layout == Layout::RowMajor)
             .then(|| &self.samples[index * self.dim..(index + 1) * self.dim])
+    }
+
+    /// Entry `dim` of sample `row` in either layout, or `None` out of range.
+    pub fn sample_value(&self, row: usize, dim: usize) -> Option<f64> {
+        (row < self.config.population && dim < self.dim).then(|| self.samples[self.index(row, dim)])
+    }
+
+    /// Where entry `dim` of sample `row` is stored.
+    #[inline]
+    fn index(&self, row: usize, dim: usize) -> usize {
+        match self.layout {
+            Layout::RowMajor => row * self.dim + dim,
+            Layout::ColumnMajor => dim * self.config.population + row,
+        }
     }
 
     /// The row indices of the elites of the last [`refit`](Cem::refit), best first. Empty before
@@ -325,8 +400,31 @@ impl Cem {
         );
         let elite_rows = &self.order[..elites];
 
-        for &row in elite_rows {
-            let x = &self.samples[row * dim..(row + 1) * dim];
+        // The elites as contiguous rows: in place for the row-major layout, gathered for the
+        // column-major one, so that every sum below runs over d independent accumulators.
+        let by_row = match self.layout {
+            Layout::RowMajor => true,
+            Layout::ColumnMajor => {
+                for (gathered, &row) in self.gathered.chunks_exact_mut(dim).zip(elite_rows) {
+                    for (j, x) in gathered.iter_mut().enumerate() {
+                        *x = self.samples[j * population + row];
+                    }
+                }
+                false
+            }
+        };
+        let source = if by_row {
+            &self.samples
+        } else {
+            &self.gathered
+        };
+        let elite = |e: usize| {
+            let r = if by_row { elite_rows[e] } else { e };
+            &source[r * dim..(r + 1) * dim]
+        };
+
+        for (e, &row) in elite_rows.iter().enumerate() {
+            let x = elite(e);
             // A branch-free (vectorised) screen; the search for the offending entry only on
             // failure.
             if x.iter().fold(false, |bad, v| bad | !v.is_finite()) {
@@ -341,9 +439,8 @@ impl Cem {
 
         // m: the elites' mean, summed in rank order.
         self.next_mean.fill(0.0);
-        for &row in elite_rows {
-            let x = &self.samples[row * dim..(row + 1) * dim];
-            for (acc, &v) in self.next_mean.iter_mut().zip(x) {
+        for e in 0..elites {
+            for (acc, &v) in self.next_mean.iter_mut().zip(elite(e)) {
                 *acc += v;
             }
         }
@@ -357,9 +454,8 @@ impl Cem {
         } else {
             // s: the elites' population std (ddof = 0), two-pass around m.
             self.next_std.fill(0.0);
-            for &row in elite_rows {
-                let x = &self.samples[row * dim..(row + 1) * dim];
-                for ((acc, &v), &m) in self.next_std.iter_mut().zip(x).zip(&self.next_mean) {
+            for e in 0..elites {
+                for ((acc, &v), &m) in self.next_std.iter_mut().zip(elite(e)).zip(&self.next_mean) {
                     let dv = v - m;
                     *acc += dv * dv;
                 }
@@ -419,6 +515,8 @@ impl Cem {
     /// One iteration: [`sample`](Cem::sample), one `objective.evaluate` call on the whole
     /// population (its values buffer is pre-filled with NaN, so rows it leaves unwritten rank as
     /// worst), then [`refit`](Cem::refit). Does not allocate (beyond what the objective does).
+    /// The objective gets the population in the CEM's [`Layout`] ([`BatchObjective`]s expect the
+    /// default, row-major).
     ///
     /// # Errors
     /// [`RunError::Objective`] if the objective fails (μ and σ are then unchanged), or
@@ -513,6 +611,35 @@ fn scale_columns<const BOUNDED: bool>(
         };
         for row in samples.chunks_exact_mut(dim) {
             row[col] = transform(row[col], mu, sigma, lo, hi);
+        }
+    }
+}
+
+/// x ← μ_j + σ_j·x for every entry of the column-major `samples` (column j holds dimension j
+/// of every sample), clamped to `[lower_j, upper_j]` when `BOUNDED`: per column, straight-line
+/// code over the samples with the parameters in registers, the same arithmetic as
+/// [`scale_columns`].
+fn scale_rows<const BOUNDED: bool>(
+    samples: &mut [f64],
+    mean: &[f64],
+    std: &[f64],
+    lower: &[f64],
+    upper: &[f64],
+) {
+    let population = samples.len() / mean.len();
+    for (j, column) in samples.chunks_exact_mut(population).enumerate() {
+        let (mu, sigma) = (mean[j], std[j]);
+        if BOUNDED {
+            let (lo, hi) = (lower[j], upper[j]);
+            for x in column {
+                let y = mu + sigma * *x;
+                let y = if y < lo { lo } else { y };
+                *x = if y > hi { hi } else { y };
+            }
+        } else {
+            for x in column {
+                *x = mu + sigma * *x;
+            }
         }
     }
 }

@@ -40,7 +40,7 @@ mod objective;
 mod stats;
 mod ziggurat_tables;
 
-pub use cem::Cem;
+pub use cem::{Cem, Layout};
 pub use config::CemConfig;
 pub use error::{CemError, RunError};
 pub use objective::{BatchObjective, Counting, FnObjective, PerSample};

@@ -144,6 +144,48 @@ impl NormalSource {
         }
         self.streams = streams;
     }
+
+    /// The values [`fill`](NormalSource::fill) would give `out`, stored column-major instead:
+    /// value t of the row-major order (row t / d, dimension t mod d, d = `out.len() / rows`) goes
+    /// to `out[(t mod d)·rows + t / d]`. Does not allocate.
+    pub(crate) fn fill_columns(&mut self, out: &mut [f64], rows: usize) {
+        let dim = out.len() / rows;
+        let mut streams = self.streams;
+        let fast = &FAST;
+        if dim.is_multiple_of(STREAMS) {
+            // Each row takes whole rounds of the streams, so stream s always feeds the dimensions
+            // ≡ s (mod STREAMS): plain loops, the states in registers.
+            for row in 0..rows {
+                for first in (0..dim).step_by(STREAMS) {
+                    for (s, state) in streams.iter_mut().enumerate() {
+                        out[(first + s) * rows + row] =
+                            fast_or_slow(fast, wyrand(state), &mut self.fallback);
+                    }
+                }
+            }
+        } else {
+            // (row, dimension) of the next value in row-major order.
+            let (mut row, mut column) = (0, 0);
+            let mut next_index = || {
+                let index = column * rows + row;
+                column += 1;
+                if column == dim {
+                    column = 0;
+                    row += 1;
+                }
+                index
+            };
+            for _ in 0..out.len() / STREAMS {
+                for state in &mut streams {
+                    out[next_index()] = fast_or_slow(fast, wyrand(state), &mut self.fallback);
+                }
+            }
+            for state in streams.iter_mut().take(out.len() % STREAMS) {
+                out[next_index()] = fast_or_slow(fast, wyrand(state), &mut self.fallback);
+            }
+        }
+        self.streams = streams;
+    }
 }
 
 /// The ziggurat value for one word: the fast path inline, the rest out of line.

@@ -28,5 +28,5 @@ mod types;
 pub use comfort::{ComfortLimits, ComfortStep};
 pub use error::KinError;
 pub use model::{KinematicModel, Rollout, check_speed};
-pub use rows::LANES;
+pub use rows::{LANES, RolloutLanes};
 pub use types::{Control, Horizon, Pose, Trajectory, wrap_angle};

@@ -1,13 +1,123 @@
-//! BM over many control sequences at once, for samplers that hold a population as a row-major
-//! matrix. Lanes of [`LANES`] rows advance in lockstep so the per-step arithmetic vectorises; every
-//! lane performs exactly the operations of [`KinematicModel::rollout_unchecked`], in the same
-//! order, so the results are bit-identical to rolling each row out on its own.
+//! BM over many control sequences at once. [`RolloutLanes`] advances W rollouts in lockstep, one
+//! step at a time, so the per-step arithmetic is straight-line code over lanes that vectorises;
+//! every lane performs exactly the operations of [`KinematicModel::rollout_unchecked`], in the
+//! same order, so the results are bit-identical to rolling each sequence out on its own.
+//! [`KinematicModel::rollout_rows`] drives it over a row-major matrix of sequences; callers that
+//! hold a population dimension-major (one contiguous slice per control dimension) feed it
+//! directly and fuse their own per-step work into the same pass.
 
 use crate::model::{SMALL_ANGLE, sin_cos, sin_cos_small};
 use crate::{KinematicModel, Pose};
 
-/// Rows rolled out together.
+/// Rows rolled out together by [`KinematicModel::rollout_rows`].
 pub const LANES: usize = 8;
+
+/// W rollouts of BM from one starting speed, advanced together step by step.
+///
+/// After each [`step`](RolloutLanes::step), [`x`](RolloutLanes::x), [`y`](RolloutLanes::y),
+/// [`heading`](RolloutLanes::heading) and [`speed`](RolloutLanes::speed) hold each lane's pose and
+/// end-of-step speed v_k, bit-identical to [`KinematicModel::rollout_unchecked`] of that lane's
+/// controls.
+#[derive(Debug, Clone, Copy)]
+pub struct RolloutLanes<const W: usize> {
+    dt: f64,
+    half_dt: f64,
+    x: [f64; W],
+    y: [f64; W],
+    heading: [f64; W],
+    /// (cos θ, sin θ) carried by rotation, as in the single rollout.
+    cos_t: [f64; W],
+    sin_t: [f64; W],
+    /// The unclamped cumulative speed c_k.
+    cumulative: [f64; W],
+    /// v_k = max(c_k, 0).
+    speed: [f64; W],
+}
+
+impl<const W: usize> RolloutLanes<W> {
+    /// W rollouts on `model`'s horizon, all at the origin with speed `v0`.
+    #[inline(always)]
+    pub fn new(model: &KinematicModel, v0: f64) -> Self {
+        let dt = model.horizon().dt();
+        Self {
+            dt,
+            half_dt: 0.5 * dt,
+            x: [0.0; W],
+            y: [0.0; W],
+            heading: [0.0; W],
+            cos_t: [1.0; W],
+            sin_t: [0.0; W],
+            cumulative: [v0; W],
+            speed: [v0; W],
+        }
+    }
+
+    /// One step of every lane with its control (a_k, ω_k) = (`accel[l]`, `yaw_rate[l]`).
+    #[inline(always)]
+    pub fn step(&mut self, accel: &[f64; W], yaw_rate: &[f64; W]) {
+        let dt = self.dt;
+        let mut turn = [0.0; W];
+        for l in 0..W {
+            turn[l] = yaw_rate[l] * dt;
+        }
+        let mut sh = [0.0; W];
+        let mut ch = [0.0; W];
+        for l in 0..W {
+            (sh[l], ch[l]) = sin_cos_small(0.5 * turn[l]);
+        }
+        // Lanes whose half turn is too large for the polynomial take the library path, exactly as
+        // the single rollout does (`sin_cos` keeps the polynomial for the others).
+        if turn
+            .iter()
+            .fold(false, |far, t| far | ((0.5 * t).abs() > SMALL_ANGLE))
+        {
+            for l in 0..W {
+                (sh[l], ch[l]) = sin_cos(0.5 * turn[l]);
+            }
+        }
+        for l in 0..W {
+            self.cumulative[l] += accel[l] * dt;
+            // max(c, 0), letting NaN through.
+            let c = self.cumulative[l];
+            let v = if c < 0.0 { 0.0 } else { c };
+            let (sf, cf) = (2.0 * sh[l] * ch[l], ch[l] * ch[l] - sh[l] * sh[l]);
+            let (cos_t, sin_t) = (self.cos_t[l], self.sin_t[l]);
+            let cos_mid = cos_t * ch[l] - sin_t * sh[l];
+            let sin_mid = sin_t * ch[l] + cos_t * sh[l];
+            let step = (self.speed[l] + v) * self.half_dt;
+            self.x[l] += step * cos_mid;
+            self.y[l] += step * sin_mid;
+            self.heading[l] += turn[l];
+            self.cos_t[l] = cos_t * cf - sin_t * sf;
+            self.sin_t[l] = sin_t * cf + cos_t * sf;
+            self.speed[l] = v;
+        }
+    }
+
+    /// x_k of every lane.
+    #[inline(always)]
+    pub fn x(&self) -> &[f64; W] {
+        &self.x
+    }
+
+    /// y_k of every lane.
+    #[inline(always)]
+    pub fn y(&self) -> &[f64; W] {
+        &self.y
+    }
+
+    /// θ_k of every lane.
+    #[inline(always)]
+    pub fn heading(&self) -> &[f64; W] {
+        &self.heading
+    }
+
+    /// v_k, the speed at the end of the step, of every lane.
+    #[inline(always)]
+    pub fn speed(&self) -> &[f64; W] {
+        &self.speed
+    }
+}
 
 impl KinematicModel {
     /// BM of every row of `controls`, a row-major matrix of control sequences laid out
@@ -21,58 +131,22 @@ impl KinematicModel {
         debug_assert!(
             controls.len() == rows * d && poses.len() == rows * n && speeds.len() == rows * n
         );
-        let dt = self.horizon().dt();
-        let half_dt = 0.5 * dt;
         for first in (0..rows).step_by(LANES) {
             // A last, partial group computes on zero lanes and stores only its own rows.
             let count = LANES.min(rows - first);
-            let mut x = [0.0_f64; LANES];
-            let mut y = [0.0_f64; LANES];
-            let mut theta = [0.0_f64; LANES];
-            let mut cos_t = [1.0_f64; LANES];
-            let mut sin_t = [0.0_f64; LANES];
-            let mut cumulative = [v0; LANES];
-            let mut v_prev = [v0; LANES];
+            let mut lanes = RolloutLanes::<LANES>::new(self, v0);
             for k in 0..n {
                 let mut accel = [0.0; LANES];
-                let mut turn = [0.0; LANES];
+                let mut yaw_rate = [0.0; LANES];
                 for l in 0..count {
                     accel[l] = controls[(first + l) * d + 2 * k];
-                    turn[l] = controls[(first + l) * d + 2 * k + 1] * dt;
+                    yaw_rate[l] = controls[(first + l) * d + 2 * k + 1];
                 }
-                let mut sh = [0.0; LANES];
-                let mut ch = [0.0; LANES];
-                for l in 0..LANES {
-                    (sh[l], ch[l]) = sin_cos_small(0.5 * turn[l]);
-                }
-                // Lanes whose half turn is too large for the polynomial take the library path,
-                // exactly as the single-row rollout does.
-                if turn.iter().any(|t| (0.5 * t).abs() > SMALL_ANGLE) {
-                    for l in 0..LANES {
-                        (sh[l], ch[l]) = sin_cos(0.5 * turn[l]);
-                    }
-                }
-                for l in 0..LANES {
-                    cumulative[l] += accel[l] * dt;
-                    let v = if cumulative[l] < 0.0 {
-                        0.0
-                    } else {
-                        cumulative[l]
-                    };
-                    let (sf, cf) = (2.0 * sh[l] * ch[l], ch[l] * ch[l] - sh[l] * sh[l]);
-                    let cos_mid = cos_t[l] * ch[l] - sin_t[l] * sh[l];
-                    let sin_mid = sin_t[l] * ch[l] + cos_t[l] * sh[l];
-                    let step = (v_prev[l] + v) * half_dt;
-                    x[l] += step * cos_mid;
-                    y[l] += step * sin_mid;
-                    theta[l] += turn[l];
-                    (cos_t[l], sin_t[l]) =
-                        (cos_t[l] * cf - sin_t[l] * sf, sin_t[l] * cf + cos_t[l] * sf);
-                    v_prev[l] = v;
-                }
+                lanes.step(&accel, &yaw_rate);
                 for l in 0..count {
-                    poses[(first + l) * n + k] = Pose::new(x[l], y[l], theta[l]);
-                    speeds[(first + l) * n + k] = v_prev[l];
+                    poses[(first + l) * n + k] =
+                        Pose::new(lanes.x[l], lanes.y[l], lanes.heading[l]);
+                    speeds[(first + l) * n + k] = lanes.speed[l];
                 }
             }
         }

@@ -58,26 +58,32 @@ pub fn comfort_cost(profile: &[ComfortStep], limits: &ComfortLimits, terms: Comf
 /// by [`comfort_cost`]).
 #[inline]
 pub fn comfort_step_cost(q: &ComfortStep, limits: &ComfortLimits, terms: ComfortTerms) -> f64 {
+    // A switched-off term adds +0.0 instead of being skipped: the same value bit for bit (every
+    // term is +0, positive or +∞, so the sum is never −0 or NaN), and branch-free, so loops over
+    // many samples vectorise.
+    let term = |on: bool, cost: f64| if on { cost } else { 0.0 };
     let mut c = 0.0;
-    if terms.lon_accel {
-        c += hinge_sq(q.lon_accel - limits.max_lon_accel)
-            + hinge_sq(limits.min_lon_accel - q.lon_accel);
-    }
-    if terms.lat_accel {
-        c += hinge_sq(q.lat_accel.abs() - limits.max_abs_lat_accel);
-    }
-    if terms.lon_jerk {
-        c += hinge_sq(q.lon_jerk.abs() - limits.max_abs_lon_jerk);
-    }
-    if terms.jerk {
-        c += hinge_sq(q.jerk - limits.max_abs_jerk);
-    }
-    if terms.yaw_rate {
-        c += hinge_sq(q.yaw_rate.abs() - limits.max_abs_yaw_rate);
-    }
-    if terms.yaw_accel {
-        c += hinge_sq(q.yaw_accel.abs() - limits.max_abs_yaw_accel);
-    }
+    c += term(
+        terms.lon_accel,
+        hinge_sq(q.lon_accel - limits.max_lon_accel) + hinge_sq(limits.min_lon_accel - q.lon_accel),
+    );
+    c += term(
+        terms.lat_accel,
+        hinge_sq(q.lat_accel.abs() - limits.max_abs_lat_accel),
+    );
+    c += term(
+        terms.lon_jerk,
+        hinge_sq(q.lon_jerk.abs() - limits.max_abs_lon_jerk),
+    );
+    c += term(terms.jerk, hinge_sq(q.jerk - limits.max_abs_jerk));
+    c += term(
+        terms.yaw_rate,
+        hinge_sq(q.yaw_rate.abs() - limits.max_abs_yaw_rate),
+    );
+    c += term(
+        terms.yaw_accel,
+        hinge_sq(q.yaw_accel.abs() - limits.max_abs_yaw_accel),
+    );
     c
 }
 

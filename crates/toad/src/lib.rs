@@ -34,6 +34,7 @@ pub struct ReadmeDoctests;
 mod config;
 mod error;
 mod outcome;
+mod population;
 mod problem;
 mod search;
 

@@ -13,10 +13,11 @@
 
 use std::time::Instant;
 
-use toad_cem::{Cem, CemConfig, IterationStats};
+use toad_cem::{Cem, CemConfig, IterationStats, Layout};
 use toad_kin::{ComfortStep, Control, Horizon, KinematicModel, Pose, Trajectory};
 use toad_reward::{RewardError, Scorer, TrajectoryBatch, ranks_above};
 
+use crate::population::{self, Isa};
 use crate::{Choice, Init, Inverse, Mode, Outcome, Problem, SearchSpace, ToadConfig, ToadError};
 
 /// One frame of a multi-frame call: its scorer features, its problem and its sampler seed.
@@ -321,6 +322,8 @@ struct FrameState {
     comfort: Vec<ComfortStep>,
     stats: Vec<IterationStats>,
     evaluations: usize,
+    /// The instruction set of the population pass.
+    isa: Isa,
 }
 
 impl Default for FrameState {
@@ -343,6 +346,7 @@ impl Default for FrameState {
             comfort: Vec::new(),
             stats: Vec::new(),
             evaluations: 0,
+            isa: Isa::detect(),
         }
     }
 }
@@ -468,11 +472,16 @@ impl FrameState {
             }
         }
 
-        // The Gaussian, reusing its buffers when the shape is unchanged.
+        // The Gaussian, reusing its buffers when the shape is unchanged. Control-space samples
+        // are stored column-major for the population pass.
+        let layout = match config.space {
+            SearchSpace::Controls => Layout::ColumnMajor,
+            SearchSpace::Poses { .. } => Layout::RowMajor,
+        };
         let reusable = self
             .cem
             .as_ref()
-            .is_some_and(|c| c.dim() == d && c.config().population == m);
+            .is_some_and(|c| c.dim() == d && c.config().population == m && c.layout() == layout);
         if reusable {
             let cem = self.cem.as_mut().expect("checked above");
             cem.reset(&self.init_mean, &self.init_std, seed)?;
@@ -483,7 +492,8 @@ impl FrameState {
                 smoothing: config.smoothing,
             };
             let mut cem = Cem::new(cem_config, &self.init_mean, &self.init_std, seed)?
-                .with_floor(&self.floor)?;
+                .with_floor(&self.floor)?
+                .with_layout(layout);
             if config.space == SearchSpace::Controls {
                 let (lo, hi) = config.objective.limits.control_box(config.clamp_margin);
                 let lower: Vec<f64> = (0..d)
@@ -500,46 +510,63 @@ impl FrameState {
     }
 
     /// Draws M samples (clamped to the control box by the CEM's bounds), decodes each into
-    /// poses (written into the frame's slot of the scorer batch), controls and speeds, and
-    /// computes the closed-form terms C_anchor and C_comf.
+    /// poses (written into the frame's slot of the scorer batch), and computes the closed-form
+    /// terms C_anchor and C_comf.
     fn sample_population(&mut self, config: &ToadConfig, poses: &mut [Pose]) {
         let n = self.horizon.steps();
         let model = KinematicModel::new(self.horizon);
         let cem = self.cem.as_mut().expect("prepared for search");
         let d = cem.dim();
-        let inv_dt = 1.0 / self.horizon.dt();
         let samples = cem.sample();
-        if config.space == SearchSpace::Controls {
-            // All M rollouts at once, lanes in lockstep (bit-identical to one by one).
-            model.rollout_rows(samples, self.speed, poses, &mut self.speeds);
-        }
-        for (i, x) in samples.chunks_exact(d).enumerate() {
-            let rows = i * n..(i + 1) * n;
-            match config.space {
-                SearchSpace::Controls => controls_from_flat(x, &mut self.controls[rows.clone()]),
-                SearchSpace::Poses { .. } => decode(
-                    config.space,
-                    &model,
-                    self.speed,
-                    x,
-                    &mut poses[rows.clone()],
-                    &mut self.controls[rows.clone()],
-                    &mut self.speeds[rows.clone()],
-                ),
+        match config.space {
+            SearchSpace::Controls => {
+                // Column-major samples: BM, C_comf and C_anchor in one pass over all M, lanes in
+                // lockstep (bit-identical to one sample at a time).
+                let pass = population::Pass {
+                    model,
+                    speed: self.speed,
+                    last_control: self.last_control,
+                    objective: &config.objective,
+                    anchor: &self.anchor,
+                };
+                population::evaluate(
+                    self.isa,
+                    &pass,
+                    samples,
+                    poses,
+                    &mut self.anchor_costs,
+                    &mut self.comfort_costs,
+                );
             }
-            // C_comf in one pass over the steps: the same per-step definitions as
-            // `comfort_profile_into` + `comfort_cost`, without the intermediate buffer.
-            let mut previous = self.last_control;
-            let mut previous_lat = ComfortStep::initial_lat_accel(self.speed, self.last_control);
-            let mut c_comf = 0.0;
-            for (&u, &v) in self.controls[rows.clone()].iter().zip(&self.speeds[rows]) {
-                let q = ComfortStep::between(previous, previous_lat, u, v, inv_dt);
-                c_comf += config.objective.comfort_step_cost(&q);
-                previous = u;
-                previous_lat = q.lat_accel;
+            SearchSpace::Poses { .. } => {
+                let inv_dt = 1.0 / self.horizon.dt();
+                for (i, x) in samples.chunks_exact(d).enumerate() {
+                    let rows = i * n..(i + 1) * n;
+                    decode(
+                        config.space,
+                        &model,
+                        self.speed,
+                        x,
+                        &mut poses[rows.clone()],
+                        &mut self.controls[rows.clone()],
+                        &mut self.speeds[rows.clone()],
+                    );
+                    // C_comf in one pass over the steps: the same per-step definitions as
+                    // `comfort_profile_into` + `comfort_cost`, without the intermediate buffer.
+                    let mut previous = self.last_control;
+                    let mut previous_lat =
+                        ComfortStep::initial_lat_accel(self.speed, self.last_control);
+                    let mut c_comf = 0.0;
+                    for (&u, &v) in self.controls[rows.clone()].iter().zip(&self.speeds[rows]) {
+                        let q = ComfortStep::between(previous, previous_lat, u, v, inv_dt);
+                        c_comf += config.objective.comfort_step_cost(&q);
+                        previous = u;
+                        previous_lat = q.lat_accel;
+                    }
+                    self.comfort_costs[i] = c_comf;
+                    self.anchor_costs[i] = toad_reward::mean_squared_deviation(x, &self.anchor);
+                }
             }
-            self.comfort_costs[i] = c_comf;
-            self.anchor_costs[i] = toad_reward::mean_squared_deviation(x, &self.anchor);
         }
         self.evaluations += config.samples;
     }
