@@ -29,6 +29,9 @@
 //!   [`SingleTrajectoryPlanner`]) return [`Proposals`] (trajectories and the base index); the
 //!   [`Ranker`] they pick with is a parameter ([`OracleScorer`], or any [`toad_reward::Scorer`]
 //!   through [`SceneRanker`] / [`TokenRanker`]).
+//! * Agents replay their future ([`Reaction::Replay`]) or, when marked [`Reaction::Idm`],
+//!   are re-simulated by IDM against each scored ego simulation ([`Scene::agent_futures`] shows
+//!   the futures scoring uses); NAVSIM's at-fault rules apply to either.
 //! * [`Observation`]: perception without the future, as fixed-size tokens; [`export_dataset`]
 //!   writes (tokens, trajectories, sub-score targets) as safetensors.
 

@@ -5,11 +5,12 @@ use std::fmt::Write;
 use toad_kin::Trajectory;
 
 use crate::geometry::{OrientedBox, Vec2};
-use crate::scene::{AgentClass, AreaKind, LaneKind, Scene};
+use crate::scene::{AgentClass, AreaKind, LaneKind, Reaction, Scene};
 use crate::sim::VehicleParams;
 
 /// Draws `scene` as an SVG (x forward to the right, y up): drivable areas, lanes (route lanes
-/// tinted), agents at t = 0 with their 4 s futures dotted, the ego box, the route, the expert
+/// tinted), agents at t = 0 with their 4 s futures dotted (IDM-reactive agents outlined in
+/// magenta, their futures re-simulated against the expert), the ego box, the route, the expert
 /// (green) and the extra `trajectories` (blue).
 pub fn render_svg(scene: &Scene, trajectories: &[Trajectory]) -> String {
     let (xmin, xmax, ymin, ymax) = (-25.0, 95.0, -45.0, 45.0);
@@ -65,24 +66,37 @@ pub fn render_svg(scene: &Scene, trajectories: &[Trajectory]) -> String {
         r##"<polyline points="{}" fill="none" stroke="#3a6fd8" stroke-width="1.2" stroke-opacity="0.5"/>"##,
         poly(scene.route.points())
     );
-    for a in &scene.agents {
+    // Reactive agents are drawn as they respond to the expert.
+    let futures = scene.agent_futures(scene.expert.poses()).ok();
+    for (i, a) in scene.agents.iter().enumerate() {
+        let reactive = a.reaction != Reaction::Replay;
+        let future = futures.as_ref().map_or(&a.states, |f| &f[i]);
+        let box_at = |t: usize| {
+            let st = future[t.min(future.len() - 1)];
+            OrientedBox::new(Vec2::new(st.x, st.y), st.heading, a.length, a.width)
+        };
         let color = match a.class {
             AgentClass::Vehicle => "#d8643a",
             AgentClass::Cyclist => "#b03ad8",
             AgentClass::Pedestrian => "#d8b23a",
             AgentClass::Static => "#555555",
         };
-        for t in (10..a.states.len()).step_by(10) {
+        for t in (10..future.len()).step_by(10) {
             let _ = writeln!(
                 s,
                 r##"<polygon points="{}" fill="none" stroke="{color}" stroke-opacity="0.45" stroke-dasharray="2 2"/>"##,
-                poly(&a.box_at(t).corners())
+                poly(&box_at(t).corners())
             );
         }
+        let outline = if reactive {
+            r##"stroke="#e4007c" stroke-width="2.5""##
+        } else {
+            r##"stroke="#222""##
+        };
         let _ = writeln!(
             s,
-            r##"<polygon points="{}" fill="{color}" stroke="#222"/>"##,
-            poly(&a.box_at(0).corners())
+            r##"<polygon points="{}" fill="{color}" {outline}/>"##,
+            poly(&box_at(0).corners())
         );
     }
     let veh = VehicleParams::PACIFICA;
