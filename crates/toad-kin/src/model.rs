@@ -233,7 +233,7 @@ impl KinematicModel {
 /// that absurdly large headings (beyond ~5e5 rad, where a heading's ulp exceeds that) do not make
 /// every step a half turn.
 #[inline]
-fn half_turn_slack(heading: f64, prev_heading: f64) -> f64 {
+pub(crate) fn half_turn_slack(heading: f64, prev_heading: f64) -> f64 {
     (8.0 * f64::EPSILON * (PI + heading.abs() + prev_heading.abs())).min(1e-9)
 }
 

@@ -6,8 +6,10 @@
 //! hold a population dimension-major (one contiguous slice per control dimension) feed it
 //! directly and fuse their own per-step work into the same pass.
 
-use crate::model::{SMALL_ANGLE, sin_cos, sin_cos_small};
-use crate::{KinematicModel, Pose};
+use std::f64::consts::PI;
+
+use crate::model::{SMALL_ANGLE, half_turn_slack, sin_cos, sin_cos_small};
+use crate::{Control, KinematicModel, Pose, Trajectory, wrap_angle};
 
 /// Rows rolled out together by [`KinematicModel::rollout_rows`].
 pub const LANES: usize = 8;
@@ -153,6 +155,93 @@ impl KinematicModel {
     }
 }
 
+impl KinematicModel {
+    /// BM⁻¹ of every trajectory of `trajectories` from speed `v0`, written row-major into
+    /// `controls` (n_p per trajectory), W trajectories in lockstep. No validation beyond
+    /// debug-build length checks; the result equals [`KinematicModel::invert_unchecked`] of each
+    /// trajectory bit for bit. A lane whose trajectory has a half-turn step (the rare branch of
+    /// the inverse) is redone with `invert_unchecked` itself. Pick W for the vector width the
+    /// caller is compiled for (4 or 8 doubles); the function is inlined into its caller.
+    #[inline(always)]
+    pub fn invert_lanes<const W: usize>(
+        &self,
+        trajectories: &[Trajectory],
+        v0: f64,
+        controls: &mut [Control],
+    ) {
+        let n = self.horizon().steps();
+        debug_assert!(
+            controls.len() == trajectories.len() * n && trajectories.iter().all(|t| t.len() == n)
+        );
+        let inv_dt = 1.0 / self.horizon().dt();
+        for (group, out) in trajectories.chunks(W).zip(controls.chunks_mut(W * n)) {
+            // A partial group repeats its first trajectory in the spare lanes and stores only
+            // its own.
+            let lane = |l: usize| group[if l < group.len() { l } else { 0 }].poses();
+            let mut previous = [Pose::default(); W];
+            let (mut cos_t, mut sin_t) = ([1.0_f64; W], [0.0_f64; W]);
+            let mut v_prev = [v0; W];
+            let mut half_turn = [false; W];
+            for k in 0..n {
+                let mut pose = [Pose::default(); W];
+                for (l, p) in pose.iter_mut().enumerate() {
+                    *p = lane(l)[k];
+                }
+                let mut turn = [0.0; W];
+                for l in 0..W {
+                    turn[l] = pose[l].heading - previous[l].heading;
+                }
+                // `wrap_angle` returns angles in (−π, π] unchanged, the usual case.
+                if turn
+                    .iter()
+                    .fold(false, |out, &t| out | !(t > -PI && t <= PI))
+                {
+                    for t in &mut turn {
+                        *t = wrap_angle(*t);
+                    }
+                }
+                let mut sh = [0.0; W];
+                let mut ch = [0.0; W];
+                for l in 0..W {
+                    (sh[l], ch[l]) = sin_cos_small(0.5 * turn[l]);
+                }
+                if turn
+                    .iter()
+                    .fold(false, |far, t| far | ((0.5 * t).abs() > SMALL_ANGLE))
+                {
+                    for l in 0..W {
+                        (sh[l], ch[l]) = sin_cos(0.5 * turn[l]);
+                    }
+                }
+                for l in 0..W {
+                    let (dx, dy) = (pose[l].x - previous[l].x, pose[l].y - previous[l].y);
+                    let cos_mid = cos_t[l] * ch[l] - sin_t[l] * sh[l];
+                    let sin_mid = sin_t[l] * ch[l] + cos_t[l] * sh[l];
+                    let along = dx * cos_mid + dy * sin_mid;
+                    half_turn[l] |=
+                        PI - turn[l].abs() <= half_turn_slack(pose[l].heading, previous[l].heading);
+                    // max(2·m − v_{k−1}, 0), letting NaN through.
+                    let unclamped = 2.0 * along * inv_dt - v_prev[l];
+                    let v = if unclamped < 0.0 { 0.0 } else { unclamped };
+                    if l < group.len() {
+                        out[l * n + k] = Control::new((v - v_prev[l]) * inv_dt, turn[l] * inv_dt);
+                    }
+                    let (sf, cf) = (2.0 * sh[l] * ch[l], ch[l] * ch[l] - sh[l] * sh[l]);
+                    (cos_t[l], sin_t[l]) =
+                        (cos_t[l] * cf - sin_t[l] * sf, sin_t[l] * cf + cos_t[l] * sf);
+                    v_prev[l] = v;
+                }
+                previous = pose;
+            }
+            for (l, t) in group.iter().enumerate() {
+                if half_turn[l] {
+                    self.invert_unchecked(t.poses(), v0, &mut out[l * n..(l + 1) * n]);
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use crate::{Control, Horizon, KinematicModel, Pose};
@@ -163,6 +252,87 @@ mod tests {
                 && p.y.to_bits() == q.y.to_bits()
                 && p.heading.to_bits() == q.heading.to_bits()
         })
+    }
+
+    #[test]
+    fn invert_lanes_equals_single_inverses_bit_for_bit() {
+        use std::f64::consts::PI;
+        let mut state = 777_u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for (steps, dt, count) in [
+            (8, 0.5, 64),
+            (8, 0.5, 13),
+            (3, 0.1, 9),
+            (12, 1.0, 3),
+            (1, 0.5, 5),
+        ] {
+            let model = KinematicModel::new(Horizon::new(steps, dt).unwrap());
+            // Rollouts with large turns, noisy poses, wrapped headings, exact half turns and
+            // motion against the heading.
+            let trajectories: Vec<crate::Trajectory> = (0..count)
+                .map(|i| {
+                    let u: Vec<Control> = (0..steps)
+                        .map(|_| Control::new(4.0 * next(), 3.0 * next()))
+                        .collect();
+                    let mut p = model.rollout(&u, 5.0).unwrap().into_parts().0;
+                    for (k, q) in p.iter_mut().enumerate() {
+                        match i % 5 {
+                            1 => {
+                                q.x += 0.3 * next();
+                                q.y += 0.3 * next();
+                            }
+                            2 => q.heading += 7.0 * next(),
+                            4 => q.x = -q.x,
+                            _ => {}
+                        }
+                    }
+                    if i % 5 == 3 {
+                        // An exact half turn at one step.
+                        let k = steps / 2;
+                        p[k].heading = if k == 0 { 0.0 } else { p[k - 1].heading } + PI;
+                    }
+                    crate::Trajectory::new(p)
+                })
+                .collect();
+            let mut half_turns = 0;
+            let mut lanes = vec![Control::default(); count * steps];
+            model.invert_lanes::<4>(&trajectories, 5.0, &mut lanes);
+            let mut wide = vec![Control::default(); count * steps];
+            model.invert_lanes::<8>(&trajectories, 5.0, &mut wide);
+            for (i, t) in trajectories.iter().enumerate() {
+                let mut single = vec![Control::default(); steps];
+                model.invert_unchecked(t.poses(), 5.0, &mut single);
+                let bits = |c: &[Control]| {
+                    c.iter()
+                        .flat_map(|u| [u.accel.to_bits(), u.yaw_rate.to_bits()])
+                        .collect::<Vec<_>>()
+                };
+                half_turns += single
+                    .iter()
+                    .filter(|u| (u.yaw_rate * dt).abs() == PI)
+                    .count();
+                let rows = i * steps..(i + 1) * steps;
+                assert_eq!(
+                    bits(&lanes[rows.clone()]),
+                    bits(&single),
+                    "trajectory {i} of {count}"
+                );
+                assert_eq!(
+                    bits(&wide[rows]),
+                    bits(&single),
+                    "trajectory {i} of {count}"
+                );
+            }
+            assert!(
+                count < 5 || half_turns > 0,
+                "the half-turn branch is exercised"
+            );
+        }
     }
 
     #[test]

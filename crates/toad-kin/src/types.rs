@@ -201,6 +201,13 @@ impl From<Vec<Pose>> for Trajectory {
 }
 
 pub(crate) fn first_non_finite_pose(poses: &[Pose]) -> Option<(usize, f64)> {
+    // A branch-free (vectorised) screen first; the search only when something is off.
+    let bad = poses.iter().fold(false, |bad, p| {
+        bad | !(p.x.is_finite() & p.y.is_finite() & p.heading.is_finite())
+    });
+    if !bad {
+        return None;
+    }
     poses.iter().enumerate().find_map(|(i, p)| {
         [p.x, p.y, p.heading]
             .into_iter()

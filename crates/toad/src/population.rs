@@ -12,7 +12,7 @@
 //! and picked at run time; none of them enables FMA contraction or reassociation (Rust never
 //! does either on its own), so the dispatched paths are bit-identical to the portable one.
 
-use toad_kin::{ComfortStep, Control, KinematicModel, Pose, RolloutLanes};
+use toad_kin::{ComfortStep, Control, KinematicModel, Pose, RolloutLanes, Trajectory};
 use toad_reward::Objective;
 
 /// The inputs shared by every sample of one frame's population.
@@ -93,12 +93,72 @@ pub(crate) fn evaluate(
     }
 }
 
+/// Step 1's BM⁻¹ of every proposal (exact inverse), row-major into `controls` (n_p per proposal),
+/// bit-identical to inverting them one by one.
+pub(crate) fn invert(
+    isa: Isa,
+    model: &KinematicModel,
+    proposals: &[Trajectory],
+    speed: f64,
+    controls: &mut [Control],
+) {
+    match isa {
+        Isa::Portable => model.invert_lanes::<4>(proposals, speed, controls),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => wide::invert_avx2(model, proposals, speed, controls),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => wide::invert_avx512(model, proposals, speed, controls),
+    }
+}
+
 /// The one place with `unsafe`: calling the pass compiled for a wider instruction set.
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 mod wide {
     use super::{Pass, evaluate_lanes};
-    use toad_kin::Pose;
+    use toad_kin::{Control, KinematicModel, Pose, Trajectory};
+
+    pub(super) fn invert_avx2(
+        model: &KinematicModel,
+        proposals: &[Trajectory],
+        speed: f64,
+        controls: &mut [Control],
+    ) {
+        assert!(std::arch::is_x86_feature_detected!("avx2"));
+        // SAFETY: the CPU has AVX2 (checked just above).
+        unsafe { invert_avx2_pass(model, proposals, speed, controls) }
+    }
+
+    pub(super) fn invert_avx512(
+        model: &KinematicModel,
+        proposals: &[Trajectory],
+        speed: f64,
+        controls: &mut [Control],
+    ) {
+        assert!(std::arch::is_x86_feature_detected!("avx512f"));
+        // SAFETY: the CPU has AVX-512F (checked just above).
+        unsafe { invert_avx512_pass(model, proposals, speed, controls) }
+    }
+
+    #[target_feature(enable = "avx2")]
+    fn invert_avx2_pass(
+        model: &KinematicModel,
+        proposals: &[Trajectory],
+        speed: f64,
+        controls: &mut [Control],
+    ) {
+        model.invert_lanes::<4>(proposals, speed, controls);
+    }
+
+    #[target_feature(enable = "avx512f")]
+    fn invert_avx512_pass(
+        model: &KinematicModel,
+        proposals: &[Trajectory],
+        speed: f64,
+        controls: &mut [Control],
+    ) {
+        model.invert_lanes::<8>(proposals, speed, controls);
+    }
 
     pub(super) fn avx2(
         pass: &Pass<'_>,
@@ -223,6 +283,36 @@ mod tests {
     use super::{Isa, Pass, evaluate};
     use toad_kin::{ComfortStep, Control, Horizon, KinematicModel, Pose};
     use toad_reward::{ComfortTerms, Objective};
+
+    /// The proposals' BM⁻¹ on every instruction set equals the inverse one by one, bit for bit.
+    #[test]
+    fn every_instruction_set_inverts_as_the_scalar_inverse() {
+        let model = KinematicModel::new(Horizon::NAVSIM);
+        let proposals: Vec<toad_kin::Trajectory> = (0..21)
+            .map(|i| {
+                let u: Vec<Control> = (0..8)
+                    .map(|k| Control::new(0.3 * (i % 7) as f64 - 1.0, 0.02 * (k * i % 9) as f64))
+                    .collect();
+                let mut poses = model.rollout(&u, 6.0).unwrap().into_parts().0;
+                poses[i % 8].y += 0.05 * i as f64;
+                toad_kin::Trajectory::new(poses)
+            })
+            .collect();
+        let mut expected = vec![Control::default(); 21 * 8];
+        for (t, out) in proposals.iter().zip(expected.chunks_exact_mut(8)) {
+            model.invert_unchecked(t.poses(), 6.0, out);
+        }
+        let bits = |c: &[Control]| {
+            c.iter()
+                .flat_map(|u| [u.accel.to_bits(), u.yaw_rate.to_bits()])
+                .collect::<Vec<_>>()
+        };
+        for isa in Isa::available() {
+            let mut controls = vec![Control::default(); 21 * 8];
+            super::invert(isa, &model, &proposals, 6.0, &mut controls);
+            assert_eq!(bits(&controls), bits(&expected), "{isa:?}");
+        }
+    }
 
     /// Every instruction set gives what the sample-by-sample computation gives, bit for bit:
     /// random populations with large turns (the library sine path), braking through zero, and

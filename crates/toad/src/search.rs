@@ -309,6 +309,8 @@ struct FrameState {
     anchor: Vec<f64>,
     /// σ0 per dimension (scratch for the init).
     init_std: Vec<f64>,
+    /// U = {BM⁻¹(τ⁽ⁱ⁾, v0)}, N × n_p (scratch for the init).
+    proposal_controls: Vec<Control>,
     /// μ0 per dimension (scratch for the init).
     init_mean: Vec<f64>,
     floor: Vec<f64>,
@@ -335,6 +337,7 @@ impl Default for FrameState {
             base_controls: Vec::new(),
             anchor: Vec::new(),
             init_std: Vec::new(),
+            proposal_controls: Vec::new(),
             init_mean: Vec::new(),
             floor: Vec::new(),
             cem: None,
@@ -439,24 +442,45 @@ impl FrameState {
                 // Welford's update (init_mean holds the running mean, init_std the sum of squares).
                 self.init_mean.fill(0.0);
                 self.init_std.fill(0.0);
-                let scratch = &mut self.controls[..n];
-                for (i, t) in problem.proposals.iter().enumerate() {
-                    let count = (i + 1) as f64;
-                    invert(config, &model, problem, t.poses(), scratch)?;
-                    for j in 0..d {
-                        let x = match config.space {
-                            SearchSpace::Controls => {
-                                let u = scratch[j / 2];
-                                if j % 2 == 0 { u.accel } else { u.yaw_rate }
-                            }
-                            SearchSpace::Poses { .. } => {
-                                let p = t.poses()[j / 3];
-                                [p.x, p.y, p.heading][j % 3]
-                            }
-                        };
-                        let delta = x - self.init_mean[j];
-                        self.init_mean[j] += delta / count;
-                        self.init_std[j] += delta * (x - self.init_mean[j]);
+                if (config.space, config.inverse) == (SearchSpace::Controls, Inverse::Exact) {
+                    // All N inverses at once, lanes in lockstep (bit-identical to one by one),
+                    // then the same updates in the same order, over the flat [a, ω, …] vector.
+                    let count = problem.proposals.len();
+                    self.proposal_controls.resize(count * n, Control::default());
+                    population::invert(
+                        self.isa,
+                        &model,
+                        problem.proposals,
+                        problem.speed,
+                        &mut self.proposal_controls,
+                    );
+                    for (i, u) in self.proposal_controls.chunks_exact(n).enumerate() {
+                        let count = (i + 1) as f64;
+                        let means = self.init_mean.chunks_exact_mut(2);
+                        let squares = self.init_std.chunks_exact_mut(2);
+                        for ((mean, square), u) in means.zip(squares).zip(u) {
+                            welford(&mut mean[0], &mut square[0], u.accel, count);
+                            welford(&mut mean[1], &mut square[1], u.yaw_rate, count);
+                        }
+                    }
+                } else {
+                    let scratch = &mut self.controls[..n];
+                    for (i, t) in problem.proposals.iter().enumerate() {
+                        let count = (i + 1) as f64;
+                        invert(config, &model, problem, t.poses(), scratch)?;
+                        for j in 0..d {
+                            let x = match config.space {
+                                SearchSpace::Controls => {
+                                    let u = scratch[j / 2];
+                                    if j % 2 == 0 { u.accel } else { u.yaw_rate }
+                                }
+                                SearchSpace::Poses { .. } => {
+                                    let p = t.poses()[j / 3];
+                                    [p.x, p.y, p.heading][j % 3]
+                                }
+                            };
+                            welford(&mut self.init_mean[j], &mut self.init_std[j], x, count);
+                        }
                     }
                 }
                 let count = problem.proposals.len() as f64;
@@ -707,6 +731,15 @@ impl FrameState {
             elapsed: Default::default(),
         }
     }
+}
+
+/// One step of Welford's update with the `count`-th value `x`: the running mean and sum of squared
+/// deviations.
+#[inline]
+fn welford(mean: &mut f64, squares: &mut f64, x: f64, count: f64) {
+    let delta = x - *mean;
+    *mean += delta / count;
+    *squares += delta * (x - *mean);
 }
 
 /// BM⁻¹ of a (validated) proposal with the configured inverse.
