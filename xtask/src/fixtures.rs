@@ -75,7 +75,7 @@ fn manifest_files(manifest: &str) -> Vec<String> {
 }
 
 /// `target/torch-venv` with torch 2.15.0 and numpy, made on first use; returns its python.
-fn venv(root: &Path) -> Result<PathBuf> {
+pub(crate) fn venv(root: &Path) -> Result<PathBuf> {
     let dir = root.join("target/torch-venv");
     let python = dir.join("bin/python");
     if dir.join(MARKER).is_file() && python.is_file() {

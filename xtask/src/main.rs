@@ -1,9 +1,10 @@
 //! Project automation for toad-rs: `cargo xtask <command>` (see `cargo xtask --help`).
 
-mod ablate;
 mod bench_latency;
+mod eval;
 mod fixtures;
 mod libtorch;
+mod scorers;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -23,14 +24,18 @@ enum Cmd {
     /// Runs every check CI runs: rustfmt, clippy -D warnings, all tests (libtorch is installed
     /// under target/ on first use unless LIBTORCH points at one).
     Test,
-    /// Runs the paper's tables on the synthetic benchmark and writes docs/results/ablation.md.
+    /// Runs the paper's tables on the synthetic benchmark with the learned scorers and writes
+    /// docs/results/ablation.md (libtorch is installed under target/ on first use).
     Ablate {
-        /// Scenes per split.
+        /// Test scenes per split.
         #[arg(long, default_value_t = 140)]
         scenes: usize,
-        /// Seed of the scenes.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
+    },
+    /// Measures ranking quality and calibration of the learned scorers; writes docs/scorers.md.
+    Scorers {
+        /// Test scenes per split.
+        #[arg(long, default_value_t = 200)]
+        scenes: usize,
     },
     /// Runs the latency benchmarks and regenerates docs/performance.md.
     BenchLatency {
@@ -40,6 +45,19 @@ enum Cmd {
         /// Only regenerate docs/performance.md from the last results.
         #[arg(long)]
         report_only: bool,
+    },
+    /// Exports toad-sim training sets and trains the generalising and the fixed-vocabulary
+    /// scorers (fixtures/learned/) with PyTorch in target/torch-venv.
+    TrainScorers {
+        /// Training scenes (navtest-like train subset).
+        #[arg(long, default_value_t = 8000)]
+        scenes: usize,
+        /// Validation scenes (navtest-like val subset).
+        #[arg(long, default_value_t = 400)]
+        val_scenes: usize,
+        /// Passes over the training scenes.
+        #[arg(long, default_value_t = 20)]
+        epochs: usize,
     },
     /// Installs libtorch 2.15.0 for tch (once, under target/) and prints the environment to use it.
     Libtorch,
@@ -56,10 +74,16 @@ fn main() -> Result<()> {
     let root = workspace_root();
     match cli.command {
         Cmd::Test => run_tests(&root),
-        Cmd::Ablate { scenes, seed } => ablate::ablate(&root, scenes, seed),
+        Cmd::Ablate { scenes } => eval::ablate(&root, scenes),
+        Cmd::Scorers { scenes } => eval::scorers(&root, scenes),
         Cmd::BenchLatency { quick, report_only } => {
             bench_latency::bench_latency(&root, quick, report_only)
         }
+        Cmd::TrainScorers {
+            scenes,
+            val_scenes,
+            epochs,
+        } => scorers::train(&root, scenes, val_scenes, epochs),
         Cmd::Fixtures { check } => fixtures::fixtures(&root, check),
         Cmd::Libtorch => {
             let lt = libtorch::ensure(&root)?;

@@ -17,6 +17,8 @@ mod sig {
         "forward(features, trajectories: Tensor[M, n_p, 3] float32) -> Tensor[M] float32";
     pub const NUM_POSES: &str = "num_poses() -> int";
     pub const EXAMPLE: &str = "example_observation() -> List[Tensor] (a valid observation, used for the load-time dry run)";
+    pub const SET_WEIGHTS: &str =
+        "set_weights(weights: Tensor) -> None (optional; needed for aggregation weights)";
 }
 
 /// Trajectories per frame in the load-time dry run.
@@ -81,11 +83,12 @@ pub struct ScoreStats {
     pub non_finite_inputs: u64,
 }
 
-/// How to load a [`TorchScorer`]: thread count, expected checksum.
+/// How to load a [`TorchScorer`]: thread count, expected checksum, aggregation weights.
 #[derive(Debug, Clone, Default)]
 pub struct LoadOptions {
     threads: Option<usize>,
     sha256: Option<String>,
+    weights: Option<Vec<f32>>,
 }
 
 impl LoadOptions {
@@ -103,6 +106,15 @@ impl LoadOptions {
     /// Refuses the file unless its SHA-256 is `hex` (64 hex digits).
     pub fn expect_sha256(mut self, hex: impl Into<String>) -> Self {
         self.sha256 = Some(hex.into());
+        self
+    }
+
+    /// Sets the module's aggregation weights before the dry run, through its optional
+    /// `set_weights(weights: Tensor) -> None` method (for DrivoR-style heads: noc, dac, ddc,
+    /// ttc, ep, comfort; see docs/scorer-contract.md). Loading fails if the module has no such
+    /// method or refuses the weights.
+    pub fn aggregation_weights(mut self, weights: &[f32]) -> Self {
+        self.weights = Some(weights.to_vec());
         self
     }
 
@@ -219,6 +231,9 @@ impl TorchScorer {
             stats: ScoreStats::default(),
             last_non_finite: 0,
         };
+        if let Some(w) = &options.weights {
+            scorer.set_aggregation_weights(w)?;
+        }
         scorer.dry_run()?;
         Ok(scorer)
     }
@@ -416,9 +431,51 @@ impl TorchScorer {
         self.last_non_finite = 0;
     }
 
+    /// Replaces the module's aggregation weights through its `set_weights(weights: Tensor)`
+    /// method (see [`LoadOptions::aggregation_weights`]); later calls score with them. Features
+    /// already encoded stay valid.
+    pub fn set_aggregation_weights(&mut self, weights: &[f32]) -> Result<(), Error> {
+        if weights.iter().any(|w| !w.is_finite()) {
+            return Err(Error::Setting(format!(
+                "aggregation weights must be finite, got {weights:?}"
+            )));
+        }
+        let _guard = tch::no_grad_guard();
+        let w = Tensor::from_slice(weights);
+        self.call_required("set_weights", sig::SET_WEIGHTS, &[&IValue::Tensor(w)])?;
+        // Stacked multi-frame features do not depend on the weights; nothing else is cached.
+        Ok(())
+    }
+
     /// The underlying module, for calls outside the contract.
     pub fn module(&self) -> &CModule {
         &self.module
+    }
+
+    /// Runs `encode` on an observation given as plain float32 buffers with their shapes (one
+    /// `(data, shape)` per input of `encode`, in order), for callers that hold no tensors.
+    pub fn encode_slices(
+        &mut self,
+        observation: &[(&[f32], &[usize])],
+    ) -> Result<TorchFeatures, Error> {
+        let tensors = observation
+            .iter()
+            .enumerate()
+            .map(|(i, (data, shape))| {
+                let n: usize = shape.iter().product();
+                if n != data.len() {
+                    return Err(Error::Setting(format!(
+                        "observation input {i} has {} values but shape {shape:?} needs {n}",
+                        data.len()
+                    )));
+                }
+                let dims: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
+                Tensor::from_slice(data)
+                    .f_reshape(dims.as_slice())
+                    .map_err(|e| module_error("encode", e))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        self.encode_observation(&tensors)
     }
 
     /// Runs `encode` on one frame's observation (the inputs of `encode`, in order) and checks

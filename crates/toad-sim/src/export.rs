@@ -10,9 +10,11 @@
 //! | `targets` | F32 | [S, M, 13] | columns of [`TARGET_COLUMNS`] |
 //! | `scene_seed` | I64 | [S] | the seed each scene was generated from |
 //! | `family` | I64 | [S] | index into `Family::ALL` |
-//! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert |
+//! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal |
 //!
-//! `__metadata__` records the split, the base seed, S, M and the column names.
+//! Rows of a scene come in that order: vocabulary, imitation proposals, control-space
+//! perturbations, position-space perturbations, expert. `__metadata__` records the split, the
+//! base seed, S, M, the column names and the perturbation bases.
 
 use std::io::Write;
 use std::path::Path;
@@ -24,14 +26,32 @@ use rayon::prelude::*;
 use toad_kin::{Control, Horizon, KinematicModel, Pose, Trajectory};
 
 use crate::observation::{Observation, TOKEN_DIM, TOKENS};
-use crate::planners::Vocabulary;
-use crate::scene::{Family, Split};
+use crate::planners::{ImitationFlaws, Vocabulary, imitation_proposals, pdm_closed_proposals};
+use crate::scene::{Family, Split, Subset};
 use crate::{Benchmark, SimError};
 
 /// Columns of the `targets` tensor.
 pub const TARGET_COLUMNS: [&str; 13] = [
     "nc", "dac", "ddc", "tlc", "ep", "ep_v1", "ttc", "ttc_v1", "lk", "c", "hc", "pdms", "epdms",
 ];
+
+/// What the free perturbations are drawn around.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PerturbationBases {
+    /// The 15 PDM-Closed proposals (privileged) and the expert.
+    PdmClosed,
+    /// The proposals of [`crate::ImitationPlanner`] with these settings, which are also exported
+    /// as rows (source 4): the training set of a scorer that must judge what an on-the-fly
+    /// planner proposes and what a search around it samples.
+    Imitation {
+        /// Proposals per scene.
+        proposals: usize,
+        /// The planner's flaws.
+        flaws: ImitationFlaws,
+        /// The planner's seed.
+        seed: u64,
+    },
+}
 
 /// What to export.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,18 +64,49 @@ pub struct DatasetConfig {
     pub seed: u64,
     /// Vocabulary trajectories per scene (a seeded random subset).
     pub from_vocabulary: usize,
-    /// Control-space perturbations (around the PDM-Closed proposals and the expert).
+    /// What the perturbations are drawn around.
+    pub bases: PerturbationBases,
+    /// Control-space perturbations per scene.
     pub control_perturbations: usize,
-    /// Position-space perturbations (smooth lateral and longitudinal noise on the same bases).
+    /// Position-space perturbations (smooth lateral and longitudinal noise) per scene.
     pub position_perturbations: usize,
+    /// Whether the expert trajectory is a row.
+    pub include_expert: bool,
     /// Perception seed of the tokens.
     pub perception_seed: u64,
 }
 
+impl Default for DatasetConfig {
+    /// A mixed set on the navtest-like training subset: 16 vocabulary rows, 8 + 8 perturbations
+    /// of the PDM-Closed proposals, the expert.
+    fn default() -> Self {
+        let split = Split::Navtest;
+        Self {
+            split,
+            n_scenes: 100,
+            seed: Subset::Train.base_seed(split),
+            from_vocabulary: 16,
+            bases: PerturbationBases::PdmClosed,
+            control_perturbations: 8,
+            position_perturbations: 8,
+            include_expert: true,
+            perception_seed: 0,
+        }
+    }
+}
+
 impl DatasetConfig {
-    /// Trajectories per scene (M): the three counts plus the expert.
+    /// Trajectories per scene (M).
     pub fn per_scene(&self) -> usize {
-        self.from_vocabulary + self.control_perturbations + self.position_perturbations + 1
+        let imitation = match self.bases {
+            PerturbationBases::PdmClosed => 0,
+            PerturbationBases::Imitation { proposals, .. } => proposals,
+        };
+        self.from_vocabulary
+            + imitation
+            + self.control_perturbations
+            + self.position_perturbations
+            + usize::from(self.include_expert)
     }
 }
 
@@ -120,9 +171,14 @@ pub fn export_dataset(
     config: &DatasetConfig,
     vocabulary: &Vocabulary,
 ) -> Result<usize, SimError> {
-    if config.n_scenes == 0 || vocabulary.is_empty() {
+    if config.n_scenes == 0 || config.per_scene() == 0 {
         return Err(SimError::InvalidArgument(
-            "need at least one scene and a vocabulary".into(),
+            "a dataset needs at least one scene and one trajectory per scene".into(),
+        ));
+    }
+    if config.from_vocabulary > 0 && vocabulary.is_empty() {
+        return Err(SimError::InvalidArgument(
+            "vocabulary rows were asked for but the vocabulary is empty".into(),
         ));
     }
     let bench = Benchmark::new(config.split, config.n_scenes, config.seed);
@@ -137,8 +193,28 @@ pub fn export_dataset(
                 let k = rng.random_range(0..vocabulary.len());
                 trajs.push((0, vocabulary.trajectories()[k].clone()));
             }
-            let mut bases = crate::planners::pdm_closed_proposals(&scene);
-            bases.push(scene.expert.clone());
+            let bases = match config.bases {
+                PerturbationBases::PdmClosed => {
+                    let mut b = pdm_closed_proposals(&scene);
+                    b.push(scene.expert.clone());
+                    b
+                }
+                PerturbationBases::Imitation {
+                    proposals,
+                    flaws,
+                    seed,
+                } => {
+                    let b = imitation_proposals(&scene, proposals, &flaws, seed);
+                    trajs.extend(b.iter().map(|t| (4, t.clone())));
+                    b
+                }
+            };
+            if bases.is_empty() && config.control_perturbations + config.position_perturbations > 0
+            {
+                return Err(SimError::InvalidArgument(
+                    "perturbations need at least one base proposal".into(),
+                ));
+            }
             for _ in 0..config.control_perturbations {
                 let b = &bases[rng.random_range(0..bases.len())];
                 trajs.push((1, perturb_controls(b, scene.ego.speed, &mut rng)));
@@ -147,7 +223,9 @@ pub fn export_dataset(
                 let b = &bases[rng.random_range(0..bases.len())];
                 trajs.push((2, perturb_positions(b, &mut rng)));
             }
-            trajs.push((3, scene.expert.clone()));
+            if config.include_expert {
+                trajs.push((3, scene.expert.clone()));
+            }
             let obs = Observation::perceive(&scene, config.perception_seed);
             let mut out = Rows {
                 tokens: obs.tokens,
@@ -245,6 +323,18 @@ pub fn export_dataset(
     meta.insert("n_scenes".into(), s.to_string().into());
     meta.insert("per_scene".into(), m.to_string().into());
     meta.insert("target_columns".into(), TARGET_COLUMNS.join(",").into());
+    meta.insert("bases".into(), format!("{:?}", config.bases).into());
+    meta.insert(
+        "rows".into(),
+        format!(
+            "vocabulary {}, control perturbations {}, position perturbations {}, expert {}",
+            config.from_vocabulary,
+            config.control_perturbations,
+            config.position_perturbations,
+            config.include_expert
+        )
+        .into(),
+    );
     meta.insert(
         "generator".into(),
         format!("toad-sim {}", env!("CARGO_PKG_VERSION")).into(),

@@ -58,7 +58,7 @@ use rayon::prelude::*;
 
 pub use comfort::{ComfortChecks, ComfortInput, comfort_checks, extended_comfort, is_comfortable};
 pub use error::SimError;
-pub use export::{DatasetConfig, export_dataset};
+pub use export::{DatasetConfig, PerturbationBases, export_dataset};
 pub use generate::{generate_scene, generate_scene_pair, scene_seed};
 pub use geometry::{
     Aabb, MAX_COORD, OrientedBox, Polygon, Polyline, Projection, Vec2, convex_intersect,

@@ -555,6 +555,21 @@ fn imitation_proposal(
     )
 }
 
+/// The proposals [`ImitationPlanner`] draws for `scene` with `seed`, before ranking (the
+/// dataset exporter uses them so a scorer trains on exactly what the planner proposes).
+pub(crate) fn imitation_proposals(
+    scene: &Scene,
+    count: usize,
+    flaws: &ImitationFlaws,
+    seed: u64,
+) -> Vec<Trajectory> {
+    let obs = Observation::perceive(scene, seed);
+    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ scene.id.seed.wrapping_mul(0x2545_F491_4F6C_DD1D));
+    (0..count)
+        .map(|_| imitation_proposal(scene, &obs.agents, flaws, &mut rng))
+        .collect()
+}
+
 /// An on-the-fly imitation planner (iPad / DrivoR style): a handful of proposals from a noisy
 /// imitation policy that sees only perception (noisy positions, misses, constant-velocity
 /// forecasts), picked by its own scorer.
@@ -577,12 +592,7 @@ impl Planner for ImitationPlanner {
         if self.proposals == 0 {
             return Err(SimError::InvalidArgument("zero proposals".into()));
         }
-        let obs = Observation::perceive(scene, self.seed);
-        let mut rng =
-            Pcg64Mcg::seed_from_u64(self.seed ^ scene.id.seed.wrapping_mul(0x2545_F491_4F6C_DD1D));
-        let ts = (0..self.proposals)
-            .map(|_| imitation_proposal(scene, &obs.agents, &self.flaws, &mut rng))
-            .collect();
+        let ts = imitation_proposals(scene, self.proposals, &self.flaws, self.seed);
         rank_and_pick(self.ranker.as_mut(), scene, ts)
     }
 }

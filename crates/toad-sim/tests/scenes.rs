@@ -214,6 +214,7 @@ fn export_writes_a_readable_safetensors_file() {
         control_perturbations: 3,
         position_perturbations: 2,
         perception_seed: 1,
+        ..DatasetConfig::default()
     };
     let vocab = Vocabulary::cluster(32, 1, 3).unwrap();
     let rows = export_dataset(&path, &cfg, &vocab).unwrap();

@@ -1,0 +1,524 @@
+//! The paper's tables on toad-sim with the learned scorers (`cargo xtask ablate`).
+//!
+//! - "What drives the gain" (paper Tab. 2): on top of the on-the-fly imitation planner (iPad /
+//!   DrivoR-like, ranking its proposals with the generalising scorer), the fixed-vocabulary
+//!   planner (Hydra-MDP / GTRS-like, ranking the vocabulary with the fixed-vocabulary scorer) and
+//!   a single-trajectory planner: smoothing, re-scoring with either scorer, search with either
+//!   scorer as the reward, and a noisy oracle as a reference reward.
+//! - Component ablation (paper Tab. 3) and the M / K / E grid (paper Fig. 3), on the imitation
+//!   planner and the navhard-like split, with the generalising scorer as the reward.
+//!
+//! Scenes are the test subsets (the scorers trained on the navtest-like train subset).
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+use toad::{
+    Choice, Control, Init, Inverse, Mode, Objective, Optimizer, Problem, Scorer, SearchSpace,
+    ToadConfig,
+};
+use toad_sim::{
+    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, Proposals,
+    Scene, SingleTrajectoryPlanner, Split, Subset, Vocabulary, VocabularyPlanner,
+};
+
+use crate::learned::{Learned, LearnedRanker, SceneScorer, WEIGHTS_V1, WEIGHTS_V2};
+
+/// Noise of the oracle reference reward (metric units, i.e. score points / 100).
+const ORACLE_NOISE: f64 = 0.05;
+/// Seed of that noise.
+const ORACLE_SEED: u64 = 7;
+/// Proposals of the on-the-fly planner (as in its scorer's training set).
+pub const IMITATION_PROPOSALS: usize = 16;
+/// Seed of the planners' perception and policy noise; the scorers perceive with it too, so a
+/// planner and its scorer see one world.
+pub const PLANNER_SEED: u64 = 0x1111;
+
+/// The reward a row searches (or re-scores) with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Reward {
+    /// A learned scorer.
+    Learned(Learned),
+    /// The true metric plus seeded noise (privileged reference).
+    NoisyOracle,
+}
+
+/// One row of a table: a name, the configuration it runs (`None`: the planner's τ_base) and
+/// its reward.
+pub struct Variant {
+    name: String,
+    config: Option<ToadConfig>,
+    reward: Reward,
+}
+
+fn row(name: &str, config: ToadConfig, reward: Reward) -> Variant {
+    Variant {
+        name: name.to_string(),
+        config: Some(config),
+        reward,
+    }
+}
+
+fn vanilla() -> Variant {
+    Variant {
+        name: "vanilla".into(),
+        config: None,
+        reward: Reward::Learned(Learned::Generalising),
+    }
+}
+
+const GENERALISING: Reward = Reward::Learned(Learned::Generalising);
+const VOCABULARY: Reward = Reward::Learned(Learned::Vocabulary);
+
+/// Tab. 2's rows for a planner whose TOAD setting is `toad`.
+fn gain_rows(toad: &ToadConfig, with_rescoring: bool) -> Vec<Variant> {
+    let with = |mode| ToadConfig {
+        mode,
+        ..toad.clone()
+    };
+    let smoothed = ToadConfig {
+        inverse: Inverse::Smoothed { jerk_weight: 1.0 },
+        ..toad.clone()
+    };
+    let mut rows = vec![
+        vanilla(),
+        row("+ smoothing (BM)", with(Mode::Smoothing), GENERALISING),
+    ];
+    if with_rescoring {
+        rows.push(row(
+            "+ re-scoring w/ generalising",
+            with(Mode::Rescoring),
+            GENERALISING,
+        ));
+        rows.push(row(
+            "+ re-scoring w/ fixed-vocabulary",
+            with(Mode::Rescoring),
+            VOCABULARY,
+        ));
+    }
+    rows.extend([
+        row(
+            "+ search w/ fixed-vocabulary scorer",
+            toad.clone(),
+            VOCABULARY,
+        ),
+        row(
+            "**+ TOAD (search w/ generalising scorer)**",
+            toad.clone(),
+            GENERALISING,
+        ),
+        row("+ TOAD, smoothed BM⁻¹ (ρ = 1)", smoothed, GENERALISING),
+        row(
+            "+ search w/ noisy oracle (reference)",
+            toad.clone(),
+            Reward::NoisyOracle,
+        ),
+    ]);
+    rows
+}
+
+/// Tab. 3's rows.
+fn component_rows() -> Vec<Variant> {
+    let base = ToadConfig::default();
+    let objective = base.objective;
+    let with_objective = |name: &str, objective| {
+        row(
+            name,
+            ToadConfig {
+                objective,
+                ..base.clone()
+            },
+            GENERALISING,
+        )
+    };
+    vec![
+        vanilla(),
+        row(
+            "normal init.",
+            ToadConfig {
+                init: Init::Normal { std: 1.0 },
+                ..base.clone()
+            },
+            GENERALISING,
+        ),
+        row(
+            "traj. space",
+            ToadConfig {
+                space: SearchSpace::POSES,
+                ..base.clone()
+            },
+            GENERALISING,
+        ),
+        with_objective(
+            "w/o scorer reward",
+            Objective {
+                use_scorer: false,
+                ..objective
+            },
+        ),
+        with_objective(
+            "w/o comfort reward",
+            Objective {
+                use_comfort: false,
+                ..objective
+            },
+        ),
+        with_objective(
+            "w/o anchor reward",
+            Objective {
+                use_anchor: false,
+                ..objective
+            },
+        ),
+        row("TOAD", base, GENERALISING),
+    ]
+}
+
+/// Fig. 3's grid: M (with E = max(1, M/8)), K and E around the defaults.
+fn grid_rows() -> Vec<Variant> {
+    let base = ToadConfig::default();
+    let mut rows = vec![vanilla()];
+    for m in [2, 8, 16, 32, 64, 128] {
+        rows.push(row(
+            &format!("M = {m}, E = {}", (m / 8).max(1)),
+            ToadConfig {
+                samples: m,
+                elites: (m / 8).max(1),
+                ..base.clone()
+            },
+            GENERALISING,
+        ));
+    }
+    for k in [1, 2, 5, 10, 20] {
+        rows.push(row(
+            &format!("K = {k}"),
+            ToadConfig {
+                iterations: k,
+                ..base.clone()
+            },
+            GENERALISING,
+        ));
+    }
+    for e in [1, 2, 4, 8, 16, 32] {
+        rows.push(row(
+            &format!("E = {e}"),
+            ToadConfig {
+                elites: e,
+                ..base.clone()
+            },
+            GENERALISING,
+        ));
+    }
+    rows
+}
+
+/// The metric and scorer weights of a split: PDMS with v1 weights on the navtest-like split,
+/// EPDMS with DrivoR's v2 weights on the navhard-like one.
+pub fn metric_of(split: Split) -> (MetricKind, &'static [f32; 6]) {
+    match split {
+        Split::Navtest => (MetricKind::Pdms, &WEIGHTS_V1),
+        Split::Navhard => (MetricKind::Epdms, &WEIGHTS_V2),
+    }
+}
+
+/// A metric's name for tables.
+pub fn metric_name(metric: MetricKind) -> &'static str {
+    match metric {
+        MetricKind::Pdms => "PDMS",
+        MetricKind::Epdms => "EPDMS",
+    }
+}
+
+/// Both learned scorers, loaded once per worker.
+struct Scorers {
+    generalising: SceneScorer,
+    vocabulary: SceneScorer,
+}
+
+impl Scorers {
+    fn load(root: &Path, split: Split) -> Result<Self> {
+        let (_, weights) = metric_of(split);
+        Ok(Self {
+            generalising: Learned::Generalising.load(root, weights, PLANNER_SEED)?,
+            vocabulary: Learned::Vocabulary.load(root, weights, PLANNER_SEED)?,
+        })
+    }
+
+    fn get(&mut self, which: Learned) -> &mut SceneScorer {
+        match which {
+            Learned::Generalising => &mut self.generalising,
+            Learned::Vocabulary => &mut self.vocabulary,
+        }
+    }
+}
+
+/// Scenes of a split with one planner's proposals for each.
+struct Frames {
+    split: Split,
+    metric: MetricKind,
+    planner: String,
+    scenes: Vec<Scene>,
+    proposals: Vec<Proposals>,
+}
+
+/// Plans every scene; `make` builds the planner around a worker's loaded scorers.
+fn plan_all<P, F>(root: &Path, split: Split, scenes: &[Scene], make: F) -> Result<Frames>
+where
+    P: Planner,
+    F: Fn(&Path) -> Result<P> + Sync,
+{
+    let (metric, _) = metric_of(split);
+    let name = make(root)?.name().to_string();
+    let proposals = scenes
+        .par_iter()
+        .map_init(
+            || make(root),
+            |planner, scene| -> Result<Proposals> {
+                let planner = planner.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
+                Ok(planner.plan(scene)?)
+            },
+        )
+        .collect::<Result<Vec<_>>>()
+        .with_context(|| format!("planner {name} failed"))?;
+    Ok(Frames {
+        split,
+        metric,
+        planner: name,
+        scenes: scenes.to_vec(),
+        proposals,
+    })
+}
+
+struct RowResult {
+    mean: f64,
+    stderr: f64,
+    changed: f64,
+    millis: f64,
+}
+
+/// Runs TOAD with `config` and `scorer` on one frame; returns the chosen trajectory's true
+/// metric, whether it differs from τ_base, and the optimiser's wall time in ms.
+fn run_frame<S: Scorer<Observation = Scene>>(
+    config: &ToadConfig,
+    scorer: &mut S,
+    scene: &Scene,
+    proposals: &Proposals,
+    metric: MetricKind,
+) -> Result<(f64, bool, f64)> {
+    let mut optimizer = Optimizer::new(config.clone())?;
+    let features = scorer.encode(scene)?;
+    let ego = &scene.ego;
+    // The model drives forward only; the generator's speeds are ≥ 0 already.
+    let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
+        .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+    let start = Instant::now();
+    let outcome = optimizer.optimize(scorer, &features, &problem)?;
+    let millis = start.elapsed().as_secs_f64() * 1e3;
+    if let Some(e) = &outcome.scorer_error {
+        anyhow::bail!("the scorer failed during the search: {e}");
+    }
+    let m = scene.score(&outcome.trajectory)?;
+    Ok((metric.of(&m), outcome.choice != Choice::Base, millis))
+}
+
+/// Runs one variant over all frames (in parallel) and scores the result with the true metric.
+fn evaluate(root: &Path, frames: &Frames, variant: &Variant) -> Result<RowResult> {
+    let per_frame = frames
+        .scenes
+        .par_iter()
+        .zip(&frames.proposals)
+        .map_init(
+            || None::<Scorers>,
+            |scorers, (scene, proposals)| -> Result<(f64, bool, f64)> {
+                let Some(config) = &variant.config else {
+                    let m = scene.score(proposals.base_trajectory())?;
+                    return Ok((frames.metric.of(&m), false, 0.0));
+                };
+                match variant.reward {
+                    Reward::NoisyOracle => {
+                        let mut oracle =
+                            OracleScorer::noisy(frames.metric, ORACLE_NOISE, ORACLE_SEED);
+                        run_frame(config, &mut oracle, scene, proposals, frames.metric)
+                    }
+                    Reward::Learned(which) => {
+                        if scorers.is_none() {
+                            *scorers = Some(Scorers::load(root, frames.split)?);
+                        }
+                        let scorer = scorers.as_mut().expect("loaded above").get(which);
+                        run_frame(config, scorer, scene, proposals, frames.metric)
+                    }
+                }
+            },
+        )
+        .collect::<Result<Vec<_>>>()?;
+    let n = per_frame.len() as f64;
+    let mean = per_frame.iter().map(|r| r.0).sum::<f64>() / n;
+    let var = per_frame.iter().map(|r| (r.0 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    Ok(RowResult {
+        mean,
+        stderr: (var / n).sqrt(),
+        changed: per_frame.iter().filter(|r| r.1).count() as f64 / n,
+        millis: per_frame.iter().map(|r| r.2).sum::<f64>() / n,
+    })
+}
+
+fn table(
+    out: &mut String,
+    root: &Path,
+    title: &str,
+    frames: &Frames,
+    variants: &[Variant],
+) -> Result<()> {
+    let metric = metric_name(frames.metric);
+    writeln!(out, "### {title}\n")?;
+    writeln!(
+        out,
+        "Planner: {}, split: {:?}-like (test subset), {} scenes.\n",
+        frames.planner,
+        frames.split,
+        frames.scenes.len()
+    )?;
+    writeln!(
+        out,
+        "| variant | {metric} (×100) | ± s.e. | vs vanilla | frames changed | ms / frame |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|")?;
+    let mut vanilla_mean = None;
+    for v in variants {
+        let r = evaluate(root, frames, v)?;
+        let base = *vanilla_mean.get_or_insert(r.mean);
+        let rel = if base > 0.0 {
+            100.0 * (r.mean - base) / base
+        } else {
+            f64::NAN
+        };
+        writeln!(
+            out,
+            "| {} | {:.1} | {:.1} | {:+.1} % | {:.0} % | {:.1} |",
+            v.name,
+            100.0 * r.mean,
+            100.0 * r.stderr,
+            rel,
+            100.0 * r.changed,
+            r.millis
+        )?;
+        eprintln!(
+            "  {title} / {} / {}: {:.2}",
+            frames.planner,
+            v.name,
+            100.0 * r.mean
+        );
+    }
+    writeln!(out)?;
+    Ok(())
+}
+
+/// Runs every table on `scenes` test scenes per split; returns the Markdown report.
+pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
+    let start = Instant::now();
+    let mut out = String::new();
+    writeln!(out, "# Ablations on the synthetic benchmark\n")?;
+    writeln!(
+        out,
+        "Generated by `cargo xtask ablate --scenes {scenes}`; do not edit by hand.\n\n\
+         Rewards are the two learned scorers of `fixtures/learned/` (see docs/scorers.md), loaded \
+         through toad-scorer-torch: the **generalising** scorer (trained on the imitation \
+         planner's proposals and free perturbations around them, like DrivoR's) and the \
+         **fixed-vocabulary** scorer (trained on vocabulary trajectories only, like GTRS's). The \
+         imitation planner ranks its {IMITATION_PROPOSALS} proposals with the generalising \
+         scorer, the vocabulary planner ranks its 4 096 entries with the fixed-vocabulary one; as \
+         in the paper, one scorer (the generalising one) is TOAD's reward for every planner. \
+         Scorer weights: NAVSIM v1 (1, 1, 0, 5, 5, 2) on the navtest-like split, DrivoR's v2 \
+         (10, 13, 6, 14, 15, 2) on the navhard-like one. The oracle reference reward is the true \
+         metric plus seeded noise of σ = {ORACLE_NOISE}. TOAD runs with the paper's defaults \
+         (K = 5, M = 64, E = 8, β = 0.5, λa = 0.5, λc = 0.05) and K = 100 for the \
+         fixed-vocabulary planner; the \"smoothed BM⁻¹\" row maps proposals to controls by least \
+         squares with a jerk penalty (toad::Inverse::Smoothed) instead of the exact inverse. \
+         Scenes are the fixed test subsets; means of the true metric ×100 with their standard \
+         error; \"ms / frame\" is the optimiser's wall time with the scorer (one intra-op thread, \
+         two frames at a time).\n"
+    )?;
+    let vocabulary = Arc::new(Vocabulary::standard()?);
+    for split in [Split::Navhard, Split::Navtest] {
+        let (metric, weights) = metric_of(split);
+        let scenes = Benchmark::subset(split, Subset::Test, scenes).generate_all()?;
+        let flaws = ImitationFlaws::default();
+        let imitation = plan_all(root, split, &scenes, |root| {
+            Ok(ImitationPlanner {
+                proposals: IMITATION_PROPOSALS,
+                flaws,
+                ranker: Box::new(LearnedRanker(Learned::Generalising.load(
+                    root,
+                    weights,
+                    PLANNER_SEED,
+                )?)),
+                seed: PLANNER_SEED,
+            })
+        })?;
+        let vocab = plan_all(root, split, &scenes, |root| {
+            Ok(VocabularyPlanner {
+                vocabulary: Arc::clone(&vocabulary),
+                ranker: Box::new(LearnedRanker(Learned::Vocabulary.load(
+                    root,
+                    weights,
+                    PLANNER_SEED,
+                )?)),
+            })
+        })?;
+        let single = plan_all(root, split, &scenes, |_| {
+            Ok(SingleTrajectoryPlanner {
+                flaws,
+                seed: PLANNER_SEED,
+            })
+        })?;
+        writeln!(out, "## {}: {:?}-like split\n", metric_name(metric), split)?;
+        let gain = "What drives the gain (Tab. 2)";
+        table(
+            &mut out,
+            root,
+            gain,
+            &imitation,
+            &gain_rows(&ToadConfig::default(), true),
+        )?;
+        table(
+            &mut out,
+            root,
+            gain,
+            &vocab,
+            &gain_rows(&ToadConfig::fixed_vocabulary(), true),
+        )?;
+        table(
+            &mut out,
+            root,
+            gain,
+            &single,
+            &gain_rows(&ToadConfig::default(), false),
+        )?;
+        if split == Split::Navhard {
+            table(
+                &mut out,
+                root,
+                "Component ablation (Tab. 3)",
+                &imitation,
+                &component_rows(),
+            )?;
+            table(
+                &mut out,
+                root,
+                "M, K and E (Fig. 3)",
+                &imitation,
+                &grid_rows(),
+            )?;
+        }
+    }
+    writeln!(
+        out,
+        "Machine: {machine}. Wall time of the whole run: {:.0} s.",
+        start.elapsed().as_secs_f64()
+    )?;
+    Ok(out)
+}

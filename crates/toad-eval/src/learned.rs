@@ -1,0 +1,227 @@
+//! The two learned scorers of `fixtures/learned/` as rewards and rankers on toad-sim scenes.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use toad::{RewardError, Scorer, Trajectory, TrajectoryBatch};
+use toad_reward::frame_split;
+use toad_scorer_torch::{TorchFeatures, TorchScorer};
+use toad_sim::{Observation, Ranker, Scene, SimError, TOKEN_DIM, TOKENS};
+
+/// Aggregation weights (noc, dac, ddc, ttc, ep, comfort): NAVSIM v1 / DrivoR's yaml defaults.
+pub const WEIGHTS_V1: [f32; 6] = [1.0, 1.0, 0.0, 5.0, 5.0, 2.0];
+/// Aggregation weights of DrivoR's NAVSIM-v2 evaluation.
+pub const WEIGHTS_V2: [f32; 6] = [10.0, 13.0, 6.0, 14.0, 15.0, 2.0];
+
+/// Trajectories per scene the scorers were trained on: their self-attention among trajectories
+/// saw sets of this size, so long lists are ranked in chunks of it.
+pub const TRAINED_SET_SIZE: usize = 64;
+
+/// Which learned scorer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Learned {
+    /// Trained on the imitation planner's proposals and free perturbations around them
+    /// (DrivoR's recipe).
+    Generalising,
+    /// Trained on fixed-vocabulary trajectories only (GTRS / Hydra-MDP's recipe).
+    Vocabulary,
+}
+
+impl Learned {
+    /// Both, in table order.
+    pub const ALL: [Learned; 2] = [Learned::Generalising, Learned::Vocabulary];
+
+    /// The file stem under `fixtures/learned/`.
+    pub fn stem(self) -> &'static str {
+        match self {
+            Learned::Generalising => "generalising",
+            Learned::Vocabulary => "vocabulary",
+        }
+    }
+
+    /// A name for tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Learned::Generalising => "generalising scorer",
+            Learned::Vocabulary => "fixed-vocabulary scorer",
+        }
+    }
+
+    /// The module file under `root`.
+    pub fn path(self, root: &Path) -> PathBuf {
+        root.join("fixtures/learned")
+            .join(format!("{}.pt", self.stem()))
+    }
+
+    /// The SHA-256 the manifest records for the module.
+    pub fn expected_sha256(self, root: &Path) -> Result<String> {
+        let path = root.join("fixtures/learned/manifest.json");
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!(
+                "reading {} (run `cargo xtask train-scorers`)",
+                path.display()
+            )
+        })?;
+        let manifest: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        let file = format!("{}.pt", self.stem());
+        match manifest["files"][&file].as_str() {
+            Some(h) => Ok(h.to_string()),
+            None => bail!("{} lists no sha256 for {file}", path.display()),
+        }
+    }
+
+    /// Loads the module (checked against the manifest's digest) with `weights` and one
+    /// intra-op thread (the experiments parallelise over scenes instead).
+    pub fn load(
+        self,
+        root: &Path,
+        weights: &[f32; 6],
+        perception_seed: u64,
+    ) -> Result<SceneScorer> {
+        let torch = TorchScorer::options()
+            .intra_op_threads(1)
+            .expect_sha256(self.expected_sha256(root)?)
+            .aggregation_weights(weights)
+            .load(self.path(root))
+            .with_context(|| format!("loading the {}", self.label()))?;
+        Ok(SceneScorer {
+            torch,
+            perception_seed,
+        })
+    }
+}
+
+/// A [`TorchScorer`] over toad-sim scenes: `encode` perceives the scene (noisy, never the
+/// future) and passes its tokens `[TOKENS, TOKEN_DIM]` to the module's `encode`; `score` sends
+/// the trajectories in sets of at most [`TRAINED_SET_SIZE`], in order (a search's batches of
+/// M = 64 go through whole; a 4 096-entry vocabulary in 64 calls).
+#[derive(Debug)]
+pub struct SceneScorer {
+    torch: TorchScorer,
+    /// Seed of the perception noise (a planner and its scorer share one perception).
+    pub perception_seed: u64,
+}
+
+impl SceneScorer {
+    /// The underlying TorchScript scorer.
+    pub fn torch(&mut self) -> &mut TorchScorer {
+        &mut self.torch
+    }
+}
+
+impl Scorer for SceneScorer {
+    type Observation = Scene;
+    type Features = TorchFeatures;
+
+    fn encode(&mut self, scene: &Scene) -> Result<TorchFeatures, RewardError> {
+        let obs = Observation::perceive(scene, self.perception_seed);
+        self.torch
+            .encode_slices(&[(&obs.tokens, &[TOKENS, TOKEN_DIM])])
+            .map_err(|e| RewardError::scorer_source(format!("learned scorer: {e}"), e))
+    }
+
+    fn score(
+        &mut self,
+        features: &TorchFeatures,
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        let mut start = 0;
+        while start < batch.len() {
+            let n = TRAINED_SET_SIZE.min(batch.len() - start);
+            self.torch.score(
+                features,
+                batch.slice(start, n),
+                &mut scores[start..start + n],
+            )?;
+            start += n;
+        }
+        Ok(())
+    }
+
+    fn score_frames(
+        &mut self,
+        features: &[&TorchFeatures],
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        let per_frame = frame_split(features.len(), batch.len(), scores.len())?;
+        if per_frame <= TRAINED_SET_SIZE {
+            return self.torch.score_frames(features, batch, scores);
+        }
+        // Frame by frame, so that each frame's trajectories are chunked.
+        for (b, frame) in features.iter().enumerate() {
+            let rows = b * per_frame..(b + 1) * per_frame;
+            self.score(frame, batch.slice(rows.start, per_frame), &mut scores[rows])?;
+        }
+        Ok(())
+    }
+}
+
+/// A planner's ranker from a learned scorer: one encode per scene.
+#[derive(Debug)]
+pub struct LearnedRanker(pub SceneScorer);
+
+impl Ranker for LearnedRanker {
+    fn rank(
+        &mut self,
+        scene: &Scene,
+        proposals: &[Trajectory],
+        scores: &mut [f64],
+    ) -> Result<(), SimError> {
+        let poses: Vec<_> = proposals
+            .iter()
+            .flat_map(|t| t.poses().iter().copied())
+            .collect();
+        let fail = |e: RewardError| SimError::InvalidArgument(format!("learned ranker: {e}"));
+        let steps = proposals.first().map_or(8, Trajectory::len);
+        let batch = TrajectoryBatch::new(&poses, steps).map_err(fail)?;
+        let features = self.0.encode(scene).map_err(fail)?;
+        self.0.score(&features, batch, scores).map_err(fail)
+    }
+}
+
+/// Wraps a scorer and keeps a copy of every trajectory it is asked to score (the samples a
+/// search visits) with the score it got.
+#[derive(Debug)]
+pub struct Recording<S> {
+    /// The wrapped scorer.
+    pub inner: S,
+    /// Every scored pose, in call order.
+    pub poses: Vec<toad::Pose>,
+    /// The score of every recorded trajectory.
+    pub scores: Vec<f64>,
+}
+
+impl<S> Recording<S> {
+    /// Starts recording around `inner`.
+    pub fn new(inner: S) -> Self {
+        Self {
+            inner,
+            poses: Vec::new(),
+            scores: Vec::new(),
+        }
+    }
+}
+
+impl<S: Scorer> Scorer for Recording<S> {
+    type Observation = S::Observation;
+    type Features = S::Features;
+
+    fn encode(&mut self, observation: &S::Observation) -> Result<S::Features, RewardError> {
+        self.inner.encode(observation)
+    }
+
+    fn score(
+        &mut self,
+        features: &S::Features,
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        self.inner.score(features, batch, scores)?;
+        self.poses.extend_from_slice(batch.poses());
+        self.scores.extend_from_slice(scores);
+        Ok(())
+    }
+}

@@ -1,0 +1,18 @@
+//! Experiments on toad-sim with the learned TorchScript scorers: the paper's ablation tables and the scorer-quality report.
+//!
+//! This crate links libtorch (through toad-scorer-torch), so it is not a default workspace
+//! member; `cargo xtask ablate` and `cargo xtask scorers` provision libtorch and run its
+//! binary. The pieces a planner engineer may reuse are the adapters of [`learned`]:
+//! [`SceneScorer`] (a [`toad_scorer_torch::TorchScorer`] that perceives a toad-sim scene and
+//! scores in sets of the training size), [`LearnedRanker`] (the same as a planner's ranker) and
+//! [`Recording`] (a scorer wrapper that keeps every trajectory a search asks about).
+
+mod ablate;
+mod learned;
+mod quality;
+
+pub use ablate::{IMITATION_PROPOSALS, PLANNER_SEED, Reward, ablate, metric_name, metric_of};
+pub use learned::{
+    Learned, LearnedRanker, Recording, SceneScorer, TRAINED_SET_SIZE, WEIGHTS_V1, WEIGHTS_V2,
+};
+pub use quality::report as scorer_report;

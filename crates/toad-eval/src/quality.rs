@@ -1,0 +1,392 @@
+//! How well each learned scorer ranks and how well it is calibrated, on three kinds of
+//! trajectories and both splits (`cargo xtask scorers`, written to docs/scorers.md).
+//!
+//! Trajectory sets, per test scene:
+//! - **vocabulary**: 64 entries of the standard vocabulary (seeded per scene);
+//! - **proposals**: the imitation planner's 16 proposals (what the ablation's planner proposes);
+//! - **CEM samples**: every trajectory a TOAD search (paper defaults, from those proposals)
+//!   asks the scorer itself to score — the samples a reward must judge, including the ones its
+//!   own errors attract the search to.
+//!
+//! Measures, per scene then averaged over scenes:
+//! - Spearman's ρ between the scorer's `forward` and the true metric (average ranks for ties;
+//!   scenes where the true metric is constant over the set are skipped);
+//! - top-1 regret: the best true metric in the set minus the true metric of the scorer's pick;
+//! - calibration of the scorer's PDMS estimate nc·dac·(5·ttc + 5·ep + 2·c)/12 from its
+//!   sub-scores against the true PDMS: expected calibration error over 10 equal-width bins, and
+//!   the mean signed error (over all trajectories of all scenes).
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Result;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+use toad::{Control, Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
+use toad_sim::{
+    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, Planner, Scene, Split, Subset,
+    Vocabulary,
+};
+
+use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_name, metric_of};
+use crate::learned::{Learned, LearnedRanker, Recording, SceneScorer, TRAINED_SET_SIZE};
+
+/// Vocabulary entries per scene in the vocabulary set.
+const VOCABULARY_PER_SCENE: usize = 64;
+/// Calibration bins.
+const BINS: usize = 10;
+
+/// The three trajectory sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Set {
+    Vocabulary,
+    Proposals,
+    CemSamples,
+}
+
+impl Set {
+    const ALL: [Set; 3] = [Set::Vocabulary, Set::Proposals, Set::CemSamples];
+    fn label(self) -> &'static str {
+        match self {
+            Set::Vocabulary => "vocabulary",
+            Set::Proposals => "planner proposals",
+            Set::CemSamples => "CEM samples",
+        }
+    }
+}
+
+/// One scene's evaluation on one set.
+#[derive(Debug, Default)]
+struct SceneEval {
+    spearman: Option<f64>,
+    regret: f64,
+    /// (predicted PDMS, true PDMS) per trajectory.
+    calibration: Vec<(f64, f64)>,
+    trajectories: usize,
+}
+
+/// Scores and sub-scores of `trajectories` (in sets of the training size, in order).
+fn predictions(
+    scorer: &mut SceneScorer,
+    scene: &Scene,
+    trajectories: &[Pose],
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let features = scorer.encode(scene)?;
+    let batch = TrajectoryBatch::new(trajectories, 8)?;
+    let mut scores = vec![0.0; batch.len()];
+    scorer.score(&features, batch, &mut scores)?;
+    let mut pdms = Vec::with_capacity(batch.len());
+    let mut sub = vec![0.0; TRAINED_SET_SIZE * 6];
+    let mut start = 0;
+    while start < batch.len() {
+        let n = TRAINED_SET_SIZE.min(batch.len() - start);
+        scorer
+            .torch()
+            .sub_scores(&features, batch.slice(start, n), &mut sub[..n * 6])?;
+        // Columns: nc, dac, ttc, ep, ddc, comfort.
+        pdms.extend(
+            sub[..n * 6]
+                .chunks_exact(6)
+                .map(|s| s[0] * s[1] * (5.0 * s[2] + 5.0 * s[3] + 2.0 * s[5]) / 12.0),
+        );
+        start += n;
+    }
+    Ok((scores, pdms))
+}
+
+/// Ranks with ties given their average rank.
+fn ranks(values: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..values.len()).collect();
+    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+    let mut out = vec![0.0; values.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && values[order[j + 1]] == values[order[i]] {
+            j += 1;
+        }
+        let rank = 0.5 * (i + j) as f64;
+        for &k in &order[i..=j] {
+            out[k] = rank;
+        }
+        i = j + 1;
+    }
+    out
+}
+
+/// Spearman's ρ (None if either side is constant).
+fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
+    let (ra, rb) = (ranks(a), ranks(b));
+    let n = a.len() as f64;
+    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
+    let (mut cov, mut va, mut vb) = (0.0, 0.0, 0.0);
+    for (x, y) in ra.iter().zip(&rb) {
+        cov += (x - ma) * (y - mb);
+        va += (x - ma).powi(2);
+        vb += (y - mb).powi(2);
+    }
+    (va > 0.0 && vb > 0.0).then(|| cov / (va * vb).sqrt())
+}
+
+fn evaluate_set(
+    scorer: &mut SceneScorer,
+    scene: &Scene,
+    poses: &[Pose],
+    metric: MetricKind,
+) -> Result<SceneEval> {
+    let (scores, predicted) = predictions(scorer, scene, poses)?;
+    let mut truth = Vec::with_capacity(scores.len());
+    let mut pdms = Vec::with_capacity(scores.len());
+    for t in poses.chunks_exact(8) {
+        let m = scene.score(&Trajectory::new(t.to_vec()))?;
+        truth.push(metric.of(&m));
+        pdms.push(m.pdms());
+    }
+    // The scorer's pick: the highest finite score (non-finite scores never win).
+    let pick = scores
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.is_finite())
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map_or(0, |(i, _)| i);
+    let best = truth.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    Ok(SceneEval {
+        spearman: spearman(&scores, &truth),
+        regret: best - truth[pick],
+        calibration: predicted.into_iter().zip(pdms).collect(),
+        trajectories: scores.len(),
+    })
+}
+
+/// The trajectories of `set` for one scene (the search uses `scorer` as its reward).
+fn set_poses(
+    set: Set,
+    scorer: &mut SceneScorer,
+    scene: &Scene,
+    vocabulary: &Vocabulary,
+    proposals: &toad_sim::Proposals,
+) -> Result<Vec<Pose>> {
+    Ok(match set {
+        Set::Vocabulary => {
+            let mut rng = Pcg64Mcg::seed_from_u64(scene.id.seed ^ 0x0CAB);
+            (0..VOCABULARY_PER_SCENE)
+                .flat_map(|_| {
+                    let k = rng.random_range(0..vocabulary.len());
+                    vocabulary.trajectories()[k].poses().to_vec()
+                })
+                .collect()
+        }
+        Set::Proposals => proposals
+            .trajectories
+            .iter()
+            .flat_map(|t| t.poses().iter().copied())
+            .collect(),
+        Set::CemSamples => {
+            let mut recording = Recording::new(&mut *scorer);
+            let mut optimizer = Optimizer::new(ToadConfig::default())?;
+            let features = recording.encode(scene)?;
+            let ego = &scene.ego;
+            let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
+                .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+            optimizer.optimize(&mut recording, &features, &problem)?;
+            recording.poses
+        }
+    })
+}
+
+struct Cell {
+    spearman: f64,
+    regret: f64,
+    ece: f64,
+    bias: f64,
+    per_scene: f64,
+    scenes: usize,
+}
+
+fn summarise(evals: &[SceneEval]) -> Cell {
+    let rhos: Vec<f64> = evals.iter().filter_map(|e| e.spearman).collect();
+    let all: Vec<(f64, f64)> = evals
+        .iter()
+        .flat_map(|e| e.calibration.iter().copied())
+        .collect();
+    let mut bins = vec![(0.0, 0.0, 0usize); BINS];
+    for &(p, t) in &all {
+        let b = ((p * BINS as f64) as usize).min(BINS - 1);
+        bins[b].0 += p;
+        bins[b].1 += t;
+        bins[b].2 += 1;
+    }
+    let n = all.len().max(1) as f64;
+    let ece = bins
+        .iter()
+        .filter(|b| b.2 > 0)
+        .map(|b| (b.0 - b.1).abs() / n)
+        .sum();
+    Cell {
+        spearman: rhos.iter().sum::<f64>() / rhos.len().max(1) as f64,
+        regret: evals.iter().map(|e| e.regret).sum::<f64>() / evals.len().max(1) as f64,
+        ece,
+        bias: all.iter().map(|(p, t)| p - t).sum::<f64>() / n,
+        per_scene: evals.iter().map(|e| e.trajectories).sum::<usize>() as f64
+            / evals.len().max(1) as f64,
+        scenes: rhos.len(),
+    }
+}
+
+/// Evaluates both scorers on `scenes` test scenes per split; returns the Markdown report.
+pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
+    let start = Instant::now();
+    let vocabulary = Vocabulary::standard()?;
+    let mut out = String::new();
+    writeln!(
+        out,
+        "# The learned scorers: which one can serve as a reward\n"
+    )?;
+    writeln!(
+        out,
+        "Generated by `cargo xtask scorers --scenes {scenes}`; do not edit by hand. The scorers, \
+         their training sets and their training are described in `fixtures/learned/manifest.json` \
+         and below the tables.\n\n\
+         Per test scene and trajectory set: Spearman's ρ between the scorer's output and the true \
+         metric (PDMS on the navtest-like split, EPDMS on the navhard-like one; scenes where the \
+         metric is constant over the set are left out of ρ), the top-1 regret (best true metric \
+         in the set minus that of the scorer's pick, ×100), and the calibration of the PDMS the \
+         sub-scores imply, nc·dac·(5·ttc + 5·ep + 2·c)/12, against the true PDMS (ECE over 10 \
+         bins and the mean signed error, ×100). Sets: 64 **vocabulary** entries per scene; the \
+         imitation planner's {IMITATION_PROPOSALS} **planner proposals**; the **CEM samples** a \
+         TOAD search (paper defaults, warm-started from those proposals) asks the scorer itself \
+         to score.\n"
+    )?;
+    writeln!(
+        out,
+        "| split | scorer | set | Spearman ρ | top-1 regret | ECE | mean error | trajectories / scene | scenes in ρ |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|")?;
+    for split in [Split::Navtest, Split::Navhard] {
+        let (metric, weights) = metric_of(split);
+        let bench = Benchmark::subset(split, Subset::Test, scenes);
+        let scene_list = bench.generate_all()?;
+        for which in Learned::ALL {
+            // One pass per scene over the three sets, in parallel over scenes.
+            let per_scene: Vec<[SceneEval; 3]> = scene_list
+                .par_iter()
+                .map_init(
+                    || -> Result<(SceneScorer, ImitationPlanner)> {
+                        let planner = ImitationPlanner {
+                            proposals: IMITATION_PROPOSALS,
+                            flaws: ImitationFlaws::default(),
+                            ranker: Box::new(LearnedRanker(Learned::Generalising.load(
+                                root,
+                                weights,
+                                PLANNER_SEED,
+                            )?)),
+                            seed: PLANNER_SEED,
+                        };
+                        Ok((which.load(root, weights, PLANNER_SEED)?, planner))
+                    },
+                    |state, scene| -> Result<[SceneEval; 3]> {
+                        let (scorer, planner) =
+                            state.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
+                        let proposals = planner.plan(scene)?;
+                        let mut evals = Set::ALL.map(|_| SceneEval::default());
+                        for (slot, set) in Set::ALL.into_iter().enumerate() {
+                            let poses = set_poses(set, scorer, scene, &vocabulary, &proposals)?;
+                            evals[slot] = evaluate_set(scorer, scene, &poses, metric)?;
+                        }
+                        Ok(evals)
+                    },
+                )
+                .collect::<Result<_>>()?;
+            for (slot, set) in Set::ALL.into_iter().enumerate() {
+                let evals: Vec<SceneEval> = per_scene
+                    .iter()
+                    .map(|s| SceneEval {
+                        spearman: s[slot].spearman,
+                        regret: s[slot].regret,
+                        calibration: s[slot].calibration.clone(),
+                        trajectories: s[slot].trajectories,
+                    })
+                    .collect();
+                let c = summarise(&evals);
+                writeln!(
+                    out,
+                    "| {:?} ({}) | {} | {} | {:.3} | {:.1} | {:.1} | {:+.1} | {:.0} | {} |",
+                    split,
+                    metric_name(metric),
+                    which.label(),
+                    set.label(),
+                    c.spearman,
+                    100.0 * c.regret,
+                    100.0 * c.ece,
+                    100.0 * c.bias,
+                    c.per_scene,
+                    c.scenes
+                )?;
+                eprintln!(
+                    "  {split:?} / {} / {}: ρ {:.3}, regret {:.1}",
+                    which.label(),
+                    set.label(),
+                    c.spearman,
+                    100.0 * c.regret
+                );
+            }
+        }
+    }
+    writeln!(out)?;
+    training_section(root, &mut out)?;
+    writeln!(
+        out,
+        "Machine: {machine}. Wall time of the whole run: {:.0} s.",
+        start.elapsed().as_secs_f64()
+    )?;
+    Ok(out)
+}
+
+/// The training facts of both scorers, from the manifest.
+fn training_section(root: &Path, out: &mut String) -> Result<()> {
+    let text = std::fs::read_to_string(root.join("fixtures/learned/manifest.json"))?;
+    let m: serde_json::Value = serde_json::from_str(&text)?;
+    writeln!(out, "## Training (from fixtures/learned/manifest.json)\n")?;
+    writeln!(
+        out,
+        "Command: `{}`. Architecture: {}. Training: {}. Heads learn {} (v1-style TTC and EP, \
+         as DrivoR's targets).\n",
+        m["command"].as_str().unwrap_or("?"),
+        m["architecture"],
+        m["training"],
+        m["head_targets"]
+    )?;
+    writeln!(
+        out,
+        "| scorer | training rows | steps | threads | train time | final train BCE (sum of 6) | final val BCE | val ρ (PDMS) |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|")?;
+    for which in Learned::ALL {
+        let s = &m["scorers"][which.stem()];
+        let rows = s["train_data"]["n_scenes"]
+            .as_str()
+            .and_then(|n| n.parse::<u64>().ok())
+            .zip(
+                s["train_data"]["per_scene"]
+                    .as_str()
+                    .and_then(|n| n.parse::<u64>().ok()),
+            )
+            .map_or_else(|| "?".to_string(), |(a, b)| format!("{a} scenes × {b}"));
+        writeln!(
+            out,
+            "| {} | {} | {} | {} | {:.1} min | {} | {} | {} |",
+            which.label(),
+            rows,
+            s["steps"],
+            s["threads"],
+            s["train_seconds"].as_f64().unwrap_or(f64::NAN) / 60.0,
+            s["final"]["train_bce_sum"],
+            s["final"]["val"]["bce_sum"],
+            s["final"]["val"]["spearman_pdms"]
+        )?;
+    }
+    writeln!(out)?;
+    Ok(())
+}

@@ -1,0 +1,161 @@
+//! The dataset exporter's row layout for the two scorer training sets (issue 5).
+
+use toad_kin::Trajectory;
+use toad_sim::{
+    Benchmark, DatasetConfig, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer,
+    PerturbationBases, Planner, SceneRanker, SimError, Split, Vocabulary, export_dataset,
+};
+
+/// Reads one tensor of a safetensors file as raw bytes plus its shape.
+fn tensor(bytes: &[u8], name: &str) -> (Vec<u64>, Vec<u8>) {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let shape = header[name]["shape"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    let a = header[name]["data_offsets"][0].as_u64().unwrap() as usize;
+    let b = header[name]["data_offsets"][1].as_u64().unwrap() as usize;
+    (shape, bytes[8 + n + a..8 + n + b].to_vec())
+}
+
+fn i64s(b: &[u8]) -> Vec<i64> {
+    b.chunks_exact(8)
+        .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+        .collect()
+}
+
+fn f32s(b: &[u8]) -> Vec<f32> {
+    b.chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect()
+}
+
+fn temp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("toad_sim_export_rows_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn the_generalising_set_holds_exactly_the_imitation_planners_proposals_then_perturbations() {
+    let flaws = ImitationFlaws::default();
+    let cfg = DatasetConfig {
+        n_scenes: 3,
+        seed: 41,
+        from_vocabulary: 0,
+        bases: PerturbationBases::Imitation {
+            proposals: 5,
+            flaws,
+            seed: 9,
+        },
+        control_perturbations: 4,
+        position_perturbations: 3,
+        include_expert: false,
+        ..DatasetConfig::default()
+    };
+    assert_eq!(cfg.per_scene(), 12);
+    let path = temp("generalising.safetensors");
+    let rows = export_dataset(&path, &cfg, &Vocabulary::cluster(8, 1, 1).unwrap()).unwrap();
+    assert_eq!(rows, 36);
+    let bytes = std::fs::read(&path).unwrap();
+    let (shape, src) = tensor(&bytes, "source");
+    assert_eq!(shape, vec![3, 12]);
+    let expected: Vec<i64> = [vec![4; 5], vec![1; 4], vec![2; 3]].concat();
+    for scene in i64s(&src).chunks(12) {
+        assert_eq!(scene, expected.as_slice());
+    }
+    // The first rows are what the planner itself proposes for the scene (same seed).
+    let (_, trajs) = tensor(&bytes, "trajectories");
+    let trajs = f32s(&trajs);
+    let bench = Benchmark::new(Split::Navtest, 3, 41);
+    for i in 0..3 {
+        let scene = bench.scene(i).unwrap();
+        let mut planner = ImitationPlanner {
+            proposals: 5,
+            flaws,
+            ranker: Box::new(SceneRanker(OracleScorer::exact(MetricKind::Pdms))),
+            seed: 9,
+        };
+        let proposals = planner.plan(&scene).unwrap();
+        for (j, t) in proposals.trajectories.iter().enumerate() {
+            let row = &trajs[(i * 12 + j) * 24..(i * 12 + j + 1) * 24];
+            for (k, p) in t.poses().iter().enumerate() {
+                assert_eq!(row[3 * k], p.x as f32);
+                assert_eq!(row[3 * k + 1], p.y as f32);
+                assert_eq!(row[3 * k + 2], p.heading as f32);
+            }
+        }
+        // Perturbations differ from every proposal.
+        let perturbed = &trajs[(i * 12 + 5) * 24..(i * 12 + 6) * 24];
+        assert!(proposals.trajectories.iter().all(|t: &Trajectory| {
+            (t.poses()[7].x as f32 - perturbed[21]).abs()
+                + (t.poses()[7].y as f32 - perturbed[22]).abs()
+                > 0.0
+        }));
+    }
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn the_fixed_vocabulary_set_holds_vocabulary_rows_only() {
+    let vocab = Vocabulary::cluster(16, 1, 2).unwrap();
+    let cfg = DatasetConfig {
+        n_scenes: 2,
+        from_vocabulary: 6,
+        control_perturbations: 0,
+        position_perturbations: 0,
+        include_expert: false,
+        ..DatasetConfig::default()
+    };
+    let path = temp("vocabulary.safetensors");
+    assert_eq!(export_dataset(&path, &cfg, &vocab).unwrap(), 12);
+    let bytes = std::fs::read(&path).unwrap();
+    let (_, src) = tensor(&bytes, "source");
+    assert!(i64s(&src).iter().all(|&s| s == 0));
+    let (_, trajs) = tensor(&bytes, "trajectories");
+    for row in f32s(&trajs).chunks(24) {
+        let in_vocab = vocab.trajectories().iter().any(|t| {
+            t.poses()
+                .iter()
+                .enumerate()
+                .all(|(k, p)| row[3 * k] == p.x as f32 && row[3 * k + 1] == p.y as f32)
+        });
+        assert!(in_vocab, "every row is a vocabulary entry");
+    }
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn empty_datasets_are_typed_errors() {
+    let vocab = Vocabulary::cluster(8, 1, 2).unwrap();
+    let none = DatasetConfig {
+        from_vocabulary: 0,
+        control_perturbations: 0,
+        position_perturbations: 0,
+        include_expert: false,
+        ..DatasetConfig::default()
+    };
+    let path = temp("never.safetensors");
+    assert!(matches!(
+        export_dataset(&path, &none, &vocab),
+        Err(SimError::InvalidArgument(_))
+    ));
+    let no_bases = DatasetConfig {
+        from_vocabulary: 0,
+        bases: PerturbationBases::Imitation {
+            proposals: 0,
+            flaws: ImitationFlaws::default(),
+            seed: 1,
+        },
+        control_perturbations: 2,
+        ..DatasetConfig::default()
+    };
+    assert!(matches!(
+        export_dataset(&path, &no_bases, &vocab),
+        Err(SimError::InvalidArgument(_))
+    ));
+    assert!(!path.exists(), "nothing is written on error");
+}
