@@ -280,7 +280,7 @@ mod tests {
                         .map(|_| Control::new(4.0 * next(), 3.0 * next()))
                         .collect();
                     let mut p = model.rollout(&u, 5.0).unwrap().into_parts().0;
-                    for (k, q) in p.iter_mut().enumerate() {
+                    for q in &mut p {
                         match i % 5 {
                             1 => {
                                 q.x += 0.3 * next();
