@@ -131,7 +131,8 @@ struct Progress {
 #[derive(Debug, Default)]
 pub(crate) struct ReactiveScratch {
     progress: Vec<Progress>,
-    accel: Vec<f64>,
+    /// This step's acceleration, `None` while the agent stays on its replay.
+    accel: Vec<Option<f64>>,
     bodies: Vec<Body>,
 }
 
@@ -237,21 +238,20 @@ pub(crate) fn resimulate(
             }
             let a_brake = idm.interaction(pr.v, gap, v_lead);
             scratch.accel.push(if pr.on_replay && a_brake >= a_track {
-                f64::NAN // stays on its replay
+                None
             } else {
-                a_track.min(a_brake)
+                Some(a_track.min(a_brake))
             });
         }
         for (r, p) in paths.iter().enumerate() {
-            let a = scratch.accel[r];
             let pr = &mut scratch.progress[r];
             let replay = &agents[p.agent].states;
-            if a.is_nan() {
+            let Some(a) = scratch.accel[r] else {
                 pr.s = p.arc[k + 1];
                 pr.v = replay[k + 1].speed.max(0.0);
                 out[r].push(replay[k + 1]);
                 continue;
-            }
+            };
             pr.on_replay = false;
             let v_new = (pr.v + a * dt).max(0.0);
             // Never ahead of its replay: it only ever brakes relative to it.

@@ -134,8 +134,10 @@ impl IdmReaction {
             + (v * self.headway
                 + v * (v - v_lead) / (2.0 * (self.accel_max * self.decel_max).sqrt()))
             .max(0.0);
+        // max/min rather than clamp: parameters that fail validation must not panic here.
         (self.accel_max * (1.0 - (s_star / gap.max(0.1)).powi(2)))
-            .clamp(-self.decel_max, self.accel_max)
+            .max(-self.decel_max)
+            .min(self.accel_max)
     }
 
     fn is_valid(&self) -> bool {

@@ -421,6 +421,8 @@ fn bad_idm_parameters_and_stale_caches_are_typed_errors() {
             ..IdmReaction::follower(W)
         },
     ] {
+        // The IDM term itself does not panic on them.
+        let _ = bad.interaction(5.0, 10.0, 0.0);
         let mut s = scene(vec![follower(Reaction::Replay)], V);
         s.agents[0].reaction = Reaction::Idm(bad);
         assert!(matches!(s.validate(), Err(SimError::InvalidScene(_))));
