@@ -472,3 +472,19 @@ fn generated_scenes_have_reactive_followers_that_react() {
         "{reacted} of {reactive_agents} reacted to an emergency stop"
     );
 }
+
+#[test]
+fn both_frames_of_a_scene_pair_agree_on_who_reacts() {
+    let b = Benchmark::new(Split::Navhard, 14, 3);
+    let mut shared_reactive = 0;
+    for i in 0..14 {
+        let (prev, cur) = b.scene_pair(i).unwrap();
+        for a in &cur.agents {
+            if let Some(p) = prev.agents.iter().find(|p| p.id == a.id) {
+                assert_eq!(p.reaction, a.reaction, "scene {i} agent {}", a.id);
+                shared_reactive += usize::from(a.reaction != Reaction::Replay);
+            }
+        }
+    }
+    assert!(shared_reactive > 0);
+}
