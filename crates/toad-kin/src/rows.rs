@@ -177,15 +177,16 @@ impl KinematicModel {
         for (group, out) in trajectories.chunks(W).zip(controls.chunks_mut(W * n)) {
             // A partial group repeats its first trajectory in the spare lanes and stores only
             // its own.
-            let lane = |l: usize| group[if l < group.len() { l } else { 0 }].poses();
+            let lanes: [&[Pose]; W] =
+                std::array::from_fn(|l| group[if l < group.len() { l } else { 0 }].poses());
             let mut previous = [Pose::default(); W];
             let (mut cos_t, mut sin_t) = ([1.0_f64; W], [0.0_f64; W]);
             let mut v_prev = [v0; W];
             let mut half_turn = [false; W];
             for k in 0..n {
                 let mut pose = [Pose::default(); W];
-                for (l, p) in pose.iter_mut().enumerate() {
-                    *p = lane(l)[k];
+                for (p, lane) in pose.iter_mut().zip(&lanes) {
+                    *p = lane[k];
                 }
                 let mut turn = [0.0; W];
                 for l in 0..W {
@@ -213,6 +214,7 @@ impl KinematicModel {
                         (sh[l], ch[l]) = sin_cos(0.5 * turn[l]);
                     }
                 }
+                let mut accel = [0.0; W];
                 for l in 0..W {
                     let (dx, dy) = (pose[l].x - previous[l].x, pose[l].y - previous[l].y);
                     let cos_mid = cos_t[l] * ch[l] - sin_t[l] * sh[l];
@@ -223,13 +225,14 @@ impl KinematicModel {
                     // max(2·m − v_{k−1}, 0), letting NaN through.
                     let unclamped = 2.0 * along * inv_dt - v_prev[l];
                     let v = if unclamped < 0.0 { 0.0 } else { unclamped };
-                    if l < group.len() {
-                        out[l * n + k] = Control::new((v - v_prev[l]) * inv_dt, turn[l] * inv_dt);
-                    }
+                    accel[l] = (v - v_prev[l]) * inv_dt;
                     let (sf, cf) = (2.0 * sh[l] * ch[l], ch[l] * ch[l] - sh[l] * sh[l]);
                     (cos_t[l], sin_t[l]) =
                         (cos_t[l] * cf - sin_t[l] * sf, sin_t[l] * cf + cos_t[l] * sf);
                     v_prev[l] = v;
+                }
+                for l in 0..group.len() {
+                    out[l * n + k] = Control::new(accel[l], turn[l] * inv_dt);
                 }
                 previous = pose;
             }

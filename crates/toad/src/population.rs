@@ -85,7 +85,7 @@ pub(crate) fn evaluate(
     comfort_costs: &mut [f64],
 ) {
     match isa {
-        Isa::Portable => evaluate_lanes::<4>(pass, samples, poses, anchor_costs, comfort_costs),
+        Isa::Portable => evaluate_lanes::<8>(pass, samples, poses, anchor_costs, comfort_costs),
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => wide::avx2(pass, samples, poses, anchor_costs, comfort_costs),
         #[cfg(target_arch = "x86_64")]
@@ -194,7 +194,7 @@ mod wide {
         anchor_costs: &mut [f64],
         comfort_costs: &mut [f64],
     ) {
-        evaluate_lanes::<4>(pass, samples, poses, anchor_costs, comfort_costs);
+        evaluate_lanes::<8>(pass, samples, poses, anchor_costs, comfort_costs);
     }
 
     #[target_feature(enable = "avx512f")]
@@ -212,13 +212,21 @@ mod wide {
 /// Lanes `first..first + count` of a column, zero-padded to W.
 #[inline(always)]
 fn lanes_of<const W: usize>(column: &[f64], first: usize, count: usize) -> [f64; W] {
+    // The full group as a fixed-size copy (a variable-length one is a call to memcpy).
+    if count == W {
+        return column[first..first + W]
+            .try_into()
+            .expect("a full group of lanes");
+    }
     let mut out = [0.0; W];
     out[..count].copy_from_slice(&column[first..first + count]);
     out
 }
 
 /// The pass, W samples at a time (a last, partial group computes on zero lanes and stores only
-/// its own samples).
+/// its own samples). W = 8 on every instruction set: measured as fast as 4 with SSE2, faster
+/// with AVX2 (more independent work per step despite the spills), and faster than 16 with
+/// AVX-512.
 #[inline(always)]
 fn evaluate_lanes<const W: usize>(
     pass: &Pass<'_>,
