@@ -56,7 +56,7 @@ enum Cmd {
         #[arg(long, default_value_t = 400)]
         val_scenes: usize,
         /// Passes over the training scenes.
-        #[arg(long, default_value_t = 20)]
+        #[arg(long, default_value_t = 16)]
         epochs: usize,
     },
     /// Installs libtorch 2.15.0 for tch (once, under target/) and prints the environment to use it.
@@ -127,17 +127,13 @@ fn run_tests(root: &Path) -> Result<()> {
     run(cargo(root).args(["clippy", "--all-targets", "--", "-D", "warnings"]))?;
     run(cargo(root).args(["test"]))?;
     let lt = libtorch::ensure(root)?;
-    run(lt.apply(&mut cargo(root)).args([
-        "clippy",
-        "-p",
-        "toad-scorer-torch",
-        "--all-targets",
-        "--",
-        "-D",
-        "warnings",
-    ]))?;
+    // The crates that link libtorch (not default members, so the steps above skip them).
+    let torch_crates = ["-p", "toad-scorer-torch", "-p", "toad-eval"];
     run(lt
         .apply(&mut cargo(root))
-        .args(["test", "-p", "toad-scorer-torch"]))?;
+        .arg("clippy")
+        .args(torch_crates)
+        .args(["--all-targets", "--", "-D", "warnings"]))?;
+    run(lt.apply(&mut cargo(root)).arg("test").args(torch_crates))?;
     Ok(())
 }

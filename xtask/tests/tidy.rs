@@ -81,6 +81,27 @@ fn the_layering_holds() {
             );
         }
     }
+    // Whatever links torch stays out of the default members, so that `cargo test` builds
+    // without libtorch; `cargo xtask test` tests those crates explicitly.
+    let workspace = fs::read_to_string(root().join("Cargo.toml")).unwrap();
+    let defaults = &workspace[workspace.find("default-members").unwrap()..];
+    let defaults = &defaults[..defaults.find(']').unwrap()];
+    let xtask = fs::read_to_string(root().join("xtask/src/main.rs")).unwrap();
+    for dir in crates() {
+        let name = dir.file_name().unwrap().to_str().unwrap().to_string();
+        let links_torch =
+            name == "toad-scorer-torch" || deps_of(&name).iter().any(|d| d == "toad-scorer-torch");
+        if links_torch {
+            assert!(
+                !defaults.contains(&format!("crates/{name}\"")),
+                "{name} links libtorch and must not be a default member"
+            );
+            assert!(
+                xtask.contains(&format!("\"{name}\"")),
+                "cargo xtask test must test {name} explicitly"
+            );
+        }
+    }
     // toad-kin knows nothing of scorers or CEM; toad-cem nothing of driving.
     assert!(deps_of("toad-kin").iter().all(|d| !d.starts_with("toad")));
     assert!(deps_of("toad-cem").iter().all(|d| !d.starts_with("toad")));

@@ -390,3 +390,49 @@ fn training_section(root: &Path, out: &mut String) -> Result<()> {
     writeln!(out)?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{SceneEval, ranks, spearman, summarise};
+
+    #[test]
+    fn ties_share_their_average_rank() {
+        assert_eq!(ranks(&[3.0, 1.0, 3.0, 2.0]), vec![2.5, 0.0, 2.5, 1.0]);
+        assert_eq!(ranks(&[5.0; 3]), vec![1.0; 3]);
+    }
+
+    #[test]
+    fn spearman_is_one_for_any_increasing_map_and_minus_one_reversed() {
+        let a = [0.1, 0.5, -2.0, 7.0, 3.0];
+        let b: Vec<f64> = a.iter().map(|x: &f64| x.exp() * 10.0).collect();
+        let c: Vec<f64> = a.iter().map(|x| -x).collect();
+        assert!((spearman(&a, &b).unwrap() - 1.0).abs() < 1e-12);
+        assert!((spearman(&a, &c).unwrap() + 1.0).abs() < 1e-12);
+        assert_eq!(spearman(&a, &[1.0; 5]), None, "constant truth has no ρ");
+        // One swapped pair of five: 1 − 6·Σd²/(n(n²−1)) = 1 − 6·2/120 = 0.9.
+        let swapped = [1.0, 2.0, 3.0, 5.0, 4.0];
+        assert!((spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &swapped).unwrap() - 0.9).abs() < 1e-12);
+    }
+
+    #[test]
+    fn calibration_error_is_zero_when_predictions_are_right_on_average_per_bin() {
+        let exact = SceneEval {
+            spearman: Some(1.0),
+            regret: 0.0,
+            calibration: vec![(0.15, 0.1), (0.15, 0.2), (0.95, 0.95)],
+            trajectories: 3,
+        };
+        let c = summarise(&[exact]);
+        assert!(c.ece.abs() < 1e-12 && c.bias.abs() < 1e-12);
+        let biased = SceneEval {
+            spearman: None,
+            regret: 0.2,
+            calibration: vec![(0.9, 0.5), (0.8, 0.4)],
+            trajectories: 2,
+        };
+        let c = summarise(&[biased]);
+        assert!((c.ece - 0.4).abs() < 1e-12 && (c.bias - 0.4).abs() < 1e-12);
+        assert_eq!(c.scenes, 0);
+        assert!((c.regret - 0.2).abs() < 1e-12);
+    }
+}

@@ -337,7 +337,12 @@ pub fn export_dataset(
     );
     meta.insert(
         "generator".into(),
-        format!("toad-sim {}", env!("CARGO_PKG_VERSION")).into(),
+        format!(
+            "toad-sim {} (scene format {})",
+            env!("CARGO_PKG_VERSION"),
+            crate::scene::SCENE_FORMAT_VERSION
+        )
+        .into(),
     );
     write_safetensors(path, &tensors, meta)?;
     Ok(s * m)
