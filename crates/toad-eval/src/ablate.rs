@@ -26,7 +26,7 @@ use toad_sim::{
     Scene, SingleTrajectoryPlanner, Split, Subset, Vocabulary, VocabularyPlanner,
 };
 
-use crate::learned::{Learned, LearnedRanker, SceneScorer, WEIGHTS_V1, WEIGHTS_V2};
+use crate::learned::{Learned, PooledRanker, ScorerPool, WEIGHTS_V1, WEIGHTS_V2};
 
 /// Noise of the oracle reference reward (metric units, i.e. score points / 100).
 const ORACLE_NOISE: f64 = 0.05;
@@ -233,29 +233,6 @@ pub fn metric_name(metric: MetricKind) -> &'static str {
     }
 }
 
-/// Both learned scorers, loaded once per worker.
-struct Scorers {
-    generalising: SceneScorer,
-    vocabulary: SceneScorer,
-}
-
-impl Scorers {
-    fn load(root: &Path, split: Split) -> Result<Self> {
-        let (_, weights) = metric_of(split);
-        Ok(Self {
-            generalising: Learned::Generalising.load(root, weights, PLANNER_SEED)?,
-            vocabulary: Learned::Vocabulary.load(root, weights, PLANNER_SEED)?,
-        })
-    }
-
-    fn get(&mut self, which: Learned) -> &mut SceneScorer {
-        match which {
-            Learned::Generalising => &mut self.generalising,
-            Learned::Vocabulary => &mut self.vocabulary,
-        }
-    }
-}
-
 /// Scenes of a split with one planner's proposals for each.
 struct Frames {
     split: Split,
@@ -265,24 +242,18 @@ struct Frames {
     proposals: Vec<Proposals>,
 }
 
-/// Plans every scene; `make` builds the planner around a worker's loaded scorers.
-fn plan_all<P, F>(root: &Path, split: Split, scenes: &[Scene], make: F) -> Result<Frames>
+/// Plans every scene in parallel.
+fn plan_all<P, F>(split: Split, scenes: &[Scene], make: F) -> Result<Frames>
 where
     P: Planner,
-    F: Fn(&Path) -> Result<P> + Sync,
+    F: Fn() -> P + Sync,
 {
     let (metric, _) = metric_of(split);
-    let name = make(root)?.name().to_string();
+    let name = make().name().to_string();
     let proposals = scenes
         .par_iter()
-        .map_init(
-            || make(root),
-            |planner, scene| -> Result<Proposals> {
-                let planner = planner.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
-                Ok(planner.plan(scene)?)
-            },
-        )
-        .collect::<Result<Vec<_>>>()
+        .map_init(&make, |planner, scene| planner.plan(scene))
+        .collect::<Result<Vec<_>, _>>()
         .with_context(|| format!("planner {name} failed"))?;
     Ok(Frames {
         split,
@@ -326,34 +297,26 @@ fn run_frame<S: Scorer<Observation = Scene>>(
 }
 
 /// Runs one variant over all frames (in parallel) and scores the result with the true metric.
-fn evaluate(root: &Path, frames: &Frames, variant: &Variant) -> Result<RowResult> {
+fn evaluate(pool: &ScorerPool, frames: &Frames, variant: &Variant) -> Result<RowResult> {
     let per_frame = frames
         .scenes
         .par_iter()
         .zip(&frames.proposals)
-        .map_init(
-            || None::<Scorers>,
-            |scorers, (scene, proposals)| -> Result<(f64, bool, f64)> {
-                let Some(config) = &variant.config else {
-                    let m = scene.score(proposals.base_trajectory())?;
-                    return Ok((frames.metric.of(&m), false, 0.0));
-                };
-                match variant.reward {
-                    Reward::NoisyOracle => {
-                        let mut oracle =
-                            OracleScorer::noisy(frames.metric, ORACLE_NOISE, ORACLE_SEED);
-                        run_frame(config, &mut oracle, scene, proposals, frames.metric)
-                    }
-                    Reward::Learned(which) => {
-                        if scorers.is_none() {
-                            *scorers = Some(Scorers::load(root, frames.split)?);
-                        }
-                        let scorer = scorers.as_mut().expect("loaded above").get(which);
-                        run_frame(config, scorer, scene, proposals, frames.metric)
-                    }
+        .map(|(scene, proposals)| -> Result<(f64, bool, f64)> {
+            let Some(config) = &variant.config else {
+                let m = scene.score(proposals.base_trajectory())?;
+                return Ok((frames.metric.of(&m), false, 0.0));
+            };
+            match variant.reward {
+                Reward::NoisyOracle => {
+                    let mut oracle = OracleScorer::noisy(frames.metric, ORACLE_NOISE, ORACLE_SEED);
+                    run_frame(config, &mut oracle, scene, proposals, frames.metric)
                 }
-            },
-        )
+                Reward::Learned(which) => pool.with(which, |scorer| {
+                    run_frame(config, scorer, scene, proposals, frames.metric)
+                })?,
+            }
+        })
         .collect::<Result<Vec<_>>>()?;
     let n = per_frame.len() as f64;
     let mean = per_frame.iter().map(|r| r.0).sum::<f64>() / n;
@@ -368,7 +331,7 @@ fn evaluate(root: &Path, frames: &Frames, variant: &Variant) -> Result<RowResult
 
 fn table(
     out: &mut String,
-    root: &Path,
+    pool: &ScorerPool,
     title: &str,
     frames: &Frames,
     variants: &[Variant],
@@ -389,7 +352,7 @@ fn table(
     writeln!(out, "|---|---|---|---|---|---|")?;
     let mut vanilla_mean = None;
     for v in variants {
-        let r = evaluate(root, frames, v)?;
+        let r = evaluate(pool, frames, v)?;
         let base = *vanilla_mean.get_or_insert(r.mean);
         let rel = if base > 0.0 {
             100.0 * (r.mean - base) / base
@@ -445,55 +408,49 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
     let vocabulary = Arc::new(Vocabulary::standard()?);
     for split in [Split::Navhard, Split::Navtest] {
         let (metric, weights) = metric_of(split);
+        let pool = ScorerPool::new(root, weights, PLANNER_SEED);
+        let ranker = |which| {
+            Box::new(PooledRanker {
+                pool: Arc::clone(&pool),
+                which,
+            })
+        };
         let scenes = Benchmark::subset(split, Subset::Test, scenes).generate_all()?;
         let flaws = ImitationFlaws::default();
-        let imitation = plan_all(root, split, &scenes, |root| {
-            Ok(ImitationPlanner {
-                proposals: IMITATION_PROPOSALS,
-                flaws,
-                ranker: Box::new(LearnedRanker(Learned::Generalising.load(
-                    root,
-                    weights,
-                    PLANNER_SEED,
-                )?)),
-                seed: PLANNER_SEED,
-            })
+        let imitation = plan_all(split, &scenes, || ImitationPlanner {
+            proposals: IMITATION_PROPOSALS,
+            flaws,
+            ranker: ranker(Learned::Generalising),
+            seed: PLANNER_SEED,
         })?;
-        let vocab = plan_all(root, split, &scenes, |root| {
-            Ok(VocabularyPlanner {
-                vocabulary: Arc::clone(&vocabulary),
-                ranker: Box::new(LearnedRanker(Learned::Vocabulary.load(
-                    root,
-                    weights,
-                    PLANNER_SEED,
-                )?)),
-            })
+        let vocab = plan_all(split, &scenes, || VocabularyPlanner {
+            vocabulary: Arc::clone(&vocabulary),
+            ranker: ranker(Learned::Vocabulary),
         })?;
-        let single = plan_all(root, split, &scenes, |_| {
-            Ok(SingleTrajectoryPlanner {
-                flaws,
-                seed: PLANNER_SEED,
-            })
+        let single = plan_all(split, &scenes, || SingleTrajectoryPlanner {
+            flaws,
+            seed: PLANNER_SEED,
         })?;
+        let pool = pool.as_ref();
         writeln!(out, "## {}: {:?}-like split\n", metric_name(metric), split)?;
         let gain = "What drives the gain (Tab. 2)";
         table(
             &mut out,
-            root,
+            pool,
             gain,
             &imitation,
             &gain_rows(&ToadConfig::default(), true),
         )?;
         table(
             &mut out,
-            root,
+            pool,
             gain,
             &vocab,
             &gain_rows(&ToadConfig::fixed_vocabulary(), true),
         )?;
         table(
             &mut out,
-            root,
+            pool,
             gain,
             &single,
             &gain_rows(&ToadConfig::default(), false),
@@ -501,14 +458,14 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
         if split == Split::Navhard {
             table(
                 &mut out,
-                root,
+                pool,
                 "Component ablation (Tab. 3)",
                 &imitation,
                 &component_rows(),
             )?;
             table(
                 &mut out,
-                root,
+                pool,
                 "M, K and E (Fig. 3)",
                 &imitation,
                 &grid_rows(),

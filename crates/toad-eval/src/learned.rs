@@ -1,6 +1,7 @@
 //! The two learned scorers of `fixtures/learned/` as rewards and rankers on toad-sim scenes.
 
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, Result, bail};
 use toad::{RewardError, Scorer, Trajectory, TrajectoryBatch};
@@ -22,9 +23,9 @@ pub const TRAINED_SET_SIZE: usize = 64;
 pub enum Learned {
     /// Trained on the imitation planner's proposals and free perturbations around them
     /// (DrivoR's recipe).
-    Generalising,
+    Generalising = 0,
     /// Trained on fixed-vocabulary trajectories only (GTRS / Hydra-MDP's recipe).
-    Vocabulary,
+    Vocabulary = 1,
 }
 
 impl Learned {
@@ -170,15 +171,7 @@ impl Ranker for LearnedRanker {
         proposals: &[Trajectory],
         scores: &mut [f64],
     ) -> Result<(), SimError> {
-        let poses: Vec<_> = proposals
-            .iter()
-            .flat_map(|t| t.poses().iter().copied())
-            .collect();
-        let fail = |e: RewardError| SimError::InvalidArgument(format!("learned ranker: {e}"));
-        let steps = proposals.first().map_or(8, Trajectory::len);
-        let batch = TrajectoryBatch::new(&poses, steps).map_err(fail)?;
-        let features = self.0.encode(scene).map_err(fail)?;
-        self.0.score(&features, batch, scores).map_err(fail)
+        rank_with(&mut self.0, scene, proposals, scores)
     }
 }
 
@@ -224,4 +217,87 @@ impl<S: Scorer> Scorer for Recording<S> {
         self.scores.extend_from_slice(scores);
         Ok(())
     }
+}
+
+/// Both learned scorers for every worker thread, loaded on first use (loading a module and its
+/// dry run cost far more than a scoring call, so an experiment loads each once per thread).
+#[derive(Debug)]
+pub struct ScorerPool {
+    root: PathBuf,
+    weights: [f32; 6],
+    perception_seed: u64,
+    slots: Vec<Mutex<Option<[SceneScorer; 2]>>>,
+}
+
+impl ScorerPool {
+    /// A pool with one slot per rayon worker.
+    pub fn new(root: &Path, weights: &[f32; 6], perception_seed: u64) -> Arc<Self> {
+        Arc::new(Self {
+            root: root.to_path_buf(),
+            weights: *weights,
+            perception_seed,
+            slots: (0..rayon::current_num_threads().max(1))
+                .map(|_| Mutex::new(None))
+                .collect(),
+        })
+    }
+
+    /// Runs `f` with the calling worker's scorer `which`.
+    pub fn with<T>(&self, which: Learned, f: impl FnOnce(&mut SceneScorer) -> T) -> Result<T> {
+        let slot = rayon::current_thread_index().unwrap_or(0) % self.slots.len();
+        // A worker only ever takes its own slot, so the lock is never contended; a poisoned one
+        // (a panic mid-call) still holds valid scorers.
+        let mut guard = self.slots[slot]
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if guard.is_none() {
+            *guard = Some([
+                Learned::Generalising.load(&self.root, &self.weights, self.perception_seed)?,
+                Learned::Vocabulary.load(&self.root, &self.weights, self.perception_seed)?,
+            ]);
+        }
+        let pair = guard.as_mut().expect("loaded above");
+        Ok(f(&mut pair[which as usize]))
+    }
+}
+
+/// A planner's ranker that scores with a pooled learned scorer.
+#[derive(Debug, Clone)]
+pub struct PooledRanker {
+    /// The pool.
+    pub pool: Arc<ScorerPool>,
+    /// Which scorer ranks.
+    pub which: Learned,
+}
+
+impl Ranker for PooledRanker {
+    fn rank(
+        &mut self,
+        scene: &Scene,
+        proposals: &[Trajectory],
+        scores: &mut [f64],
+    ) -> Result<(), SimError> {
+        self.pool
+            .with(self.which, |scorer| {
+                rank_with(scorer, scene, proposals, scores)
+            })
+            .map_err(|e| SimError::InvalidArgument(format!("learned ranker: {e:#}")))?
+    }
+}
+
+fn rank_with(
+    scorer: &mut SceneScorer,
+    scene: &Scene,
+    proposals: &[Trajectory],
+    scores: &mut [f64],
+) -> Result<(), SimError> {
+    let poses: Vec<_> = proposals
+        .iter()
+        .flat_map(|t| t.poses().iter().copied())
+        .collect();
+    let fail = |e: RewardError| SimError::InvalidArgument(format!("learned ranker: {e}"));
+    let steps = proposals.first().map_or(8, Trajectory::len);
+    let batch = TrajectoryBatch::new(&poses, steps).map_err(fail)?;
+    let features = scorer.encode(scene).map_err(fail)?;
+    scorer.score(&features, batch, scores).map_err(fail)
 }

@@ -13,6 +13,7 @@ mod quality;
 
 pub use ablate::{IMITATION_PROPOSALS, PLANNER_SEED, Reward, ablate, metric_name, metric_of};
 pub use learned::{
-    Learned, LearnedRanker, Recording, SceneScorer, TRAINED_SET_SIZE, WEIGHTS_V1, WEIGHTS_V2,
+    Learned, LearnedRanker, PooledRanker, Recording, SceneScorer, ScorerPool, TRAINED_SET_SIZE,
+    WEIGHTS_V1, WEIGHTS_V2,
 };
 pub use quality::report as scorer_report;

@@ -18,6 +18,7 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Result;
@@ -31,7 +32,7 @@ use toad_sim::{
 };
 
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_name, metric_of};
-use crate::learned::{Learned, LearnedRanker, Recording, SceneScorer, TRAINED_SET_SIZE};
+use crate::learned::{Learned, PooledRanker, Recording, SceneScorer, ScorerPool, TRAINED_SET_SIZE};
 
 /// Vocabulary entries per scene in the vocabulary set.
 const VOCABULARY_PER_SCENE: usize = 64;
@@ -266,38 +267,33 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
     writeln!(out, "|---|---|---|---|---|---|---|---|---|")?;
     for split in [Split::Navtest, Split::Navhard] {
         let (metric, weights) = metric_of(split);
+        let pool = ScorerPool::new(root, weights, PLANNER_SEED);
         let bench = Benchmark::subset(split, Subset::Test, scenes);
         let scene_list = bench.generate_all()?;
         for which in Learned::ALL {
             // One pass per scene over the three sets, in parallel over scenes.
             let per_scene: Vec<[SceneEval; 3]> = scene_list
                 .par_iter()
-                .map_init(
-                    || -> Result<(SceneScorer, ImitationPlanner)> {
-                        let planner = ImitationPlanner {
-                            proposals: IMITATION_PROPOSALS,
-                            flaws: ImitationFlaws::default(),
-                            ranker: Box::new(LearnedRanker(Learned::Generalising.load(
-                                root,
-                                weights,
-                                PLANNER_SEED,
-                            )?)),
-                            seed: PLANNER_SEED,
-                        };
-                        Ok((which.load(root, weights, PLANNER_SEED)?, planner))
-                    },
-                    |state, scene| -> Result<[SceneEval; 3]> {
-                        let (scorer, planner) =
-                            state.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
-                        let proposals = planner.plan(scene)?;
+                .map(|scene| -> Result<[SceneEval; 3]> {
+                    let mut planner = ImitationPlanner {
+                        proposals: IMITATION_PROPOSALS,
+                        flaws: ImitationFlaws::default(),
+                        ranker: Box::new(PooledRanker {
+                            pool: Arc::clone(&pool),
+                            which: Learned::Generalising,
+                        }),
+                        seed: PLANNER_SEED,
+                    };
+                    let proposals = planner.plan(scene)?;
+                    pool.with(which, |scorer| -> Result<[SceneEval; 3]> {
                         let mut evals = Set::ALL.map(|_| SceneEval::default());
                         for (slot, set) in Set::ALL.into_iter().enumerate() {
                             let poses = set_poses(set, scorer, scene, &vocabulary, &proposals)?;
                             evals[slot] = evaluate_set(scorer, scene, &poses, metric)?;
                         }
                         Ok(evals)
-                    },
-                )
+                    })?
+                })
                 .collect::<Result<_>>()?;
             for (slot, set) in Set::ALL.into_iter().enumerate() {
                 let evals: Vec<SceneEval> = per_scene
