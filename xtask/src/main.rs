@@ -58,6 +58,10 @@ enum Cmd {
         /// Passes over the training scenes.
         #[arg(long, default_value_t = 16)]
         epochs: usize,
+        /// Retrain one scorer only (`generalising` or `vocabulary`), with both cores; the other
+        /// one's files and manifest entry stay.
+        #[arg(long, value_parser = ["generalising", "vocabulary"])]
+        only: Option<String>,
     },
     /// Installs libtorch 2.15.0 for tch (once, under target/) and prints the environment to use it.
     Libtorch,
@@ -83,7 +87,8 @@ fn main() -> Result<()> {
             scenes,
             val_scenes,
             epochs,
-        } => scorers::train(&root, scenes, val_scenes, epochs),
+            only,
+        } => scorers::train(&root, scenes, val_scenes, epochs, only.as_deref()),
         Cmd::Fixtures { check } => fixtures::fixtures(&root, check),
         Cmd::Libtorch => {
             let lt = libtorch::ensure(&root)?;

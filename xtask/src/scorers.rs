@@ -4,8 +4,9 @@
 //!
 //! The two sets differ only in which trajectories they hold (same scenes, same architecture,
 //! same budget, fixed seeds):
-//! - generalising: per scene the imitation planner's 16 proposals, 24 control-space and 23
-//!   position-space perturbations around them, and the expert (64 rows);
+//! - generalising: per scene the imitation planner's 16 proposals, 16 control-space and 15
+//!   position-space perturbations around them, 16 samples drawn as a TOAD search's population
+//!   around one of them would be, and the expert (64 rows);
 //! - fixed-vocabulary: 64 trajectories of the standard vocabulary, nothing else.
 
 use std::path::Path;
@@ -52,8 +53,9 @@ pub fn dataset(kind: &str, subset: Subset, n_scenes: usize) -> DatasetConfig {
                 flaws: ImitationFlaws::default(),
                 seed: TRAIN_PLANNER_SEED,
             },
-            control_perturbations: 24,
-            position_perturbations: PER_SCENE - IMITATION_PROPOSALS - 24 - 1,
+            control_perturbations: 16,
+            search_samples: 16,
+            position_perturbations: PER_SCENE - IMITATION_PROPOSALS - 16 - 16 - 1,
             include_expert: true,
             ..common
         }
@@ -61,11 +63,21 @@ pub fn dataset(kind: &str, subset: Subset, n_scenes: usize) -> DatasetConfig {
 }
 
 /// Exports the data into target/learned-data and trains both scorers into fixtures/learned.
-pub fn train(root: &Path, scenes: usize, val_scenes: usize, epochs: usize) -> Result<()> {
+pub fn train(
+    root: &Path,
+    scenes: usize,
+    val_scenes: usize,
+    epochs: usize,
+    only: Option<&str>,
+) -> Result<()> {
     let data = root.join("target/learned-data");
     std::fs::create_dir_all(&data)?;
     let vocabulary = Vocabulary::standard()?;
-    for kind in ["generalising", "vocabulary"] {
+    let kinds = match only {
+        Some(kind) => vec![kind],
+        None => vec!["generalising", "vocabulary"],
+    };
+    for &kind in &kinds {
         for (subset, n, tag) in [
             (Subset::Train, scenes, "train"),
             (Subset::Val, val_scenes, "val"),
@@ -84,14 +96,17 @@ pub fn train(root: &Path, scenes: usize, val_scenes: usize, epochs: usize) -> Re
     }
     let python = crate::fixtures::venv(root)?;
     let script = root.join("fixtures/learned/train.py");
-    crate::run(
-        Command::new(&python)
-            .arg(&script)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(root.join("fixtures/learned"))
-            .arg("--epochs")
-            .arg(epochs.to_string()),
-    )
+    let mut cmd = Command::new(&python);
+    cmd.arg(&script)
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(root.join("fixtures/learned"))
+        .arg("--epochs")
+        .arg(epochs.to_string());
+    if let Some(kind) = only {
+        // Alone, one model gets both cores.
+        cmd.args(["--only", kind, "--threads", "2"]);
+    }
+    crate::run(&mut cmd)
 }

@@ -4,9 +4,12 @@
 //! Trajectory sets, per test scene:
 //! - **vocabulary**: 64 entries of the standard vocabulary (seeded per scene);
 //! - **proposals**: the imitation planner's 16 proposals (what the ablation's planner proposes);
-//! - **CEM samples**: every trajectory a TOAD search (paper defaults, from those proposals)
-//!   asks the scorer itself to score — the samples a reward must judge, including the ones its
-//!   own errors attract the search to.
+//! - **CEM samples (own search)**: every trajectory a TOAD search (paper defaults, from those
+//!   proposals) asks the scorer itself to score — the samples a reward must judge, including the
+//!   ones its own errors attract the search to;
+//! - **CEM samples (oracle search)**: the same, for a search whose reward is the noisy oracle
+//!   (true metric + N(0, 0.05²)): one neutral set of search samples that both scorers are judged
+//!   on, free of either scorer's own pull.
 //!
 //! Measures, per scene then averaged over scenes:
 //! - Spearman's ρ between the scorer's `forward` and the true metric (average ranks for ties;
@@ -27,8 +30,8 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 use toad::{Control, Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
 use toad_sim::{
-    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, Planner, Scene, Split, Subset,
-    Vocabulary,
+    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, Scene, Split,
+    Subset, Vocabulary,
 };
 
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_name, metric_of};
@@ -45,18 +48,28 @@ enum Set {
     Vocabulary,
     Proposals,
     CemSamples,
+    OracleCemSamples,
 }
 
 impl Set {
-    const ALL: [Set; 3] = [Set::Vocabulary, Set::Proposals, Set::CemSamples];
+    const ALL: [Set; 4] = [
+        Set::Vocabulary,
+        Set::Proposals,
+        Set::CemSamples,
+        Set::OracleCemSamples,
+    ];
     fn label(self) -> &'static str {
         match self {
             Set::Vocabulary => "vocabulary",
             Set::Proposals => "planner proposals",
-            Set::CemSamples => "CEM samples",
+            Set::CemSamples => "CEM samples (own search)",
+            Set::OracleCemSamples => "CEM samples (oracle search)",
         }
     }
 }
+
+/// Noise of the oracle that drives the neutral search.
+const ORACLE_NOISE: f64 = 0.05;
 
 /// One scene's evaluation on one set.
 #[derive(Debug, Default)]
@@ -168,7 +181,22 @@ fn set_poses(
     scene: &Scene,
     vocabulary: &Vocabulary,
     proposals: &toad_sim::Proposals,
+    metric: MetricKind,
 ) -> Result<Vec<Pose>> {
+    fn searched<S: Scorer<Observation = Scene>>(
+        scorer: S,
+        scene: &Scene,
+        proposals: &toad_sim::Proposals,
+    ) -> Result<Vec<Pose>> {
+        let mut recording = Recording::new(scorer);
+        let mut optimizer = Optimizer::new(ToadConfig::default())?;
+        let features = recording.encode(scene)?;
+        let ego = &scene.ego;
+        let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
+            .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+        optimizer.optimize(&mut recording, &features, &problem)?;
+        Ok(recording.poses)
+    }
     Ok(match set {
         Set::Vocabulary => {
             let mut rng = Pcg64Mcg::seed_from_u64(scene.id.seed ^ 0x0CAB);
@@ -184,16 +212,12 @@ fn set_poses(
             .iter()
             .flat_map(|t| t.poses().iter().copied())
             .collect(),
-        Set::CemSamples => {
-            let mut recording = Recording::new(&mut *scorer);
-            let mut optimizer = Optimizer::new(ToadConfig::default())?;
-            let features = recording.encode(scene)?;
-            let ego = &scene.ego;
-            let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
-                .with_last_control(Control::new(ego.accel, ego.yaw_rate));
-            optimizer.optimize(&mut recording, &features, &problem)?;
-            recording.poses
-        }
+        Set::CemSamples => searched(&mut *scorer, scene, proposals)?,
+        Set::OracleCemSamples => searched(
+            OracleScorer::noisy(metric, ORACLE_NOISE, scene.id.seed),
+            scene,
+            proposals,
+        )?,
     })
 }
 
@@ -258,7 +282,9 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
          bins and the mean signed error, ×100). Sets: 64 **vocabulary** entries per scene; the \
          imitation planner's {IMITATION_PROPOSALS} **planner proposals**; the **CEM samples** a \
          TOAD search (paper defaults, warm-started from those proposals) asks the scorer itself \
-         to score.\n"
+         to score (**own search**: the samples its own errors attract the search to), and those \
+         of a search driven by the noisy oracle (true metric + N(0, {ORACLE_NOISE}²); **oracle \
+         search**: one neutral set both scorers are judged on).\n"
     )?;
     writeln!(
         out,
@@ -272,9 +298,9 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
         let scene_list = bench.generate_all()?;
         for which in Learned::ALL {
             // One pass per scene over the three sets, in parallel over scenes.
-            let per_scene: Vec<[SceneEval; 3]> = scene_list
+            let per_scene: Vec<[SceneEval; 4]> = scene_list
                 .par_iter()
-                .map(|scene| -> Result<[SceneEval; 3]> {
+                .map(|scene| -> Result<[SceneEval; 4]> {
                     let mut planner = ImitationPlanner {
                         proposals: IMITATION_PROPOSALS,
                         flaws: ImitationFlaws::default(),
@@ -285,10 +311,11 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
                         seed: PLANNER_SEED,
                     };
                     let proposals = planner.plan(scene)?;
-                    pool.with(which, |scorer| -> Result<[SceneEval; 3]> {
+                    pool.with(which, |scorer| -> Result<[SceneEval; 4]> {
                         let mut evals = Set::ALL.map(|_| SceneEval::default());
                         for (slot, set) in Set::ALL.into_iter().enumerate() {
-                            let poses = set_poses(set, scorer, scene, &vocabulary, &proposals)?;
+                            let poses =
+                                set_poses(set, scorer, scene, &vocabulary, &proposals, metric)?;
                             evals[slot] = evaluate_set(scorer, scene, &poses, metric)?;
                         }
                         Ok(evals)

@@ -10,10 +10,10 @@
 //! | `targets` | F32 | [S, M, 13] | columns of [`TARGET_COLUMNS`] |
 //! | `scene_seed` | I64 | [S] | the seed each scene was generated from |
 //! | `family` | I64 | [S] | index into `Family::ALL` |
-//! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal |
+//! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal, 5 search-like sample |
 //!
 //! Rows of a scene come in that order: vocabulary, imitation proposals, control-space
-//! perturbations, position-space perturbations, expert. `__metadata__` records the split, the
+//! perturbations, position-space perturbations, search-like samples, expert. `__metadata__` records the split, the
 //! base seed, S, M, the column names and the perturbation bases.
 
 use std::io::Write;
@@ -23,7 +23,7 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
-use toad_kin::{Control, Horizon, KinematicModel, Pose, Trajectory};
+use toad_kin::{ComfortLimits, Control, Horizon, KinematicModel, Pose, Trajectory};
 
 use crate::observation::{Observation, TOKEN_DIM, TOKENS};
 use crate::planners::{ImitationFlaws, Vocabulary, imitation_proposals, pdm_closed_proposals};
@@ -70,6 +70,11 @@ pub struct DatasetConfig {
     pub control_perturbations: usize,
     /// Position-space perturbations (smooth lateral and longitudinal noise) per scene.
     pub position_perturbations: usize,
+    /// Search-like samples per scene (source 5): drawn as a TOAD search's population around one
+    /// base proposal would be, u ~ N(u_base, diag (s·σ0)²) with σ0 = max(β·std(U), ε) over the
+    /// bases' controls U (β = 0.5, ε = (0.1 m/s², 0.025 rad/s)), s ~ U(0.25, 1) per scene (later
+    /// CEM iterations are narrower), clamped to 1.5 × the comfort limits and rolled out by BM.
+    pub search_samples: usize,
     /// Whether the expert trajectory is a row.
     pub include_expert: bool,
     /// Perception seed of the tokens.
@@ -89,6 +94,7 @@ impl Default for DatasetConfig {
             bases: PerturbationBases::PdmClosed,
             control_perturbations: 8,
             position_perturbations: 8,
+            search_samples: 0,
             include_expert: true,
             perception_seed: 0,
         }
@@ -106,6 +112,7 @@ impl DatasetConfig {
             + imitation
             + self.control_perturbations
             + self.position_perturbations
+            + self.search_samples
             + usize::from(self.include_expert)
     }
 }
@@ -162,6 +169,66 @@ fn perturb_positions(base: &Trajectory, rng: &mut Pcg64Mcg) -> Trajectory {
         })
         .collect();
     Trajectory::new(poses)
+}
+
+/// `count` samples of a TOAD-like search population around `base` (see
+/// [`DatasetConfig::search_samples`]). Bases whose controls cannot be recovered are skipped in
+/// σ0; if `base` itself cannot be inverted the samples are copies of it.
+fn search_like(
+    base: &Trajectory,
+    bases: &[Trajectory],
+    v0: f64,
+    count: usize,
+    rng: &mut Pcg64Mcg,
+) -> Vec<Trajectory> {
+    const BETA: f64 = 0.5;
+    const FLOOR: (f64, f64) = (0.1, 0.025);
+    let model = KinematicModel::new(Horizon::NAVSIM);
+    let Ok(mu) = model.invert(base.poses(), v0) else {
+        return vec![base.clone(); count];
+    };
+    let controls: Vec<Vec<Control>> = bases
+        .iter()
+        .filter_map(|b| model.invert(b.poses(), v0).ok())
+        .collect();
+    let n = controls.len().max(1) as f64;
+    let std = |k: usize, f: fn(&Control) -> f64| {
+        let mean = controls.iter().map(|u| f(&u[k])).sum::<f64>() / n;
+        (controls
+            .iter()
+            .map(|u| (f(&u[k]) - mean).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt()
+    };
+    let scale = rng.random_range(0.25..1.0);
+    let sigma: Vec<(f64, f64)> = (0..mu.len())
+        .map(|k| {
+            (
+                scale * (BETA * std(k, |c| c.accel)).max(FLOOR.0),
+                scale * (BETA * std(k, |c| c.yaw_rate)).max(FLOOR.1),
+            )
+        })
+        .collect();
+    let (lo, hi) = ComfortLimits::NUPLAN.control_box(1.5);
+    let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    (0..count)
+        .map(|_| {
+            let u: Vec<Control> = mu
+                .iter()
+                .zip(&sigma)
+                .map(|(c, (sa, sw))| {
+                    Control::new(
+                        (c.accel + sa * unit.sample(rng)).clamp(lo.accel, hi.accel),
+                        (c.yaw_rate + sw * unit.sample(rng)).clamp(lo.yaw_rate, hi.yaw_rate),
+                    )
+                })
+                .collect();
+            model
+                .rollout(&u, v0)
+                .map_or_else(|_| base.clone(), |r| Trajectory::new(r.poses().to_vec()))
+        })
+        .collect()
 }
 
 /// Generates `config.n_scenes` scenes, draws the trajectories, scores them, and writes one
@@ -222,6 +289,18 @@ pub fn export_dataset(
             for _ in 0..config.position_perturbations {
                 let b = &bases[rng.random_range(0..bases.len())];
                 trajs.push((2, perturb_positions(b, &mut rng)));
+            }
+            if config.search_samples > 0 {
+                let base = &bases[rng.random_range(0..bases.len())];
+                for t in search_like(
+                    base,
+                    &bases,
+                    scene.ego.speed,
+                    config.search_samples,
+                    &mut rng,
+                ) {
+                    trajs.push((5, t));
+                }
             }
             if config.include_expert {
                 trajs.push((3, scene.expert.clone()));
@@ -327,10 +406,11 @@ pub fn export_dataset(
     meta.insert(
         "rows".into(),
         format!(
-            "vocabulary {}, control perturbations {}, position perturbations {}, expert {}",
+            "vocabulary {}, control perturbations {}, position perturbations {}, search-like {}, expert {}",
             config.from_vocabulary,
             config.control_perturbations,
             config.position_perturbations,
+            config.search_samples,
             config.include_expert
         )
         .into(),

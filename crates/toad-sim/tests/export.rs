@@ -1,6 +1,6 @@
 //! The dataset exporter's row layout for the two scorer training sets (issue 5).
 
-use toad_kin::Trajectory;
+use toad_kin::{ComfortLimits, Horizon, KinematicModel, Pose, Trajectory};
 use toad_sim::{
     Benchmark, DatasetConfig, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer,
     PerturbationBases, Planner, SceneRanker, SimError, Split, Vocabulary, export_dataset,
@@ -53,18 +53,19 @@ fn the_generalising_set_holds_exactly_the_imitation_planners_proposals_then_pert
         },
         control_perturbations: 4,
         position_perturbations: 3,
+        search_samples: 2,
         include_expert: false,
         ..DatasetConfig::default()
     };
-    assert_eq!(cfg.per_scene(), 12);
+    assert_eq!(cfg.per_scene(), 14);
     let path = temp("generalising.safetensors");
     let rows = export_dataset(&path, &cfg, &Vocabulary::cluster(8, 1, 1).unwrap()).unwrap();
-    assert_eq!(rows, 36);
+    assert_eq!(rows, 42);
     let bytes = std::fs::read(&path).unwrap();
     let (shape, src) = tensor(&bytes, "source");
-    assert_eq!(shape, vec![3, 12]);
-    let expected: Vec<i64> = [vec![4; 5], vec![1; 4], vec![2; 3]].concat();
-    for scene in i64s(&src).chunks(12) {
+    assert_eq!(shape, vec![3, 14]);
+    let expected: Vec<i64> = [vec![4; 5], vec![1; 4], vec![2; 3], vec![5; 2]].concat();
+    for scene in i64s(&src).chunks(14) {
         assert_eq!(scene, expected.as_slice());
     }
     // The first rows are what the planner itself proposes for the scene (same seed).
@@ -81,7 +82,7 @@ fn the_generalising_set_holds_exactly_the_imitation_planners_proposals_then_pert
         };
         let proposals = planner.plan(&scene).unwrap();
         for (j, t) in proposals.trajectories.iter().enumerate() {
-            let row = &trajs[(i * 12 + j) * 24..(i * 12 + j + 1) * 24];
+            let row = &trajs[(i * 14 + j) * 24..(i * 14 + j + 1) * 24];
             for (k, p) in t.poses().iter().enumerate() {
                 assert_eq!(row[3 * k], p.x as f32);
                 assert_eq!(row[3 * k + 1], p.y as f32);
@@ -89,12 +90,34 @@ fn the_generalising_set_holds_exactly_the_imitation_planners_proposals_then_pert
             }
         }
         // Perturbations differ from every proposal.
-        let perturbed = &trajs[(i * 12 + 5) * 24..(i * 12 + 6) * 24];
+        let perturbed = &trajs[(i * 14 + 5) * 24..(i * 14 + 6) * 24];
         assert!(proposals.trajectories.iter().all(|t: &Trajectory| {
             (t.poses()[7].x as f32 - perturbed[21]).abs()
                 + (t.poses()[7].y as f32 - perturbed[22]).abs()
                 > 0.0
         }));
+        // The two search-like samples are distinct draws that BM can produce: BM⁻¹ recovers
+        // controls inside the 1.5 × comfort box.
+        let model = KinematicModel::new(Horizon::NAVSIM);
+        let (lo, hi) = ComfortLimits::NUPLAN.control_box(1.5);
+        let sample = |k: usize| -> Vec<Pose> {
+            trajs[(i * 14 + k) * 24..(i * 14 + k + 1) * 24]
+                .chunks(3)
+                .map(|c| Pose::new(f64::from(c[0]), f64::from(c[1]), f64::from(c[2])))
+                .collect()
+        };
+        assert_ne!(sample(12), sample(13));
+        for k in [12, 13] {
+            let u = model.invert(&sample(k), scene.ego.speed).unwrap();
+            for c in &u {
+                // f32 storage of the poses costs a little precision in the recovered controls.
+                assert!(
+                    c.accel >= lo.accel - 0.05 && c.accel <= hi.accel + 0.05,
+                    "{c:?}"
+                );
+                assert!(c.yaw_rate.abs() <= hi.yaw_rate + 0.01, "{c:?}");
+            }
+        }
     }
     std::fs::remove_file(&path).unwrap();
 }
