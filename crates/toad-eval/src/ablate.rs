@@ -22,8 +22,8 @@ use toad::{
     ToadConfig,
 };
 use toad_sim::{
-    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, Proposals,
-    Scene, SingleTrajectoryPlanner, Split, Subset, Vocabulary, VocabularyPlanner,
+    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, Metrics, OracleScorer, Planner,
+    Proposals, Scene, SingleTrajectoryPlanner, Split, Subset, Vocabulary, VocabularyPlanner,
 };
 
 use crate::learned::{Learned, PooledRanker, ScorerPool, WEIGHTS_V1, WEIGHTS_V2};
@@ -269,17 +269,32 @@ struct RowResult {
     stderr: f64,
     changed: f64,
     millis: f64,
+    /// Means of the sub-metrics in [`SUB_METRICS`] order.
+    sub: [f64; 5],
 }
 
-/// Runs TOAD with `config` and `scorer` on one frame; returns the chosen trajectory's true
-/// metric, whether it differs from τ_base, and the optimiser's wall time in ms.
+/// The sub-metrics a table breaks the aggregate into (v1 TTC and EP under PDMS, v2 under EPDMS).
+const SUB_METRICS: [&str; 5] = ["NC", "DAC", "TTC", "EP", "C"];
+
+fn sub_metrics(metric: MetricKind, m: &Metrics) -> [f64; 5] {
+    match metric {
+        MetricKind::Pdms => [m.nc, m.dac, m.ttc_v1, m.ep_v1, m.c],
+        MetricKind::Epdms => [m.nc, m.dac, m.ttc, m.ep, m.c],
+    }
+}
+
+/// One frame's result: the aggregate, its sub-metrics, whether τ_base was replaced, and the
+/// optimiser's wall time in ms.
+type FrameResult = (f64, [f64; 5], bool, f64);
+
+/// Runs TOAD with `config` and `scorer` on one frame and scores the chosen trajectory.
 fn run_frame<S: Scorer<Observation = Scene>>(
     config: &ToadConfig,
     scorer: &mut S,
     scene: &Scene,
     proposals: &Proposals,
     metric: MetricKind,
-) -> Result<(f64, bool, f64)> {
+) -> Result<FrameResult> {
     let mut optimizer = Optimizer::new(config.clone())?;
     let features = scorer.encode(scene)?;
     let ego = &scene.ego;
@@ -293,7 +308,12 @@ fn run_frame<S: Scorer<Observation = Scene>>(
         anyhow::bail!("the scorer failed during the search: {e}");
     }
     let m = scene.score(&outcome.trajectory)?;
-    Ok((metric.of(&m), outcome.choice != Choice::Base, millis))
+    Ok((
+        metric.of(&m),
+        sub_metrics(metric, &m),
+        outcome.choice != Choice::Base,
+        millis,
+    ))
 }
 
 /// Runs one variant over all frames (in parallel) and scores the result with the true metric.
@@ -302,10 +322,15 @@ fn evaluate(pool: &ScorerPool, frames: &Frames, variant: &Variant) -> Result<Row
         .scenes
         .par_iter()
         .zip(&frames.proposals)
-        .map(|(scene, proposals)| -> Result<(f64, bool, f64)> {
+        .map(|(scene, proposals)| -> Result<FrameResult> {
             let Some(config) = &variant.config else {
                 let m = scene.score(proposals.base_trajectory())?;
-                return Ok((frames.metric.of(&m), false, 0.0));
+                return Ok((
+                    frames.metric.of(&m),
+                    sub_metrics(frames.metric, &m),
+                    false,
+                    0.0,
+                ));
             };
             match variant.reward {
                 Reward::NoisyOracle => {
@@ -321,11 +346,18 @@ fn evaluate(pool: &ScorerPool, frames: &Frames, variant: &Variant) -> Result<Row
     let n = per_frame.len() as f64;
     let mean = per_frame.iter().map(|r| r.0).sum::<f64>() / n;
     let var = per_frame.iter().map(|r| (r.0 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    let mut sub = [0.0; 5];
+    for r in &per_frame {
+        for (acc, v) in sub.iter_mut().zip(r.1) {
+            *acc += v / n;
+        }
+    }
     Ok(RowResult {
         mean,
         stderr: (var / n).sqrt(),
-        changed: per_frame.iter().filter(|r| r.1).count() as f64 / n,
-        millis: per_frame.iter().map(|r| r.2).sum::<f64>() / n,
+        changed: per_frame.iter().filter(|r| r.2).count() as f64 / n,
+        millis: per_frame.iter().map(|r| r.3).sum::<f64>() / n,
+        sub,
     })
 }
 
@@ -347,9 +379,10 @@ fn table(
     )?;
     writeln!(
         out,
-        "| variant | {metric} (×100) | ± s.e. | vs vanilla | frames changed | ms / frame |"
+        "| variant | {metric} (×100) | ± s.e. | vs vanilla | {} | frames changed | ms / frame |",
+        SUB_METRICS.join(" | ")
     )?;
-    writeln!(out, "|---|---|---|---|---|---|")?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|")?;
     let mut vanilla_mean = None;
     for v in variants {
         let r = evaluate(pool, frames, v)?;
@@ -359,13 +392,15 @@ fn table(
         } else {
             f64::NAN
         };
+        let sub: Vec<String> = r.sub.iter().map(|v| format!("{:.1}", 100.0 * v)).collect();
         writeln!(
             out,
-            "| {} | {:.1} | {:.1} | {:+.1} % | {:.0} % | {:.1} |",
+            "| {} | {:.1} | {:.1} | {:+.1} % | {} | {:.0} % | {:.1} |",
             v.name,
             100.0 * r.mean,
             100.0 * r.stderr,
             rel,
+            sub.join(" | "),
             100.0 * r.changed,
             r.millis
         )?;
