@@ -291,6 +291,7 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
         "| split | scorer | set | Spearman ρ | top-1 regret | ECE | mean error | trajectories / scene | scenes in ρ |"
     )?;
     writeln!(out, "|---|---|---|---|---|---|---|---|---|")?;
+    let mut neutral = Vec::new();
     for split in [Split::Navtest, Split::Navhard] {
         let (metric, weights) = metric_of(split);
         let pool = ScorerPool::new(root, weights, PLANNER_SEED);
@@ -333,6 +334,9 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
                     })
                     .collect();
                 let c = summarise(&evals);
+                if set == Set::OracleCemSamples {
+                    neutral.push((split, which, c.spearman, c.regret));
+                }
                 writeln!(
                     out,
                     "| {:?} ({}) | {} | {} | {:.3} | {:.1} | {:.1} | {:+.1} | {:.0} | {} |",
@@ -355,6 +359,28 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
                     100.0 * c.regret
                 );
             }
+        }
+    }
+    writeln!(out)?;
+    // A computed reading of the one set both scorers are judged on alike.
+    writeln!(
+        out,
+        "On the oracle-driven search's samples (the same samples for both scorers):\n"
+    )?;
+    for split in [Split::Navtest, Split::Navhard] {
+        let cells: Vec<_> = neutral.iter().filter(|c| c.0 == split).collect();
+        if let [a, b] = cells.as_slice() {
+            let (better, worse) = if a.2 >= b.2 { (a, b) } else { (b, a) };
+            writeln!(
+                out,
+                "- {split:?}-like split: the {} ranks better (ρ {:.3} against {:.3}; top-1 regret \
+                 {:.1} against {:.1}).",
+                better.1.label(),
+                better.2,
+                worse.2,
+                100.0 * better.3,
+                100.0 * worse.3
+            )?;
         }
     }
     writeln!(out)?;
