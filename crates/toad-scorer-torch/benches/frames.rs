@@ -4,14 +4,19 @@
 //!
 //! Run through `cargo xtask bench-latency` (it provisions libtorch), or with the environment of
 //! `cargo xtask libtorch`: `cargo bench -p toad-scorer-torch --bench frames`.
+//!
+//! With `TOAD_FRAMES_INTERLEAVED=<rounds>` it skips criterion and times B = 1 and B = 16 calls
+//! alternately, one by one (`TOAD_FRAMES_HEADS=drivor_bf16,drivor` picks the heads), and prints
+//! their medians and the throughput ratio: on a shared, loaded machine a ratio taken this way
+//! does not depend on when each group ran.
 
 #![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
 
 use std::collections::HashMap;
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group};
 use toad::{
     Control, FrameRequest, Horizon, KinematicModel, Optimizer, Problem, Scorer, ToadConfig,
     Trajectory,
@@ -106,5 +111,65 @@ fn bench(c: &mut Criterion) {
     }
 }
 
+/// B = 1 and B = 16 optimised alternately, `rounds` times each; prints medians and the ratio.
+fn interleaved(rounds: usize, heads: &[&str]) {
+    let pair = [1usize, 16];
+    let plans: Vec<Vec<Trajectory>> = (0..16)
+        .map(|b| proposals(5.0 + 0.1 * b as f64, b))
+        .collect();
+    for head in heads {
+        let (mut scorer, features) = load(head, 16);
+        let requests = |frames: usize| -> Vec<FrameRequest<'_, TorchFeatures>> {
+            (0..frames)
+                .map(|b| FrameRequest {
+                    features: &features[b],
+                    problem: Problem::new(&plans[b], 0, 5.0 + 0.1 * b as f64),
+                    seed: b as u64,
+                })
+                .collect()
+        };
+        let reqs = [requests(pair[0]), requests(pair[1])];
+        let mut optimizer = Optimizer::new(ToadConfig::default()).expect("valid config");
+        let mut times = [Vec::new(), Vec::new()];
+        for round in 0..rounds + 3 {
+            for (i, r) in reqs.iter().enumerate() {
+                let start = Instant::now();
+                let results = optimizer.optimize_frames(&mut scorer, r);
+                let t = start.elapsed().as_secs_f64();
+                assert!(results.iter().all(|o| o.is_ok()));
+                if round >= 3 {
+                    times[i].push(t);
+                }
+            }
+        }
+        let fps: Vec<f64> = times
+            .iter_mut()
+            .zip(pair)
+            .map(|(t, frames)| {
+                t.sort_by(f64::total_cmp);
+                frames as f64 / t[t.len() / 2]
+            })
+            .collect();
+        println!(
+            "{head}: B=1 {:.1} frames/s, B=16 {:.1} frames/s, ratio {:.2} ({rounds} rounds, medians)",
+            fps[0],
+            fps[1],
+            fps[1] / fps[0]
+        );
+    }
+}
+
 criterion_group!(benches, bench);
-criterion_main!(benches);
+
+fn main() {
+    if let Ok(rounds) = std::env::var("TOAD_FRAMES_INTERLEAVED") {
+        let rounds = rounds
+            .parse()
+            .expect("TOAD_FRAMES_INTERLEAVED: a number of rounds");
+        let heads = std::env::var("TOAD_FRAMES_HEADS").unwrap_or_else(|_| "drivor_bf16".into());
+        interleaved(rounds, &heads.split(',').collect::<Vec<_>>());
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -81,3 +81,36 @@ fn the_bf16_head_ranks_like_the_float32_head() {
     assert!(spearman > 0.95, "Spearman {spearman}");
     assert_ne!(exact, approx, "the bf16 head must actually compute in bf16");
 }
+
+#[test]
+fn the_bf16_sub_scores_match_the_float32_heads_column_by_column() {
+    // The six score heads are fused into one product in the bf16 module: each column must
+    // still be its own head. bf16 moves these probabilities by at most ~0.005 on the golden
+    // inputs; a swapped or mixed-up column moves them by ~0.1.
+    let g = golden("drivor_bf16");
+    let obs = observation(&g, "observation.");
+    let traj = poses(&g["trajectories"]);
+    let probabilities = |name: &str| {
+        let mut scorer = TorchScorer::load(fixture(name)).expect("loads");
+        let names = scorer.sub_score_names().expect("has sub_scores").to_vec();
+        let features = scorer.encode(&obs).expect("encodes");
+        let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
+        let mut out = vec![0.0; batch.len() * names.len()];
+        scorer.sub_scores(&features, batch, &mut out).unwrap();
+        (names, out)
+    };
+    let (names, exact) = probabilities("drivor.pt");
+    let (bf16_names, approx) = probabilities("drivor_bf16.pt");
+    assert_eq!(names, bf16_names);
+    let k = names.len();
+    for (c, name) in names.iter().enumerate() {
+        let err = exact
+            .iter()
+            .zip(&approx)
+            .skip(c)
+            .step_by(k)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err <= 0.02, "{name}: bf16 differs from float32 by {err}");
+    }
+}
