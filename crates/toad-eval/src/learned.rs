@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use toad::{RewardError, Scorer, Trajectory, TrajectoryBatch};
 use toad_reward::frame_split;
 use toad_scorer_torch::{TorchFeatures, TorchScorer};
-use toad_sim::{Observation, Ranker, Scene, SimError, TOKEN_DIM, TOKENS};
+use toad_sim::{Observation, Ranker, Scene, SceneRanker, SimError, TOKEN_DIM, TOKENS};
 
 /// Aggregation weights (noc, dac, ddc, ttc, ep, comfort): NAVSIM v1 / DrivoR's yaml defaults.
 pub const WEIGHTS_V1: [f32; 6] = [1.0, 1.0, 0.0, 5.0, 5.0, 2.0];
@@ -160,20 +160,9 @@ impl Scorer for SceneScorer {
     }
 }
 
-/// A planner's ranker from a learned scorer: one encode per scene.
-#[derive(Debug)]
-pub struct LearnedRanker(pub SceneScorer);
-
-impl Ranker for LearnedRanker {
-    fn rank(
-        &mut self,
-        scene: &Scene,
-        proposals: &[Trajectory],
-        scores: &mut [f64],
-    ) -> Result<(), SimError> {
-        rank_with(&mut self.0, scene, proposals, scores)
-    }
-}
+/// A planner's ranker from a learned scorer: one encode per scene, then
+/// [`SceneScorer::score`] (in sets of [`TRAINED_SET_SIZE`]).
+pub type LearnedRanker = SceneRanker<SceneScorer>;
 
 /// Wraps a scorer and keeps a copy of every trajectory it is asked to score (the samples a
 /// search visits) with the score it got.
@@ -291,13 +280,5 @@ fn rank_with(
     proposals: &[Trajectory],
     scores: &mut [f64],
 ) -> Result<(), SimError> {
-    let poses: Vec<_> = proposals
-        .iter()
-        .flat_map(|t| t.poses().iter().copied())
-        .collect();
-    let fail = |e: RewardError| SimError::InvalidArgument(format!("learned ranker: {e}"));
-    let steps = proposals.first().map_or(8, Trajectory::len);
-    let batch = TrajectoryBatch::new(&poses, steps).map_err(fail)?;
-    let features = scorer.encode(scene).map_err(fail)?;
-    scorer.score(&features, batch, scores).map_err(fail)
+    SceneRanker(scorer).rank(scene, proposals, scores)
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use toad::{Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
 use toad_eval::{Learned, LearnedRanker, Recording, TRAINED_SET_SIZE, WEIGHTS_V1};
-use toad_sim::{Benchmark, Ranker, Split, Subset, Vocabulary};
+use toad_sim::{Benchmark, Ranker, SceneRanker, Split, Subset, Vocabulary};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -62,7 +62,7 @@ fn the_ranker_and_the_recording_see_what_the_scorer_sees() {
         .scene(1)
         .unwrap();
     let scorer = Learned::Generalising.load(&root(), &WEIGHTS_V1, 9).unwrap();
-    let mut ranker = LearnedRanker(scorer);
+    let mut ranker: LearnedRanker = SceneRanker(scorer);
     let proposals: Vec<Trajectory> = Vocabulary::cluster(20, 1, 2)
         .unwrap()
         .trajectories()
