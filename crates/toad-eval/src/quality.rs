@@ -79,6 +79,35 @@ struct SceneEval {
     /// (predicted PDMS, true PDMS) per trajectory.
     calibration: Vec<(f64, f64)>,
     trajectories: usize,
+    /// Per head (nc, dac, ttc, ep, c): Σ (predicted probability − target)².
+    head_sq_err: [f64; 5],
+    /// Per head: Σ (1 − target), i.e. how often the sub-metric fails.
+    head_failures: [f64; 5],
+}
+
+/// The heads the sub-score table reports, as columns of `sub_scores` (nc, dac, ttc, ep, ddc,
+/// comfort).
+const HEAD_COLUMNS: [usize; 5] = [0, 1, 2, 3, 5];
+/// Their names.
+const HEAD_NAMES: [&str; 5] = ["NC", "DAC", "TTC", "EP", "C"];
+
+/// What each head was trained on (v1-style TTC and EP; NC of 0.5 counts as a failure).
+fn head_targets(m: &toad_sim::Metrics) -> [f64; 5] {
+    [
+        if m.nc > 0.75 { 1.0 } else { 0.0 },
+        m.dac,
+        m.ttc_v1,
+        m.ep_v1,
+        m.c,
+    ]
+}
+
+/// Per trajectory: the score, the PDMS its sub-scores imply, and the reported heads'
+/// probabilities.
+struct Predictions {
+    scores: Vec<f64>,
+    pdms: Vec<f64>,
+    heads: Vec<[f64; 5]>,
 }
 
 /// Scores and sub-scores of `trajectories` (in sets of the training size, in order).
@@ -86,12 +115,13 @@ fn predictions(
     scorer: &mut SceneScorer,
     scene: &Scene,
     trajectories: &[Pose],
-) -> Result<(Vec<f64>, Vec<f64>)> {
+) -> Result<Predictions> {
     let features = scorer.encode(scene)?;
     let batch = TrajectoryBatch::new(trajectories, 8)?;
     let mut scores = vec![0.0; batch.len()];
     scorer.score(&features, batch, &mut scores)?;
     let mut pdms = Vec::with_capacity(batch.len());
+    let mut heads = Vec::with_capacity(batch.len());
     let mut sub = vec![0.0; TRAINED_SET_SIZE * 6];
     let mut start = 0;
     while start < batch.len() {
@@ -105,9 +135,18 @@ fn predictions(
                 .chunks_exact(6)
                 .map(|s| s[0] * s[1] * (5.0 * s[2] + 5.0 * s[3] + 2.0 * s[5]) / 12.0),
         );
+        heads.extend(
+            sub[..n * 6]
+                .chunks_exact(6)
+                .map(|s| HEAD_COLUMNS.map(|c| s[c])),
+        );
         start += n;
     }
-    Ok((scores, pdms))
+    Ok(Predictions {
+        scores,
+        pdms,
+        heads,
+    })
 }
 
 /// Ranks with ties given their average rank.
@@ -150,13 +189,23 @@ fn evaluate_set(
     poses: &[Pose],
     metric: MetricKind,
 ) -> Result<SceneEval> {
-    let (scores, predicted) = predictions(scorer, scene, poses)?;
+    let Predictions {
+        scores,
+        pdms: predicted,
+        heads,
+    } = predictions(scorer, scene, poses)?;
     let mut truth = Vec::with_capacity(scores.len());
     let mut pdms = Vec::with_capacity(scores.len());
-    for t in poses.chunks_exact(8) {
+    let mut head_sq_err = [0.0; 5];
+    let mut head_failures = [0.0; 5];
+    for (t, p) in poses.chunks_exact(8).zip(&heads) {
         let m = scene.score(&Trajectory::new(t.to_vec()))?;
         truth.push(metric.of(&m));
         pdms.push(m.pdms());
+        for (k, target) in head_targets(&m).into_iter().enumerate() {
+            head_sq_err[k] += (p[k] - target).powi(2);
+            head_failures[k] += 1.0 - target;
+        }
     }
     // The scorer's pick: the highest finite score (non-finite scores never win).
     let pick = scores
@@ -171,6 +220,8 @@ fn evaluate_set(
         regret: best - truth[pick],
         calibration: predicted.into_iter().zip(pdms).collect(),
         trajectories: scores.len(),
+        head_sq_err,
+        head_failures,
     })
 }
 
@@ -222,6 +273,8 @@ fn set_poses(
 }
 
 struct Cell {
+    /// Per head: mean squared error of the probability (Brier score) and the failure rate.
+    heads: [(f64, f64); 5],
     spearman: f64,
     regret: f64,
     ece: f64,
@@ -249,7 +302,15 @@ fn summarise(evals: &[SceneEval]) -> Cell {
         .filter(|b| b.2 > 0)
         .map(|b| (b.0 - b.1).abs() / n)
         .sum();
+    let count = evals.iter().map(|e| e.trajectories).sum::<usize>().max(1) as f64;
+    let heads = std::array::from_fn(|k| {
+        (
+            evals.iter().map(|e| e.head_sq_err[k]).sum::<f64>() / count,
+            evals.iter().map(|e| e.head_failures[k]).sum::<f64>() / count,
+        )
+    });
     Cell {
+        heads,
         spearman: rhos.iter().sum::<f64>() / rhos.len().max(1) as f64,
         regret: evals.iter().map(|e| e.regret).sum::<f64>() / evals.len().max(1) as f64,
         ece,
@@ -292,6 +353,7 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
     )?;
     writeln!(out, "|---|---|---|---|---|---|---|---|---|")?;
     let mut neutral = Vec::new();
+    let mut head_table = String::new();
     for split in [Split::Navtest, Split::Navhard] {
         let (metric, weights) = metric_of(split);
         let pool = ScorerPool::new(root, weights, PLANNER_SEED);
@@ -331,12 +393,27 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
                         regret: s[slot].regret,
                         calibration: s[slot].calibration.clone(),
                         trajectories: s[slot].trajectories,
+                        head_sq_err: s[slot].head_sq_err,
+                        head_failures: s[slot].head_failures,
                     })
                     .collect();
                 let c = summarise(&evals);
                 if set == Set::OracleCemSamples {
                     neutral.push((split, which, c.spearman, c.regret));
                 }
+                let heads: Vec<String> = c
+                    .heads
+                    .iter()
+                    .map(|(brier, fail)| format!("{:.1} ({:.0} %)", 100.0 * brier, 100.0 * fail))
+                    .collect();
+                writeln!(
+                    head_table,
+                    "| {:?} | {} | {} | {} |",
+                    split,
+                    which.label(),
+                    set.label(),
+                    heads.join(" | ")
+                )?;
                 writeln!(
                     out,
                     "| {:?} ({}) | {} | {} | {:.3} | {:.1} | {:.1} | {:+.1} | {:.0} | {} |",
@@ -383,6 +460,17 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
             )?;
         }
     }
+    writeln!(out)?;
+    writeln!(out, "## Sub-score heads\n")?;
+    writeln!(
+        out,
+        "Brier score (mean squared error of the head's probability against the sub-metric it \
+         was trained on: NC with 0.5 as a failure, DAC, v1 TTC, v1 EP, C; ×100, lower is better) \
+         and, in brackets, how often that sub-metric fails among the set's trajectories.\n"
+    )?;
+    writeln!(out, "| split | scorer | set | {} |", HEAD_NAMES.join(" | "))?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|")?;
+    out.push_str(&head_table);
     writeln!(out)?;
     training_section(root, &mut out)?;
     writeln!(
@@ -470,6 +558,8 @@ mod tests {
             regret: 0.0,
             calibration: vec![(0.15, 0.1), (0.15, 0.2), (0.95, 0.95)],
             trajectories: 3,
+            head_sq_err: [0.0; 5],
+            head_failures: [0.0; 5],
         };
         let c = summarise(&[exact]);
         assert!(c.ece.abs() < 1e-12 && c.bias.abs() < 1e-12);
@@ -478,10 +568,14 @@ mod tests {
             regret: 0.2,
             calibration: vec![(0.9, 0.5), (0.8, 0.4)],
             trajectories: 2,
+            head_sq_err: [0.5, 0.0, 0.0, 0.0, 0.0],
+            head_failures: [1.0, 0.0, 0.0, 0.0, 0.0],
         };
         let c = summarise(&[biased]);
         assert!((c.ece - 0.4).abs() < 1e-12 && (c.bias - 0.4).abs() < 1e-12);
         assert_eq!(c.scenes, 0);
         assert!((c.regret - 0.2).abs() < 1e-12);
+        // Per-trajectory means of the head sums.
+        assert!((c.heads[0].0 - 0.25).abs() < 1e-12 && (c.heads[0].1 - 0.5).abs() < 1e-12);
     }
 }
