@@ -1,5 +1,6 @@
-//! `cargo xtask bench-latency`: runs the criterion benchmarks of the search and writes their
-//! figures, with the machine they ran on, into docs/performance.md.
+//! `cargo xtask bench-latency`: runs the criterion benchmarks of the search, the scorer bridge
+//! and the benchmark's scoring, and writes their figures, with the machine they ran on, into
+//! docs/performance.md.
 
 use std::fmt::Write as _;
 use std::fs;
@@ -51,6 +52,21 @@ const BENCHES: &[Bench] = &[
     },
 ];
 
+/// toad-sim's scoring benches: one trajectory per scenario family, and the bulk throughput.
+const SIM_FAMILIES: [&str; 7] = [
+    "free_road",
+    "lead_braking",
+    "cut_in",
+    "parked_car",
+    "intersection",
+    "narrow_passage",
+    "oncoming",
+];
+/// Target of scoring one trajectory, ns.
+const SIM_SCORE_TARGET_NS: f64 = 50_000.0;
+/// Target of generating and scoring 1 000 scenes × 64 trajectories, ns.
+const SIM_BULK_TARGET_NS: f64 = 10e9;
+
 /// The TorchScript heads the scorer bench runs (fixtures/scorers/<name>.pt).
 const HEADS: &[(&str, &str)] = &[
     ("small", "small head (d 32, 2 blocks, 16 scene tokens)"),
@@ -92,6 +108,12 @@ fn run_benches(root: &Path, quick: bool) -> Result<()> {
         }
         run(&mut cmd)?;
     }
+    let mut cmd = cargo(root);
+    cmd.args(["bench", "-p", "toad-sim", "--bench", "scoring", "--"]);
+    if quick {
+        cmd.args(["--warm-up-time", "1", "--measurement-time", "2"]);
+    }
+    run(&mut cmd)?;
     let lt = crate::libtorch::ensure(root)?;
     let mut cmd = cargo(root);
     lt.apply(&mut cmd)
@@ -138,6 +160,41 @@ fn report(root: &Path) -> Result<()> {
             human(estimate.high),
             b.target_ns.map(human).unwrap_or_else(|| "—".into()),
             ratio
+        )?;
+    }
+    let mut sim = String::new();
+    writeln!(
+        sim,
+        "| benchmark | mean | 95 % CI | target | mean / target |"
+    )?;
+    writeln!(sim, "|---|---|---|---|---|")?;
+    let sim_rows = SIM_FAMILIES
+        .iter()
+        .map(|f| {
+            (
+                format!("score/one_trajectory_{f}"),
+                format!("score one trajectory (LQR + bicycle at 10 Hz, every sub-metric), {f}"),
+                SIM_SCORE_TARGET_NS,
+            )
+        })
+        .chain(["Navtest", "Navhard"].map(|split| {
+            (
+                format!("throughput/generate_and_score_1000x64_{split}"),
+                format!("generate and score 1 000 scenes × 64 trajectories (rayon), {split}-like"),
+                SIM_BULK_TARGET_NS,
+            )
+        }));
+    for (id, what, target) in sim_rows {
+        let e =
+            read_estimate(root, &id).with_context(|| format!("no criterion estimate for {id}"))?;
+        writeln!(
+            sim,
+            "| {what} | {} | {} – {} | {} | {:.2} |",
+            human(e.mean),
+            human(e.low),
+            human(e.high),
+            human(target),
+            e.mean / target
         )?;
     }
     let mut torch = String::new();
@@ -194,6 +251,7 @@ fn report(root: &Path) -> Result<()> {
          comfort and anchor costs, top 8, refit; zero-cost scorer, batch 1, n_p = 8) takes 2.1 ms at\n\
          K = 5 and 40 ms at K = 100 on these 2-core machines (measured separately, see\n\
          `shared/notes/cpu_measurements.md`; not re-run by this command).\n\n\
+         ## The benchmark's scoring (toad-sim)\n\n{sim}\n\
          ## Scoring 64 trajectories with a TorchScript head (toad-scorer-torch)\n\n\
          The module's own `forward` on a prebuilt float32 tensor, and `TorchScorer::score` (pose\n\
          conversion, the call, reading the scores back): medians of calls alternated one by one in\n\
@@ -235,8 +293,10 @@ fn human(ns: f64) -> String {
         format!("{ns:.1} ns")
     } else if ns < 1e6 {
         format!("{:.2} µs", ns / 1e3)
-    } else {
+    } else if ns < 1e9 {
         format!("{:.3} ms", ns / 1e6)
+    } else {
+        format!("{:.2} s", ns / 1e9)
     }
 }
 
