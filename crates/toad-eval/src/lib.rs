@@ -2,7 +2,7 @@
 //!
 //! This crate links libtorch (through toad-scorer-torch), so it is not a default workspace
 //! member; `cargo xtask ablate` and `cargo xtask scorers` provision libtorch and run its
-//! binary. The pieces a planner engineer may reuse are the adapters of [`learned`]:
+//! binary. The pieces a planner engineer may reuse are the learned-scorer adapters:
 //! [`SceneScorer`] (a [`toad_scorer_torch::TorchScorer`] that perceives a toad-sim scene and
 //! scores in sets of the training size), [`LearnedRanker`] (the same as a planner's ranker) and
 //! [`Recording`] (a scorer wrapper that keeps every trajectory a search asks about).
