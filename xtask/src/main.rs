@@ -21,8 +21,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Runs every check CI runs: rustfmt, clippy -D warnings, all tests (libtorch is installed
-    /// under target/ on first use unless LIBTORCH points at one).
+    /// Runs every check CI runs: rustfmt, clippy -D warnings, all tests, the API docs (libtorch
+    /// is installed under target/ on first use unless LIBTORCH points at one).
     Test,
     /// Runs the paper's tables on the synthetic benchmark with the learned scorers and writes
     /// docs/results/ablation.md (libtorch is installed under target/ on first use).
@@ -140,5 +140,10 @@ fn run_tests(root: &Path) -> Result<()> {
         .args(torch_crates)
         .args(["--all-targets", "--", "-D", "warnings"]))?;
     run(lt.apply(&mut cargo(root)).arg("test").args(torch_crates))?;
+    // The API docs build without broken or private links, for every crate.
+    run(lt
+        .apply(&mut cargo(root))
+        .env("RUSTDOCFLAGS", "-D warnings")
+        .args(["doc", "--no-deps", "--workspace", "--exclude", "xtask"]))?;
     Ok(())
 }
