@@ -128,15 +128,8 @@ impl Scorer for SceneScorer {
         batch: TrajectoryBatch<'_>,
         scores: &mut [f64],
     ) -> Result<(), RewardError> {
-        let mut start = 0;
-        while start < batch.len() {
-            let n = TRAINED_SET_SIZE.min(batch.len() - start);
-            self.torch.score(
-                features,
-                batch.slice(start, n),
-                &mut scores[start..start + n],
-            )?;
-            start += n;
+        for (rows, part) in batch.groups(TRAINED_SET_SIZE) {
+            self.torch.score(features, part, &mut scores[rows])?;
         }
         Ok(())
     }
@@ -152,9 +145,8 @@ impl Scorer for SceneScorer {
             return self.torch.score_frames(features, batch, scores);
         }
         // Frame by frame, so that each frame's trajectories are chunked.
-        for (b, frame) in features.iter().enumerate() {
-            let rows = b * per_frame..(b + 1) * per_frame;
-            self.score(frame, batch.slice(rows.start, per_frame), &mut scores[rows])?;
+        for ((rows, part), frame) in batch.groups(per_frame).zip(features) {
+            self.score(frame, part, &mut scores[rows])?;
         }
         Ok(())
     }

@@ -123,24 +123,14 @@ fn predictions(
     let mut pdms = Vec::with_capacity(batch.len());
     let mut heads = Vec::with_capacity(batch.len());
     let mut sub = vec![0.0; TRAINED_SET_SIZE * 6];
-    let mut start = 0;
-    while start < batch.len() {
-        let n = TRAINED_SET_SIZE.min(batch.len() - start);
-        scorer
-            .torch()
-            .sub_scores(&features, batch.slice(start, n), &mut sub[..n * 6])?;
+    for (_, part) in batch.groups(TRAINED_SET_SIZE) {
+        let sub = &mut sub[..part.len() * 6];
+        scorer.torch().sub_scores(&features, part, sub)?;
         // Columns: nc, dac, ttc, ep, ddc, comfort.
-        pdms.extend(
-            sub[..n * 6]
-                .chunks_exact(6)
-                .map(|s| s[0] * s[1] * (5.0 * s[2] + 5.0 * s[3] + 2.0 * s[5]) / 12.0),
-        );
-        heads.extend(
-            sub[..n * 6]
-                .chunks_exact(6)
-                .map(|s| HEAD_COLUMNS.map(|c| s[c])),
-        );
-        start += n;
+        for s in sub.chunks_exact(6) {
+            pdms.push(s[0] * s[1] * (5.0 * s[2] + 5.0 * s[3] + 2.0 * s[5]) / 12.0);
+            heads.push(HEAD_COLUMNS.map(|c| s[c]));
+        }
     }
     Ok(Predictions {
         scores,

@@ -65,6 +65,23 @@ impl<'a> TrajectoryBatch<'a> {
             steps: self.steps,
         }
     }
+
+    /// Consecutive groups of `rows` trajectories (the last one shorter when `rows` does not
+    /// divide the batch), each with the range of rows it covers: a multi-frame batch frame by
+    /// frame, or a long batch in sets of a network's size. `rows = 0` gives no group.
+    pub fn groups(
+        &self,
+        rows: usize,
+    ) -> impl Iterator<Item = (std::ops::Range<usize>, TrajectoryBatch<'a>)> + 'a {
+        let (batch, len) = (*self, self.len());
+        (0..len)
+            .step_by(rows.max(1))
+            .take_while(move |_| rows > 0)
+            .map(move |start| {
+                let n = rows.min(len - start);
+                (start..start + n, batch.slice(start, n))
+            })
+    }
 }
 
 /// A learned (or hand-written) scorer S(τ; o, g): higher is better.
@@ -106,9 +123,8 @@ pub trait Scorer {
         scores: &mut [f64],
     ) -> Result<(), RewardError> {
         let per_frame = frame_split(features.len(), batch.len(), scores.len())?;
-        for (b, frame) in features.iter().enumerate() {
-            let rows = b * per_frame..(b + 1) * per_frame;
-            self.score(frame, batch.slice(rows.start, per_frame), &mut scores[rows])?;
+        for ((rows, part), frame) in batch.groups(per_frame).zip(features) {
+            self.score(frame, part, &mut scores[rows])?;
         }
         Ok(())
     }

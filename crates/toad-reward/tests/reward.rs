@@ -217,3 +217,19 @@ fn the_default_multi_frame_call_scores_frame_by_frame() {
         })
     ));
 }
+
+#[test]
+fn batch_groups_cover_every_row_once_in_order() {
+    let poses: Vec<Pose> = (0..7 * 2).map(|i| Pose::new(i as f64, 0.0, 0.0)).collect();
+    let batch = TrajectoryBatch::new(&poses, 2).unwrap();
+    let groups: Vec<_> = batch.groups(3).collect();
+    let ranges: Vec<_> = groups.iter().map(|(r, _)| r.clone()).collect();
+    assert_eq!(ranges, vec![0..3, 3..6, 6..7]);
+    for (rows, part) in &groups {
+        assert_eq!(part.len(), rows.len());
+        assert_eq!(part.trajectory(0)[0].x, (rows.start * 2) as f64);
+    }
+    assert_eq!(batch.groups(7).count(), 1);
+    assert_eq!(batch.groups(100).next().unwrap().0, 0..7);
+    assert_eq!(batch.groups(0).count(), 0);
+}

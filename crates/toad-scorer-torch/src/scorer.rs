@@ -575,9 +575,8 @@ impl TorchScorer {
         let per_frame = batch.len() / features.len();
         if !self.frames || features.len() == 1 {
             let mut total = 0;
-            for (b, f) in features.iter().enumerate() {
-                let rows = b * per_frame..(b + 1) * per_frame;
-                self.score_batch(f, batch.slice(rows.start, per_frame), &mut scores[rows])?;
+            for ((rows, part), f) in batch.groups(per_frame).zip(features) {
+                self.score_batch(f, part, &mut scores[rows])?;
                 total += self.last_non_finite;
             }
             self.last_non_finite = total;
