@@ -249,6 +249,17 @@ impl KinematicModel {
 mod tests {
     use crate::{Control, Horizon, KinematicModel, Pose};
 
+    /// A seeded stream of uniform numbers in [−1, 1) (a 64-bit LCG's top 53 bits).
+    fn symmetric(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        }
+    }
+
     fn same(a: &[Pose], b: &[Pose]) -> bool {
         a.iter().zip(b).all(|(p, q)| {
             p.x.to_bits() == q.x.to_bits()
@@ -260,13 +271,7 @@ mod tests {
     #[test]
     fn invert_lanes_equals_single_inverses_bit_for_bit() {
         use std::f64::consts::PI;
-        let mut state = 777_u64;
-        let mut next = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        };
+        let mut next = symmetric(777);
         for (steps, dt, count) in [
             (8, 0.5, 64),
             (8, 0.5, 13),
@@ -340,13 +345,7 @@ mod tests {
 
     #[test]
     fn rows_equal_single_rollouts_bit_for_bit() {
-        let mut state = 12345_u64;
-        let mut next = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        };
+        let mut next = symmetric(12345);
         for (steps, dt, rows) in [
             (8, 0.5, 64),
             (8, 0.5, 13),

@@ -728,6 +728,17 @@ impl Polyline {
 mod tests {
     use super::*;
 
+    /// A seeded stream of uniform numbers in [0, 1) (a 64-bit LCG's top 53 bits).
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
     fn square(c: Vec2, h: f64) -> Vec<Vec2> {
         vec![
             c + Vec2::new(-h, -h),
@@ -809,13 +820,7 @@ mod tests {
         let mut ring = arc(20.0);
         ring.extend(arc(23.0).into_iter().rev());
         let p = Polygon::new(ring.clone()).unwrap();
-        let mut seed = 12345u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = uniform(12345);
         for _ in 0..4000 {
             let q = Vec2::new(rnd() * 50.0 - 25.0, rnd() * 50.0 - 25.0);
             assert_eq!(p.contains(q), point_in_ring(&ring, q), "{q:?}");
@@ -834,13 +839,7 @@ mod tests {
             })
             .collect();
         let pl = Polyline::new(pts.clone()).unwrap();
-        let mut seed = 99u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = uniform(99);
         for _ in 0..2000 {
             let q = Vec2::new(rnd() * 120.0 - 50.0, rnd() * 100.0 - 50.0);
             let got = pl.project(q);
@@ -919,13 +918,7 @@ mod tests {
 
     #[test]
     fn sat_agrees_with_the_generic_test_on_random_boxes() {
-        let mut seed = 4242u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = uniform(4242);
         let mut hits = 0;
         for _ in 0..5000 {
             let mut b = || {
