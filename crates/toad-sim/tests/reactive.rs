@@ -1,13 +1,16 @@
 //! IDM-reactive agents on hand-built scenes: a straight two-lane road (ego lane y = 0, a
 //! same-direction lane y = 3.5, both on the route) with a follower placed by hand.
 
-use toad_kin::{Pose, Trajectory};
+use toad_kin::Trajectory;
 use toad_sim::{
-    AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Benchmark, Command,
-    EgoHistoryState, EgoState, Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Metrics,
-    OrientedBox, Polygon, Polyline, Reaction, SIM_STATES, Scene, SceneId, SimError, Split, Vec2,
-    VehicleParams, convex_intersect,
+    AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Benchmark, Family, IdmReaction,
+    Lane, LaneKind, Map, Metrics, OrientedBox, Polyline, Reaction, SIM_STATES, Scene, SceneId,
+    SimError, Split, Vec2, VehicleParams, convex_intersect,
 };
+
+mod common;
+
+use common::{ego, plan, rect};
 
 const W: f64 = 3.5;
 
@@ -25,40 +28,12 @@ fn lane(id: u32, y: f64) -> Lane {
 }
 
 fn road() -> Map {
-    let (x0, y0, x1, y1) = (-200.0, -0.5 * W - 0.5, 300.0, 1.5 * W + 0.5);
     Map {
         lanes: vec![lane(1, 0.0), lane(2, W)],
         areas: vec![Area {
             kind: AreaKind::Roadblock,
-            polygon: Polygon::new(vec![
-                Vec2::new(x0, y0),
-                Vec2::new(x1, y0),
-                Vec2::new(x1, y1),
-                Vec2::new(x0, y1),
-            ])
-            .unwrap(),
+            polygon: rect(-200.0, -0.5 * W - 0.5, 300.0, 1.5 * W + 0.5),
         }],
-    }
-}
-
-fn ego(v: f64) -> EgoState {
-    EgoState {
-        speed: v,
-        accel: 0.0,
-        yaw_rate: 0.0,
-        steering_angle: 0.0,
-        history: (0..HISTORY_STEPS)
-            .map(|i| {
-                let t = -((HISTORY_STEPS - 1 - i) as f64) * 0.1;
-                EgoHistoryState {
-                    pose: Pose::new(v * t, 0.0, 0.0),
-                    speed: v,
-                    accel: 0.0,
-                    yaw_rate: 0.0,
-                }
-            })
-            .collect(),
-        command: Command::Straight,
     }
 }
 
@@ -81,30 +56,6 @@ fn cruising(id: u32, x0: f64, y: f64, v: f64, reaction: Reaction) -> Agent {
     }
 }
 
-/// Poses at 0.5 s: speed v + a·t (held at 0) and lateral position `lat(t)`.
-fn plan(v: f64, a: f64, lat: impl Fn(f64) -> f64) -> Trajectory {
-    let (mut x, mut speed, mut t) = (0.0, v, 0.0);
-    let mut prev = (0.0, lat(0.0));
-    let mut poses = Vec::new();
-    for k in 1..=8 {
-        while t < 0.5 * k as f64 - 1e-9 {
-            let nv = (speed + a * 0.05).max(0.0);
-            x += 0.5 * (speed + nv) * 0.05;
-            speed = nv;
-            t += 0.05;
-        }
-        let y = lat(t);
-        let heading = if x - prev.0 > 1e-3 {
-            (y - prev.1).atan2(x - prev.0)
-        } else {
-            0.0
-        };
-        poses.push(Pose::new(x, y, heading));
-        prev = (x, y);
-    }
-    Trajectory::new(poses)
-}
-
 fn scene(agents: Vec<Agent>, v: f64) -> Scene {
     let route = Polyline::new(vec![Vec2::new(-200.0, 0.0), Vec2::new(300.0, 0.0)]).unwrap();
     let expert = plan(v, 0.0, |_| 0.0);
@@ -116,7 +67,7 @@ fn scene(agents: Vec<Agent>, v: f64) -> Scene {
     Scene::new(
         id,
         Family::LeadBraking,
-        ego(v),
+        ego(v, 0.0),
         road(),
         agents,
         route,
