@@ -3,6 +3,7 @@
 mod bench_latency;
 mod eval;
 mod fixtures;
+mod isa;
 mod libtorch;
 mod scorers;
 
@@ -140,6 +141,16 @@ fn run_tests(root: &Path) -> Result<()> {
         .args(torch_crates)
         .args(["--all-targets", "--", "-D", "warnings"]))?;
     run(lt.apply(&mut cargo(root)).arg("test").args(torch_crates))?;
+    // The goldens once more with the kernels of an AVX2-only CPU (see isa.rs), so that a
+    // tolerance that holds only for this machine's instruction set fails here.
+    isa::check_caps_take_effect(root, &lt)?;
+    let mut capped = cargo(root);
+    lt.apply(&mut capped)
+        .args(["test", "-p", "toad-scorer-torch"]);
+    for t in isa::GOLDEN_TESTS {
+        capped.args(["--test", t]);
+    }
+    run(isa::capped(&mut capped))?;
     // The API docs build without broken or private links, for every crate.
     run(lt
         .apply(&mut cargo(root))

@@ -3,18 +3,90 @@
 
 mod common;
 
-use common::{fixture, golden, max_err, observation, poses, values};
+use common::{
+    Arch, fixture, golden, log_pdms_tolerance, observation, perturb_first_trajectory_layer, poses,
+    values, worst,
+};
 use toad_reward::{Scorer, TrajectoryBatch};
-use toad_scorer_torch::TorchScorer;
+use toad_scorer_torch::{TorchFeatures, TorchScorer, TorchScorerError};
 
-/// bf16 kernels accumulate in float32; with the same libtorch and inputs they give PyTorch's
-/// numbers up to the last bits of float32 summation order.
-const TOL: f64 = 1e-4;
+/// The aggregation weights the head was exported with (DrivoR's v2 set, make_fixtures `HEADS`).
+const WEIGHTS_V2: [f32; 6] = [10.0, 13.0, 6.0, 14.0, 15.0, 2.0];
+
+/// The DrivoR-size head's shape (make_fixtures.py `HEADS["drivor"]`, re-parameterised by
+/// make_bf16.py without changing what it computes).
+const DRIVOR: Arch = Arch {
+    d_in: 384,
+    d: 256,
+    heads: 1,
+    scene_blocks: 0,
+    blocks: 4,
+    scene_tokens: 64,
+    trajectories: 64,
+    trajectory_in: 8 * 3,
+    traj_hidden: 1024,
+    score_hidden: 1024,
+    mlp_ratio: 4,
+};
+
+/// Products whose outputs are rounded to bfloat16 along the deepest path of make_bf16.py's
+/// module: the scene neck, the two trajectory-embedding layers, per block the fused
+/// self-attention product, its scores and weighted sum, the cross-attention query, scores and
+/// weighted sum and the two MLP layers (8), and the two layers of the fused score heads.
+const BF16_STAGES: usize = 3 + 8 * 4 + 2;
+
+/// Whether oneDNN can run this head's bf16 inner products here: it needs AVX-512 (emulated bf16
+/// on AVX-512F, native with AVX512-BF16 or AMX), so neither a CPU without AVX-512 nor a run with
+/// `ONEDNN_MAX_CPU_ISA` capped below it (as `cargo xtask test`'s AVX2 pass does) has them.
+fn bf16_inner_products_available() -> bool {
+    let capped = std::env::var("ONEDNN_MAX_CPU_ISA").is_ok_and(|isa| {
+        let isa = isa.to_ascii_uppercase();
+        isa.starts_with("SSE") || isa.starts_with("AVX2") || isa == "AVX"
+    });
+    #[cfg(target_arch = "x86_64")]
+    let avx512 = std::arch::is_x86_feature_detected!("avx512f");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx512 = false;
+    avx512 && !capped
+}
+
+/// The bf16 head, or `None` where oneDNN cannot run it: there the module must be refused at
+/// load, by the dry run, with a typed error naming `forward` (checked here), never run.
+fn load_bf16() -> Option<TorchScorer> {
+    match TorchScorer::load(fixture("drivor_bf16.pt")) {
+        Ok(scorer) => Some(scorer),
+        Err(e) if !bf16_inner_products_available() => {
+            assert!(
+                matches!(&e, TorchScorerError::Module { method, .. } if *method == "forward"),
+                "without AVX-512 the bf16 head must be refused in its dry run: {e}"
+            );
+            eprintln!("bf16: no bf16 inner products at this instruction set; refused at load");
+            None
+        }
+        Err(e) => panic!("loads: {e}"),
+    }
+}
+
+/// Per-trajectory tolerance of the bf16 head's scores: its own sub-scores give the aggregate's
+/// scale, `Arch::bf16_relative` the relative error.
+fn tolerance(
+    scorer: &mut TorchScorer,
+    features: &TorchFeatures,
+    batch: TrajectoryBatch<'_>,
+) -> Vec<f64> {
+    let names = scorer.sub_score_names().unwrap().to_vec();
+    let mut sub = vec![0.0; batch.len() * names.len()];
+    scorer.sub_scores(features, batch, &mut sub).unwrap();
+    let sub: Vec<f32> = sub.iter().map(|&p| p as f32).collect();
+    log_pdms_tolerance(&names, &sub, &WEIGHTS_V2, DRIVOR.bf16_relative(BF16_STAGES))
+}
 
 #[test]
 fn the_bf16_head_reproduces_its_golden_outputs() {
     let g = golden("drivor_bf16");
-    let mut scorer = TorchScorer::load(fixture("drivor_bf16.pt")).expect("loads");
+    let Some(mut scorer) = load_bf16() else {
+        return;
+    };
     assert!(scorer.supports_frames());
     let features = scorer
         .encode(&observation(&g, "observation."))
@@ -24,12 +96,10 @@ fn the_bf16_head_reproduces_its_golden_outputs() {
     let mut scores = vec![0.0; batch.len()];
     scorer.score(&features, batch, &mut scores).expect("scores");
     let want = values(&g["scores"]);
-    let scale = want.iter().fold(1.0_f64, |m, v| m.max(f64::from(v.abs())));
-    let err = max_err(&scores, &want);
-    assert!(
-        err <= TOL * scale,
-        "scores differ by {err:e} (scale {scale})"
-    );
+    let tol = tolerance(&mut scorer, &features, batch);
+    let err = worst(&scores, &want, &tol);
+    eprintln!("bf16: scores off by {err:.2e} tolerances");
+    assert!(err <= 1.0, "scores off by {err:.3} tolerances");
 
     let frame_traj = poses(&g["frames.trajectories"]);
     let frames: Vec<_> = (0..3)
@@ -45,12 +115,41 @@ fn the_bf16_head_reproduces_its_golden_outputs() {
     scorer
         .score_frames(&refs, batch, &mut scores)
         .expect("scores frames");
-    let err = max_err(&scores, &values(&g["frames.scores"]));
-    assert!(err <= TOL * scale, "frame scores differ by {err:e}");
+    let m = batch.len() / frames.len();
+    let tol: Vec<f64> = frames
+        .iter()
+        .enumerate()
+        .flat_map(|(b, f)| tolerance(&mut scorer, f, batch.slice(b * m, m)))
+        .collect();
+    let err = worst(&scores, &values(&g["frames.scores"]), &tol);
+    assert!(err <= 1.0, "frame scores off by {err:.3} tolerances");
+}
+
+#[test]
+fn the_bf16_tolerance_still_catches_a_layer_off_by_ten_percent() {
+    // bfloat16 keeps 8 significant bits: its tolerance (≈ 1 % of the aggregate's scale) cannot
+    // see a 0.1 % change, but a layer off by 10 % must still fail.
+    let g = golden("drivor_bf16");
+    let Some(mut scorer) = load_bf16() else {
+        return;
+    };
+    let features = scorer.encode(&observation(&g, "observation.")).unwrap();
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
+    let tol = tolerance(&mut scorer, &features, batch);
+    perturb_first_trajectory_layer(&scorer, 1.1);
+    let mut scores = vec![0.0; batch.len()];
+    scorer.score(&features, batch, &mut scores).unwrap();
+    let err = worst(&scores, &values(&g["scores"]), &tol);
+    eprintln!("bf16: a layer ×1.1 is off by {err:.1} tolerances");
+    assert!(err > 2.0, "a 10 % weight change passes ({err})");
 }
 
 #[test]
 fn the_bf16_head_ranks_like_the_float32_head() {
+    if load_bf16().is_none() {
+        return;
+    }
     // Same seed, same weights: on the bf16 head's golden inputs the two heads' scores must
     // agree in order (Spearman's rank correlation computed here, independently of the export).
     let g = golden("drivor_bf16");
@@ -84,6 +183,9 @@ fn the_bf16_head_ranks_like_the_float32_head() {
 
 #[test]
 fn the_bf16_sub_scores_match_the_float32_heads_column_by_column() {
+    if load_bf16().is_none() {
+        return;
+    }
     // The six score heads are fused into one product in the bf16 module: each column must
     // still be its own head. bf16 moves these probabilities by at most ~0.005 on the golden
     // inputs; a swapped or mixed-up column moves them by ~0.1.

@@ -5,6 +5,7 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use toad_kin::Pose;
+use toad_scorer_torch::TorchScorer;
 use toad_scorer_torch::tch::Tensor;
 
 /// `fixtures/scorers/<name>`.
@@ -56,4 +57,196 @@ pub fn max_err(got: &[f64], want: &[f32]) -> f64 {
             (g - w).abs() / w.abs().max(1.0)
         })
         .fold(0.0, f64::max)
+}
+
+// --- Tolerances for outputs compared against goldens made on another machine ----------------
+//
+// A golden was computed by PyTorch at export, on whatever CPU the exporter ran on; this test runs
+// the same module through the same libtorch on another CPU, where MKL (float32 GEMM), oneDNN
+// (bf16 GEMM, GELU) and ATen's vectorised kernels (everything else) pick other instruction sets,
+// so every reduction may be summed in another order. The tolerances below bound that effect from
+// the arithmetic; they do not come from the numbers being compared.
+
+/// Unit roundoff of float32 (24-bit significand): 2⁻²⁴.
+pub const U_F32: f64 = 5.960_464_477_539_063e-8;
+/// Unit roundoff of bfloat16 (8-bit significand): 2⁻⁸.
+pub const U_BF16: f64 = 3.906_25e-3;
+/// The λ of the probabilistic rounding-error bound (Higham & Mary, SIAM J. Sci. Comput. 2019):
+/// two evaluation orders of a length-n accumulation differ by ≤ λ·√n·u relative to the sum of the
+/// magnitudes of its terms, with probability ≥ 1 − 2·exp(−λ²/2) per accumulation (λ = 8:
+/// 1 − 2.5e-14, so a test over ~10⁵ outputs fails by chance with probability ≲ 1e-8).
+pub const LAMBDA: f64 = 8.0;
+
+/// The shape of a DrivoR-style head, enough to count its reductions.
+#[derive(Debug, Clone, Copy)]
+pub struct Arch {
+    /// Columns of a scene token (the first layer's reduction length).
+    pub d_in: usize,
+    /// Model width.
+    pub d: usize,
+    /// Attention heads (a query·key product reduces over d / heads).
+    pub heads: usize,
+    /// Self-attention blocks over the scene tokens (in `encode`).
+    pub scene_blocks: usize,
+    /// Trajectory blocks (self-attention among trajectories, cross-attention to the scene).
+    pub blocks: usize,
+    /// Scene tokens a cross-attention sums over.
+    pub scene_tokens: usize,
+    /// Trajectories a self-attention sums over.
+    pub trajectories: usize,
+    /// Values per trajectory fed to the first trajectory layer (n_p · 3, plus any features).
+    pub trajectory_in: usize,
+    /// Hidden width of the trajectory embedding MLP.
+    pub traj_hidden: usize,
+    /// Hidden width of a score head.
+    pub score_hidden: usize,
+    /// MLP width of a block, as a multiple of d.
+    pub mlp_ratio: usize,
+}
+
+impl Arch {
+    /// The sum of the reduction lengths along the deepest path from an input to a score: every
+    /// matrix product, softmax-weighted sum and LayerNorm statistic on the way. Rounding
+    /// differences of successive reductions are independent, so they add in quadrature and the
+    /// path's error grows like the square root of this sum.
+    pub fn path_reductions(&self) -> usize {
+        let d = self.d;
+        let norm = 2 * d; // mean and variance
+        let attention = |keys: usize| d + d / self.heads + keys + d; // in-proj, q·k, Σ softmax·v, out-proj
+        let mlp = d + self.mlp_ratio * d;
+        let scene_block = 2 * norm + attention(self.scene_tokens) + mlp;
+        let trajectory_block =
+            3 * norm + attention(self.trajectories) + attention(self.scene_tokens) + mlp;
+        self.d_in
+            + self.scene_blocks * scene_block
+            + self.trajectory_in
+            + self.traj_hidden
+            + self.blocks * trajectory_block
+            + d
+            + self.score_hidden
+    }
+
+    /// Relative tolerance of a float32 output against a float32 golden from another CPU:
+    /// λ·u·√(path reductions), relative to the output's magnitude scale (see
+    /// [`log_pdms_scale`] for an aggregate, max(1, |y|) otherwise).
+    pub fn fp32_relative(&self) -> f64 {
+        LAMBDA * U_F32 * (self.path_reductions() as f64).sqrt()
+    }
+
+    /// Relative tolerance of a head that computes in bfloat16 with float32 accumulation.
+    ///
+    /// Both machines accumulate in float32 and round each product's output to bfloat16; where
+    /// their float32 sums differ (by ~√n·u_f32, n ≤ the widest reduction), the rounding can fall
+    /// on either side, which happens for a fraction f = √n·u_f32 / u_bf16 of the elements and
+    /// moves each by one bfloat16 unit. The next reduction sums such ±u_bf16 flips at random:
+    /// a relative change of √f·u_bf16 per bfloat16 stage; over L stages they add in quadrature,
+    /// and λ covers the tail: λ·√(L·f)·u_bf16.
+    pub fn bf16_relative(&self, bf16_stages: usize) -> f64 {
+        let widest = (self.mlp_ratio * self.d)
+            .max(self.traj_hidden)
+            .max(self.score_hidden);
+        let flips = (widest as f64).sqrt() * U_F32 / U_BF16;
+        LAMBDA * (bf16_stages as f64 * flips).sqrt() * U_BF16
+    }
+}
+
+/// The aggregation weights' names, in `set_weights` order (DrivoR's noc, dac, ddc, ttc, ep,
+/// comfort), and whether each enters as a log factor (multiplier) or inside the weighted sum.
+const WEIGHT_NAMES: [(&str, bool); 6] = [
+    ("no_at_fault_collisions", true),
+    ("drivable_area_compliance", true),
+    ("driving_direction_compliance", true),
+    ("time_to_collision_within_bound", false),
+    ("ego_progress", false),
+    ("comfort", false),
+];
+
+/// Per trajectory, the tolerance of a log-PDMS aggregate
+/// Σ_mult w_k·log σ(l_k) + log(Σ_add w_k·σ(l_k)) whose logits carry a relative error
+/// `relative`, from the golden sub-scores p_k = σ(l_k) (`names` are the module's sub-score
+/// columns, `sub` is `[M, names.len()]`).
+///
+/// First order: a logit error δ_k ≤ ε·max(1, |l_k|) moves w_k·log σ(l_k) by ≤ |w_k|·δ_k (the
+/// derivative 1 − σ is ≤ 1) and the log of the weighted sum by ≤ δ_k (its derivative
+/// w_k·σ'(l_k) / Σ w·σ is ≤ 1 − σ(l_k) ≤ 1). So the aggregate's error is ≤ ε times
+/// Σ_mult |w_k|·max(1, |l_k|) + Σ_add max(1, |l_k|); |l| is recovered stably as
+/// max(−ln p, −ln(1 − p)).
+pub fn log_pdms_tolerance(
+    names: &[String],
+    sub: &[f32],
+    weights: &[f32],
+    relative: f64,
+) -> Vec<f64> {
+    assert_eq!(weights.len(), WEIGHT_NAMES.len(), "six aggregation weights");
+    let k = names.len();
+    let column = |name: &str| {
+        names
+            .iter()
+            .position(|n| n == name)
+            .unwrap_or_else(|| panic!("no sub-score column {name}"))
+    };
+    let terms: Vec<(usize, f64)> = WEIGHT_NAMES
+        .iter()
+        .zip(weights)
+        .map(|((name, mult), w)| {
+            let factor = if *mult { f64::from(w.abs()) } else { 1.0 };
+            (column(name), factor)
+        })
+        .collect();
+    sub.chunks_exact(k)
+        .map(|row| {
+            let scale: f64 = terms
+                .iter()
+                .map(|&(c, factor)| factor * logit_magnitude(f64::from(row[c])))
+                .sum();
+            relative * scale
+        })
+        .collect()
+}
+
+/// max(1, |l|) for p = σ(l), computed without cancellation.
+pub fn logit_magnitude(p: f64) -> f64 {
+    let p = p.clamp(1e-12, 1.0 - 1e-12);
+    (-p.ln()).max(-(-p).ln_1p()).max(1.0)
+}
+
+/// Per probability p = σ(l), the tolerance it inherits from a relative logit error:
+/// |Δp| ≤ σ'(l)·δ ≤ δ/4 with δ = `relative`·max(1, |l|).
+pub fn sub_score_tolerance(want: &[f32], relative: f64) -> Vec<f64> {
+    want.iter()
+        .map(|p| 0.25 * relative * logit_magnitude(f64::from(*p)))
+        .collect()
+}
+
+/// Per element, `relative`·max(1, |y|): the tolerance of a plain float32 output (features, a
+/// score that is not an aggregate of sub-scores).
+pub fn plain_tolerance(want: &[f32], relative: f64) -> Vec<f64> {
+    want.iter()
+        .map(|w| relative * f64::from(w.abs()).max(1.0))
+        .collect()
+}
+
+/// The largest |got − want| / tolerance over the elements: ≤ 1 passes.
+pub fn worst(got: &[f64], want: &[f32], tolerance: &[f64]) -> f64 {
+    assert_eq!(got.len(), want.len(), "lengths differ");
+    assert_eq!(got.len(), tolerance.len(), "one tolerance per element");
+    got.iter()
+        .zip(want)
+        .zip(tolerance)
+        .map(|((g, w), t)| (g - f64::from(*w)).abs() / t)
+        .fold(0.0, f64::max)
+}
+
+/// Multiplies the first trajectory layer's weights of the scorer's module by `factor` in place
+/// (a subtle bug: a mis-scaled input normalisation, a stale checkpoint of one layer).
+pub fn perturb_first_trajectory_layer(scorer: &TorchScorer, factor: f64) {
+    let params = scorer.module().named_parameters().unwrap();
+    let (name, weight) = params
+        .iter()
+        .find(|(n, t)| (n.starts_with("pos_embed.0.") || n == "pos_w1") && t.dim() == 2)
+        .expect("a first trajectory layer");
+    toad_scorer_torch::tch::no_grad(|| {
+        let _ = weight.shallow_clone().f_mul_scalar_(factor).unwrap();
+    });
+    eprintln!("perturbed {name} by ×{factor}");
 }
