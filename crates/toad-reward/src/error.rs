@@ -45,6 +45,20 @@ pub enum RewardError {
         /// Its value.
         value: f64,
     },
+    /// An ensemble's κ (the weight of the members' standard deviation) is negative or not
+    /// finite.
+    #[error(
+        "the ensemble's kappa must be finite and non-negative (got {value}): 0 scores the members' mean, larger values penalise their disagreement"
+    )]
+    Kappa {
+        /// The value given.
+        value: f64,
+    },
+    /// An ensemble was made of no members (or of a scorer that reports none).
+    #[error(
+        "an ensemble needs at least one member; for a TorchScript module, export num_members() and member_scores (docs/scorer-contract.md)"
+    )]
+    NoMembers,
     /// A kinematic computation inside the objective got bad input.
     #[error(transparent)]
     Kin(#[from] toad_kin::KinError),
