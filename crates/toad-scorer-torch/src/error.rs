@@ -158,9 +158,64 @@ pub enum TorchScorerError {
     /// Sub-scores were asked of a module without a `sub_scores` method.
     #[error("this module has no `sub_scores` method")]
     NoSubScores,
+    /// The module's observation layout is not the one the caller feeds (or it declares none).
+    #[error("{}", layout_message(.expected, .found.as_deref()))]
+    ObservationLayout {
+        /// The layout asked for with `LoadOptions::expect_observation_layout`.
+        expected: String,
+        /// What the module's `observation_layout()` returned; `None` when it has no such method.
+        found: Option<String>,
+    },
+    /// A member method returned scores of another number of members than `num_members()`.
+    #[error(
+        "`{method}` returned the scores of {got} members, but num_members() says {declared}: \
+         they must agree (N in Tensor[N, M])"
+    )]
+    MemberCount {
+        /// The method.
+        method: &'static str,
+        /// The module's `num_members()`.
+        declared: usize,
+        /// The members in the output.
+        got: usize,
+    },
+    /// `member_scores_frames` does not agree with per-frame `member_scores` on the load-time
+    /// dry run.
+    #[error(
+        "member_scores_frames disagrees with member_scores on the dry run (largest difference \
+         {max_diff:e}): it must equal member_scores applied frame by frame"
+    )]
+    MemberFramesDisagree {
+        /// The largest absolute difference seen.
+        max_diff: f64,
+    },
+    /// Member scores were asked of a module that is not an ensemble.
+    #[error(
+        "this module has no members: an ensemble module exports num_members() -> int and \
+         member_scores(features, trajectories) -> Tensor[N, M] (see docs/scorer-contract.md)"
+    )]
+    NoMembers,
     /// An invalid setting (a thread count of zero, a malformed digest, …).
     #[error("invalid setting: {0}")]
     Setting(String),
+}
+
+/// The message of [`TorchScorerError::ObservationLayout`]: what is wrong, and what to do.
+fn layout_message(expected: &str, found: Option<&str>) -> String {
+    match found {
+        None => format!(
+            "the module declares no observation layout, but this caller's observations are \
+             `{expected}`: a scorer run on tokens of another layout scores garbage, so it is \
+             refused; re-export it with `@torch.jit.export def observation_layout(self) -> str: \
+             return \"{expected}\"` if it was trained on `{expected}` observations, or retrain \
+             it on them (docs/scorer-contract.md)"
+        ),
+        Some(found) => format!(
+            "the module was exported for observations of layout `{found}`, but this caller's \
+             observations are `{expected}`: it would score the wrong tokens; retrain and \
+             re-export the scorer for `{expected}` (docs/scorer-contract.md)"
+        ),
+    }
 }
 
 /// libtorch's message without the C++ backtrace it appends ("Exception raised from …").

@@ -5,7 +5,9 @@ use sha2::{Digest, Sha256};
 use tch::jit::{CModule, IValue};
 use tch::{Device, Kind, TchError, Tensor};
 use toad_kin::Pose;
-use toad_reward::{RewardError, Scorer, TrajectoryBatch, frame_split};
+use toad_reward::{
+    MemberScorer, RewardError, Scorer, TrajectoryBatch, frame_split, member_frame_split,
+};
 
 use crate::error::{TorchScorerError as Error, brief, is_missing_method};
 
@@ -19,6 +21,9 @@ mod sig {
     pub const EXAMPLE: &str = "example_observation() -> List[Tensor] (a valid observation, used for the load-time dry run)";
     pub const SET_WEIGHTS: &str =
         "set_weights(weights: Tensor) -> None (optional; needed for aggregation weights)";
+    pub const NUM_MEMBERS: &str =
+        "num_members() -> int (the N of member_scores; an ensemble module exports both)";
+    pub const MEMBER_SCORES: &str = "member_scores(features, trajectories: Tensor[M, n_p, 3]) -> Tensor[N, M] float32 (an ensemble module exports it with num_members)";
 }
 
 /// Trajectories per frame in the load-time dry run.
@@ -73,22 +78,26 @@ fn pack(tensors: &[Tensor], tuple: bool) -> IValue {
 /// Counters of a scorer's calls, for a user watching for bad outputs.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ScoreStats {
-    /// Calls of `forward` or `forward_frames` made.
+    /// Calls of the module's scoring methods made (`forward`, `forward_frames`, `member_scores`,
+    /// `member_scores_frames`).
     pub calls: u64,
     /// Trajectories scored.
     pub trajectories: u64,
-    /// Scores that came out NaN or ±∞ (including those of non-finite input poses).
+    /// Scores that came out NaN or ±∞ (including those of non-finite input poses); for member
+    /// calls, trajectories with at least one such member score.
     pub non_finite: u64,
     /// Trajectories whose input poses were not finite (scored NaN without reaching the module).
     pub non_finite_inputs: u64,
 }
 
-/// How to load a [`TorchScorer`]: thread count, expected checksum, aggregation weights.
+/// How to load a [`TorchScorer`]: thread count, expected checksum, aggregation weights,
+/// expected observation layout.
 #[derive(Debug, Clone, Default)]
 pub struct LoadOptions {
     threads: Option<usize>,
     sha256: Option<String>,
     weights: Option<Vec<f32>>,
+    layout: Option<String>,
 }
 
 impl LoadOptions {
@@ -115,6 +124,15 @@ impl LoadOptions {
     /// method or refuses the weights.
     pub fn aggregation_weights(mut self, weights: &[f32]) -> Self {
         self.weights = Some(weights.to_vec());
+        self
+    }
+
+    /// Refuses a module unless its `observation_layout()` is `layout` (e.g. `"toad-sim/2"`): a
+    /// module that declares another layout, or none, is refused before anything runs
+    /// ([`TorchScorerError::ObservationLayout`](crate::TorchScorerError::ObservationLayout)),
+    /// so that a scorer never runs on tokens it was not trained on.
+    pub fn expect_observation_layout(mut self, layout: impl Into<String>) -> Self {
+        self.layout = Some(layout.into());
         self
     }
 
@@ -148,6 +166,11 @@ pub struct TorchScorer {
     steps: usize,
     frames: bool,
     sub_scores: Option<Vec<String>>,
+    /// `num_members()` of an ensemble module.
+    members: Option<usize>,
+    /// True when the module has a checked `member_scores_frames`.
+    member_frames: bool,
+    layout: Option<String>,
     /// f32 copy of the poses of the current call, reused.
     staging: Vec<f32>,
     /// Rows whose poses are not finite, reused.
@@ -224,6 +247,9 @@ impl TorchScorer {
             steps: 0,
             frames: false,
             sub_scores: None,
+            members: None,
+            member_frames: false,
+            layout: None,
             staging: Vec::new(),
             bad_rows: Vec::new(),
             out: Vec::new(),
@@ -231,6 +257,21 @@ impl TorchScorer {
             stats: ScoreStats::default(),
             last_non_finite: 0,
         };
+        // Before anything runs: a module for other observations must not see these.
+        scorer.layout = scorer.declared_layout()?;
+        if let Some(expected) = options.layout {
+            if expected.trim().is_empty() {
+                return Err(Error::Setting(
+                    "the expected observation layout is empty".into(),
+                ));
+            }
+            if scorer.layout.as_deref() != Some(expected.as_str()) {
+                return Err(Error::ObservationLayout {
+                    expected,
+                    found: scorer.layout.take(),
+                });
+            }
+        }
         if let Some(w) = &options.weights {
             scorer.set_aggregation_weights(w)?;
         }
@@ -357,15 +398,8 @@ impl TorchScorer {
                 let mut got = vec![0.0f32; 2 * DRY_M];
                 t.f_copy_data(&mut got, 2 * DRY_M)
                     .map_err(|e| module_error("forward_frames", e))?;
-                let max_diff = got
-                    .iter()
-                    .zip(&single)
-                    .map(|(a, b)| match (f64::from(*a), *b) {
-                        (a, b) if a.is_nan() && b.is_nan() => 0.0,
-                        (a, b) if a == b => 0.0, // equal infinities
-                        (a, b) => (a - b).abs(),
-                    })
-                    .fold(0.0, f64::max);
+                let got: Vec<f64> = got.into_iter().map(f64::from).collect();
+                let max_diff = max_difference(&got, &single);
                 let scale = single.iter().fold(1.0f64, |m, s| m.max(s.abs()));
                 if max_diff.is_nan() || max_diff > 1e-4 * scale {
                     return Err(Error::FramesDisagree { max_diff });
@@ -375,8 +409,106 @@ impl TorchScorer {
             Err(e) if is_missing_method(&e, "forward_frames") => {}
             Err(source) => return Err(module_error("forward_frames", source)),
         }
+
+        self.dry_run_members(&features, all)?;
         self.stats = ScoreStats::default();
         self.last_non_finite = 0;
+        Ok(())
+    }
+
+    /// The module's `observation_layout()`, `None` when it has no such method.
+    fn declared_layout(&self) -> Result<Option<String>, Error> {
+        let _guard = tch::no_grad_guard();
+        match self.module.method_is::<IValue>("observation_layout", &[]) {
+            Ok(IValue::String(layout)) => Ok(Some(layout)),
+            Ok(other) => Err(Error::OutputType {
+                method: "observation_layout",
+                expected: "a str (e.g. \"toad-sim/2\")",
+                got: describe(&other),
+            }),
+            Err(e) if is_missing_method(&e, "observation_layout") => Ok(None),
+            Err(source) => Err(module_error("observation_layout", source)),
+        }
+    }
+
+    /// The optional ensemble methods on the dry run's two frames (`all`: DRY_M trajectories
+    /// each): `num_members` and `member_scores` together or neither, `[N, M]` with N =
+    /// `num_members()`, and `member_scores_frames` equal to `member_scores` frame by frame.
+    fn dry_run_members(
+        &mut self,
+        features: &TorchFeatures,
+        all: TrajectoryBatch<'_>,
+    ) -> Result<(), Error> {
+        let declared = match self.module.method_is::<IValue>("num_members", &[]) {
+            Ok(IValue::Int(n)) if n > 0 => Some(n as usize),
+            Ok(other) => {
+                return Err(Error::OutputType {
+                    method: "num_members",
+                    expected: "a positive int",
+                    got: describe(&other),
+                });
+            }
+            Err(e) if is_missing_method(&e, "num_members") => None,
+            Err(source) => return Err(module_error("num_members", source)),
+        };
+        let Some(n) = declared else {
+            // Member methods without num_members would be silently unused: refuse them.
+            let traj = self.stage(all.slice(0, DRY_M), &[DRY_M as i64, self.steps as i64, 3])?;
+            let value = pack(&stack_tensors(&[features, features])?, features.tuple);
+            let traj_b = self.stage(all, &[2, DRY_M as i64, self.steps as i64, 3])?;
+            let probes = [
+                ("member_scores", features.to_value(), traj),
+                ("member_scores_frames", value, traj_b),
+            ];
+            for (method, value, traj) in probes {
+                match self
+                    .module
+                    .method_is(method, &[value, IValue::Tensor(traj)])
+                {
+                    Err(e) if is_missing_method(&e, method) => {}
+                    _ => {
+                        return Err(Error::MissingMethod {
+                            method: "num_members",
+                            signature: sig::NUM_MEMBERS,
+                        });
+                    }
+                }
+            }
+            return Ok(());
+        };
+        self.members = Some(n);
+        let mut single = vec![0.0; 2 * n * DRY_M];
+        let (first, second) = single.split_at_mut(n * DRY_M);
+        for (part, out) in [(0, first), (1, second)] {
+            match self.score_members_batch(features, all.slice(part * DRY_M, DRY_M), out) {
+                Err(Error::Module { source, .. })
+                    if is_missing_method(&source, "member_scores") =>
+                {
+                    return Err(Error::MissingMethod {
+                        method: "member_scores",
+                        signature: sig::MEMBER_SCORES,
+                    });
+                }
+                other => other?,
+            }
+        }
+        self.member_frames = true;
+        let mut got = vec![0.0; 2 * n * DRY_M];
+        match self.score_members_frames_batch(&[features, features], all, &mut got) {
+            Ok(()) => {
+                let max_diff = max_difference(&got, &single);
+                let scale = single.iter().fold(1.0f64, |m, s| m.max(s.abs()));
+                if max_diff.is_nan() || max_diff > 1e-4 * scale {
+                    return Err(Error::MemberFramesDisagree { max_diff });
+                }
+            }
+            Err(Error::Module { source, .. })
+                if is_missing_method(&source, "member_scores_frames") =>
+            {
+                self.member_frames = false;
+            }
+            Err(e) => return Err(e),
+        }
         Ok(())
     }
 
@@ -408,6 +540,23 @@ impl TorchScorer {
     /// True when the module has `forward_frames`, so that [`Scorer::score_frames`] makes one call.
     pub fn supports_frames(&self) -> bool {
         self.frames
+    }
+
+    /// N, the number of members, when the module is an ensemble (has `num_members` and
+    /// `member_scores`).
+    pub fn num_members(&self) -> Option<usize> {
+        self.members
+    }
+
+    /// True when the module has `member_scores_frames`, so that
+    /// [`MemberScorer::score_members_frames`] makes one call.
+    pub fn supports_member_frames(&self) -> bool {
+        self.member_frames
+    }
+
+    /// The observation layout the module declares (its `observation_layout()`), if any.
+    pub fn observation_layout(&self) -> Option<&str> {
+        self.layout.as_deref()
     }
 
     /// The names of the sub-score columns, when the module has `sub_scores`.
@@ -588,17 +737,9 @@ impl TorchScorer {
             return Ok(());
         }
         let _guard = tch::no_grad_guard();
-        let ids: Vec<u64> = features.iter().map(|f| f.id).collect();
-        let reuse = matches!(&self.stacked, Some((cached, _)) if *cached == ids);
-        if !reuse {
-            self.stacked = Some((ids, stack_tensors(features)?));
-        }
+        let value = self.stacked_value(features)?;
         let b = features.len() as i64;
         let traj = self.stage(batch, &[b, per_frame as i64, self.steps as i64, 3])?;
-        let value = pack(
-            &self.stacked.as_ref().expect("just set").1,
-            features[0].tuple,
-        );
         let out = self
             .module
             .method_is("forward_frames", &[value, IValue::Tensor(traj)])
@@ -606,6 +747,100 @@ impl TorchScorer {
         let t = output_tensor("forward_frames", out)?;
         check_shape("forward_frames", &t, &[b, per_frame as i64], "[B, M]")?;
         self.finish("forward_frames", &t, scores)
+    }
+
+    /// The features of `features`' frames stacked along a new leading dimension, reused when the
+    /// frames are those of the last multi-frame call (as in each CEM iteration).
+    fn stacked_value(&mut self, features: &[&TorchFeatures]) -> Result<IValue, Error> {
+        let same = matches!(&self.stacked, Some((cached, _))
+            if cached.len() == features.len()
+                && cached.iter().zip(features).all(|(id, f)| *id == f.id));
+        if !same {
+            let ids = features.iter().map(|f| f.id).collect();
+            self.stacked = Some((ids, stack_tensors(features)?));
+        }
+        let stacked = &self.stacked.as_ref().expect("just set").1;
+        Ok(pack(stacked, features[0].tuple))
+    }
+
+    /// Scores each trajectory of `batch` with every member of an ensemble module (its
+    /// `member_scores`) into `out`, member-major `N × M`.
+    pub fn score_members_batch(
+        &mut self,
+        features: &TorchFeatures,
+        batch: TrajectoryBatch<'_>,
+        out: &mut [f64],
+    ) -> Result<(), Error> {
+        let n = self.members.ok_or(Error::NoMembers)?;
+        let m = batch.len();
+        self.check_call(batch, out.len(), n * m)?;
+        if m == 0 {
+            self.last_non_finite = 0;
+            return Ok(());
+        }
+        let _guard = tch::no_grad_guard();
+        let traj = self.stage(batch, &[m as i64, self.steps as i64, 3])?;
+        let value = self
+            .module
+            .method_is(
+                "member_scores",
+                &[features.to_value(), IValue::Tensor(traj)],
+            )
+            .map_err(|e| module_error("member_scores", e))?;
+        let t = output_tensor("member_scores", value)?;
+        check_members_shape("member_scores", &t, n, None, m)?;
+        self.finish_members("member_scores", &t, n, m, out)
+    }
+
+    /// Scores B frames with every member into `out`, frame-major `B × N × m` (see
+    /// [`MemberScorer::score_members_frames`]): one `member_scores_frames` call when the module
+    /// has it, one `member_scores` call per frame otherwise.
+    pub fn score_members_frames_batch(
+        &mut self,
+        features: &[&TorchFeatures],
+        batch: TrajectoryBatch<'_>,
+        out: &mut [f64],
+    ) -> Result<(), Error> {
+        let n = self.members.ok_or(Error::NoMembers)?;
+        if out.len() != n * batch.len() {
+            return Err(Error::BufferLength {
+                expected: n * batch.len(),
+                got: out.len(),
+            });
+        }
+        if features.is_empty() || !batch.len().is_multiple_of(features.len()) {
+            return Err(Error::FrameFeatures(format!(
+                "{} trajectories do not split evenly over {} frames",
+                batch.len(),
+                features.len()
+            )));
+        }
+        let per_frame = batch.len() / features.len();
+        if !self.member_frames || features.len() == 1 {
+            let mut total = 0;
+            for ((rows, part), f) in batch.groups(per_frame).zip(features) {
+                self.score_members_batch(f, part, &mut out[rows.start * n..rows.end * n])?;
+                total += self.last_non_finite;
+            }
+            self.last_non_finite = total;
+            return Ok(());
+        }
+        self.check_call(batch, out.len(), n * batch.len())?;
+        if per_frame == 0 {
+            self.last_non_finite = 0;
+            return Ok(());
+        }
+        let _guard = tch::no_grad_guard();
+        let value = self.stacked_value(features)?;
+        let b = features.len();
+        let traj = self.stage(batch, &[b as i64, per_frame as i64, self.steps as i64, 3])?;
+        let value = self
+            .module
+            .method_is("member_scores_frames", &[value, IValue::Tensor(traj)])
+            .map_err(|e| module_error("member_scores_frames", e))?;
+        let t = output_tensor("member_scores_frames", value)?;
+        check_members_shape("member_scores_frames", &t, n, Some(b), per_frame)?;
+        self.finish_members("member_scores_frames", &t, n, per_frame, out)
     }
 
     /// Writes the `sub_scores` of each trajectory into `out`, row-major `[M, k]` with the columns
@@ -653,6 +888,7 @@ impl TorchScorer {
         Ok(())
     }
 
+    /// Checks the batch's n_p and that the output buffer has `m` slots.
     fn check_call(&self, batch: TrajectoryBatch<'_>, slots: usize, m: usize) -> Result<(), Error> {
         if batch.steps() != self.steps {
             return Err(Error::Steps {
@@ -716,6 +952,44 @@ impl TorchScorer {
         self.stats.non_finite_inputs += self.bad_rows.len() as u64;
         Ok(())
     }
+
+    /// Copies a member method's `B × N × m` output into `out`, NaN for every member of a
+    /// non-finite input row, and counts (a trajectory counts as non-finite when any member's
+    /// score is).
+    fn finish_members(
+        &mut self,
+        method: &'static str,
+        t: &Tensor,
+        n: usize,
+        per_frame: usize,
+        out: &mut [f64],
+    ) -> Result<(), Error> {
+        let len = out.len();
+        self.out.resize(len, 0.0);
+        t.f_copy_data(&mut self.out, len)
+            .map_err(|e| module_error(method, e))?;
+        for (o, v) in out.iter_mut().zip(&self.out) {
+            *o = f64::from(*v);
+        }
+        // Row r of the batch is trajectory j of frame b; member i's score of it sits at
+        // (b·N + i)·m + j.
+        let at = |r: usize, i: usize| (r / per_frame * n + i) * per_frame + r % per_frame;
+        for &row in &self.bad_rows {
+            for i in 0..n {
+                out[at(row, i)] = f64::NAN;
+            }
+        }
+        let rows = len / n;
+        let bad = (0..rows)
+            .filter(|&r| (0..n).any(|i| !out[at(r, i)].is_finite()))
+            .count();
+        self.last_non_finite = bad;
+        self.stats.calls += 1;
+        self.stats.trajectories += rows as u64;
+        self.stats.non_finite += bad as u64;
+        self.stats.non_finite_inputs += self.bad_rows.len() as u64;
+        Ok(())
+    }
 }
 
 impl Scorer for TorchScorer {
@@ -746,6 +1020,41 @@ impl Scorer for TorchScorer {
         // The shape errors keep toad-reward's own variants.
         frame_split(features.len(), batch.len(), scores.len())?;
         self.score_frames_batch(features, batch, scores)
+            .map_err(reward_error)
+    }
+}
+
+/// An ensemble module's members through one batched call per scoring call: `member_scores`
+/// (`[N, M]`) for one frame, `member_scores_frames` (`[B, N, M]`) for several when the module has
+/// it (otherwise one `member_scores` call per frame). A module without members reports 0 members
+/// and refuses member calls with [`TorchScorerError::NoMembers`](crate::TorchScorerError::NoMembers).
+impl MemberScorer for TorchScorer {
+    fn members(&self) -> usize {
+        self.members.unwrap_or(0)
+    }
+
+    fn score_members(
+        &mut self,
+        features: &TorchFeatures,
+        batch: TrajectoryBatch<'_>,
+        out: &mut [f64],
+    ) -> Result<(), RewardError> {
+        self.score_members_batch(features, batch, out)
+            .map_err(reward_error)
+    }
+
+    fn score_members_frames(
+        &mut self,
+        features: &[&TorchFeatures],
+        batch: TrajectoryBatch<'_>,
+        out: &mut [f64],
+    ) -> Result<(), RewardError> {
+        if self.members.is_none() {
+            return Err(reward_error(Error::NoMembers));
+        }
+        // The shape errors keep toad-reward's own variants.
+        member_frame_split(self.members(), features.len(), batch.len(), out.len())?;
+        self.score_members_frames_batch(features, batch, out)
             .map_err(reward_error)
     }
 }
@@ -803,6 +1112,54 @@ fn check_shape(method: &'static str, t: &Tensor, want: &[i64], words: &str) -> R
         });
     }
     Ok(())
+}
+
+/// Checks a member method's output: `[N, M]` (`frames` = None) or `[B, N, M]`, with N the
+/// declared member count ([`Error::MemberCount`] when only N is off).
+fn check_members_shape(
+    method: &'static str,
+    t: &Tensor,
+    n: usize,
+    frames: Option<usize>,
+    m: usize,
+) -> Result<(), Error> {
+    let got = t.size();
+    let (want, words): (Vec<i64>, _) = match frames {
+        None => (vec![n as i64, m as i64], "[N, M]"),
+        Some(b) => (vec![b as i64, n as i64, m as i64], "[B, N, M]"),
+    };
+    if got == want {
+        return Ok(());
+    }
+    let member_axis = want.len() - 2;
+    let only_n_differs =
+        got.len() == want.len() && (0..want.len()).all(|k| k == member_axis || got[k] == want[k]);
+    if only_n_differs {
+        return Err(Error::MemberCount {
+            method,
+            declared: n,
+            got: got[member_axis].max(0) as usize,
+        });
+    }
+    Err(Error::OutputShape {
+        method,
+        expected: format!("{words} = {want:?} (N = num_members())"),
+        got,
+    })
+}
+
+/// The largest |a − b| (NaN against NaN and equal infinities count 0).
+fn max_difference(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(&a, &b)| match (a, b) {
+            (a, b) if a.is_nan() && b.is_nan() => 0.0,
+            // NaN on one side only is a disagreement (f64::max would drop a NaN difference).
+            (a, b) if a.is_nan() || b.is_nan() => f64::INFINITY,
+            (a, b) if a == b => 0.0,
+            (a, b) => (a - b).abs(),
+        })
+        .fold(0.0, f64::max)
 }
 
 /// Checks one feature tensor: float32 and finite. Returns it contiguous.
