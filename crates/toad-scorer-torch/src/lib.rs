@@ -6,6 +6,12 @@
 //! `sub_scores` and a multi-frame `forward_frames`), checks it with a dry run, and implements
 //! [`toad_reward::Scorer`] on top of it through [tch](https://docs.rs/tch) and libtorch 2.15.0.
 //!
+//! An ensemble module (N members, `num_members` and `member_scores`) is also a
+//! [`toad_reward::MemberScorer`] scoring every member in one call, so that
+//! `toad_reward::Ensemble::new(scorer, kappa)` is a reward of mean − κ·std over the members. A
+//! module may declare the observation layout it reads (`observation_layout`), and
+//! [`LoadOptions::expect_observation_layout`] refuses one made for other observations.
+//!
 //! Building needs libtorch: `cargo xtask libtorch` installs it under `target/` and prints the
 //! `LIBTORCH` and `LD_LIBRARY_PATH` to use; `cargo xtask test` does it by itself. This crate's
 //! build script bakes the libtorch library folder into its own test, bench and example binaries

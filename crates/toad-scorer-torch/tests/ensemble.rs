@@ -433,3 +433,24 @@ fn the_ensemble_is_send() {
     fn send<T: Send>() {}
     send::<Ensemble<TorchScorer>>();
 }
+
+#[test]
+fn separate_modules_are_members_too() {
+    // Two copies of one head: identical members, so the ensemble is that head for any κ,
+    // bit for bit (the mean is taken about the first member).
+    let g = golden("small");
+    let load_small = || TorchScorer::load(fixture("small.pt")).unwrap();
+    let members = toad_reward::Members::new(vec![load_small(), load_small()]).unwrap();
+    let mut reward = Ensemble::new(members, 3.0).unwrap();
+    let features = reward.encode(&observation(&g, "observation.")).unwrap();
+    assert_eq!(features.len(), 2);
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, 8).unwrap();
+    let mut scores = vec![0.0; batch.len()];
+    reward.score(&features, batch, &mut scores).unwrap();
+    let mut single = load_small();
+    let f = single.encode(&observation(&g, "observation.")).unwrap();
+    let mut want = vec![0.0; batch.len()];
+    single.score(&f, batch, &mut want).unwrap();
+    assert_eq!(scores, want);
+}
