@@ -454,3 +454,33 @@ fn separate_modules_are_members_too() {
     single.score(&f, batch, &mut want).unwrap();
     assert_eq!(scores, want);
 }
+
+#[test]
+fn the_optimiser_searches_with_an_ensemble_reward() {
+    use toad::{Control, Horizon, KinematicModel, Optimizer, Problem, ToadConfig, Trajectory};
+    let g = golden("ensemble");
+    let mut reward = Ensemble::new(load(), 1.0).unwrap();
+    let features = reward.encode(&observation(&g, "observation.")).unwrap();
+    let model = KinematicModel::new(Horizon::NAVSIM);
+    let proposals: Vec<Trajectory> = (0..8)
+        .map(|i| {
+            let controls = vec![Control::new(-1.0 + 0.3 * i as f64, 0.02 * (i as f64 - 4.0)); 8];
+            Trajectory::new(model.rollout(&controls, 6.0).unwrap().into_parts().0)
+        })
+        .collect();
+    let mut toad = Optimizer::new(ToadConfig::default()).unwrap();
+    reward.inner_mut().reset_stats();
+    let outcome = toad
+        .optimize(&mut reward, &features, &Problem::new(&proposals, 0, 6.0))
+        .unwrap();
+    assert!(outcome.scorer_error.is_none(), "{:?}", outcome.scorer_error);
+    assert!(outcome.mean_value.is_finite() && outcome.base_score.is_finite());
+    // One member_scores call per CEM iteration, and one for τ_mean and τ_base.
+    let stats = reward.inner().stats();
+    assert_eq!(
+        stats.calls as usize,
+        outcome.iterations.len() + 1,
+        "{stats:?}"
+    );
+    assert_eq!(stats.trajectories as usize, outcome.evaluations);
+}
