@@ -13,8 +13,16 @@ use anyhow::{Context, Result, bail};
 /// Written once the venv holds torch and numpy; a venv without it is rebuilt.
 const MARKER: &str = ".toad-venv-ready";
 
+/// Relative tolerance of a regenerated golden against the committed one. A golden is PyTorch's
+/// output on the machine that ran the script, and on another CPU it moves in its last bits
+/// (docs/scorer-contract.md, "The same module on another CPU"); this is the float32 bound
+/// λ·u·√(Σ n) of the deepest fixture's path (the DrivoR-size head, Σ n ≈ 20 600 reductions;
+/// λ = 8, u = 2⁻²⁴), applied relative to each tensor's largest magnitude.
+const GOLDEN_RELATIVE: f64 = 6.9e-5;
+
 /// Regenerates the fixtures in place, or with `check` into `target/fixtures-check` and compares
-/// them byte for byte with the committed ones.
+/// them with the committed ones: modules and everything else byte for byte (the script is
+/// deterministic), goldens within [`GOLDEN_RELATIVE`].
 pub fn fixtures(root: &Path, check: bool) -> Result<()> {
     let python = venv(root)?;
     let script = root.join("fixtures/scorers/make_fixtures.py");
@@ -43,7 +51,12 @@ pub fn fixtures(root: &Path, check: bool) -> Result<()> {
         compared += 1;
         let a = fs::read(committed.join(&name)).with_context(|| format!("reading {name}"))?;
         let b = fs::read(out.join(&name)).with_context(|| format!("reading regenerated {name}"))?;
-        if a != b {
+        let same = if name.ends_with(".golden.safetensors") {
+            goldens_agree(&a, &b).with_context(|| format!("comparing {name}"))?
+        } else {
+            a == b
+        };
+        if !same {
             differ.push(name);
         }
     }
@@ -54,8 +67,82 @@ pub fn fixtures(root: &Path, check: bool) -> Result<()> {
             out.display()
         );
     }
-    eprintln!("fixtures: all {compared} files regenerate byte for byte");
+    eprintln!(
+        "fixtures: all {compared} files regenerate (modules byte for byte, goldens within {GOLDEN_RELATIVE:e} of their scale)"
+    );
     Ok(())
+}
+
+/// The float32 tensors of a safetensors file, by name: (shape, values).
+fn read_f32_tensors(bytes: &[u8]) -> Result<Vec<(String, Vec<u64>, Vec<f32>)>> {
+    let len = bytes
+        .get(..8)
+        .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
+        .context("a safetensors file starts with an 8-byte header length")?;
+    let header: serde_json::Value = serde_json::from_slice(
+        bytes
+            .get(8..8 + len)
+            .context("truncated safetensors header")?,
+    )?;
+    let data = &bytes[8 + len..];
+    let mut out = Vec::new();
+    for (name, entry) in header.as_object().context("a header object")? {
+        if name == "__metadata__" {
+            continue;
+        }
+        if entry["dtype"] != "F32" {
+            bail!("{name} is {} (the goldens are float32)", entry["dtype"]);
+        }
+        let shape: Vec<u64> = entry["shape"]
+            .as_array()
+            .context("a shape")?
+            .iter()
+            .filter_map(serde_json::Value::as_u64)
+            .collect();
+        let offsets = entry["data_offsets"].as_array().context("data offsets")?;
+        let (start, end) = (
+            offsets[0].as_u64().context("offset")? as usize,
+            offsets[1].as_u64().context("offset")? as usize,
+        );
+        let values = data
+            .get(start..end)
+            .context("offsets past the end")?
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+            .collect();
+        out.push((name.clone(), shape, values));
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(out)
+}
+
+/// Whether two golden files hold the same tensors with values within [`GOLDEN_RELATIVE`] of
+/// each tensor's largest magnitude (at least 1).
+fn goldens_agree(a: &[u8], b: &[u8]) -> Result<bool> {
+    let (a, b) = (read_f32_tensors(a)?, read_f32_tensors(b)?);
+    if a.len() != b.len() {
+        return Ok(false);
+    }
+    for ((na, sa, va), (nb, sb, vb)) in a.iter().zip(&b) {
+        if na != nb || sa != sb || va.len() != vb.len() {
+            return Ok(false);
+        }
+        let scale = va.iter().fold(1.0f64, |m, v| m.max(f64::from(v.abs())));
+        let worst = va
+            .iter()
+            .zip(vb)
+            .map(|(x, y)| match (x.is_nan(), y.is_nan()) {
+                (true, true) => 0.0,
+                (false, false) => (f64::from(*x) - f64::from(*y)).abs(),
+                _ => f64::INFINITY,
+            })
+            .fold(0.0, f64::max);
+        if worst > GOLDEN_RELATIVE * scale {
+            eprintln!("fixtures: {na} differs by {worst:e} (scale {scale})");
+            return Ok(false);
+        }
+    }
+    Ok(true)
 }
 
 /// The file names listed under "files" in the manifest (a flat JSON object of name → digest).

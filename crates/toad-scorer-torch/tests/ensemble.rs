@@ -6,17 +6,29 @@ mod common;
 
 use std::collections::HashMap;
 
-use common::{fixture, golden, max_err, observation, poses, values};
+use common::{fixture, fp32_relative, golden, max_relative, observation, poses, values};
 use toad_kin::Pose;
 use toad_reward::{Ensemble, MemberScorer, RewardError, Scorer, TrajectoryBatch};
 use toad_scorer_torch::tch::Tensor;
 use toad_scorer_torch::{TorchFeatures, TorchScorer, TorchScorerError as E};
 
-// The members are float32 through a tiny network (einsum, softmax, tanh), and libtorch's CPU
-// kernels may order the sums differently from the export's (another machine, another SIMD
-// width): a few float32 ulps of values of order 1. 1e-5 relative to max(1, |x|) is ~100 ulps.
-const TOL: f64 = 1e-5;
 const N: usize = 3;
+
+/// The goldens come from PyTorch at export, on another CPU: the float32 tolerance of the
+/// fixture's deepest path (make_fixtures.py `EnsembleHead` with `ENSEMBLE`: the scene neck
+/// d_in = 32, the trajectory embedding n_p·3 = 24, the attention scores d = 16, the
+/// softmax-weighted sum over S = 16 scene tokens, the read-out d = 16), relative to
+/// max(1, |x|) (see tests/common).
+fn tol() -> f64 {
+    fp32_relative(32 + 24 + 16 + 16 + 16)
+}
+
+/// The tolerance of mean − κ·std over members that each carry `tol()`: the mean moves by at
+/// most the largest member error, and so does the population std (it is 1-Lipschitz in the
+/// largest coordinate change).
+fn ensemble_tol(kappa: f64) -> f64 {
+    (1.0 + kappa) * tol()
+}
 
 fn load() -> TorchScorer {
     TorchScorer::load(fixture("ensemble.pt")).expect("loads")
@@ -66,7 +78,10 @@ fn member_scores_match_pytorch() {
         .enumerate()
     {
         let got: Vec<f64> = values(got).into_iter().map(f64::from).collect();
-        assert!(max_err(&got, &values(want)) <= TOL, "features.{i}");
+        assert!(
+            max_relative(&got, &values(want), tol()) <= 1.0,
+            "features.{i}"
+        );
     }
     let traj = poses(&g["trajectories"]);
     let batch = TrajectoryBatch::new(&traj, 8).unwrap();
@@ -76,9 +91,9 @@ fn member_scores_match_pytorch() {
         .score_members(&features, batch, &mut members)
         .unwrap();
     let want = values(&g["member_scores"]);
-    let err = max_err(&members, &want);
+    let err = max_relative(&members, &want, tol());
     eprintln!("member_scores max error {err:e}");
-    assert!(err <= TOL, "member scores differ by {err:e}");
+    assert!(err <= 1.0, "member scores off by {err:.3} tolerances");
     // The members really differ (else the ensemble tests below would prove little).
     assert!(
         want[..m]
@@ -90,7 +105,7 @@ fn member_scores_match_pytorch() {
     // forward is the module's own scalar: for this export, the member mean.
     let mut scores = vec![0.0; m];
     scorer.score(&features, batch, &mut scores).unwrap();
-    assert!(max_err(&scores, &values(&g["scores"])) <= TOL);
+    assert!(max_relative(&scores, &values(&g["scores"]), tol()) <= 1.0);
 
     // Several frames: one member_scores_frames call, [B, N, M].
     let (frames, frame_traj) = frames(&mut scorer, &g);
@@ -99,15 +114,15 @@ fn member_scores_match_pytorch() {
     let mut out = vec![0.0; N * batch.len()];
     for round in 0..2 {
         scorer.score_members_frames(&refs, batch, &mut out).unwrap();
-        let err = max_err(&out, &values(&g["frames.member_scores"]));
+        let err = max_relative(&out, &values(&g["frames.member_scores"]), tol());
         assert!(
-            err <= TOL,
+            err <= 1.0,
             "round {round}: frame member scores differ by {err:e}"
         );
     }
     let mut scores = vec![0.0; batch.len()];
     scorer.score_frames(&refs, batch, &mut scores).unwrap();
-    assert!(max_err(&scores, &values(&g["frames.scores"])) <= TOL);
+    assert!(max_relative(&scores, &values(&g["frames.scores"]), tol()) <= 1.0);
 }
 
 #[test]
@@ -127,11 +142,11 @@ fn ensemble_of_the_module_is_mean_minus_kappa_std_of_the_golden_members() {
         let mut scores = vec![0.0; batch.len()];
         reward.score(&features, batch, &mut scores).unwrap();
         let want = pessimistic(&golden_members, N, kappa);
-        let err = max_err(&scores, &want);
-        assert!(err <= TOL, "κ = {kappa}: differs by {err:e}");
+        let err = max_relative(&scores, &want, ensemble_tol(kappa));
+        assert!(err <= 1.0, "κ = {kappa}: off by {err:.3} tolerances");
         if kappa == 0.0 {
             // The ensemble mean is the module's own forward, PyTorch's member mean.
-            assert!(max_err(&scores, &values(&g["scores"])) <= TOL);
+            assert!(max_relative(&scores, &values(&g["scores"]), tol()) <= 1.0);
         } else {
             let mean = pessimistic(&golden_members, N, 0.0);
             assert!(scores.iter().zip(&mean).all(|(s, m)| *s < f64::from(*m)));
@@ -146,8 +161,11 @@ fn ensemble_of_the_module_is_mean_minus_kappa_std_of_the_golden_members() {
         reward.score_frames(&refs, fb, &mut scores).unwrap();
         for b in 0..frames.len() {
             let want = pessimistic(&frame_members[b * N * m..(b + 1) * N * m], N, kappa);
-            let err = max_err(&scores[b * m..(b + 1) * m], &want);
-            assert!(err <= TOL, "κ = {kappa}, frame {b}: differs by {err:e}");
+            let err = max_relative(&scores[b * m..(b + 1) * m], &want, ensemble_tol(kappa));
+            assert!(
+                err <= 1.0,
+                "κ = {kappa}, frame {b}: off by {err:.3} tolerances"
+            );
         }
     }
 }
@@ -199,8 +217,8 @@ fn member_frames_equal_frame_by_frame() {
             .score_members(f, batch.slice(b * m, m), &mut alone)
             .unwrap();
         let alone: Vec<f32> = alone.iter().map(|&v| v as f32).collect();
-        let err = max_err(&together[b * N * m..(b + 1) * N * m], &alone);
-        assert!(err <= TOL, "frame {b} differs by {err:e}");
+        let err = max_relative(&together[b * N * m..(b + 1) * N * m], &alone, tol());
+        assert!(err <= 1.0, "frame {b} differs by {err:e}");
     }
     // Frames swapped: the blocks follow the features passed, not the cache of the last call.
     let swapped = [refs[1], refs[0]];
@@ -214,7 +232,7 @@ fn member_frames_equal_frame_by_frame() {
         .score_members(refs[1], batch.slice(0, m), &mut first)
         .unwrap();
     let first: Vec<f32> = first.iter().map(|&v| v as f32).collect();
-    assert!(max_err(&out[..N * m], &first) <= TOL);
+    assert!(max_relative(&out[..N * m], &first, tol()) <= 1.0);
 }
 
 #[test]
@@ -231,8 +249,8 @@ fn without_member_scores_frames_members_score_frame_by_frame() {
     scorer.reset_stats();
     scorer.score_members_frames(&refs, batch, &mut out).unwrap();
     assert_eq!(scorer.stats().calls, frames.len() as u64);
-    let err = max_err(&out, &values(&g["frames.member_scores"]));
-    assert!(err <= TOL, "differs by {err:e}");
+    let err = max_relative(&out, &values(&g["frames.member_scores"]), tol());
+    assert!(err <= 1.0, "differs by {err:e}");
     let mut reward = Ensemble::new(scorer, 1.0).unwrap();
     let mut scores = vec![0.0; batch.len()];
     reward.score_frames(&refs, batch, &mut scores).unwrap();
@@ -240,7 +258,7 @@ fn without_member_scores_frames_members_score_frame_by_frame() {
     let want = values(&g["frames.member_scores"]);
     for b in 0..frames.len() {
         let want = pessimistic(&want[b * 2 * m..(b + 1) * 2 * m], 2, 1.0);
-        assert!(max_err(&scores[b * m..(b + 1) * m], &want) <= TOL);
+        assert!(max_relative(&scores[b * m..(b + 1) * m], &want, tol()) <= 1.0);
     }
 }
 

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{fixture, golden, max_err, observation, poses, values};
+use common::{fixture, fp32_relative, golden, max_relative, observation, poses, values};
 use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::{TorchScorer, TorchScorerError as E};
 
@@ -25,8 +25,11 @@ fn the_declared_layout_is_read_and_accepted() {
     let batch = TrajectoryBatch::new(&traj, 8).unwrap();
     let mut scores = vec![0.0; batch.len()];
     scorer.score(&features, batch, &mut scores).unwrap();
-    // float32 through a tiny network: see tests/ensemble.rs for the tolerance.
-    assert!(max_err(&scores, &values(&g["scores"])) <= 1e-5);
+    // float32 against PyTorch's export on another CPU; the fixture's deepest path (make_fixtures
+    // `LayoutHead`): the token embedding (16), its mean over 61 tokens, the trajectory layer
+    // (24) and the read-out (8).
+    let relative = fp32_relative(16 + 61 + 24 + 8);
+    assert!(max_relative(&scores, &values(&g["scores"]), relative) <= 1.0);
     let small = TorchScorer::load(fixture("small.pt")).unwrap();
     assert_eq!(small.observation_layout(), None);
 }

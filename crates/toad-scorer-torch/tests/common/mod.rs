@@ -77,6 +77,17 @@ pub const U_BF16: f64 = 3.906_25e-3;
 /// 1 − 2.5e-14, so a test over ~10⁵ outputs fails by chance with probability ≲ 1e-8).
 pub const LAMBDA: f64 = 8.0;
 
+/// Relative float32 tolerance of an output whose deepest path sums `path_reductions` terms in
+/// all (see [`Arch::path_reductions`]): λ·u·√(Σ n).
+pub fn fp32_relative(path_reductions: usize) -> f64 {
+    LAMBDA * U_F32 * (path_reductions as f64).sqrt()
+}
+
+/// The largest |got − want| / (`relative`·max(1, |want|)): ≤ 1 passes.
+pub fn max_relative(got: &[f64], want: &[f32], relative: f64) -> f64 {
+    worst(got, want, &plain_tolerance(want, relative))
+}
+
 /// The shape of a DrivoR-style head, enough to count its reductions.
 #[derive(Debug, Clone, Copy)]
 pub struct Arch {
@@ -130,7 +141,7 @@ impl Arch {
     /// λ·u·√(path reductions), relative to the output's magnitude scale (see
     /// [`log_pdms_scale`] for an aggregate, max(1, |y|) otherwise).
     pub fn fp32_relative(&self) -> f64 {
-        LAMBDA * U_F32 * (self.path_reductions() as f64).sqrt()
+        fp32_relative(self.path_reductions())
     }
 
     /// Relative tolerance of a head that computes in bfloat16 with float32 accumulation.
