@@ -73,8 +73,11 @@ pub fn fixtures(root: &Path, check: bool) -> Result<()> {
     Ok(())
 }
 
-/// The float32 tensors of a safetensors file, by name: (shape, values).
-fn read_f32_tensors(bytes: &[u8]) -> Result<Vec<(String, Vec<u64>, Vec<f32>)>> {
+/// One float32 tensor of a safetensors file: name, shape, values.
+type NamedTensor = (String, Vec<u64>, Vec<f32>);
+
+/// The float32 tensors of a safetensors file, sorted by name.
+fn read_f32_tensors(bytes: &[u8]) -> Result<Vec<NamedTensor>> {
     let len = bytes
         .get(..8)
         .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
