@@ -1,12 +1,14 @@
 //! Scoring speed: one trajectory on one scene (target ≤ 50 µs), and generating and scoring
-//! 1 000 scenes × 64 trajectories with rayon (target ≤ 10 s on 2 cores).
+//! 1 000 scenes × 64 trajectories with rayon (target ≤ 10 s on 2 cores); perception of one
+//! frame's observation tokens (target well under 1 ms), on a scene seen before (the drivable
+//! area's outline cached) and on a fresh one.
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rayon::prelude::*;
-use toad_sim::{Benchmark, Split, Vocabulary};
+use toad_sim::{Benchmark, Family, Observation, Split, Vocabulary};
 
 fn bench(c: &mut Criterion) {
     let vocab = Vocabulary::cluster(256, 3, 11).expect("vocabulary");
@@ -17,7 +19,7 @@ fn bench(c: &mut Criterion) {
         .take(64)
         .cloned()
         .collect();
-    let bench = Benchmark::new(Split::Navtest, 7, 3);
+    let bench = Benchmark::new(Split::Navtest, Family::ALL.len(), 3);
     let scenes = bench.generate_all().expect("scenes");
     for s in &scenes {
         // Warm the per-scene caches (agent boxes, reference planner, expert).
@@ -33,6 +35,36 @@ fn bench(c: &mut Criterion) {
                 black_box(s.score(&trajs[i]).expect("score"))
             })
         });
+    }
+    g.finish();
+
+    let mut g = c.benchmark_group("perceive");
+    g.measurement_time(Duration::from_secs(3));
+    let navhard = Benchmark::new(Split::Navhard, Family::ALL.len(), 3)
+        .generate_all()
+        .expect("scenes");
+    for (split, set) in [("navtest", &scenes), ("navhard", &navhard)] {
+        for s in set.iter() {
+            let name = format!("{}/{split}", s.family.name());
+            g.bench_function(format!("cached/{name}"), |b| {
+                let mut seed = 0;
+                b.iter(|| {
+                    seed += 1;
+                    black_box(Observation::perceive(s, seed))
+                })
+            });
+            g.bench_function(format!("fresh/{name}"), |b| {
+                b.iter_batched(
+                    || {
+                        let mut fresh = s.clone();
+                        fresh.invalidate_cache();
+                        fresh
+                    },
+                    |fresh| black_box(Observation::perceive(&fresh, 1)),
+                    criterion::BatchSize::SmallInput,
+                )
+            });
+        }
     }
     g.finish();
 

@@ -10,14 +10,17 @@ use crate::SimError;
 use crate::geometry::{Polygon, Polyline, Vec2};
 use crate::idm::{IdmParams, idm_rollout};
 use crate::scene::{
-    AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command, EgoHistoryState, EgoState,
-    Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Reaction, SCENE_DT, Scene, SceneId,
-    Split,
+    AGENT_PAST_STEPS, AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command,
+    EgoHistoryState, EgoState, Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Reaction,
+    SCENE_DT, Scene, SceneId, Split,
 };
 use crate::sim::VehicleParams;
 
 /// Steps between the previous frame and the current one (0.5 s).
 const PREV_STEPS: usize = 5;
+/// Index of t = 0 (the current frame) in a world agent's states: the world starts 1.0 s
+/// earlier, 0.5 s for the previous frame plus the 0.5 s past that frame's agents carry.
+const WORLD_T0: usize = AGENT_PAST_STEPS + PREV_STEPS;
 
 /// Scene i of a sequence with base seed `base` is generated from `scene_seed(base, i)`.
 pub fn scene_seed(base: u64, index: u64) -> u64 {
@@ -37,6 +40,8 @@ struct Difficulty {
     cut_in_gap: (f64, f64),
     lane_width: (f64, f64),
     noise: f64,
+    /// Deceleration of a highway lead braking hard at speed (m/s²).
+    highway_brake: (f64, f64),
 }
 
 fn difficulty(split: Split) -> Difficulty {
@@ -49,6 +54,7 @@ fn difficulty(split: Split) -> Difficulty {
             cut_in_gap: (8.0, 16.0),
             lane_width: (3.4, 3.8),
             noise: 1.0,
+            highway_brake: (3.0, 6.0),
         },
         Split::Navhard => Difficulty {
             traffic: 2.0,
@@ -58,6 +64,7 @@ fn difficulty(split: Split) -> Difficulty {
             cut_in_gap: (3.0, 9.0),
             lane_width: (3.0, 3.5),
             noise: 3.0,
+            highway_brake: (5.0, 8.0),
         },
     }
 }
@@ -193,7 +200,8 @@ impl Builder {
 }
 
 /// Agent states following `path` from arc length `s0` at speed `v0`: `accel(t, v)` gives the
-/// acceleration, `lat(t)` the lateral offset (m, left positive).
+/// acceleration, `lat(t)` the lateral offset (m, left positive). The states run at 0.1 s from
+/// t = −1.0 s (index [`WORLD_T0`] is t = 0) to 5 s.
 fn follow(
     path: &Polyline,
     s0: f64,
@@ -201,30 +209,47 @@ fn follow(
     accel: impl Fn(f64, f64) -> f64,
     lat: impl Fn(f64) -> f64,
 ) -> Vec<AgentState> {
-    // The world starts 0.5 s before the current frame (for the previous frame of EC); the agent
-    // is placed so that it is at s0 with speed v0 at t = 0 when it cruises before then.
-    let mut out = Vec::with_capacity(AGENT_STEPS + PREV_STEPS);
-    let v0 = v0.max(0.0);
-    let (mut s, mut v) = (s0 - v0 * PREV_STEPS as f64 * SCENE_DT, v0);
-    for k in 0..AGENT_STEPS + PREV_STEPS {
-        let t = (k as f64 - PREV_STEPS as f64) * SCENE_DT;
+    let state = |s: f64, v: f64, t: f64| {
         let (p, h) = path.sample(s);
         let d = lat(t);
         let ds = (v * SCENE_DT).max(1e-3);
         let slope = (lat(t + SCENE_DT) - d) / ds;
         let q = p + Vec2::from_angle(h).perp() * d;
         let heading = if v > 0.05 { h + slope.atan() } else { h };
-        out.push(AgentState {
+        AgentState {
             x: q.x,
             y: q.y,
             heading: wrap_angle(heading),
             speed: v,
-        });
+        }
+    };
+    // The previous frame (t = −0.5 s) and everything after: the agent is placed so that it is at
+    // s0 with speed v0 at t = 0 when it cruises before then.
+    let mut fwd = Vec::with_capacity(AGENT_STEPS + PREV_STEPS);
+    let v0 = v0.max(0.0);
+    let start = s0 - v0 * PREV_STEPS as f64 * SCENE_DT;
+    let (mut s, mut v) = (start, v0);
+    for k in 0..AGENT_STEPS + PREV_STEPS {
+        let t = (k as f64 - PREV_STEPS as f64) * SCENE_DT;
+        fwd.push(state(s, v, t));
         let a = accel(t, v);
         let v_new = (v + a * SCENE_DT).max(0.0);
         s += 0.5 * (v + v_new) * SCENE_DT;
         v = v_new;
     }
+    // The previous frame's past, integrated backwards from t = −0.5 s (kept separate so that the
+    // states from t = −0.5 s on are exactly what they were before agents had a past).
+    let mut out = Vec::with_capacity(WORLD_T0 + AGENT_STEPS);
+    let (mut s, mut v) = (start, v0);
+    for j in 1..=AGENT_PAST_STEPS {
+        let t = -((PREV_STEPS + j) as f64) * SCENE_DT;
+        let v_old = (v - accel(t, v) * SCENE_DT).max(0.0);
+        s -= 0.5 * (v + v_old) * SCENE_DT;
+        v = v_old;
+        out.push(state(s, v, t));
+    }
+    out.reverse();
+    out.extend(fwd);
     out
 }
 
@@ -252,6 +277,7 @@ impl Ctx<'_> {
             width,
             states,
             reaction: Reaction::Replay,
+            past: Vec::new(),
         });
         self.next_agent += 1;
     }
@@ -279,12 +305,14 @@ struct Layout {
     command: Command,
 }
 
-fn curvy(ctx: &mut Ctx, straight_prob: f64) -> Vec<(f64, f64)> {
+/// A road ahead of the origin: straight, or a straight run, an arc of curvature up to
+/// `max_curvature` and a straight run.
+fn curvy(ctx: &mut Ctx, straight_prob: f64, max_curvature: f64) -> Vec<(f64, f64)> {
     if ctx.rng.random::<f64>() < straight_prob {
         return vec![(200.0, 0.0)];
     }
     let k = ctx.rng.random_range(0.2..1.0)
-        * ctx.d.max_curvature
+        * max_curvature
         * if ctx.rng.random::<bool>() { 1.0 } else { -1.0 };
     let first = ctx.rng.random_range(0.0..40.0);
     vec![
@@ -361,7 +389,7 @@ fn mark_reactive(agents: &mut [Agent], background: &[u32], layout: &Layout) {
         if a.class != AgentClass::Vehicle || !background.contains(&a.id) {
             continue;
         }
-        let st = a.states[PREV_STEPS];
+        let st = a.states[WORLD_T0];
         let pr = layout.route.project(Vec2::new(st.x, st.y));
         let same_direction = wrap_angle(st.heading - pr.heading).abs() < 45f64.to_radians();
         let near_lane = pr.lateral.abs() < 1.5 * lane_width;
@@ -380,11 +408,28 @@ fn lane_width(ctx: &mut Ctx) -> f64 {
 
 fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layout, SimError> {
     let w = lane_width(ctx);
-    let limit = [10.0, 13.9, 16.7][ctx.rng.random_range(0..3)];
-    let fwd = match family {
-        Family::NarrowPassage | Family::Oncoming | Family::FreeRoad => curvy(ctx, 0.4),
-        _ => curvy(ctx, 0.6),
+    // Rural roads (22.2 m/s, 80 km/h) where a family makes sense there; a parked car or a
+    // narrow passage at that speed is not a scene a driver meets.
+    let limit = match family {
+        Family::FreeRoad | Family::LeadBraking | Family::CutIn | Family::Oncoming => {
+            [10.0, 13.9, 16.7, 22.2][ctx.rng.random_range(0..4)]
+        }
+        _ => [10.0, 13.9, 16.7][ctx.rng.random_range(0..3)],
     };
+    // Rural curves are gentle: at most 3.3 m/s² of lateral acceleration at the limit.
+    let max_curvature = if limit > 20.0 {
+        ctx.d.max_curvature.min(1.0 / 150.0)
+    } else {
+        ctx.d.max_curvature
+    };
+    let fwd = match family {
+        Family::NarrowPassage | Family::Oncoming | Family::FreeRoad => {
+            curvy(ctx, 0.4, max_curvature)
+        }
+        _ => curvy(ctx, 0.6, max_curvature),
+    };
+    // Gaps to scripted vehicles grow with speed above urban speeds (a headway, not a distance).
+    let gap_scale = |v: f64| (v / 14.0).max(1.0);
     let spine = Polyline::new(path_through_origin(&[(60.0, 0.0)], &fwd))?;
     let mut b = Builder::new();
     let ego_speed;
@@ -411,7 +456,8 @@ fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layout, SimError
             ego_speed = ctx.speed(limit * 0.85);
             let lane = b.lanes[same[0]].centerline.clone();
             let s_ego = lane.project(Vec2::new(0.0, 0.0)).s;
-            let gap = ctx.rng.random_range(12.0..30.0) / ctx.d.traffic.sqrt();
+            let gap =
+                ctx.rng.random_range(12.0..30.0) / ctx.d.traffic.sqrt() * gap_scale(ego_speed);
             let stopped = ctx.rng.random::<f64>() < 0.3;
             let v_lead = if stopped {
                 0.0
@@ -440,7 +486,7 @@ fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layout, SimError
             let lane = b.lanes[same[1]].centerline.clone();
             let s_ego = lane.project(Vec2::new(0.0, 0.0)).s;
             let (lo, hi) = ctx.d.cut_in_gap;
-            let gap = ctx.rng.random_range(lo..hi);
+            let gap = ctx.rng.random_range(lo..hi) * gap_scale(ego_speed);
             let v = ego_speed * ctx.rng.random_range(0.6..0.95);
             let t0 = ctx.rng.random_range(0.0..1.0);
             let dur = ctx.rng.random_range(1.5..3.0);
@@ -513,9 +559,10 @@ fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layout, SimError
                 let lane = b.lanes[same[0]].centerline.clone();
                 let se = lane.project(Vec2::new(0.0, 0.0)).s;
                 let off = 0.5 * w - 0.6;
+                let dist = ctx.rng.random_range(15.0..35.0) * gap_scale(ego_speed);
                 let st = follow(
                     &lane,
-                    se + ctx.rng.random_range(15.0..35.0),
+                    se + dist,
                     ctx.rng.random_range(3.0..5.5),
                     |_, _| 0.0,
                     move |_| -off,
@@ -523,7 +570,11 @@ fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layout, SimError
                 ctx.push(AgentClass::Cyclist, 1.8, 0.7, st);
             }
         }
-        Family::Intersection => unreachable!("handled by gen_intersection"),
+        // Generated elsewhere (`draw_world` dispatches them); a plain road if it ever gets here.
+        Family::Intersection | Family::Highway | Family::HighwayMerge => {
+            b.road(&spine, w, 0, 0, 0, limit, true, 0.5)?;
+            ego_speed = ctx.speed(limit * 0.8);
+        }
     }
     let route = b.lanes[0].centerline.clone();
     Ok(Layout {
@@ -534,6 +585,406 @@ fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layout, SimError
         route,
         ego_speed,
         command: Command::Straight,
+    })
+}
+
+/// Highway speed limits (m/s): 90, 105 and 120 km/h.
+const HIGHWAY_LIMITS: [f64; 3] = [25.0, 29.0, 33.3];
+/// Background traffic on a highway lane is placed from this far behind the ego (m) …
+const HIGHWAY_BACK: f64 = -100.0;
+/// … to this far ahead (m).
+const HIGHWAY_FRONT: f64 = 230.0;
+/// The smallest bumper gap (m) a replayed highway vehicle keeps to the one ahead over 5 s.
+const HIGHWAY_MIN_GAP: f64 = 8.0;
+
+/// A highway alignment through the origin: 250 m straight behind (room for an on-ramp); ahead straight, or a straight
+/// run, a gentle arc (radius 400–3000 m) and a straight run, 450 m in all.
+fn highway_spine(ctx: &mut Ctx) -> Result<Polyline, SimError> {
+    let fwd = if ctx.rng.random::<f64>() < 0.5 {
+        vec![(450.0, 0.0)]
+    } else {
+        let k = ctx.rng.random_range(1.0 / 3000.0..1.0 / 400.0)
+            * if ctx.rng.random::<bool>() { 1.0 } else { -1.0 };
+        let first = ctx.rng.random_range(0.0..100.0);
+        let arc = ctx.rng.random_range(100.0..300.0);
+        vec![(first, 0.0), (arc, k), (450.0 - first - arc, 0.0)]
+    };
+    Polyline::new(path_through_origin(&[(250.0, 0.0)], &fwd))
+}
+
+/// The points of `spine` at arc lengths `s0 … s1` (relative to the origin's projection, ≤ 2 m
+/// apart), each shifted left by `d(s)` along the spine's local normal (taken over ±1 m, so that
+/// the shift is smooth across the spine's vertices).
+fn offset_profile(spine: &Polyline, s0: f64, s1: f64, d: impl Fn(f64) -> f64) -> Vec<Vec2> {
+    let base = spine.project(Vec2::new(0.0, 0.0)).s;
+    let n = ((s1 - s0) / 2.0).ceil().max(1.0) as usize;
+    (0..=n)
+        .map(|i| {
+            let s = s0 + (s1 - s0) * i as f64 / n as f64;
+            let (p, _) = spine.sample(base + s);
+            let (a, _) = spine.sample(base + s - 1.0);
+            let (b, _) = spine.sample(base + s + 1.0);
+            let dir = (b - a) * (1.0 / (b - a).norm().max(1e-9));
+            p + dir.perp() * d(s)
+        })
+        .collect()
+}
+
+/// A car, or with probability `truck_prob` a truck: (length, width, top speed).
+fn highway_vehicle(ctx: &mut Ctx, truck_prob: f64) -> (f64, f64, f64) {
+    if ctx.rng.random::<f64>() < truck_prob {
+        (
+            ctx.rng.random_range(10.0..16.5),
+            ctx.rng.random_range(2.4..2.6),
+            25.0,
+        )
+    } else {
+        (
+            ctx.rng.random_range(4.2..5.2),
+            ctx.rng.random_range(1.8..2.1),
+            38.0,
+        )
+    }
+}
+
+/// The largest speed a replayed vehicle `gap` metres (bumper to bumper) behind one at `v_lead`
+/// can have without closing to less than [`HIGHWAY_MIN_GAP`] within 5 s (replays do not follow).
+fn no_closing(gap: f64, v_lead: f64) -> f64 {
+    (v_lead + (gap - HIGHWAY_MIN_GAP) / 5.0).max(0.0)
+}
+
+/// Dense same-direction traffic on one highway lane (`path` its centreline): vehicle centres at
+/// arc lengths in (`back`, `front`] relative to the ego's projection, walked from the front with
+/// bumper gaps of 1–4 s (÷ √traffic, sometimes a hole of 2–6 s more) at speeds around `nominal`
+/// (± half the split's spread), each capped by [`no_closing`] behind the vehicle ahead (`ahead`:
+/// the rear arc length and speed of one already placed). Every vehicle is background traffic.
+/// Returns the last (rearmost) vehicle placed, or `ahead`.
+#[allow(clippy::too_many_arguments)]
+fn lane_traffic(
+    ctx: &mut Ctx,
+    path: &Polyline,
+    nominal: f64,
+    truck_prob: f64,
+    front: f64,
+    back: f64,
+    mut ahead: Option<(f64, f64)>,
+) -> Option<(f64, f64)> {
+    let s_ego = path.project(Vec2::new(0.0, 0.0)).s;
+    let spread = 0.5 * ctx.d.speed_spread;
+    let mut cursor = front - ctx.rng.random_range(0.0..40.0);
+    let mut first = true;
+    loop {
+        let (length, width, top) = highway_vehicle(ctx, truck_prob);
+        let mut v = (nominal * ctx.rng.random_range(1.0 - spread..1.0 + spread)).min(top);
+        let mut headway = ctx.rng.random_range(1.0..4.0) / ctx.d.traffic.sqrt();
+        if ctx.rng.random::<f64>() < 0.15 {
+            headway += ctx.rng.random_range(2.0..6.0);
+        }
+        let centre = if first {
+            cursor - 0.5 * length
+        } else {
+            cursor - (v * headway).max(HIGHWAY_MIN_GAP) - 0.5 * length
+        };
+        first = false;
+        if centre <= back {
+            break;
+        }
+        if let Some((rear, v_lead)) = ahead {
+            v = v.min(no_closing(rear - centre - 0.5 * length, v_lead));
+        }
+        let states = follow(path, s_ego + centre, v, |_, _| 0.0, |_| 0.0);
+        ctx.background.push(ctx.next_agent);
+        ctx.push(AgentClass::Vehicle, length, width, states);
+        ahead = Some((centre - 0.5 * length, v));
+        cursor = centre - 0.5 * length;
+    }
+    ahead
+}
+
+/// Nominal traffic speed of lane `i` of `n` (0 rightmost): 0.82 × the limit on the right to
+/// 1.0 × on the left.
+fn lane_nominal(limit: f64, i: usize, n: usize) -> f64 {
+    limit * (0.82 + 0.18 * i as f64 / (n.max(2) - 1) as f64)
+}
+
+/// Trucks keep to the right: 30 % of lane 0's vehicles, 15 % of lane 1's.
+fn truck_share(i: usize) -> f64 {
+    match i {
+        0 => 0.3,
+        1 => 0.15,
+        _ => 0.0,
+    }
+}
+
+/// `n` same-direction lanes at offsets `o0 + w·i` from the spine (lane 0 rightmost), all on the
+/// route, and their road block with a 0.75 m left and a `right_shoulder` right shoulder.
+fn highway_lanes(
+    b: &mut Builder,
+    spine: &Polyline,
+    w: f64,
+    n: usize,
+    o0: f64,
+    right_shoulder: f64,
+    limit: f64,
+) -> Result<Vec<usize>, SimError> {
+    let mut lanes = Vec::with_capacity(n);
+    for i in 0..n {
+        let c = Polyline::new(spine.offset(o0 + w * i as f64))?;
+        lanes.push(b.lane(c, w, LaneKind::Lane, true, limit)?);
+    }
+    let top = o0 + w * (n as f64 - 0.5) + 0.75;
+    let bottom = -(o0 - 0.5 * w - right_shoulder);
+    b.strip(spine, top, bottom, AreaKind::Roadblock)?;
+    Ok(lanes)
+}
+
+/// `Family::Highway`: 3–4 same-direction lanes at 25–33.3 m/s, the ego at 0.8–1.05 × the limit in
+/// one of them, dense traffic faster to the left, and in the ego lane free flow, a lead braking
+/// hard at speed, or slower traffic.
+fn gen_highway(ctx: &mut Ctx) -> Result<Layout, SimError> {
+    let w = lane_width(ctx);
+    let limit = HIGHWAY_LIMITS[ctx.rng.random_range(0..HIGHWAY_LIMITS.len())];
+    let n = ctx.rng.random_range(3..5);
+    let e = ctx.rng.random_range(0..n);
+    let spine = highway_spine(ctx)?;
+    let mut b = Builder::new();
+    let lanes = highway_lanes(&mut b, &spine, w, n, -w * e as f64, 2.5, limit)?;
+    let ego_speed = limit * ctx.rng.random_range(0.8..1.05);
+    let front_bumper = VehicleParams::PACIFICA.front_length;
+    for i in 0..n {
+        let path = b.lanes[lanes[i]].centerline.clone();
+        let nominal = lane_nominal(limit, i, n);
+        if i != e {
+            lane_traffic(ctx, &path, nominal, truck_share(i), HIGHWAY_FRONT, HIGHWAY_BACK, None);
+            continue;
+        }
+        // The ego lane: nothing between the ego and its scripted or free-flow leader, and
+        // nothing behind (the ego's follower, if any, is added later).
+        let case = ctx.rng.random::<f64>();
+        let s_ego = path.project(Vec2::new(0.0, 0.0)).s;
+        if case < 0.35 {
+            // Free flow: the first vehicle ahead 1.5–3.5 s away.
+            let clear = front_bumper + ego_speed * ctx.rng.random_range(1.5..3.5);
+            lane_traffic(ctx, &path, nominal, truck_share(i), HIGHWAY_FRONT, clear, None);
+            continue;
+        }
+        let braking = case < 0.7;
+        let (length, width, top) = if braking {
+            highway_vehicle(ctx, 0.0)
+        } else {
+            highway_vehicle(ctx, 0.5)
+        };
+        let (centre, v) = if braking {
+            let gap = ego_speed * ctx.rng.random_range(1.4..2.6) / ctx.d.traffic.powf(0.25);
+            (
+                front_bumper + gap + 0.5 * length,
+                ego_speed * ctx.rng.random_range(0.9..1.02),
+            )
+        } else {
+            (
+                front_bumper + ctx.rng.random_range(40.0..110.0) * ego_speed / 30.0,
+                ego_speed * ctx.rng.random_range(0.5..0.75),
+            )
+        };
+        // Traffic ahead of the protagonist, then the protagonist capped behind it.
+        let ahead = lane_traffic(
+            ctx,
+            &path,
+            nominal,
+            truck_share(i),
+            HIGHWAY_FRONT,
+            centre + 0.5 * length + 40.0,
+            None,
+        );
+        let v = ahead
+            .map_or(v, |(rear, v_lead)| {
+                v.min(no_closing(rear - centre - 0.5 * length, v_lead))
+            })
+            .min(top);
+        let states = if braking {
+            let (lo, hi) = ctx.d.highway_brake;
+            let decel = ctx.rng.random_range(lo..hi);
+            let t_brake = ctx.rng.random_range(0.0..1.5);
+            let floor = v * ctx.rng.random_range(0.0..0.6);
+            follow(
+                &path,
+                s_ego + centre,
+                v,
+                move |t, v| {
+                    if t >= t_brake && v > floor {
+                        -decel
+                    } else {
+                        0.0
+                    }
+                },
+                |_| 0.0,
+            )
+        } else {
+            follow(&path, s_ego + centre, v, |_, _| 0.0, |_| 0.0)
+        };
+        ctx.push(AgentClass::Vehicle, length, width, states);
+    }
+    let route = b.lanes[lanes[e]].centerline.clone();
+    Ok(Layout {
+        map: Map {
+            lanes: b.lanes,
+            areas: b.areas,
+        },
+        route,
+        ego_speed,
+        command: Command::Straight,
+    })
+}
+
+/// `Family::HighwayMerge`: 2–3 mainline lanes and, on the right, an on-ramp that becomes an
+/// acceleration lane and ends in a taper (a lane drop). Either a vehicle in the acceleration
+/// lane merges into the ego lane (the rightmost) ahead at speed, or the ego is in the
+/// acceleration lane and its route changes into the mainline before the lane ends (command
+/// left), with a gap left in the mainline's right lane around it.
+fn gen_highway_merge(ctx: &mut Ctx) -> Result<Layout, SimError> {
+    let w = lane_width(ctx);
+    let limit = HIGHWAY_LIMITS[ctx.rng.random_range(0..HIGHWAY_LIMITS.len())];
+    let n = ctx.rng.random_range(2..4);
+    let ego_merges = ctx.rng.random::<f64>() < 0.4;
+    let spine = highway_spine(ctx)?;
+    let ego_speed = limit * ctx.rng.random_range(0.8..1.0);
+    let front_bumper = VehicleParams::PACIFICA.front_length;
+    // Offsets from the spine (the ego lane's centre): mainline lane 0 and the acceleration lane.
+    let o0 = if ego_merges { w } else { 0.0 };
+    let c_acc = o0 - w;
+    let edge0 = o0 - 0.5 * w;
+    // Arc lengths relative to the ego: ramp start, parallel start, taper start, lane end.
+    let s_a = -ctx.rng.random_range(30.0..80.0);
+    // A 150 m ramp from 6 m to the right: its tightest radius is about 600 m.
+    let s_r = s_a - 150.0;
+    let gore = 6.0;
+    // The ego's lane change (ego_merges) or the merging vehicle's script.
+    let lc_start = ctx.rng.random_range(10.0..40.0);
+    let lc_len = (3.0 * ego_speed).max(40.0);
+    let merger = if ego_merges {
+        None
+    } else {
+        let (length, width, _) = highway_vehicle(ctx, 0.0);
+        let gap = ctx.rng.random_range(15.0..45.0) / ctx.d.traffic.powf(0.25);
+        let v = ego_speed * ctx.rng.random_range(0.8..1.0);
+        let t0 = ctx.rng.random_range(0.0..1.0);
+        let dur = ctx.rng.random_range(2.5..4.0);
+        Some((front_bumper + gap + 0.5 * length, v, t0, dur, length, width))
+    };
+    let s_t = match merger {
+        None => lc_start + lc_len + ctx.rng.random_range(10.0..60.0),
+        Some((centre, v, t0, dur, ..)) => centre + v * (t0 + dur) + ctx.rng.random_range(10.0..40.0),
+    };
+    let s_e = s_t + ctx.rng.random_range(50.0..80.0);
+    let ramp = move |s: f64| c_acc - gore * (1.0 - smooth((s - s_r) / (s_a - s_r)));
+    let left = move |s: f64| if s < s_a { ramp(s) + 0.5 * w } else { edge0 };
+    let right = move |s: f64| {
+        if s < s_t {
+            ramp(s) - 0.5 * w
+        } else {
+            edge0 - w * ((s_e - s) / (s_e - s_t)).max(0.0)
+        }
+    };
+    let mut b = Builder::new();
+    let lanes = highway_lanes(&mut b, &spine, w, n, o0, ctx.rng.random_range(1.0..2.5), limit)?;
+    // The ramp, acceleration lane and taper: one drivable polygon, which is also the lane's.
+    let mut ring = offset_profile(&spine, s_r, s_e, left);
+    ring.extend(offset_profile(&spine, s_r, s_e, right).into_iter().rev());
+    let polygon = Polygon::new(ring)?;
+    b.areas.push(Area {
+        kind: AreaKind::Roadblock,
+        polygon: polygon.clone(),
+    });
+    let centre = Polyline::new(offset_profile(&spine, s_r, s_e, |s| {
+        0.5 * (left(s) + right(s))
+    }))?;
+    b.lanes.push(Lane {
+        id: b.next_id,
+        kind: LaneKind::Lane,
+        centerline: centre,
+        width: w,
+        on_route: true,
+        speed_limit: limit,
+        polygon,
+    });
+    b.next_id += 1;
+    let lane0 = b.lanes[lanes[0]].centerline.clone();
+    for i in 0..n {
+        let path = b.lanes[lanes[i]].centerline.clone();
+        let nominal = lane_nominal(limit, i, n);
+        match (i, merger) {
+            (0, Some((centre, v, t0, dur, length, width))) => {
+                // Room ahead of the merger in the ego lane, then the merger capped behind it.
+                let ahead = lane_traffic(
+                    ctx,
+                    &path,
+                    nominal,
+                    truck_share(0),
+                    HIGHWAY_FRONT,
+                    centre + v * 5.0 + 30.0,
+                    None,
+                );
+                let v = ahead.map_or(v, |(rear, v_lead)| {
+                    v.min(no_closing(rear - centre - 0.5 * length, v_lead))
+                });
+                let s0 = path.project(Vec2::new(0.0, 0.0)).s;
+                let st = follow(
+                    &path,
+                    s0 + centre,
+                    v,
+                    |_, _| 0.0,
+                    move |t| -w * (1.0 - smooth((t - t0) / dur)),
+                );
+                ctx.push(AgentClass::Vehicle, length, width, st);
+            }
+            (0, None) => {
+                // A gap in the right lane around the merging ego.
+                let clear = ego_speed * 1.5 + 15.0;
+                let ahead = lane_traffic(
+                    ctx,
+                    &path,
+                    nominal,
+                    truck_share(0),
+                    HIGHWAY_FRONT,
+                    clear,
+                    None,
+                );
+                lane_traffic(
+                    ctx,
+                    &path,
+                    nominal,
+                    truck_share(0),
+                    -clear,
+                    HIGHWAY_BACK,
+                    ahead,
+                );
+            }
+            _ => {
+                lane_traffic(ctx, &path, nominal, truck_share(i), HIGHWAY_FRONT, HIGHWAY_BACK, None);
+            }
+        }
+    }
+    let (route, command) = if ego_merges {
+        let s_end = spine.length() - spine.project(Vec2::new(0.0, 0.0)).s;
+        let route = Polyline::new(offset_profile(&spine, s_r, s_end, move |s| {
+            if s < lc_start {
+                ramp(s)
+            } else {
+                c_acc + w * smooth((s - lc_start) / lc_len)
+            }
+        }))?;
+        (route, Command::Left)
+    } else {
+        (lane0, Command::Straight)
+    };
+    Ok(Layout {
+        map: Map {
+            lanes: b.lanes,
+            areas: b.areas,
+        },
+        route,
+        ego_speed,
+        command,
     })
 }
 
@@ -796,12 +1247,12 @@ fn accepted_world(
     last.ok_or_else(|| SimError::InvalidArgument("no scene generated".into()))
 }
 
-/// Everything drawn for a scene, in the current frame's coordinates, over t = −0.5 … 5 s.
+/// Everything drawn for a scene, in the current frame's coordinates, over t = −1.0 … 5 s.
 struct World {
     id: SceneId,
     family: Family,
     layout: Layout,
-    /// Agents with `AGENT_STEPS + PREV_STEPS` states from t = −0.5 s.
+    /// Agents with `WORLD_T0 + AGENT_STEPS` states from t = −1.0 s.
     agents: Vec<Agent>,
     /// Ego states every 0.1 s from t = −2.0 s to 0 (21 states).
     ego_track: Vec<EgoHistoryState>,
@@ -827,6 +1278,8 @@ fn draw_world(
     };
     let layout = match family {
         Family::Intersection => gen_intersection(&mut ctx)?,
+        Family::Highway => gen_highway(&mut ctx)?,
+        Family::HighwayMerge => gen_highway_merge(&mut ctx)?,
         f => gen_straight_family(f, &mut ctx)?,
     };
     ego_follower(&mut ctx, family, &layout, seed);
@@ -870,8 +1323,11 @@ fn draw_world(
         .corners()
     });
     agents.retain(|a| {
-        !crate::geometry::convex_intersect(&a.box_at(PREV_STEPS).corners(), &boxes[0])
-            && !crate::geometry::convex_intersect(&a.box_at(0).corners(), &boxes[1])
+        !crate::geometry::convex_intersect(&a.box_at(WORLD_T0).corners(), &boxes[0])
+            && !crate::geometry::convex_intersect(
+                &a.box_at(WORLD_T0 - PREV_STEPS).corners(),
+                &boxes[1],
+            )
     });
     Ok(World {
         id: SceneId { split, index, seed },
@@ -935,22 +1391,27 @@ impl World {
                 ..*h
             })
             .collect();
-        let start = PREV_STEPS - back;
+        let start = WORLD_T0 - back;
+        let to_frame = |s: &AgentState| {
+            let q = f.point(Vec2::new(s.x, s.y));
+            AgentState {
+                x: q.x,
+                y: q.y,
+                heading: wrap_angle(s.heading - f.heading),
+                speed: s.speed,
+            }
+        };
         let agents = self
             .agents
             .iter()
             .map(|a| Agent {
                 states: a.states[start..start + AGENT_STEPS]
                     .iter()
-                    .map(|s| {
-                        let q = f.point(Vec2::new(s.x, s.y));
-                        AgentState {
-                            x: q.x,
-                            y: q.y,
-                            heading: wrap_angle(s.heading - f.heading),
-                            speed: s.speed,
-                        }
-                    })
+                    .map(to_frame)
+                    .collect(),
+                past: a.states[start - AGENT_PAST_STEPS..start]
+                    .iter()
+                    .map(to_frame)
                     .collect(),
                 ..a.clone()
             })

@@ -38,6 +38,7 @@
 // Numeric kernels index several arrays with one counter; iterators would obscure them.
 #![allow(clippy::needless_range_loop)]
 
+mod boundary;
 mod comfort;
 mod error;
 mod export;
@@ -68,16 +69,18 @@ pub use geometry::{
 pub use idm::{IdmParams, Obstacle, idm_rollout};
 pub use metrics::{MetricKind, Metrics, TRAJ_DT, TRAJ_POSES, two_frame_comfort};
 pub use observation::{
-    MAX_AGENTS, MAX_LANES, Observation, PerceivedAgent, PerceptionNoise, ROUTE_TOKENS, TOKEN_DIM,
-    TOKENS,
+    AGENT_ROW, BOUNDARY_ROW, BOUNDARY_TOKENS, LANE_ROW, LANE_TOKENS, MAP_RANGE, MAX_AGENTS,
+    OBSERVATION_LAYOUT_VERSION, Observation, PerceivedAgent, PerceptionNoise, ROUTE_ROW,
+    ROUTE_TOKENS, TOKEN_DIM, TOKENS, token_types,
 };
 pub use planners::{
     ImitationFlaws, ImitationPlanner, OracleScorer, PdmClosed, Planner, Proposals, Ranker,
     SceneRanker, SingleTrajectoryPlanner, TokenRanker, Vocabulary, VocabularyPlanner,
 };
 pub use render::render_svg;
+pub use boundary::BOUNDARY_STEP;
 pub use scene::{
-    AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command, EgoHistoryState, EgoState,
+    AGENT_PAST_STEPS, AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command, EgoHistoryState, EgoState,
     Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Reaction, SCENE_DT,
     SCENE_FORMAT_VERSION, Scene, SceneId, Split, Subset,
 };

@@ -199,6 +199,8 @@ pub(crate) struct SceneCache {
     initial: EgoSimState,
     reference: OnceLock<Reference>,
     expert: OnceLock<Option<Evaluation>>,
+    /// The drivable area's outline near the ego, for the observation (built on first use).
+    pub(crate) boundary: OnceLock<Vec<Vec<Vec2>>>,
 }
 
 impl std::fmt::Debug for SceneCache {
@@ -435,6 +437,7 @@ impl SceneCache {
             initial: initial_state(e.speed, e.accel, e.steering_angle, &VehicleParams::PACIFICA),
             reference: OnceLock::new(),
             expert: OnceLock::new(),
+            boundary: OnceLock::new(),
         }
     }
 }

@@ -13,8 +13,19 @@ use crate::sim::VehicleParams;
 /// magenta, their futures re-simulated against the expert), the ego box, the route, the expert
 /// (green) and the extra `trajectories` (blue).
 pub fn render_svg(scene: &Scene, trajectories: &[Trajectory]) -> String {
-    let (xmin, xmax, ymin, ymax) = (-25.0, 95.0, -45.0, 45.0);
-    let scale = 6.0;
+    // Urban scenes fit 120 m × 90 m; a highway expert covers up to 140 m in 4 s, so the window
+    // grows ahead to hold it (at a smaller scale, so the picture keeps its width).
+    let reach = scene
+        .expert
+        .poses()
+        .iter()
+        .chain(trajectories.iter().flat_map(|t| t.poses()))
+        .map(|p| p.x)
+        .filter(|x| x.is_finite())
+        .fold(0.0, f64::max);
+    let xmax = (reach + 15.0).clamp(95.0, 200.0);
+    let (xmin, ymin, ymax) = (-25.0, -45.0, 45.0);
+    let scale = 6.0 * 120.0 / (xmax - xmin);
     let (w, h) = ((xmax - xmin) * scale, (ymax - ymin) * scale);
     let tx = |p: Vec2| ((p.x - xmin) * scale, (ymax - p.y) * scale);
     let poly = |pts: &[Vec2]| {

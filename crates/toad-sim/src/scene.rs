@@ -17,6 +17,8 @@ pub const AGENT_STEPS: usize = 51;
 pub const HISTORY_STEPS: usize = 16;
 /// Time step of agent futures and ego history (s).
 pub const SCENE_DT: f64 = 0.1;
+/// The most past states an agent carries ([`Agent::past`]): t = −0.5 … −0.1 s.
+pub const AGENT_PAST_STEPS: usize = 5;
 
 /// What kind of object an agent is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -80,6 +82,12 @@ pub struct Agent {
     /// (absent in older serde data: replayed).
     #[serde(default)]
     pub reaction: Reaction,
+    /// What a tracker saw before t = 0, oldest first, in the scene frame: up to
+    /// [`AGENT_PAST_STEPS`] states at 0.1 s whose last one is at t = −0.1 s (five: t = −0.5, −0.4,
+    /// …, −0.1 s). Empty when unknown (older data). Perception estimates yaw rate and
+    /// acceleration from it; scoring never reads it.
+    #[serde(default)]
+    pub past: Vec<AgentState>,
 }
 
 /// How an agent's future responds to the ego's simulated motion when a trajectory is scored.
@@ -333,11 +341,17 @@ pub enum Family {
     NarrowPassage,
     /// A two-way road with oncoming traffic and a slow lead (DDC, NC).
     Oncoming,
+    /// A 3–4 lane highway at 25–33.3 m/s with dense traffic: free flow, a lead braking hard, or
+    /// slower traffic in the ego lane (NC, TTC, EP, DAC at speed).
+    Highway,
+    /// A highway with an acceleration lane on the right that ends: a vehicle merges into the ego
+    /// lane ahead, or the ego itself is in the ending lane and must merge (NC, TTC, DAC, LK).
+    HighwayMerge,
 }
 
 impl Family {
     /// All families, in generation order.
-    pub const ALL: [Family; 7] = [
+    pub const ALL: [Family; 9] = [
         Family::FreeRoad,
         Family::LeadBraking,
         Family::CutIn,
@@ -345,6 +359,8 @@ impl Family {
         Family::Intersection,
         Family::NarrowPassage,
         Family::Oncoming,
+        Family::Highway,
+        Family::HighwayMerge,
     ];
 
     /// A short lowercase name.
@@ -357,6 +373,8 @@ impl Family {
             Family::Intersection => "intersection",
             Family::NarrowPassage => "narrow_passage",
             Family::Oncoming => "oncoming",
+            Family::Highway => "highway",
+            Family::HighwayMerge => "highway_merge",
         }
     }
 }
@@ -420,9 +438,10 @@ const MAX_SCENE_BYTES: usize = 64 << 20;
 /// The first bytes of [`Scene::to_bytes`]' output.
 const SCENE_MAGIC: [u8; 4] = *b"TSCN";
 
-/// The version of [`Scene::to_bytes`]' format: 2 added [`Agent::reaction`] and the header;
-/// 1 (headerless) is still read.
-pub const SCENE_FORMAT_VERSION: u32 = 2;
+/// The version of [`Scene::to_bytes`]' format: 3 added [`Agent::past`], 2 added
+/// [`Agent::reaction`] and the header. 2 (read with empty pasts) and 1 (headerless, replayed
+/// agents without pasts) are still read.
+pub const SCENE_FORMAT_VERSION: u32 = 3;
 
 /// Decodes one `T` that must use every byte.
 fn decode_exact<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, SimError> {
@@ -438,21 +457,23 @@ fn decode_exact<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, SimEr
     Ok(value)
 }
 
-/// Format 1's layout (bincode is positional: the agents had no `reaction`).
+/// The layout of formats 1 and 2 (bincode is positional: format 2's agents had no `past`,
+/// format 1's neither `past` nor `reaction`); `A` is the agent of the format.
 #[derive(Deserialize)]
-struct LegacyScene {
+struct LegacyScene<A> {
     id: SceneId,
     family: Family,
     ego: EgoState,
     map: Map,
-    agents: Vec<LegacyAgent>,
+    agents: Vec<A>,
     route: Polyline,
     expert: Trajectory,
     perception_noise: f64,
 }
 
+/// An agent of format 1.
 #[derive(Deserialize)]
-struct LegacyAgent {
+struct AgentV1 {
     id: u32,
     class: AgentClass,
     length: f64,
@@ -460,25 +481,53 @@ struct LegacyAgent {
     states: Vec<AgentState>,
 }
 
-impl From<LegacyScene> for Scene {
-    fn from(l: LegacyScene) -> Scene {
+/// An agent of format 2.
+#[derive(Deserialize)]
+struct AgentV2 {
+    id: u32,
+    class: AgentClass,
+    length: f64,
+    width: f64,
+    states: Vec<AgentState>,
+    reaction: Reaction,
+}
+
+impl From<AgentV1> for Agent {
+    fn from(a: AgentV1) -> Agent {
+        Agent {
+            id: a.id,
+            class: a.class,
+            length: a.length,
+            width: a.width,
+            states: a.states,
+            reaction: Reaction::Replay,
+            past: Vec::new(),
+        }
+    }
+}
+
+impl From<AgentV2> for Agent {
+    fn from(a: AgentV2) -> Agent {
+        Agent {
+            id: a.id,
+            class: a.class,
+            length: a.length,
+            width: a.width,
+            states: a.states,
+            reaction: a.reaction,
+            past: Vec::new(),
+        }
+    }
+}
+
+impl<A: Into<Agent>> From<LegacyScene<A>> for Scene {
+    fn from(l: LegacyScene<A>) -> Scene {
         Scene {
             id: l.id,
             family: l.family,
             ego: l.ego,
             map: l.map,
-            agents: l
-                .agents
-                .into_iter()
-                .map(|a| Agent {
-                    id: a.id,
-                    class: a.class,
-                    length: a.length,
-                    width: a.width,
-                    states: a.states,
-                    reaction: Reaction::Replay,
-                })
-                .collect(),
+            agents: l.agents.into_iter().map(Into::into).collect(),
             route: l.route,
             expert: l.expert,
             perception_noise: l.perception_noise,
@@ -555,13 +604,21 @@ impl Scene {
             if !(a.length.is_finite() && a.width.is_finite() && a.length > 0.0 && a.width > 0.0) {
                 return bad(format!("agent {} has a degenerate box", a.id));
             }
-            if a.states.iter().any(|s| {
-                !(s.x.is_finite()
-                    && s.y.is_finite()
-                    && s.heading.is_finite()
-                    && s.speed.is_finite())
-            }) {
+            let finite = |s: &AgentState| {
+                s.x.is_finite() && s.y.is_finite() && s.heading.is_finite() && s.speed.is_finite()
+            };
+            if !a.states.iter().all(finite) {
                 return bad(format!("agent {} has a non-finite state", a.id));
+            }
+            if a.past.len() > AGENT_PAST_STEPS {
+                return bad(format!(
+                    "agent {} has {} past states, at most {AGENT_PAST_STEPS}",
+                    a.id,
+                    a.past.len()
+                ));
+            }
+            if !a.past.iter().all(finite) {
+                return bad(format!("agent {} has a non-finite past state", a.id));
             }
             if let Reaction::Idm(p) = &a.reaction
                 && !p.is_valid()
@@ -603,24 +660,26 @@ impl Scene {
 
     /// Decodes and validates a scene; corrupt, truncated or unknown-version input is a
     /// [`SimError::Decode`] or [`SimError::InvalidScene`], never a panic (allocations are capped
-    /// at 64 MiB). Data without the `TSCN` header is read as format 1 (before reactive agents):
-    /// its agents are replayed.
+    /// at 64 MiB). Format 2 (before agent pasts) reads with empty [`Agent::past`]s; data without
+    /// the `TSCN` header is read as format 1 (before reactive agents): its agents are replayed.
     pub fn from_bytes(bytes: &[u8]) -> Result<Scene, SimError> {
         let scene = match bytes.strip_prefix(&SCENE_MAGIC) {
             Some(rest) => {
                 let (version, body) = rest.split_first_chunk::<4>().ok_or_else(|| {
                     SimError::Decode("truncated scene header (no format version)".into())
                 })?;
-                let version = u32::from_le_bytes(*version);
-                if version != SCENE_FORMAT_VERSION {
-                    return Err(SimError::Decode(format!(
-                        "scene format version {version} is not supported (this build reads 1 \
-                         and {SCENE_FORMAT_VERSION})"
-                    )));
+                match u32::from_le_bytes(*version) {
+                    SCENE_FORMAT_VERSION => decode_exact::<Scene>(body)?,
+                    2 => decode_exact::<LegacyScene<AgentV2>>(body)?.into(),
+                    version => {
+                        return Err(SimError::Decode(format!(
+                            "scene format version {version} is not supported (this build reads \
+                             1, 2 and {SCENE_FORMAT_VERSION})"
+                        )));
+                    }
                 }
-                decode_exact::<Scene>(body)?
             }
-            None => decode_exact::<LegacyScene>(bytes)?.into(),
+            None => decode_exact::<LegacyScene<AgentV1>>(bytes)?.into(),
         };
         scene.validate()?;
         Ok(scene)
@@ -680,6 +739,73 @@ mod tests {
         assert!(matches!(
             Scene::from_bytes(&bytes[..bytes.len() - 5]),
             Err(SimError::Decode(_))
+        ));
+    }
+
+    /// The bytes format 2 wrote for `s`: the header with version 2, then the scene whose agents
+    /// have no `past` (bincode encodes a struct and the tuple of its fields alike).
+    fn format_2_bytes(s: &Scene) -> Vec<u8> {
+        let agents: Vec<_> = s
+            .agents
+            .iter()
+            .map(|a| (a.id, a.class, a.length, a.width, &a.states, a.reaction))
+            .collect();
+        let v2 = (
+            s.id,
+            s.family,
+            &s.ego,
+            &s.map,
+            agents,
+            &s.route,
+            &s.expert,
+            s.perception_noise,
+        );
+        let mut out = b"TSCN".to_vec();
+        out.extend_from_slice(&2u32.to_le_bytes());
+        out.extend(bincode::serde::encode_to_vec(&v2, bincode::config::standard()).unwrap());
+        out
+    }
+
+    #[test]
+    fn format_2_reads_with_empty_pasts_and_format_3_keeps_them() {
+        let mut s = crate::Benchmark::new(Split::Navtest, 2, 5)
+            .scene(1)
+            .unwrap();
+        assert!(!s.agents.is_empty());
+        assert!(
+            s.agents.iter().all(|a| a.past.len() == AGENT_PAST_STEPS),
+            "generated agents carry a 0.5 s past"
+        );
+        s.agents[0].reaction = Reaction::Idm(IdmReaction::follower(3.5));
+        let v2 = Scene::from_bytes(&format_2_bytes(&s)).unwrap();
+        assert!(v2.agents.iter().all(|a| a.past.is_empty()));
+        assert_eq!(v2.agents[0].reaction, s.agents[0].reaction);
+        assert_eq!(v2.agents[1].states, s.agents[1].states);
+        assert_eq!(v2.map, s.map);
+        let bytes = s.to_bytes().unwrap();
+        assert_eq!(bytes[4..8], SCENE_FORMAT_VERSION.to_le_bytes());
+        assert_eq!(SCENE_FORMAT_VERSION, 3);
+        let v3 = Scene::from_bytes(&bytes).unwrap();
+        assert_eq!(v3, s, "format 3 round-trips, pasts included");
+        // Unknown versions and truncated format-2 streams are typed errors.
+        let mut v9 = bytes.clone();
+        v9[4..8].copy_from_slice(&9u32.to_le_bytes());
+        assert!(matches!(Scene::from_bytes(&v9), Err(SimError::Decode(_))));
+        let b2 = format_2_bytes(&s);
+        assert!(matches!(
+            Scene::from_bytes(&b2[..b2.len() - 3]),
+            Err(SimError::Decode(_))
+        ));
+        // A past that is too long or not finite is rejected.
+        let mut long = s.clone();
+        long.agents[0].past.push(long.agents[0].states[0]);
+        assert!(matches!(long.validate(), Err(SimError::InvalidScene(_))));
+        let mut nan = s.clone();
+        nan.agents[0].past[2].heading = f64::NAN;
+        assert!(matches!(nan.validate(), Err(SimError::InvalidScene(_))));
+        assert!(matches!(
+            Scene::from_bytes(&nan.to_bytes().unwrap()),
+            Err(SimError::InvalidScene(_))
         ));
     }
 }

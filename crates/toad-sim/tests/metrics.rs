@@ -73,6 +73,7 @@ fn cruising(id: u32, class: AgentClass, x0: f64, y: f64, v: f64, heading: f64) -
             })
             .collect(),
         reaction: Reaction::Replay,
+        past: Vec::new(),
     }
 }
 

@@ -53,6 +53,7 @@ fn cruising(id: u32, x0: f64, y: f64, v: f64, reaction: Reaction) -> Agent {
             })
             .collect(),
         reaction,
+        past: Vec::new(),
     }
 }
 
