@@ -13,8 +13,11 @@
 //! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal, 5 search-like sample |
 //!
 //! Rows of a scene come in that order: vocabulary, imitation proposals, control-space
-//! perturbations, position-space perturbations, search-like samples, expert. `__metadata__` records the split, the
-//! base seed, S, M, the column names and the perturbation bases.
+//! perturbations, position-space perturbations, search-like samples, expert. `__metadata__` (a
+//! string-to-string map, as safetensors requires) records the split, the base seed, S, M, the
+//! column names, the perturbation bases, the observation layout (`layout_version`: `"2"`;
+//! `token_types`: the JSON list of [`crate::token_types`], one type per token row) and the
+//! generator and scene-format versions.
 
 use std::io::Write;
 use std::path::Path;
@@ -25,7 +28,9 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 use toad_kin::{ComfortLimits, Control, Horizon, KinematicModel, Pose, Trajectory};
 
-use crate::observation::{Observation, TOKEN_DIM, TOKENS};
+use crate::observation::{
+    OBSERVATION_LAYOUT_VERSION, Observation, TOKEN_DIM, TOKENS, token_types,
+};
 use crate::planners::{ImitationFlaws, Vocabulary, imitation_proposals, pdm_closed_proposals};
 use crate::scene::{Family, Split, Subset};
 use crate::{Benchmark, SimError};
@@ -414,6 +419,18 @@ pub fn export_dataset(
             config.include_expert
         )
         .into(),
+    );
+    // safetensors metadata is a string-to-string map (a number would make its readers reject
+    // the file): the layout version as "2", the row types as a JSON list.
+    meta.insert(
+        "layout_version".into(),
+        OBSERVATION_LAYOUT_VERSION.to_string().into(),
+    );
+    meta.insert(
+        "token_types".into(),
+        serde_json::to_string(&token_types().to_vec())
+            .map_err(|e| SimError::Encode(e.to_string()))?
+            .into(),
     );
     meta.insert(
         "generator".into(),

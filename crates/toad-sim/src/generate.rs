@@ -306,7 +306,9 @@ struct Layout {
 }
 
 /// A road ahead of the origin: straight, or a straight run, an arc of curvature up to
-/// `max_curvature` and a straight run.
+/// `max_curvature` turning at most 90° and a straight run. (Without the cap a navhard arc turned
+/// up to 275° and the road ran back across itself: self-intersecting area polygons, whose
+/// even-odd inside is wrong where they overlap.)
 fn curvy(ctx: &mut Ctx, straight_prob: f64, max_curvature: f64) -> Vec<(f64, f64)> {
     if ctx.rng.random::<f64>() < straight_prob {
         return vec![(200.0, 0.0)];
@@ -315,11 +317,9 @@ fn curvy(ctx: &mut Ctx, straight_prob: f64, max_curvature: f64) -> Vec<(f64, f64
         * max_curvature
         * if ctx.rng.random::<bool>() { 1.0 } else { -1.0 };
     let first = ctx.rng.random_range(0.0..40.0);
-    vec![
-        (first, 0.0),
-        (ctx.rng.random_range(40.0..120.0), k),
-        (100.0, 0.0),
-    ]
+    let arc: f64 = ctx.rng.random_range(40.0..120.0);
+    let arc = arc.min(std::f64::consts::FRAC_PI_2 / k.abs());
+    vec![(first, 0.0), (arc, k), (100.0, 0.0)]
 }
 
 /// Same-direction and oncoming background traffic on a road's lanes.
@@ -877,7 +877,24 @@ fn gen_highway_merge(ctx: &mut Ctx) -> Result<Layout, SimError> {
     };
     let s_e = s_t + ctx.rng.random_range(50.0..80.0);
     let ramp = move |s: f64| c_acc - gore * (1.0 - smooth((s - s_r) / (s_a - s_r)));
-    let left = move |s: f64| if s < s_a { ramp(s) + 0.5 * w } else { edge0 };
+    let shoulder = ctx.rng.random_range(1.0..2.5);
+    let main_edge = edge0 - shoulder;
+    // The non-drivable gore between the ramp and the mainline ends in a 1 m wide nose (a gore
+    // tapering to nothing would leave a sliver no outline test can resolve): from there on the
+    // ramp's left edge overlaps the mainline's shoulder by 0.5 m.
+    let nose = {
+        let (mut lo, mut hi) = (s_r, s_a);
+        for _ in 0..50 {
+            let mid = 0.5 * (lo + hi);
+            if ramp(mid) + 0.5 * w < main_edge - 1.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        hi
+    };
+    let left = move |s: f64| (ramp(s) + 0.5 * w).max(main_edge + 0.5);
     let right = move |s: f64| {
         if s < s_t {
             ramp(s) - 0.5 * w
@@ -886,9 +903,10 @@ fn gen_highway_merge(ctx: &mut Ctx) -> Result<Layout, SimError> {
         }
     };
     let mut b = Builder::new();
-    let lanes = highway_lanes(&mut b, &spine, w, n, o0, ctx.rng.random_range(1.0..2.5), limit)?;
+    let lanes = highway_lanes(&mut b, &spine, w, n, o0, shoulder, limit)?;
     // The ramp, acceleration lane and taper: one drivable polygon, which is also the lane's.
-    let mut ring = offset_profile(&spine, s_r, s_e, left);
+    let mut ring = offset_profile(&spine, s_r, nose, |s| ramp(s) + 0.5 * w);
+    ring.extend(offset_profile(&spine, nose, s_e, left));
     ring.extend(offset_profile(&spine, s_r, s_e, right).into_iter().rev());
     let polygon = Polygon::new(ring)?;
     b.areas.push(Area {
@@ -896,7 +914,11 @@ fn gen_highway_merge(ctx: &mut Ctx) -> Result<Layout, SimError> {
         polygon: polygon.clone(),
     });
     let centre = Polyline::new(offset_profile(&spine, s_r, s_e, |s| {
-        0.5 * (left(s) + right(s))
+        if s < s_t {
+            ramp(s)
+        } else {
+            0.5 * (edge0 + right(s))
+        }
     }))?;
     b.lanes.push(Lane {
         id: b.next_id,

@@ -798,7 +798,8 @@ mod tests {
         ));
         // A past that is too long or not finite is rejected.
         let mut long = s.clone();
-        long.agents[0].past.push(long.agents[0].states[0]);
+        let extra = long.agents[0].states[0];
+        long.agents[0].past.push(extra);
         assert!(matches!(long.validate(), Err(SimError::InvalidScene(_))));
         let mut nan = s.clone();
         nan.agents[0].past[2].heading = f64::NAN;

@@ -7,11 +7,12 @@ use toad_sim::{
     Benchmark, DatasetConfig, Family, ImitationFlaws, ImitationPlanner, MAX_AGENTS, MetricKind,
     Observation, OracleScorer, PdmClosed, Planner, Scene, SimError, SingleTrajectoryPlanner, Split,
     Subset, TOKEN_DIM, TOKENS, Vocabulary, VocabularyPlanner, export_dataset, render_svg,
+    token_types, OBSERVATION_LAYOUT_VERSION,
 };
 
 #[test]
 fn generation_is_deterministic_and_covers_every_family() {
-    let b = Benchmark::new(Split::Navtest, 7, 123);
+    let b = Benchmark::new(Split::Navtest, Family::ALL.len(), 123);
     let a: Vec<Scene> = b.generate_all().unwrap();
     let again: Vec<Scene> = b.scenes().collect::<Result<_, _>>().unwrap();
     assert_eq!(a, again, "parallel and sequential generation agree");
@@ -20,7 +21,9 @@ fn generation_is_deterministic_and_covers_every_family() {
         assert_eq!(s.to_bytes().unwrap(), again[i].to_bytes().unwrap());
         s.validate().unwrap();
     }
-    let other = Benchmark::new(Split::Navtest, 7, 124).scene(0).unwrap();
+    let other = Benchmark::new(Split::Navtest, Family::ALL.len(), 124)
+        .scene(0)
+        .unwrap();
     assert_ne!(other, a[0], "another seed gives another scene");
 }
 
@@ -225,12 +228,26 @@ fn export_writes_a_readable_safetensors_file() {
     let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
     assert_eq!(header["__metadata__"]["split"], "Navtest");
     assert_eq!(header["__metadata__"]["seed"], "77");
+    // The layout travels with the data: version 2 and one type per token row, as strings
+    // (safetensors metadata holds strings only).
+    let meta = header["__metadata__"].as_object().unwrap();
+    assert!(meta.values().all(|v| v.is_string()));
+    assert_eq!(meta["layout_version"], "2");
+    assert_eq!(
+        meta["layout_version"].as_str().unwrap(),
+        OBSERVATION_LAYOUT_VERSION.to_string()
+    );
+    let types: Vec<u8> = serde_json::from_str(meta["token_types"].as_str().unwrap()).unwrap();
+    assert_eq!(types, token_types().to_vec());
+    assert_eq!(types.len(), TOKENS);
+    assert!(meta["generator"].as_str().unwrap().contains("scene format 3"));
     let m = cfg.per_scene() as u64;
     assert_eq!(header["targets"]["shape"], serde_json::json!([3, m, 13]));
     assert_eq!(
         header["tokens"]["shape"],
         serde_json::json!([3, TOKENS, TOKEN_DIM])
     );
+    assert_eq!(header["tokens"]["shape"], serde_json::json!([3, 199, 16]));
     let end = header["source"]["data_offsets"][1].as_u64().unwrap() as usize;
     assert_eq!(
         8 + n + end,
@@ -251,7 +268,7 @@ fn export_writes_a_readable_safetensors_file() {
 
 #[test]
 fn render_produces_svg_for_each_family() {
-    for s in Benchmark::new(Split::Navtest, 7, 1).scenes() {
+    for s in Benchmark::new(Split::Navtest, Family::ALL.len(), 1).scenes() {
         let s = s.unwrap();
         let svg = render_svg(&s, &[s.reference_trajectory().clone()]);
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
@@ -261,9 +278,11 @@ fn render_produces_svg_for_each_family() {
 
 #[test]
 fn previous_frames_see_the_same_world_and_give_extended_comfort() {
-    let b = Benchmark::new(Split::Navtest, 7, 31);
+    // One scene per family.
+    let n = Family::ALL.len();
+    let b = Benchmark::new(Split::Navtest, n, 31);
     let mut ec_sum = 0.0;
-    for i in 0..7 {
+    for i in 0..n {
         let (prev, cur) = b.scene_pair(i).unwrap();
         assert_eq!(
             cur,
@@ -288,8 +307,9 @@ fn previous_frames_see_the_same_world_and_give_extended_comfort() {
         ec_sum += toad_sim::two_frame_comfort(&sp, &sc, &mut m);
         assert!(m.ec.is_some());
     }
+    // A majority (4 of the 7 urban families before the highway ones existed).
     assert!(
-        ec_sum >= 4.0,
-        "consecutive expert plans are mostly consistent ({ec_sum}/7)"
+        ec_sum > 0.5 * n as f64,
+        "consecutive expert plans are mostly consistent ({ec_sum}/{n})"
     );
 }
