@@ -62,7 +62,9 @@ fn boundary_runs(areas: &[Area], range: f64) -> Vec<Vec<Vec2>> {
     let mut runs = Vec::new();
     for (ai, area) in areas.iter().enumerate() {
         let bb = area.polygon.aabb();
-        if !(aabb_distance(bb, origin) <= range) {
+        // Written so that a NaN range skips every area.
+        let near = aabb_distance(bb, origin) <= range;
+        if !near {
             continue;
         }
         // Only areas near this one can cover a nudged sample.
@@ -232,11 +234,7 @@ fn resample(run: &[Vec2]) -> Vec<Vec2> {
                     seg += 1;
                 }
                 let len = cum[seg + 1] - cum[seg];
-                let t = if len > 0.0 {
-                    (s - cum[seg]) / len
-                } else {
-                    0.0
-                };
+                let t = if len > 0.0 { (s - cum[seg]) / len } else { 0.0 };
                 out.push(stretch[seg] + (stretch[seg + 1] - stretch[seg]) * t);
             }
             out.push(run[i]);
@@ -272,9 +270,16 @@ mod tests {
         assert_eq!(runs.len(), 1);
         let r = &runs[0];
         assert_eq!(r.first(), r.last(), "closed");
-        assert!(r.windows(2).all(|w| (w[1] - w[0]).norm() <= BOUNDARY_STEP + 1e-9));
+        assert!(
+            r.windows(2)
+                .all(|w| (w[1] - w[0]).norm() <= BOUNDARY_STEP + 1e-9)
+        );
         // The corners are points of the run; 10 m edges become 4 pieces of 2.5 m.
-        for c in [Vec2::new(10.0, 0.0), Vec2::new(10.0, 4.0), Vec2::new(0.0, 4.0)] {
+        for c in [
+            Vec2::new(10.0, 0.0),
+            Vec2::new(10.0, 4.0),
+            Vec2::new(0.0, 4.0),
+        ] {
             assert!(r.iter().any(|p| (*p - c).norm() < 1e-12), "{c:?}");
         }
         assert_eq!(r.len(), 4 + 2 + 4 + 2 + 1);
@@ -293,7 +298,8 @@ mod tests {
         let pts: Vec<Vec2> = runs.iter().flatten().copied().collect();
         // Nothing on the shared line y = 4 strictly inside x ∈ (0, 20).
         assert!(
-            !pts.iter().any(|p| (p.y - 4.0).abs() < 1e-9 && p.x > 1e-9 && p.x < 20.0 - 1e-9)
+            !pts.iter()
+                .any(|p| (p.y - 4.0).abs() < 1e-9 && p.x > 1e-9 && p.x < 20.0 - 1e-9)
         );
         // The square's west edge is kept only below y = 0 (x = 20, y ∈ [−6, 0]); above y = 6 it
         // is inside neither; between 0 and 6 it is shared with the strips.
@@ -310,7 +316,10 @@ mod tests {
             .filter(|p| (p.x - 20.0).abs() < 1e-9 && p.y <= 0.0)
             .map(|p| p.y)
             .fold(f64::NEG_INFINITY, f64::max);
-        assert!(end.abs() < 1e-6, "the kept part ends where the strip begins ({end})");
+        assert!(
+            end.abs() < 1e-6,
+            "the kept part ends where the strip begins ({end})"
+        );
         // A far-away area is skipped.
         assert!(boundary_runs(&[rect(500.0, 0.0, 510.0, 4.0)], 200.0).is_empty());
     }

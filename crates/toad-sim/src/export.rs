@@ -28,9 +28,7 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 use toad_kin::{ComfortLimits, Control, Horizon, KinematicModel, Pose, Trajectory};
 
-use crate::observation::{
-    OBSERVATION_LAYOUT_VERSION, Observation, TOKEN_DIM, TOKENS, token_types,
-};
+use crate::observation::{OBSERVATION_LAYOUT_VERSION, Observation, TOKEN_DIM, TOKENS, token_types};
 use crate::planners::{ImitationFlaws, Vocabulary, imitation_proposals, pdm_closed_proposals};
 use crate::scene::{Family, Split, Subset};
 use crate::{Benchmark, SimError};

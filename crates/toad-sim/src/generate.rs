@@ -755,7 +755,15 @@ fn gen_highway(ctx: &mut Ctx) -> Result<Layout, SimError> {
         let path = b.lanes[lanes[i]].centerline.clone();
         let nominal = lane_nominal(limit, i, n);
         if i != e {
-            lane_traffic(ctx, &path, nominal, truck_share(i), HIGHWAY_FRONT, HIGHWAY_BACK, None);
+            lane_traffic(
+                ctx,
+                &path,
+                nominal,
+                truck_share(i),
+                HIGHWAY_FRONT,
+                HIGHWAY_BACK,
+                None,
+            );
             continue;
         }
         // The ego lane: nothing between the ego and its scripted or free-flow leader, and
@@ -765,7 +773,15 @@ fn gen_highway(ctx: &mut Ctx) -> Result<Layout, SimError> {
         if case < 0.35 {
             // Free flow: the first vehicle ahead 1.5–3.5 s away.
             let clear = front_bumper + ego_speed * ctx.rng.random_range(1.5..3.5);
-            lane_traffic(ctx, &path, nominal, truck_share(i), HIGHWAY_FRONT, clear, None);
+            lane_traffic(
+                ctx,
+                &path,
+                nominal,
+                truck_share(i),
+                HIGHWAY_FRONT,
+                clear,
+                None,
+            );
             continue;
         }
         let braking = case < 0.7;
@@ -873,7 +889,9 @@ fn gen_highway_merge(ctx: &mut Ctx) -> Result<Layout, SimError> {
     };
     let s_t = match merger {
         None => lc_start + lc_len + ctx.rng.random_range(10.0..60.0),
-        Some((centre, v, t0, dur, ..)) => centre + v * (t0 + dur) + ctx.rng.random_range(10.0..40.0),
+        Some((centre, v, t0, dur, ..)) => {
+            centre + v * (t0 + dur) + ctx.rng.random_range(10.0..40.0)
+        }
     };
     let s_e = s_t + ctx.rng.random_range(50.0..80.0);
     let ramp = move |s: f64| c_acc - gore * (1.0 - smooth((s - s_r) / (s_a - s_r)));
@@ -982,7 +1000,15 @@ fn gen_highway_merge(ctx: &mut Ctx) -> Result<Layout, SimError> {
                 );
             }
             _ => {
-                lane_traffic(ctx, &path, nominal, truck_share(i), HIGHWAY_FRONT, HIGHWAY_BACK, None);
+                lane_traffic(
+                    ctx,
+                    &path,
+                    nominal,
+                    truck_share(i),
+                    HIGHWAY_FRONT,
+                    HIGHWAY_BACK,
+                    None,
+                );
             }
         }
     }

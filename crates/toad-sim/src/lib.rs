@@ -57,6 +57,7 @@ mod sim;
 
 use rayon::prelude::*;
 
+pub use boundary::BOUNDARY_STEP;
 pub use comfort::{ComfortChecks, ComfortInput, comfort_checks, extended_comfort, is_comfortable};
 pub use error::SimError;
 pub use export::{DatasetConfig, PerturbationBases, export_dataset};
@@ -75,14 +76,14 @@ pub use observation::{
 };
 pub use planners::{
     ImitationFlaws, ImitationPlanner, OracleScorer, PdmClosed, Planner, Proposals, Ranker,
-    SceneRanker, SingleTrajectoryPlanner, TokenRanker, Vocabulary, VocabularyPlanner,
+    SceneRanker, SingleTrajectoryPlanner, TokenRanker, VOCABULARY_MAX_SPEED, Vocabulary,
+    VocabularyPlanner,
 };
 pub use render::render_svg;
-pub use boundary::BOUNDARY_STEP;
 pub use scene::{
-    AGENT_PAST_STEPS, AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command, EgoHistoryState, EgoState,
-    Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Reaction, SCENE_DT,
-    SCENE_FORMAT_VERSION, Scene, SceneId, Split, Subset,
+    AGENT_PAST_STEPS, AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command,
+    EgoHistoryState, EgoState, Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Reaction,
+    SCENE_DT, SCENE_FORMAT_VERSION, Scene, SceneId, Split, Subset,
 };
 pub use sg::SavGol;
 pub use sim::{

@@ -310,7 +310,10 @@ fn lane_tokens(scene: &Scene, out: &mut [f32]) {
         let c = &l.centerline;
         let len = c.length();
         let s_ego = c.project(o).s;
-        let (a, b) = ((s_ego - LANE_BEHIND).max(0.0), (s_ego + LANE_AHEAD).min(len));
+        let (a, b) = (
+            (s_ego - LANE_BEHIND).max(0.0),
+            (s_ego + LANE_AHEAD).min(len),
+        );
         // At least one segment, however short the covered stretch.
         let n = ((b - a) / LANE_SEGMENT - 1e-9).ceil().max(1.0) as usize;
         for j in 0..n {

@@ -345,6 +345,10 @@ impl Planner for PdmClosed {
     }
 }
 
+/// The fastest start speed among [`Vocabulary::cluster`]'s samples (m/s): the highway families'
+/// 33.3 m/s limit with some margin.
+pub const VOCABULARY_MAX_SPEED: f64 = 38.0;
+
 /// A fixed trajectory vocabulary (Hydra-MDP / GTRS style). Serde-serialisable, so a large one
 /// can be clustered once and stored.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -354,8 +358,10 @@ pub struct Vocabulary {
 
 impl Vocabulary {
     /// `size` trajectories clustered (k-means, `iterations` Lloyd steps, in pose space) from
-    /// `4 × size` expert-like samples: speeds 0–25 m/s, accelerations and yaw rates of everyday
-    /// driving, lane changes; rolled out with the kinematic model at 0.5 s. Deterministic in
+    /// `4 × size` expert-like samples: speeds 0–38 m/s (urban to highway,
+    /// [`VOCABULARY_MAX_SPEED`]), accelerations of everyday driving, yaw rates whose lateral
+    /// acceleration stays below about 2 m/s² in town and 3 m/s² at highway speed, lane changes of
+    /// 1.2–4.8 m at any speed; rolled out with the kinematic model at 0.5 s. Deterministic in
     /// `seed`.
     pub fn cluster(size: usize, iterations: usize, seed: u64) -> Result<Vocabulary, SimError> {
         if size == 0 {
@@ -366,19 +372,27 @@ impl Vocabulary {
         let n = 4 * size;
         let mut samples: Vec<[f64; 24]> = Vec::with_capacity(n);
         while samples.len() < n {
-            let v0: f64 = rng.random_range(0.0..25.0);
+            let v0: f64 = rng.random_range(0.0..VOCABULARY_MAX_SPEED);
             let kind = rng.random_range(0..4);
             let a0: f64 = rng.random_range(-3.0..1.5);
+            // Yaw rates shrink with speed: ±0.35 rad/s below 3 m/s, a lateral acceleration v·ω
+            // of at most 2.1·v/(v + 3) m/s² up to 20 m/s, then ±0.091 rad/s: 3 m/s² at
+            // 33 m/s, the 400 m radius of the tightest highway curve.
             let w0: f64 = match kind {
                 0 => 0.0,
                 1 => rng.random_range(-0.05..0.05),
-                _ => rng.random_range(-0.35..0.35) * (6.0 / (v0 + 3.0)).min(1.0),
+                _ => rng.random_range(-0.35..0.35) * (6.0 / (v0.min(20.0) + 3.0)).min(1.0),
             };
+            // A lane change (yaw ω for 2 s, then −ω) moves 4·ω·v sideways: 1.2–4.8 m at 10 m/s,
+            // and the same displacement at any higher speed.
+            let lc_scale = 10.0 / v0.max(10.0);
             let controls: Vec<Control> = (0..8)
                 .map(|k| {
                     let w = if kind == 3 {
                         // Lane change: yaw one way, then back.
-                        let lc = rng.random_range(0.03..0.12) * if w0 >= 0.0 { 1.0 } else { -1.0 };
+                        let lc = rng.random_range(0.03..0.12)
+                            * lc_scale
+                            * if w0 >= 0.0 { 1.0 } else { -1.0 };
                         if k < 4 { lc } else { -lc }
                     } else {
                         w0
@@ -512,12 +526,20 @@ impl Default for ImitationFlaws {
     }
 }
 
-/// The nearest perceived static or stopped obstacle ahead within 40 m on the route.
+/// How far ahead [`blocked_ahead`] looks: 40 m, or 3 s at the ego's speed when that is farther
+/// (at 30 m/s a stopped car 40 m ahead is already too close to change lanes for comfortably).
+fn blocked_look_ahead(speed: f64) -> f64 {
+    (3.0 * speed).max(40.0)
+}
+
+/// Whether a perceived static or stopped obstacle is ahead on the route within
+/// [`blocked_look_ahead`].
 fn blocked_ahead(scene: &Scene, agents: &[PerceivedAgent]) -> bool {
     let o = scene.route.project(Vec2::new(0.0, 0.0)).s;
+    let reach = blocked_look_ahead(scene.ego.speed);
     agents.iter().any(|a| {
         let p = scene.route.project(a.center);
-        a.speed < 0.5 && p.s > o && p.s - o < 40.0 && p.lateral.abs() < 1.5
+        a.speed < 0.5 && p.s > o && p.s - o < reach && p.lateral.abs() < 1.5
     })
 }
 

@@ -11,9 +11,12 @@ use crate::geometry::Vec2;
 use crate::scene::{AGENT_STEPS, Agent, AgentState, IdmReaction, Reaction, SCENE_DT};
 use crate::sim::{EgoSimState, VehicleParams};
 
-/// Leaders are searched up to this distance ahead on the path (m): beyond it IDM's interaction
-/// term is negligible at urban speeds.
+/// Leaders are searched up to this distance ahead on the path (m), or [`LOOKAHEAD_TIME`] at the
+/// agent's speed when that is farther: beyond it IDM's interaction term is negligible (at
+/// 30 m/s, 1 s headway and 10 m/s closing speed the desired gap is already about 90 m).
 const LOOKAHEAD: f64 = 60.0;
+/// See [`LOOKAHEAD`] (s).
+const LOOKAHEAD_TIME: f64 = 4.0;
 /// The path is extended straight past the replay's end by this much (m), for leader detection.
 const EXTENSION: f64 = 100.0;
 /// Time constant of the tracking of the replayed speed (s).
@@ -208,6 +211,7 @@ pub(crate) fn resimulate(
             let a_track = a_log
                 + ((replay[k].speed - pr.v) / TRACKING_TAU).clamp(-idm.decel_max, idm.accel_max);
             let pos = Vec2::new(here.x, here.y);
+            let lookahead = LOOKAHEAD.max(LOOKAHEAD_TIME * pr.v);
             let mut gap = f64::INFINITY;
             let mut v_lead = 0.0;
             for (b_index, b) in scratch.bodies.iter().enumerate() {
@@ -216,11 +220,11 @@ pub(crate) fn resimulate(
                 }
                 let d = b.center - pos;
                 let chord = d.norm();
-                if chord > LOOKAHEAD || d.dot(Vec2::from_angle(here.heading)) <= 0.0 {
+                if chord > lookahead || d.dot(Vec2::from_angle(here.heading)) <= 0.0 {
                     continue;
                 }
                 let (s_b, lat, h) = p.project_ahead(pr.s, chord, b.center);
-                if s_b <= pr.s || s_b - pr.s > LOOKAHEAD {
+                if s_b <= pr.s || s_b - pr.s > lookahead {
                     continue;
                 }
                 let rel = b.heading - h;

@@ -44,17 +44,16 @@ fn the_layout_has_the_contracted_rows_and_token_types() {
     assert_eq!(OBSERVATION_LAYOUT_VERSION, 2);
     assert_eq!(TOKEN_DIM, 16);
     assert_eq!(TOKENS, 199);
-    assert_eq!((MAX_AGENTS, LANE_TOKENS, BOUNDARY_TOKENS, ROUTE_TOKENS), (32, 96, 64, 6));
-    assert_eq!((AGENT_ROW, LANE_ROW, BOUNDARY_ROW, ROUTE_ROW), (1, 33, 129, 193));
+    assert_eq!(
+        (MAX_AGENTS, LANE_TOKENS, BOUNDARY_TOKENS, ROUTE_TOKENS),
+        (32, 96, 64, 6)
+    );
+    assert_eq!(
+        (AGENT_ROW, LANE_ROW, BOUNDARY_ROW, ROUTE_ROW),
+        (1, 33, 129, 193)
+    );
     let types = token_types();
-    let expected: Vec<u8> = [
-        vec![0u8],
-        vec![1; 32],
-        vec![2; 96],
-        vec![3; 64],
-        vec![4; 6],
-    ]
-    .concat();
+    let expected: Vec<u8> = [vec![0u8], vec![1; 32], vec![2; 96], vec![3; 64], vec![4; 6]].concat();
     assert_eq!(types.to_vec(), expected);
 
     // On generated scenes: present flags, the columns each type leaves unused, absent rows.
@@ -128,7 +127,10 @@ fn boundary_tokens_have_the_drivable_area_on_their_left() {
                 .windows(2)
                 .map(|w| toad_sim::point_segment_distance(Vec2::new(0.0, 0.0), w[0], w[1]))
                 .fold(f64::INFINITY, f64::min);
-            assert!(d <= MAP_RANGE + 1e-3 && d >= prev_d - 1e-3, "sorted by distance");
+            assert!(
+                d <= MAP_RANGE + 1e-3 && d >= prev_d - 1e-3,
+                "sorted by distance"
+            );
             prev_d = d;
             for w in pts.windows(2) {
                 let seg = w[1] - w[0];
@@ -189,7 +191,11 @@ fn no_boundary_token_lies_on_an_edge_two_areas_share() {
                 let on_shared = shared
                     .iter()
                     .any(|(p, q)| toad_sim::point_segment_distance(mid, *p, *q) < 0.05);
-                assert!(!on_shared, "{:?}: boundary segment {w:?} on the centre line", s.id);
+                assert!(
+                    !on_shared,
+                    "{:?}: boundary segment {w:?} on the centre line",
+                    s.id
+                );
                 shared_checked += 1;
             }
         }
@@ -280,7 +286,10 @@ fn lane_segments_on_the_ego_route_reach_145_m_ahead_on_highways() {
             for w in pts.windows(2) {
                 let d = c.project(w[1]).s - c.project(w[0]).s;
                 let at_end = c.project(w[1]).s > c.length() - 5.0;
-                assert!((d - 5.0).abs() < 1e-3 || at_end, "{d} m apart along the lane");
+                assert!(
+                    (d - 5.0).abs() < 1e-3 || at_end,
+                    "{d} m apart along the lane"
+                );
             }
         }
     }
@@ -381,7 +390,11 @@ fn noise_free_perception_tracks_braking_and_turning() {
     let o = Observation::perceive_with(&braking, 7, &PerceptionNoise::NONE);
     assert_eq!(o.agents.len(), 1);
     let r = row(&o.tokens, AGENT_ROW);
-    assert!((o.agents[0].accel + 5.0).abs() < 1e-9, "{}", o.agents[0].accel);
+    assert!(
+        (o.agents[0].accel + 5.0).abs() < 1e-9,
+        "{}",
+        o.agents[0].accel
+    );
     assert!((f64::from(r[14]) + 5.0).abs() < 1e-5);
     assert!(r[13].abs() < 1e-6, "no turning");
     assert_eq!(r[1], 30.0 + 20.0 * 0.5 - 2.5 * 0.25);
@@ -398,7 +411,11 @@ fn noise_free_perception_tracks_braking_and_turning() {
         }
     });
     let o = Observation::perceive_with(&turning, 7, &PerceptionNoise::NONE);
-    assert!((o.agents[0].yaw_rate - w).abs() < 1e-9, "{}", o.agents[0].yaw_rate);
+    assert!(
+        (o.agents[0].yaw_rate - w).abs() < 1e-9,
+        "{}",
+        o.agents[0].yaw_rate
+    );
     assert!(o.agents[0].accel.abs() < 1e-9);
     assert!((f64::from(row(&o.tokens, AGENT_ROW)[13]) - w).abs() < 1e-5);
     // Without a past, both are 0.

@@ -440,3 +440,54 @@ fn both_frames_of_a_scene_pair_agree_on_who_reacts() {
     }
     assert!(shared_reactive > 0);
 }
+
+#[test]
+fn highway_traffic_beside_and_behind_the_ego_reacts_to_it() {
+    // Background vehicles the ego can get in front of (behind it in its lane or the next ones)
+    // are reactive at highway speed too, and brake when the ego stops or changes lanes.
+    let (mut scenes, mut reactive, mut reacted) = (0, 0, 0);
+    for split in [Split::Navtest, Split::Navhard] {
+        let b = Benchmark::new(split, 4 * Family::ALL.len(), 19);
+        for s in b.scenes() {
+            let s = s.unwrap();
+            if !matches!(s.family, Family::Highway | Family::HighwayMerge) {
+                continue;
+            }
+            scenes += 1;
+            let lane_w = s.map.lanes[0].width;
+            let plans = [
+                plan(s.ego.speed, -6.0, |_| 0.0),
+                plan(s.ego.speed, 0.0, move |t| lane_w * (t / 3.0).min(1.0)),
+                plan(s.ego.speed, 0.0, move |t| -lane_w * (t / 3.0).min(1.0)),
+            ];
+            let mut any = vec![false; s.agents.len()];
+            for p in &plans {
+                let futures = s.agent_futures(p.poses()).unwrap();
+                for (i, (a, f)) in s.agents.iter().zip(&futures).enumerate() {
+                    if a.reaction == Reaction::Replay {
+                        assert_eq!(*f, a.states);
+                    } else {
+                        any[i] |= *f != a.states;
+                    }
+                }
+            }
+            for (a, moved) in s.agents.iter().zip(any) {
+                if let Reaction::Idm(p) = a.reaction {
+                    assert_eq!(a.class, AgentClass::Vehicle);
+                    assert!((p.lane_width - lane_w).abs() < 1e-9);
+                    reactive += 1;
+                    reacted += usize::from(moved);
+                }
+            }
+        }
+    }
+    assert_eq!(scenes, 16);
+    assert!(
+        reactive >= 16,
+        "{reactive} reactive agents in {scenes} highway scenes"
+    );
+    assert!(
+        reacted * 3 >= reactive,
+        "{reacted} of {reactive} reacted to a stop or a lane change"
+    );
+}

@@ -5,9 +5,9 @@ use std::sync::Arc;
 use toad_kin::{Pose, Trajectory};
 use toad_sim::{
     Benchmark, DatasetConfig, Family, ImitationFlaws, ImitationPlanner, MAX_AGENTS, MetricKind,
-    Observation, OracleScorer, PdmClosed, Planner, Scene, SimError, SingleTrajectoryPlanner, Split,
-    Subset, TOKEN_DIM, TOKENS, Vocabulary, VocabularyPlanner, export_dataset, render_svg,
-    token_types, OBSERVATION_LAYOUT_VERSION,
+    OBSERVATION_LAYOUT_VERSION, Observation, OracleScorer, PdmClosed, Planner, Scene, SimError,
+    SingleTrajectoryPlanner, Split, Subset, TOKEN_DIM, TOKENS, Vec2, Vocabulary, VocabularyPlanner,
+    export_dataset, render_svg, token_types,
 };
 
 #[test]
@@ -240,7 +240,12 @@ fn export_writes_a_readable_safetensors_file() {
     let types: Vec<u8> = serde_json::from_str(meta["token_types"].as_str().unwrap()).unwrap();
     assert_eq!(types, token_types().to_vec());
     assert_eq!(types.len(), TOKENS);
-    assert!(meta["generator"].as_str().unwrap().contains("scene format 3"));
+    assert!(
+        meta["generator"]
+            .as_str()
+            .unwrap()
+            .contains("scene format 3")
+    );
     let m = cfg.per_scene() as u64;
     assert_eq!(header["targets"]["shape"], serde_json::json!([3, m, 13]));
     assert_eq!(
@@ -311,5 +316,76 @@ fn previous_frames_see_the_same_world_and_give_extended_comfort() {
     assert!(
         ec_sum > 0.5 * n as f64,
         "consecutive expert plans are mostly consistent ({ec_sum}/{n})"
+    );
+}
+
+#[test]
+fn highway_families_appear_in_both_splits_at_highway_speed_with_valid_experts() {
+    let mut ego_merges = 0;
+    for split in [Split::Navtest, Split::Navhard] {
+        let b = Benchmark::new(split, 6 * Family::ALL.len(), 12);
+        let (mut highway, mut merge) = (0, 0);
+        for s in b.generate_all().unwrap() {
+            if !matches!(s.family, Family::Highway | Family::HighwayMerge) {
+                assert!(s.speed_limit() <= 22.2 + 1e-9, "{:?}", s.family);
+                continue;
+            }
+            let limit = s.speed_limit();
+            assert!(
+                [25.0, 29.0, 33.3].contains(&limit),
+                "{:?} {:?}: limit {limit}",
+                s.family,
+                s.id
+            );
+            assert!(s.ego.speed >= 0.8 * limit - 1e-9 && s.ego.speed <= 1.05 * limit + 1e-9);
+            assert!(s.map.lanes.iter().all(|l| l.speed_limit >= 25.0));
+            let m = s.score(&s.expert).unwrap();
+            assert_eq!((m.nc, m.dac), (1.0, 1.0), "{:?} {:?}", s.family, s.id);
+            assert!(
+                m.progress > 60.0,
+                "the expert keeps highway speed: {} m",
+                m.progress
+            );
+            // Dense traffic, all of it moving the ego's way.
+            assert!(s.agents.len() >= 4, "{} agents", s.agents.len());
+            assert!(s.agents.iter().all(|a| {
+                let st = a.states[0];
+                let along = s.route.project(Vec2::new(st.x, st.y)).heading;
+                (st.heading - along).cos() > 0.9 && st.speed > 0.0
+            }));
+            match s.family {
+                Family::Highway => {
+                    highway += 1;
+                    assert!((3..=4).contains(&s.map.lanes.len()));
+                    assert_eq!(s.map.areas.len(), 1);
+                    assert_eq!(s.ego.command, toad_sim::Command::Straight);
+                }
+                _ => {
+                    merge += 1;
+                    // Mainline lanes plus the acceleration lane, which ends ahead (its polygon
+                    // narrows to a point, its centreline stops short of the mainline's).
+                    assert!((3..=4).contains(&s.map.lanes.len()));
+                    assert_eq!(s.map.areas.len(), 2);
+                    let ramp = s.map.lanes.last().unwrap();
+                    let main = &s.map.lanes[0];
+                    let end = *ramp.centerline.points().last().unwrap();
+                    assert!(end.x > 40.0 && end.x < main.centerline.points().last().unwrap().x);
+                    if s.ego.command == toad_sim::Command::Left {
+                        ego_merges += 1;
+                        // The ego starts in the ending lane and its route leaves it before the end.
+                        assert!(ramp.polygon.contains(Vec2::new(0.0, 0.0)));
+                        let route_end = s.route.project(end);
+                        assert!(route_end.distance > 1.0, "the route has left the lane");
+                    } else {
+                        assert!(main.polygon.contains(Vec2::new(0.0, 0.0)));
+                    }
+                }
+            }
+        }
+        assert_eq!((highway, merge), (6, 6), "{split:?}");
+    }
+    assert!(
+        ego_merges >= 2,
+        "{ego_merges} scenes with the ego in the ending lane"
     );
 }
