@@ -48,19 +48,35 @@ enum Cmd {
         report_only: bool,
     },
     /// Exports toad-sim training sets and trains the generalising and the fixed-vocabulary
-    /// scorers (fixtures/learned/) with PyTorch in target/torch-venv.
+    /// scorers (fixtures/learned/) with PyTorch in target/torch-venv: round 0 on the exported
+    /// sets, then rounds of search in the loop for the generalising scorer (TOAD with the current
+    /// scorer on training scenes, its samples labelled and added), a validation report of every
+    /// round's own-search figures, and the final ensembles with goldens and manifest. Writes
+    /// target/learned-data, target/learned-work and fixtures/learned; about an hour on 2 cores.
     TrainScorers {
-        /// Training scenes (navtest-like train subset).
-        #[arg(long, default_value_t = 8000)]
+        /// Training scenes per split (train subsets) of the round-0 sets.
+        #[arg(long, default_value_t = 5000)]
         scenes: usize,
-        /// Validation scenes (navtest-like val subset).
-        #[arg(long, default_value_t = 400)]
+        /// Validation scenes per split (val subsets).
+        #[arg(long, default_value_t = 250)]
         val_scenes: usize,
-        /// Passes over the training scenes.
-        #[arg(long, default_value_t = 16)]
-        epochs: usize,
-        /// Retrain one scorer only (`generalising` or `vocabulary`), with both cores; the other
-        /// one's files and manifest entry stay.
+        /// Members of each scorer's ensemble.
+        #[arg(long, default_value_t = 4)]
+        members: usize,
+        /// Round-0 training steps per member (batches of 16 scenes × 64 trajectories).
+        #[arg(long, default_value_t = 3000)]
+        steps: usize,
+        /// Rounds of search in the loop (generalising scorer).
+        #[arg(long, default_value_t = 2)]
+        rounds: usize,
+        /// Training scenes per split searched per round.
+        #[arg(long, default_value_t = 2000)]
+        search_scenes: usize,
+        /// Fine-tuning steps per member per round.
+        #[arg(long, default_value_t = 1000)]
+        round_steps: usize,
+        /// Retrain one scorer only (`generalising` or `vocabulary`); the other one's files and
+        /// manifest entry stay.
         #[arg(long, value_parser = ["generalising", "vocabulary"])]
         only: Option<String>,
     },
@@ -87,9 +103,25 @@ fn main() -> Result<()> {
         Cmd::TrainScorers {
             scenes,
             val_scenes,
-            epochs,
+            members,
+            steps,
+            rounds,
+            search_scenes,
+            round_steps,
             only,
-        } => scorers::train(&root, scenes, val_scenes, epochs, only.as_deref()),
+        } => scorers::train(
+            &root,
+            &scorers::Recipe {
+                scenes,
+                val_scenes,
+                members,
+                steps,
+                rounds,
+                search_scenes,
+                round_steps,
+                only,
+            },
+        ),
         Cmd::Fixtures { check } => fixtures::fixtures(&root, check),
         Cmd::Libtorch => {
             let lt = libtorch::ensure(&root)?;

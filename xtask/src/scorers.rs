@@ -1,35 +1,64 @@
-//! `cargo xtask train-scorers`: exports the two training sets from toad-sim, trains the
-//! generalising and the fixed-vocabulary scorer with `fixtures/learned/train.py` in
-//! target/torch-venv, and exports both to TorchScript with a manifest under fixtures/learned/.
+//! `cargo xtask train-scorers`: exports toad-sim training sets, trains the generalising and the
+//! fixed-vocabulary scorer with `fixtures/learned/train.py` in target/torch-venv, and publishes
+//! both (TorchScript, goldens, manifest) under fixtures/learned/.
 //!
-//! The two sets differ only in which trajectories they hold (same scenes, same architecture,
-//! same budget, fixed seeds):
-//! - generalising: per scene the imitation planner's 16 proposals, 16 control-space and 15
-//!   position-space perturbations around them, 16 samples drawn as a TOAD search's population
-//!   around one of them would be, and the expert (64 rows);
-//! - fixed-vocabulary: 64 trajectories of the standard vocabulary, nothing else.
+//! Both scorers share the architecture, the budget per round and the seeds; they differ in the
+//! trajectories they learn from, the paper's Tab. 2 contrast:
+//! - **generalising** (DrivoR's recipe, plus search in the loop): per scene the imitation
+//!   planner's 16 proposals, control- and position-space perturbations around them, samples
+//!   drawn as a TOAD population around one of them, hard negatives (drifting off the road,
+//!   braking to a crawl) and the expert; then rounds of search in the loop — TOAD with the
+//!   current scorer as its reward on training scenes, every sample it scored labelled with the
+//!   true sub-metrics and added, the members fine-tuned on the union;
+//! - **fixed-vocabulary** (GTRS / Hydra-MDP's recipe): 64 entries of the standard vocabulary
+//!   per scene, nothing else, and no search.
+//!
+//! Scenes come from the train subsets of both splits (the ablation's tables use the test
+//! subsets; the recipe was chosen on the val subsets, whose own-search figures each round's
+//! report records).
 
 use std::path::Path;
 use std::process::Command;
+use std::time::Instant;
 
 use anyhow::{Context, Result};
 use toad_sim::{
     DatasetConfig, ImitationFlaws, PerturbationBases, Split, Subset, Vocabulary, export_dataset,
 };
 
-/// Proposals of the on-the-fly planner, here and in the ablation (`crate::ablate`).
+/// Proposals of the on-the-fly planner, here and in the ablation (`toad-eval`).
 pub const IMITATION_PROPOSALS: usize = 16;
 /// Seed of the imitation planner whose proposals the generalising set holds. The ablation's
 /// planner uses another seed, and other scenes (the test subsets).
 const TRAIN_PLANNER_SEED: u64 = 0x7EA1;
 /// Perception seed of the exported tokens.
 const PERCEPTION_SEED: u64 = 0x5EE;
-/// Trajectories per scene in both sets.
+/// Trajectories per scene in every set.
 const PER_SCENE: usize = 64;
 
-/// The two training sets, by name.
-pub fn dataset(kind: &str, subset: Subset, n_scenes: usize) -> DatasetConfig {
-    let split = Split::Navtest;
+/// The recipe: sizes, rounds and budgets (what `--help` and the manifest report).
+#[derive(Debug, Clone)]
+pub struct Recipe {
+    /// Train scenes per split for the round-0 sets.
+    pub scenes: usize,
+    /// Validation scenes per split.
+    pub val_scenes: usize,
+    /// Members of each scorer's ensemble.
+    pub members: usize,
+    /// Training steps of round 0 (batches of 16 scenes × 64 trajectories).
+    pub steps: usize,
+    /// Rounds of search in the loop for the generalising scorer.
+    pub rounds: usize,
+    /// Train scenes per split searched in each round.
+    pub search_scenes: usize,
+    /// Fine-tuning steps per round.
+    pub round_steps: usize,
+    /// Retrain one scorer only.
+    pub only: Option<String>,
+}
+
+/// The training sets of round 0, by name and split.
+pub fn dataset(kind: &str, split: Split, subset: Subset, n_scenes: usize) -> DatasetConfig {
     let common = DatasetConfig {
         split,
         n_scenes,
@@ -53,60 +82,173 @@ pub fn dataset(kind: &str, subset: Subset, n_scenes: usize) -> DatasetConfig {
                 flaws: ImitationFlaws::default(),
                 seed: TRAIN_PLANNER_SEED,
             },
-            control_perturbations: 16,
+            control_perturbations: 10,
             search_samples: 16,
-            position_perturbations: PER_SCENE - IMITATION_PROPOSALS - 16 - 16 - 1,
+            hard_negatives: 8,
+            position_perturbations: PER_SCENE - IMITATION_PROPOSALS - 10 - 16 - 8 - 1,
             include_expert: true,
             ..common
         }
     }
 }
 
-/// Exports the data into target/learned-data and trains both scorers into fixtures/learned.
-pub fn train(
-    root: &Path,
-    scenes: usize,
-    val_scenes: usize,
-    epochs: usize,
-    only: Option<&str>,
-) -> Result<()> {
+fn split_name(split: Split) -> &'static str {
+    match split {
+        Split::Navtest => "navtest",
+        Split::Navhard => "navhard",
+    }
+}
+
+/// Runs `train.py` with `args` in the torch venv.
+fn train_py(root: &Path, python: &Path, args: &[String]) -> Result<()> {
+    crate::run(
+        Command::new(python)
+            .arg(root.join("fixtures/learned/train.py"))
+            .args(args),
+    )
+}
+
+/// Runs `toad-eval search-data` (release, libtorch on the path).
+fn search_data(root: &Path, args: &[String]) -> Result<()> {
+    let lt = crate::libtorch::ensure(root)?;
+    let mut cmd = crate::cargo(root);
+    lt.apply(&mut cmd)
+        .args(["run", "--quiet", "--release", "-p", "toad-eval", "--"])
+        .arg("--root")
+        .arg(root)
+        .arg("search-data")
+        .args(args);
+    crate::run(&mut cmd)
+}
+
+fn strings(items: &[&str]) -> Vec<String> {
+    items.iter().map(|s| (*s).to_string()).collect()
+}
+
+/// Exports the data, trains both scorers round by round, and publishes them.
+pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
+    let start = Instant::now();
     let data = root.join("target/learned-data");
+    let work = root.join("target/learned-work");
     std::fs::create_dir_all(&data)?;
+    std::fs::create_dir_all(&work)?;
     let vocabulary = Vocabulary::standard()?;
-    let kinds = match only {
+    let kinds: Vec<&str> = match recipe.only.as_deref() {
         Some(kind) => vec![kind],
         None => vec!["generalising", "vocabulary"],
     };
     for &kind in &kinds {
-        for (subset, n, tag) in [
-            (Subset::Train, scenes, "train"),
-            (Subset::Val, val_scenes, "val"),
-        ] {
-            let path = data.join(format!("{kind}.{tag}.safetensors"));
-            let cfg = dataset(kind, subset, n);
-            assert_eq!(
-                cfg.per_scene(),
-                PER_SCENE,
-                "both sets have 64 rows per scene"
-            );
-            let rows = export_dataset(&path, &cfg, &vocabulary)
-                .with_context(|| format!("exporting {}", path.display()))?;
-            eprintln!("train-scorers: {rows} rows → {}", path.display());
+        for split in [Split::Navtest, Split::Navhard] {
+            for (subset, n, tag) in [
+                (Subset::Train, recipe.scenes, "train"),
+                (Subset::Val, recipe.val_scenes, "val"),
+            ] {
+                let path = data.join(format!("{kind}.{}.{tag}.safetensors", split_name(split)));
+                let cfg = dataset(kind, split, subset, n);
+                assert_eq!(
+                    cfg.per_scene(),
+                    PER_SCENE,
+                    "every set has 64 rows per scene"
+                );
+                let rows = export_dataset(&path, &cfg, &vocabulary)
+                    .with_context(|| format!("exporting {}", path.display()))?;
+                eprintln!("train-scorers: {rows} rows → {}", path.display());
+            }
         }
     }
     let python = crate::fixtures::venv(root)?;
-    let script = root.join("fixtures/learned/train.py");
-    let mut cmd = Command::new(&python);
-    cmd.arg(&script)
-        .arg("--data")
-        .arg(&data)
-        .arg("--out")
-        .arg(root.join("fixtures/learned"))
-        .arg("--epochs")
-        .arg(epochs.to_string());
-    if let Some(kind) = only {
-        // Alone, one model gets both cores.
-        cmd.args(["--only", kind, "--threads", "2"]);
+    let members = recipe.members.to_string();
+    let seeds = [
+        "--perception-seed".to_string(),
+        PERCEPTION_SEED.to_string(),
+        "--planner-seed".to_string(),
+        TRAIN_PLANNER_SEED.to_string(),
+    ];
+    for &kind in &kinds {
+        let kind_start = Instant::now();
+        let val = [format!("{kind}.*.val.safetensors")];
+        let mut train = vec![format!("{kind}.*.train.safetensors")];
+        let rounds = if kind == "generalising" {
+            recipe.rounds
+        } else {
+            0
+        };
+        for round in 0..=rounds {
+            if round > 0 {
+                // Search in the loop with the previous round's ensemble: label what it visits.
+                let stem = data.join(format!("search.r{round}"));
+                let module = work.join(format!("{kind}.r{}.pt", round - 1));
+                let mut args = vec![
+                    "--module".to_string(),
+                    module.display().to_string(),
+                    "--subset".into(),
+                    "train".into(),
+                    "--scenes".into(),
+                    recipe.search_scenes.to_string(),
+                    "--out".into(),
+                    stem.display().to_string(),
+                ];
+                args.extend(seeds.iter().cloned());
+                search_data(root, &args)?;
+                train.push(format!("search.r{round}.*.safetensors"));
+            }
+            let mut args = strings(&["fit", "--kind", kind, "--data"]);
+            args.push(data.display().to_string());
+            args.extend(["--work".into(), work.display().to_string()]);
+            args.push("--train".into());
+            args.extend(train.iter().cloned());
+            args.push("--val".into());
+            args.extend(val.iter().cloned());
+            args.extend(strings(&[
+                "--round",
+                &round.to_string(),
+                "--members",
+                &members,
+            ]));
+            let steps = if round == 0 {
+                recipe.steps
+            } else {
+                args.push("--init".into());
+                recipe.round_steps
+            };
+            args.extend(["--steps".into(), steps.to_string()]);
+            train_py(root, &python, &args)?;
+            // How the round's scorer judges its own search's samples on validation scenes.
+            let mut report = vec![
+                "--module".to_string(),
+                work.join(format!("{kind}.r{round}.pt"))
+                    .display()
+                    .to_string(),
+                "--subset".into(),
+                "val".into(),
+                "--scenes".into(),
+                recipe.val_scenes.to_string(),
+                "--report".into(),
+                work.join(format!("{kind}.r{round}.report.json"))
+                    .display()
+                    .to_string(),
+            ];
+            report.extend(seeds.iter().cloned());
+            search_data(root, &report)?;
+        }
+        let mut args = strings(&["publish", "--kind", kind, "--data"]);
+        args.push(data.display().to_string());
+        args.extend(["--work".into(), work.display().to_string()]);
+        args.extend([
+            "--out".into(),
+            root.join("fixtures/learned").display().to_string(),
+        ]);
+        args.extend(strings(&["--round", &rounds.to_string(), "--golden-from"]));
+        args.push(format!("{kind}.navtest.val.safetensors"));
+        args.extend([
+            "--total-seconds".into(),
+            format!("{:.0}", kind_start.elapsed().as_secs_f64()),
+        ]);
+        train_py(root, &python, &args)?;
     }
-    crate::run(&mut cmd)
+    eprintln!(
+        "train-scorers: done in {:.1} min",
+        start.elapsed().as_secs_f64() / 60.0
+    );
+    Ok(())
 }

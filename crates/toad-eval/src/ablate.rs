@@ -264,13 +264,28 @@ where
     })
 }
 
+#[derive(Clone)]
 struct RowResult {
+    /// The true metric of every frame, in frame order (for paired differences).
+    per_frame: Vec<f64>,
     mean: f64,
     stderr: f64,
     changed: f64,
     millis: f64,
     /// Means of the sub-metrics in [`SUB_METRICS`] order.
     sub: [f64; 5],
+}
+
+/// Mean and standard error of the per-frame differences `a − b` (same frames, same order).
+fn paired_difference(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let n = a.len().min(b.len());
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    let mean = d.iter().sum::<f64>() / n as f64;
+    let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n as f64 - 1.0).max(1.0);
+    (mean, (var / n as f64).sqrt())
 }
 
 /// The sub-metrics a table breaks the aggregate into (v1 TTC and EP under PDMS, v2 under EPDMS).
@@ -353,6 +368,7 @@ fn evaluate(pool: &ScorerPool, frames: &Frames, variant: &Variant) -> Result<Row
         }
     }
     Ok(RowResult {
+        per_frame: per_frame.iter().map(|r| r.0).collect(),
         mean,
         stderr: (var / n).sqrt(),
         changed: per_frame.iter().filter(|r| r.2).count() as f64 / n,
@@ -379,26 +395,37 @@ fn table(
     )?;
     writeln!(
         out,
-        "| variant | {metric} (×100) | ± s.e. | vs vanilla | {} | frames changed | ms / frame |",
+        "| variant | {metric} (×100) | ± s.e. | Δ vs vanilla (paired) | vs vanilla | {} | frames changed | ms / frame |",
         SUB_METRICS.join(" | ")
     )?;
-    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|")?;
-    let mut vanilla_mean = None;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|")?;
+    let mut vanilla: Option<RowResult> = None;
     for v in variants {
         let r = evaluate(pool, frames, v)?;
-        let base = *vanilla_mean.get_or_insert(r.mean);
-        let rel = if base > 0.0 {
-            100.0 * (r.mean - base) / base
+        let base = vanilla.get_or_insert_with(|| r.clone());
+        let rel = if base.mean > 0.0 {
+            100.0 * (r.mean - base.mean) / base.mean
         } else {
             f64::NAN
+        };
+        let (diff, diff_se) = paired_difference(&r.per_frame, &base.per_frame);
+        // "▲"/"▼": the paired difference is more than one standard error from 0.
+        let mark = if diff_se > 0.0 && diff > diff_se {
+            " ▲"
+        } else if diff_se > 0.0 && diff < -diff_se {
+            " ▼"
+        } else {
+            ""
         };
         let sub: Vec<String> = r.sub.iter().map(|v| format!("{:.1}", 100.0 * v)).collect();
         writeln!(
             out,
-            "| {} | {:.1} | {:.1} | {:+.1} % | {} | {:.0} % | {:.1} |",
+            "| {} | {:.1} | {:.1} | {:+.1} ± {:.1}{mark} | {:+.1} % | {} | {:.0} % | {:.1} |",
             v.name,
             100.0 * r.mean,
             100.0 * r.stderr,
+            100.0 * diff,
+            100.0 * diff_se,
             rel,
             sub.join(" | "),
             100.0 * r.changed,

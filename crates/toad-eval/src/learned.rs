@@ -80,16 +80,13 @@ impl Learned {
         weights: &[f32; 6],
         perception_seed: u64,
     ) -> Result<SceneScorer> {
-        let torch = TorchScorer::options()
-            .intra_op_threads(1)
-            .expect_sha256(self.expected_sha256(root)?)
-            .aggregation_weights(weights)
-            .load(self.path(root))
-            .with_context(|| format!("loading the {}", self.label()))?;
-        Ok(SceneScorer {
-            torch,
+        SceneScorer::load(
+            &self.path(root),
+            Some(self.expected_sha256(root)?),
+            weights,
             perception_seed,
-        })
+        )
+        .with_context(|| format!("loading the {}", self.label()))
     }
 }
 
@@ -105,6 +102,32 @@ pub struct SceneScorer {
 }
 
 impl SceneScorer {
+    /// Loads a scorer module for toad-sim scenes with `weights` and one intra-op thread (the
+    /// experiments parallelise over scenes instead). The module must declare toad-sim's
+    /// observation layout ([`toad_sim::OBSERVATION_LAYOUT`]): one exported for other tokens is
+    /// refused, never run. With `sha256`, a file with another digest is refused too.
+    pub fn load(
+        path: &Path,
+        sha256: Option<String>,
+        weights: &[f32; 6],
+        perception_seed: u64,
+    ) -> Result<SceneScorer> {
+        let mut options = TorchScorer::options()
+            .intra_op_threads(1)
+            .expect_observation_layout(toad_sim::OBSERVATION_LAYOUT)
+            .aggregation_weights(weights);
+        if let Some(hex) = sha256 {
+            options = options.expect_sha256(hex);
+        }
+        let torch = options
+            .load(path)
+            .with_context(|| format!("loading {}", path.display()))?;
+        Ok(SceneScorer {
+            torch,
+            perception_seed,
+        })
+    }
+
     /// The underlying TorchScript scorer.
     pub fn torch(&mut self) -> &mut TorchScorer {
         &mut self.torch

@@ -10,6 +10,7 @@
 mod ablate;
 mod learned;
 mod quality;
+mod search_data;
 
 pub use ablate::{IMITATION_PROPOSALS, PLANNER_SEED, Reward, ablate, metric_name, metric_of};
 pub use learned::{
@@ -17,3 +18,4 @@ pub use learned::{
     WEIGHTS_V1, WEIGHTS_V2,
 };
 pub use quality::report as scorer_report;
+pub use search_data::{ROWS_PER_SCENE, SearchData, search_data, split_path};

@@ -73,7 +73,7 @@ const ORACLE_NOISE: f64 = 0.05;
 
 /// One scene's evaluation on one set.
 #[derive(Debug, Default)]
-struct SceneEval {
+pub(crate) struct SceneEval {
     spearman: Option<f64>,
     regret: f64,
     /// (predicted PDMS, true PDMS) per trajectory.
@@ -173,7 +173,7 @@ fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
     (va > 0.0 && vb > 0.0).then(|| cov / (va * vb).sqrt())
 }
 
-fn evaluate_set(
+pub(crate) fn evaluate_set(
     scorer: &mut SceneScorer,
     scene: &Scene,
     poses: &[Pose],
@@ -262,7 +262,7 @@ fn set_poses(
     })
 }
 
-struct Cell {
+pub(crate) struct Cell {
     /// Per head: mean squared error of the probability (Brier score) and the failure rate.
     heads: [(f64, f64); 5],
     spearman: f64,
@@ -273,7 +273,33 @@ struct Cell {
     scenes: usize,
 }
 
-fn summarise(evals: &[SceneEval]) -> Cell {
+impl Cell {
+    /// The figures as JSON: ρ, regret, calibration and per head the Brier score and failure
+    /// rate (×100 like the tables).
+    pub(crate) fn to_json(&self) -> serde_json::Value {
+        let heads: serde_json::Map<String, serde_json::Value> = HEAD_NAMES
+            .iter()
+            .zip(&self.heads)
+            .map(|(name, (brier, fail))| {
+                (
+                    (*name).to_string(),
+                    serde_json::json!({"brier": 100.0 * brier, "failure_rate": 100.0 * fail}),
+                )
+            })
+            .collect();
+        serde_json::json!({
+            "spearman": self.spearman,
+            "top1_regret": 100.0 * self.regret,
+            "ece": 100.0 * self.ece,
+            "mean_error": 100.0 * self.bias,
+            "trajectories_per_scene": self.per_scene,
+            "scenes_in_rho": self.scenes,
+            "heads": heads,
+        })
+    }
+}
+
+pub(crate) fn summarise(evals: &[SceneEval]) -> Cell {
     let rhos: Vec<f64> = evals.iter().filter_map(|e| e.spearman).collect();
     let all: Vec<(f64, f64)> = evals
         .iter()

@@ -10,10 +10,12 @@
 //! | `targets` | F32 | [S, M, 13] | columns of [`TARGET_COLUMNS`] |
 //! | `scene_seed` | I64 | [S] | the seed each scene was generated from |
 //! | `family` | I64 | [S] | index into `Family::ALL` |
-//! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal, 5 search-like sample |
+//! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal, 5 search-like sample, 6 hard negative drifting off the road, 7 hard negative braking to a crawl (other writers of [`write_dataset`] use ≥ 8) |
 //!
 //! Rows of a scene come in that order: vocabulary, imitation proposals, control-space
-//! perturbations, position-space perturbations, search-like samples, expert. `__metadata__` (a
+//! perturbations, position-space perturbations, search-like samples, hard negatives, expert.
+//! [`SceneRows::label`] and [`write_dataset`] write the same format for rows chosen elsewhere
+//! (toad-eval's search-in-the-loop data). `__metadata__` (a
 //! string-to-string map, as safetensors requires) records the split, the base seed, S, M, the
 //! column names, the perturbation bases, the observation layout (`layout_version`: `"2"`;
 //! `token_types`: the JSON list of [`crate::token_types`], one type per token row) and the
@@ -30,7 +32,7 @@ use toad_kin::{ComfortLimits, Control, Horizon, KinematicModel, Pose, Trajectory
 
 use crate::observation::{OBSERVATION_LAYOUT_VERSION, Observation, TOKEN_DIM, TOKENS, token_types};
 use crate::planners::{ImitationFlaws, Vocabulary, imitation_proposals, pdm_closed_proposals};
-use crate::scene::{Family, Split, Subset};
+use crate::scene::{Family, Scene, Split, Subset};
 use crate::{Benchmark, SimError};
 
 /// Columns of the `targets` tensor.
@@ -78,6 +80,11 @@ pub struct DatasetConfig {
     /// bases' controls U (β = 0.5, ε = (0.1 m/s², 0.025 rad/s)), s ~ U(0.25, 1) per scene (later
     /// CEM iterations are narrower), clamped to 1.5 × the comfort limits and rolled out by BM.
     pub search_samples: usize,
+    /// Hard negatives per scene, half of each kind around a random base: the base's controls
+    /// with a yaw-rate bias from some step on, drifting off the road (source 6), and with a
+    /// hard deceleration from some step on, braking to a crawl (source 7). The failures a
+    /// search finds first when its reward is optimistic about them.
+    pub hard_negatives: usize,
     /// Whether the expert trajectory is a row.
     pub include_expert: bool,
     /// Perception seed of the tokens.
@@ -98,6 +105,7 @@ impl Default for DatasetConfig {
             control_perturbations: 8,
             position_perturbations: 8,
             search_samples: 0,
+            hard_negatives: 0,
             include_expert: true,
             perception_seed: 0,
         }
@@ -116,18 +124,103 @@ impl DatasetConfig {
             + self.control_perturbations
             + self.position_perturbations
             + self.search_samples
+            + self.hard_negatives
             + usize::from(self.include_expert)
     }
 }
 
-/// One scene's rows.
-struct Rows {
+/// One scene's rows of a dataset: its observation tokens and, per trajectory, the poses, the
+/// true sub-metrics ([`TARGET_COLUMNS`]) and where the trajectory came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneRows {
     tokens: Vec<f32>,
     trajs: Vec<f32>,
     targets: Vec<f32>,
     source: Vec<i64>,
     seed: i64,
     family: i64,
+}
+
+impl SceneRows {
+    /// Perceives `scene` with `perception_seed` and labels every `(source, trajectory)` with its
+    /// true sub-metrics (trajectories of another length are an error).
+    pub fn label(
+        scene: &Scene,
+        perception_seed: u64,
+        rows: &[(i64, Trajectory)],
+    ) -> Result<SceneRows, SimError> {
+        let obs = Observation::perceive(scene, perception_seed);
+        let mut out = SceneRows {
+            tokens: obs.tokens,
+            trajs: Vec::with_capacity(rows.len() * 24),
+            targets: Vec::with_capacity(rows.len() * TARGET_COLUMNS.len()),
+            source: Vec::with_capacity(rows.len()),
+            seed: scene.id.seed as i64,
+            family: Family::ALL
+                .iter()
+                .position(|f| *f == scene.family)
+                .unwrap_or(0) as i64,
+        };
+        for (src, t) in rows {
+            let met = scene.score(t)?;
+            for p in t.poses() {
+                out.trajs.extend([p.x as f32, p.y as f32, p.heading as f32]);
+            }
+            out.targets.extend(
+                [
+                    met.nc,
+                    met.dac,
+                    met.ddc,
+                    met.tlc,
+                    met.ep,
+                    met.ep_v1,
+                    met.ttc,
+                    met.ttc_v1,
+                    met.lk,
+                    met.c,
+                    met.hc,
+                    met.pdms(),
+                    met.epdms(),
+                ]
+                .map(|v| v as f32),
+            );
+            out.source.push(*src);
+        }
+        Ok(out)
+    }
+
+    /// Trajectories in the scene.
+    pub fn len(&self) -> usize {
+        self.source.len()
+    }
+
+    /// True without trajectories.
+    pub fn is_empty(&self) -> bool {
+        self.source.is_empty()
+    }
+}
+
+fn hard_negative(base: &Trajectory, v0: f64, drift: bool, rng: &mut Pcg64Mcg) -> Trajectory {
+    let model = KinematicModel::new(Horizon::NAVSIM);
+    let Ok(mut u) = model.invert(base.poses(), v0) else {
+        return base.clone();
+    };
+    let from = rng.random_range(0..4);
+    if drift {
+        let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+        let bias = sign * rng.random_range(0.04..0.25);
+        for c in &mut u[from..] {
+            *c = Control::new(c.accel, c.yaw_rate + bias);
+        }
+    } else {
+        let decel = rng.random_range(1.5..5.0);
+        for c in &mut u[from..] {
+            *c = Control::new(-decel, c.yaw_rate);
+        }
+    }
+    model
+        .rollout(&u, v0)
+        .map_or_else(|_| base.clone(), |r| Trajectory::new(r.poses().to_vec()))
 }
 
 fn perturb_controls(base: &Trajectory, v0: f64, rng: &mut Pcg64Mcg) -> Trajectory {
@@ -253,9 +346,9 @@ pub fn export_dataset(
     }
     let bench = Benchmark::new(config.split, config.n_scenes, config.seed);
     let m = config.per_scene();
-    let rows: Vec<Rows> = (0..config.n_scenes)
+    let rows: Vec<SceneRows> = (0..config.n_scenes)
         .into_par_iter()
-        .map(|i| -> Result<Rows, SimError> {
+        .map(|i| -> Result<SceneRows, SimError> {
             let scene = bench.scene(i)?;
             let mut rng = Pcg64Mcg::seed_from_u64(scene.id.seed ^ 0xDA7A);
             let mut trajs: Vec<(i64, Trajectory)> = Vec::with_capacity(m);
@@ -279,7 +372,12 @@ pub fn export_dataset(
                     b
                 }
             };
-            if bases.is_empty() && config.control_perturbations + config.position_perturbations > 0
+            if bases.is_empty()
+                && config.control_perturbations
+                    + config.position_perturbations
+                    + config.search_samples
+                    + config.hard_negatives
+                    > 0
             {
                 return Err(SimError::InvalidArgument(
                     "perturbations need at least one base proposal".into(),
@@ -305,52 +403,64 @@ pub fn export_dataset(
                     trajs.push((5, t));
                 }
             }
+            for k in 0..config.hard_negatives {
+                let b = &bases[rng.random_range(0..bases.len())];
+                let drift = k % 2 == 0;
+                let src = if drift { 6 } else { 7 };
+                trajs.push((src, hard_negative(b, scene.ego.speed, drift, &mut rng)));
+            }
             if config.include_expert {
                 trajs.push((3, scene.expert.clone()));
             }
-            let obs = Observation::perceive(&scene, config.perception_seed);
-            let mut out = Rows {
-                tokens: obs.tokens,
-                trajs: Vec::with_capacity(m * 24),
-                targets: Vec::with_capacity(m * TARGET_COLUMNS.len()),
-                source: Vec::with_capacity(m),
-                seed: scene.id.seed as i64,
-                family: Family::ALL
-                    .iter()
-                    .position(|f| *f == scene.family)
-                    .unwrap_or(0) as i64,
-            };
-            for (src, t) in &trajs {
-                for p in t.poses() {
-                    out.trajs.extend([p.x as f32, p.y as f32, p.heading as f32]);
-                }
-                let met = scene.score(t)?;
-                out.targets.extend(
-                    [
-                        met.nc,
-                        met.dac,
-                        met.ddc,
-                        met.tlc,
-                        met.ep,
-                        met.ep_v1,
-                        met.ttc,
-                        met.ttc_v1,
-                        met.lk,
-                        met.c,
-                        met.hc,
-                        met.pdms(),
-                        met.epdms(),
-                    ]
-                    .map(|v| v as f32),
-                );
-                out.source.push(*src);
-            }
-            Ok(out)
+            SceneRows::label(&scene, config.perception_seed, &trajs)
         })
         .collect::<Result<_, _>>()?;
 
-    let s = config.n_scenes;
-    let cat_f32 = |f: &dyn Fn(&Rows) -> &Vec<f32>| -> Vec<u8> {
+    let mut meta = serde_json::Map::new();
+    meta.insert("split".into(), format!("{:?}", config.split).into());
+    meta.insert("seed".into(), config.seed.to_string().into());
+    meta.insert(
+        "perception_seed".into(),
+        config.perception_seed.to_string().into(),
+    );
+    meta.insert("bases".into(), format!("{:?}", config.bases).into());
+    meta.insert(
+        "rows".into(),
+        format!(
+            "vocabulary {}, control perturbations {}, position perturbations {}, search-like {}, hard negatives {}, expert {}",
+            config.from_vocabulary,
+            config.control_perturbations,
+            config.position_perturbations,
+            config.search_samples,
+            config.hard_negatives,
+            config.include_expert
+        )
+        .into(),
+    );
+    write_dataset(path, &rows, meta)
+}
+
+/// Writes scenes' rows as one dataset file (the format of [`export_dataset`]) with `metadata`
+/// added to the common entries (scenes, rows per scene, columns, observation layout, generator).
+/// Returns the number of rows. Every scene must have the same number of rows.
+pub fn write_dataset(
+    path: &Path,
+    rows: &[SceneRows],
+    mut meta: serde_json::Map<String, serde_json::Value>,
+) -> Result<usize, SimError> {
+    let Some(first) = rows.first() else {
+        return Err(SimError::InvalidArgument(
+            "a dataset needs at least one scene".into(),
+        ));
+    };
+    let m = first.len();
+    if m == 0 || rows.iter().any(|r| r.len() != m) {
+        return Err(SimError::InvalidArgument(format!(
+            "every scene of a dataset needs the same, non-zero number of rows (the first has {m})"
+        )));
+    }
+    let s = rows.len();
+    let cat_f32 = |f: &dyn Fn(&SceneRows) -> &Vec<f32>| -> Vec<u8> {
         rows.iter()
             .flat_map(|r| f(r).iter().flat_map(|v| v.to_le_bytes()))
             .collect()
@@ -395,29 +505,9 @@ pub fn export_dataset(
                 .collect(),
         ),
     ];
-    let mut meta = serde_json::Map::new();
-    meta.insert("split".into(), format!("{:?}", config.split).into());
-    meta.insert("seed".into(), config.seed.to_string().into());
-    meta.insert(
-        "perception_seed".into(),
-        config.perception_seed.to_string().into(),
-    );
     meta.insert("n_scenes".into(), s.to_string().into());
     meta.insert("per_scene".into(), m.to_string().into());
     meta.insert("target_columns".into(), TARGET_COLUMNS.join(",").into());
-    meta.insert("bases".into(), format!("{:?}", config.bases).into());
-    meta.insert(
-        "rows".into(),
-        format!(
-            "vocabulary {}, control perturbations {}, position perturbations {}, search-like {}, expert {}",
-            config.from_vocabulary,
-            config.control_perturbations,
-            config.position_perturbations,
-            config.search_samples,
-            config.include_expert
-        )
-        .into(),
-    );
     // safetensors metadata is a string-to-string map (a number would make its readers reject
     // the file): the layout version as "2", the row types as a JSON list.
     meta.insert(

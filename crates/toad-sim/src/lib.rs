@@ -60,7 +60,9 @@ use rayon::prelude::*;
 pub use boundary::BOUNDARY_STEP;
 pub use comfort::{ComfortChecks, ComfortInput, comfort_checks, extended_comfort, is_comfortable};
 pub use error::SimError;
-pub use export::{DatasetConfig, PerturbationBases, export_dataset};
+pub use export::{
+    DatasetConfig, PerturbationBases, SceneRows, TARGET_COLUMNS, export_dataset, write_dataset,
+};
 pub use generate::{generate_scene, generate_scene_pair, scene_seed};
 pub use geometry::{
     Aabb, MAX_COORD, OrientedBox, Polygon, Polyline, Projection, Vec2, convex_intersect,
@@ -71,13 +73,13 @@ pub use idm::{IdmParams, Obstacle, idm_rollout};
 pub use metrics::{MetricKind, Metrics, TRAJ_DT, TRAJ_POSES, two_frame_comfort};
 pub use observation::{
     AGENT_ROW, BOUNDARY_ROW, BOUNDARY_TOKENS, LANE_ROW, LANE_TOKENS, MAP_RANGE, MAX_AGENTS,
-    OBSERVATION_LAYOUT_VERSION, Observation, PerceivedAgent, PerceptionNoise, ROUTE_ROW,
-    ROUTE_TOKENS, TOKEN_DIM, TOKENS, token_types,
+    OBSERVATION_LAYOUT, OBSERVATION_LAYOUT_VERSION, Observation, PerceivedAgent, PerceptionNoise,
+    ROUTE_ROW, ROUTE_TOKENS, TOKEN_DIM, TOKENS, token_types,
 };
 pub use planners::{
     ImitationFlaws, ImitationPlanner, OracleScorer, PdmClosed, Planner, Proposals, Ranker,
     SceneRanker, SingleTrajectoryPlanner, TokenRanker, VOCABULARY_MAX_SPEED, Vocabulary,
-    VocabularyPlanner,
+    VocabularyPlanner, imitation_proposals,
 };
 pub use render::render_svg;
 pub use scene::{

@@ -43,6 +43,10 @@ use crate::scene::{Agent, AgentClass, LaneKind, SCENE_DT, Scene};
 
 /// The version of the token layout described in this module (1: 61 rows, no boundary).
 pub const OBSERVATION_LAYOUT_VERSION: u32 = 2;
+/// The layout's name as a scorer module declares it (its `observation_layout()` method, see
+/// docs/scorer-contract.md): `toad-sim/<version>`. toad-eval refuses a module that declares
+/// another one, so no scorer ever runs on tokens it was not trained on.
+pub const OBSERVATION_LAYOUT: &str = "toad-sim/2";
 /// Columns per token.
 pub const TOKEN_DIM: usize = 16;
 /// Agent tokens.

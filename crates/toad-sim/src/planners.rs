@@ -579,7 +579,7 @@ fn imitation_proposal(
 
 /// The proposals [`ImitationPlanner`] draws for `scene` with `seed`, before ranking (the
 /// dataset exporter uses them so a scorer trains on exactly what the planner proposes).
-pub(crate) fn imitation_proposals(
+pub fn imitation_proposals(
     scene: &Scene,
     count: usize,
     flaws: &ImitationFlaws,

@@ -1,0 +1,283 @@
+//! Search-in-the-loop training data (`toad-eval search-data`, run by `cargo xtask
+//! train-scorers` between training rounds).
+//!
+//! TOAD runs with the scorer being trained as its reward on training (or validation) scenes,
+//! from the proposals of the planners it will serve; every trajectory the search asked the
+//! scorer about is a place where the scorer's errors steer the search, so those samples are
+//! labelled with the true sub-metrics and added to the scorer's training set. Per scene the file
+//! keeps the search's result, the samples the scorer rated highest (the ones an optimistic error
+//! attracts the search to) and a uniform draw of the rest. On validation scenes the same run
+//! reports how well the scorer judged its own search's samples: Spearman's ρ, top-1 regret and
+//! the Brier score of each sub-score head (the figures a recipe is chosen by).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+use toad::{Control, Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
+use toad_sim::{
+    Benchmark, ImitationFlaws, Planner, Proposals, Ranker, Scene, SceneRanker, SceneRows,
+    SingleTrajectoryPlanner, Split, Subset, Vocabulary, imitation_proposals, write_dataset,
+};
+
+use crate::ablate::{IMITATION_PROPOSALS, metric_of};
+use crate::learned::{Recording, SceneScorer};
+use crate::quality::{SceneEval, evaluate_set, summarise};
+
+/// Rows per scene in the written file (the training script's set size).
+pub const ROWS_PER_SCENE: usize = 64;
+/// Of those, the samples the scorer rated highest.
+const TOP_ROWS: usize = 23;
+/// Row sources in the written file (toad-sim's export uses 0–7).
+const SOURCE_TOP: i64 = 8;
+const SOURCE_RANDOM: i64 = 9;
+const SOURCE_RESULT: i64 = 10;
+
+/// What one `search-data` run does.
+#[derive(Debug, Clone)]
+pub struct SearchData {
+    /// The scorer module (an export of fixtures/learned/train.py).
+    pub module: PathBuf,
+    /// The splits whose scenes are searched.
+    pub splits: Vec<Split>,
+    /// Train or validation scenes.
+    pub subset: Subset,
+    /// Scenes per split.
+    pub scenes: usize,
+    /// Perception seed of the tokens (the training set's).
+    pub perception_seed: u64,
+    /// Seed of the imitation planner (the training set's).
+    pub planner_seed: u64,
+    /// Where the labelled rows go (one file per split: `<stem>.<split>.safetensors`).
+    pub out: Option<PathBuf>,
+    /// Where the JSON report goes.
+    pub report: Option<PathBuf>,
+}
+
+/// Which planner's proposals a scene's search starts from: half the scenes the on-the-fly
+/// imitation planner's (the generalising scorer's main job), a quarter the single-trajectory
+/// planner's, a quarter the 64 vocabulary entries the scorer itself rates best.
+fn planner_of(index: usize) -> &'static str {
+    match index % 4 {
+        0 | 1 => "imitation",
+        2 => "single",
+        _ => "vocabulary",
+    }
+}
+
+/// One scene's search: the proposals, every trajectory scored, with its score, and the result.
+struct Searched {
+    samples: Vec<Trajectory>,
+    scores: Vec<f64>,
+    result: Trajectory,
+}
+
+fn search(
+    scorer: &mut SceneScorer,
+    scene: &Scene,
+    proposals: &Proposals,
+    iterations: usize,
+) -> Result<Searched> {
+    let mut recording = Recording::new(scorer);
+    let features = recording.encode(scene)?;
+    let ego = &scene.ego;
+    let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
+        .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+    let mut optimizer = Optimizer::new(ToadConfig {
+        iterations,
+        ..ToadConfig::default()
+    })?;
+    let outcome = optimizer.optimize(&mut recording, &features, &problem)?;
+    if let Some(e) = &outcome.scorer_error {
+        anyhow::bail!("the scorer failed during the search: {e}");
+    }
+    let samples = recording
+        .poses
+        .chunks_exact(8)
+        .map(|p| Trajectory::new(p.to_vec()))
+        .collect();
+    Ok(Searched {
+        samples,
+        scores: recording.scores,
+        result: outcome.trajectory,
+    })
+}
+
+fn proposals_for(
+    index: usize,
+    scorer: &mut SceneScorer,
+    scene: &Scene,
+    vocabulary: &Vocabulary,
+    planner_seed: u64,
+) -> Result<Proposals> {
+    let flaws = ImitationFlaws::default();
+    Ok(match planner_of(index) {
+        "imitation" => {
+            // The imitation planner's proposals, ranked by the scorer being trained (as the
+            // ablation's planner ranks with the generalising scorer).
+            let trajectories =
+                imitation_proposals(scene, IMITATION_PROPOSALS, &flaws, planner_seed);
+            let mut scores = vec![0.0; trajectories.len()];
+            SceneRanker(&mut *scorer).rank(scene, &trajectories, &mut scores)?;
+            let base = (0..scores.len())
+                .filter(|&i| scores[i].is_finite())
+                .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
+                .unwrap_or(0);
+            Proposals { trajectories, base }
+        }
+        "single" => SingleTrajectoryPlanner {
+            flaws,
+            seed: planner_seed,
+        }
+        .plan(scene)?,
+        _ => {
+            // The vocabulary's 64 entries the scorer rates best, ranked by it.
+            let poses: Vec<Pose> = vocabulary
+                .trajectories()
+                .iter()
+                .flat_map(|t| t.poses().iter().copied())
+                .collect();
+            let features = scorer.encode(scene)?;
+            let mut scores = vec![0.0; vocabulary.len()];
+            scorer.score(&features, TrajectoryBatch::new(&poses, 8)?, &mut scores)?;
+            let mut order: Vec<usize> = (0..scores.len()).collect();
+            order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
+            Proposals {
+                trajectories: order[..ROWS_PER_SCENE]
+                    .iter()
+                    .map(|&i| vocabulary.trajectories()[i].clone())
+                    .collect(),
+                base: 0,
+            }
+        }
+    })
+}
+
+/// The rows kept of one search: its result, the top-rated samples, a uniform draw of the rest.
+fn pick_rows(searched: &Searched, seed: u64) -> Vec<(i64, Trajectory)> {
+    let mut order: Vec<usize> = (0..searched.samples.len()).collect();
+    // Highest score first; non-finite scores last.
+    order.sort_by(|&a, &b| {
+        let (x, y) = (searched.scores[a], searched.scores[b]);
+        match (x.is_finite(), y.is_finite()) {
+            (true, true) => y.total_cmp(&x),
+            (a_fin, b_fin) => b_fin.cmp(&a_fin),
+        }
+    });
+    let mut rows = vec![(SOURCE_RESULT, searched.result.clone())];
+    let top = TOP_ROWS.min(order.len());
+    rows.extend(
+        order[..top]
+            .iter()
+            .map(|&i| (SOURCE_TOP, searched.samples[i].clone())),
+    );
+    let mut rest: Vec<usize> = order[top..].to_vec();
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    rest.shuffle(&mut rng);
+    let mut k = 0;
+    while rows.len() < ROWS_PER_SCENE {
+        // With fewer samples than rows (tiny searches), draw again with replacement.
+        let i = if k < rest.len() {
+            rest[k]
+        } else {
+            order[rng.random_range(0..order.len())]
+        };
+        rows.push((SOURCE_RANDOM, searched.samples[i].clone()));
+        k += 1;
+    }
+    rows
+}
+
+/// Per split: the rows, and each scene's evaluation of the scorer on its own search's samples.
+type SplitResult = (Vec<SceneRows>, Vec<SceneEval>);
+
+fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Result<SplitResult> {
+    let (metric, weights) = metric_of(split);
+    let scenes = Benchmark::subset(split, cfg.subset, cfg.scenes).generate_all()?;
+    let evaluate = cfg.report.is_some();
+    let per_scene = scenes
+        .par_iter()
+        .enumerate()
+        .map_init(
+            || SceneScorer::load(&cfg.module, None, weights, cfg.perception_seed),
+            |scorer, (i, scene)| -> Result<(SceneRows, Option<SceneEval>)> {
+                let scorer = scorer.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
+                let proposals = proposals_for(i, scorer, scene, vocabulary, cfg.planner_seed)?;
+                let iterations = if planner_of(i) == "vocabulary" { 10 } else { 5 };
+                let searched = search(scorer, scene, &proposals, iterations)?;
+                let rows = pick_rows(&searched, scene.id.seed ^ 0x5EA4);
+                let labelled = SceneRows::label(scene, cfg.perception_seed, &rows)?;
+                let eval = if evaluate {
+                    let poses: Vec<Pose> = searched
+                        .samples
+                        .iter()
+                        .flat_map(|t| t.poses().iter().copied())
+                        .collect();
+                    Some(evaluate_set(scorer, scene, &poses, metric)?)
+                } else {
+                    None
+                };
+                Ok((labelled, eval))
+            },
+        )
+        .collect::<Result<Vec<_>>>()?;
+    let (rows, evals): (Vec<_>, Vec<_>) = per_scene.into_iter().unzip();
+    Ok((rows, evals.into_iter().flatten().collect()))
+}
+
+/// Runs the searches, writes the rows and the report.
+pub fn search_data(cfg: &SearchData) -> Result<()> {
+    let vocabulary = Arc::new(Vocabulary::standard()?);
+    let mut report = serde_json::Map::new();
+    report.insert("module".into(), cfg.module.display().to_string().into());
+    report.insert("subset".into(), format!("{:?}", cfg.subset).into());
+    for &split in &cfg.splits {
+        let (rows, evals) = run_split(cfg, split, &vocabulary)?;
+        if let Some(stem) = &cfg.out {
+            let path = split_path(stem, split);
+            let mut meta = serde_json::Map::new();
+            meta.insert("source".into(), "toad-eval search-data".into());
+            meta.insert("module".into(), cfg.module.display().to_string().into());
+            meta.insert("split".into(), format!("{split:?}").into());
+            meta.insert("subset".into(), format!("{:?}", cfg.subset).into());
+            meta.insert(
+                "rows".into(),
+                format!(
+                    "per scene: the search's result (source {SOURCE_RESULT}), the {TOP_ROWS} \
+                     samples the scorer rated highest (source {SOURCE_TOP}), a uniform draw of \
+                     the rest (source {SOURCE_RANDOM}); planners by scene index mod 4: \
+                     imitation, imitation, single, vocabulary top-64"
+                )
+                .into(),
+            );
+            let n = write_dataset(&path, &rows, meta)
+                .with_context(|| format!("writing {}", path.display()))?;
+            eprintln!("search-data: {n} rows → {}", path.display());
+        }
+        if cfg.report.is_some() {
+            let cell = summarise(&evals);
+            report.insert(format!("{split:?}"), cell.to_json());
+        }
+    }
+    if let Some(path) = &cfg.report {
+        let text = serde_json::to_string_pretty(&serde_json::Value::Object(report))?;
+        std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("search-data: report → {}", path.display());
+    }
+    Ok(())
+}
+
+/// `<stem>.<split>.safetensors`.
+pub fn split_path(stem: &Path, split: Split) -> PathBuf {
+    let name = format!(
+        "{}.{}.safetensors",
+        stem.file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+        format!("{split:?}").to_lowercase()
+    );
+    stem.with_file_name(name)
+}
