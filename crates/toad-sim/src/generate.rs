@@ -881,8 +881,8 @@ fn gen_highway_merge(ctx: &mut Ctx) -> Result<Layout, SimError> {
         None
     } else {
         let (length, width, _) = highway_vehicle(ctx, 0.0);
-        let gap = ctx.rng.random_range(15.0..45.0) / ctx.d.traffic.powf(0.25);
-        let v = ego_speed * ctx.rng.random_range(0.8..1.0);
+        let gap = ctx.rng.random_range(10.0..40.0) / ctx.d.traffic.powf(0.25);
+        let v = ego_speed * ctx.rng.random_range(0.7..0.95);
         let t0 = ctx.rng.random_range(0.0..1.0);
         let dur = ctx.rng.random_range(2.5..4.0);
         Some((front_bumper + gap + 0.5 * length, v, t0, dur, length, width))
@@ -978,8 +978,8 @@ fn gen_highway_merge(ctx: &mut Ctx) -> Result<Layout, SimError> {
                 ctx.push(AgentClass::Vehicle, length, width, st);
             }
             (0, None) => {
-                // A gap in the right lane around the merging ego.
-                let clear = ego_speed * 1.5 + 15.0;
+                // A gap in the right lane around the merging ego (0.8–1.5 s each way).
+                let clear = ego_speed * ctx.rng.random_range(0.8..1.5) + 10.0;
                 let ahead = lane_traffic(
                     ctx,
                     &path,

@@ -32,8 +32,14 @@
 //! * Agents replay their future ([`Reaction::Replay`]) or, when marked [`Reaction::Idm`],
 //!   are re-simulated by IDM against each scored ego simulation ([`Scene::agent_futures`] shows
 //!   the futures scoring uses); NAVSIM's at-fault rules apply to either.
-//! * [`Observation`]: perception without the future, as fixed-size tokens; [`export_dataset`]
-//!   writes (tokens, trajectories, sub-score targets) as safetensors.
+//! * [`Observation`]: perception without the future, as fixed-size tokens (layout version
+//!   [`OBSERVATION_LAYOUT_VERSION`] = 2, `[TOKENS, TOKEN_DIM]` = `[199, 16]`: ego status, agents
+//!   with a tracker's yaw rate and acceleration, lane-centreline segments, the outline of the
+//!   drivable area ([`Map::drivable_boundary`]) and the route; [`token_types`] gives each row's
+//!   type); [`export_dataset`] writes (tokens, trajectories, sub-score targets) as safetensors
+//!   with the layout in its metadata.
+//! * Nine scenario [`Family`]s, urban (10–22.2 m/s) and highway (25–33.3 m/s, [`Family::Highway`],
+//!   [`Family::HighwayMerge`]), in both splits.
 
 // Numeric kernels index several arrays with one counter; iterators would obscure them.
 #![allow(clippy::needless_range_loop)]
@@ -92,7 +98,7 @@ pub use sim::{
 
 /// A reproducible sequence of scenes of one split.
 ///
-/// Scene i has family `Family::ALL[i % 7]` (so every family is equally represented) and is
+/// Scene i has family `Family::ALL[i % 9]` (so every family is equally represented) and is
 /// generated from `scene_seed(seed, i)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Benchmark {

@@ -8,13 +8,13 @@ use crate::geometry::{OrientedBox, Vec2};
 use crate::scene::{AgentClass, AreaKind, LaneKind, Reaction, Scene};
 use crate::sim::VehicleParams;
 
-/// Draws `scene` as an SVG (x forward to the right, y up): drivable areas, lanes (route lanes
-/// tinted), agents at t = 0 with their 4 s futures dotted (IDM-reactive agents outlined in
+/// Draws `scene` as an SVG (x forward to the right, y up): drivable areas and their outline
+/// (dark grey: what the observation's boundary tokens hold), lanes (route lanes tinted), agents at t = 0 with their 4 s futures dotted (IDM-reactive agents outlined in
 /// magenta, their futures re-simulated against the expert), the ego box, the route, the expert
 /// (green) and the extra `trajectories` (blue).
 pub fn render_svg(scene: &Scene, trajectories: &[Trajectory]) -> String {
     // Urban scenes fit 120 m × 90 m; a highway expert covers up to 140 m in 4 s, so the window
-    // grows ahead to hold it (at a smaller scale, so the picture keeps its width).
+    // (and the picture) grows ahead to hold it.
     let reach = scene
         .expert
         .poses()
@@ -25,7 +25,7 @@ pub fn render_svg(scene: &Scene, trajectories: &[Trajectory]) -> String {
         .fold(0.0, f64::max);
     let xmax = (reach + 15.0).clamp(95.0, 200.0);
     let (xmin, ymin, ymax) = (-25.0, -45.0, 45.0);
-    let scale = 6.0 * 120.0 / (xmax - xmin);
+    let scale = 6.0;
     let (w, h) = ((xmax - xmin) * scale, (ymax - ymin) * scale);
     let tx = |p: Vec2| ((p.x - xmin) * scale, (ymax - p.y) * scale);
     let poly = |pts: &[Vec2]| {
@@ -52,6 +52,14 @@ pub fn render_svg(scene: &Scene, trajectories: &[Trajectory]) -> String {
             s,
             r##"<polygon points="{}" fill="{fill}" stroke="none"/>"##,
             poly(a.polygon.vertices())
+        );
+    }
+    // The outline of the drivable area, as the observation's boundary tokens see it.
+    for run in scene.drivable_boundary() {
+        let _ = writeln!(
+            s,
+            r##"<polyline points="{}" fill="none" stroke="#4a4a57" stroke-width="1.5"/>"##,
+            poly(run)
         );
     }
     for l in &scene.map.lanes {

@@ -394,8 +394,9 @@ pub struct SceneId {
 ///
 /// Built by the generator, [`Scene::new`] or [`Scene::from_bytes`], all of which validate it. The
 /// fields are public for reading and for building variants: a scene keeps per-scene caches (agent
-/// boxes, the reference planner's run, the expert's evaluation) that clones share, so after
-/// editing a field call [`Scene::invalidate_cache`]. Scoring re-validates the scene and returns
+/// boxes, the reference planner's run, the expert's evaluation, the drivable area's outline the
+/// observation reads) that clones share, so after editing a field call
+/// [`Scene::invalidate_cache`]. Scoring re-validates the scene and returns
 /// [`SimError::InvalidScene`] rather than panicking on an inconsistent edit.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Scene {
