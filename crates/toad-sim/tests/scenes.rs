@@ -389,3 +389,29 @@ fn highway_families_appear_in_both_splits_at_highway_speed_with_valid_experts() 
         "{ego_merges} scenes with the ego in the ending lane"
     );
 }
+
+#[test]
+fn the_vocabulary_covers_highway_speeds_with_yaw_rates_that_make_sense_there() {
+    let vocab = Vocabulary::cluster(512, 3, 5).unwrap();
+    let reach = |t: &Trajectory| {
+        let p = t.poses()[7];
+        p.x.hypot(p.y)
+    };
+    let fastest = vocab.trajectories().iter().map(reach).fold(0.0, f64::max);
+    // 33.3 m/s for 4 s is 133 m; the samples start at up to 38 m/s.
+    assert!(
+        fastest > 133.0,
+        "the fastest entry covers {fastest} m in 4 s"
+    );
+    const { assert!(toad_sim::VOCABULARY_MAX_SPEED >= 35.0) };
+    let mut fast = 0;
+    for t in vocab.trajectories().iter().filter(|t| reach(t) > 100.0) {
+        fast += 1;
+        // Above 25 m/s the yaw rate stays ≤ 0.091 rad/s (3 m/s² at 33 m/s): at most 0.37 rad of
+        // heading change in 4 s, and no entry ends more than a few lanes to the side.
+        let p = t.poses()[7];
+        assert!(p.heading.abs() <= 0.37, "{:?}", t.poses());
+        assert!(p.y.abs() < 0.5 * p.x, "{:?}", t.poses());
+    }
+    assert!(fast >= 50, "{fast} entries faster than 25 m/s");
+}
