@@ -8,7 +8,7 @@
 //! where the other area begins (not up to a piece later). Consecutive kept pieces form runs,
 //! resampled at most [`BOUNDARY_STEP`] apart with the polygon's corners kept.
 
-use crate::geometry::{Aabb, Vec2};
+use crate::geometry::{Aabb, Vec2, point_segment_distance};
 use crate::observation::MAP_RANGE;
 use crate::scene::{Area, Map, Scene};
 
@@ -34,8 +34,9 @@ impl Map {
     /// The outline of the union of [`Map::areas`]: polylines (each ≥ 2 points, at most
     /// 3 m apart, polygon corners kept) oriented so that the drivable area is on the **left**
     /// of the direction of travel. Edges two areas share, and edges inside another area, are
-    /// left out; so are areas whose bounding box is farther than `range` metres from the origin
-    /// (the ego at t = 0). See the module documentation of `boundary.rs` for the method.
+    /// left out; so is everything farther than `range` metres from the origin (the ego at
+    /// t = 0), which also ends a run there. See the module documentation of `boundary.rs` for the
+    /// method.
     pub fn drivable_boundary(&self, range: f64) -> Vec<Vec<Vec2>> {
         boundary_runs(&self.areas, range)
     }
@@ -78,17 +79,19 @@ fn boundary_runs(areas: &[Area], range: f64) -> Vec<Vec<Vec2>> {
             .filter(|(j, a)| *j != ai && a.polygon.aabb().overlaps(&grown))
             .map(|(_, a)| a)
             .collect();
-        runs.extend(polygon_runs(area.polygon.vertices(), &others));
+        runs.extend(polygon_runs(area.polygon.vertices(), &others, range));
     }
     runs
 }
 
-/// The kept runs of one counter-clockwise ring against the `others` areas.
-fn polygon_runs(v: &[Vec2], others: &[&Area]) -> Vec<Vec<Vec2>> {
+/// The kept runs of one counter-clockwise ring against the `others` areas; pieces farther than
+/// `range` from the origin are left out unclassified (they would be tokens nobody keeps).
+fn polygon_runs(v: &[Vec2], others: &[&Area], range: f64) -> Vec<Vec<Vec2>> {
     let n = v.len();
     if n < 3 {
         return Vec::new();
     }
+    let origin = Vec2::new(0.0, 0.0);
     let point = |edge: usize, t: f64| v[edge] + (v[(edge + 1) % n] - v[edge]) * t;
     // Kept: the sample nudged outward (to the right of a counter-clockwise edge) is in no other
     // area.
@@ -119,11 +122,12 @@ fn polygon_runs(v: &[Vec2], others: &[&Area]) -> Vec<Vec<Vec2>> {
         let k = (len / BOUNDARY_STEP).ceil().clamp(1.0, 1e6) as usize;
         for j in 0..k {
             let (t0, t1) = (j as f64 / k as f64, (j + 1) as f64 / k as f64);
+            let near = point_segment_distance(origin, point(edge, t0), point(edge, t1)) <= range;
             pieces.push(Piece {
                 edge,
                 t0,
                 t1,
-                keep: kept(edge, 0.5 * (t0 + t1)),
+                keep: near && kept(edge, 0.5 * (t0 + t1)),
             });
         }
     }
