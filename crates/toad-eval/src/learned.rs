@@ -26,10 +26,12 @@ pub enum Learned {
     Generalising = 0,
     /// Trained on fixed-vocabulary trajectories only (GTRS / Hydra-MDP's recipe).
     Vocabulary = 1,
+    /// The generalising scorer's first member alone (the N = 1 row next to the ensemble).
+    GeneralisingSingle = 2,
 }
 
 impl Learned {
-    /// Both, in table order.
+    /// The two scorers the paper contrasts, in table order.
     pub const ALL: [Learned; 2] = [Learned::Generalising, Learned::Vocabulary];
 
     /// The file stem under `fixtures/learned/`.
@@ -37,6 +39,7 @@ impl Learned {
         match self {
             Learned::Generalising => "generalising",
             Learned::Vocabulary => "vocabulary",
+            Learned::GeneralisingSingle => "generalising.single",
         }
     }
 
@@ -45,6 +48,7 @@ impl Learned {
         match self {
             Learned::Generalising => "generalising scorer",
             Learned::Vocabulary => "fixed-vocabulary scorer",
+            Learned::GeneralisingSingle => "generalising scorer, one member",
         }
     }
 
@@ -223,14 +227,14 @@ impl<S: Scorer> Scorer for Recording<S> {
     }
 }
 
-/// Both learned scorers for every worker thread, loaded on first use (loading a module and its
+/// The learned scorers for every worker thread, each loaded on its first use (loading a module and its
 /// dry run cost far more than a scoring call, so an experiment loads each once per thread).
 #[derive(Debug)]
 pub struct ScorerPool {
     root: PathBuf,
     weights: [f32; 6],
     perception_seed: u64,
-    slots: Vec<Mutex<Option<[SceneScorer; 2]>>>,
+    slots: Vec<Mutex<[Option<SceneScorer>; 3]>>,
 }
 
 impl ScorerPool {
@@ -241,7 +245,7 @@ impl ScorerPool {
             weights: *weights,
             perception_seed,
             slots: (0..rayon::current_num_threads().max(1))
-                .map(|_| Mutex::new(None))
+                .map(|_| Mutex::new([None, None, None]))
                 .collect(),
         })
     }
@@ -254,14 +258,11 @@ impl ScorerPool {
         let mut guard = self.slots[slot]
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
-        if guard.is_none() {
-            *guard = Some([
-                Learned::Generalising.load(&self.root, &self.weights, self.perception_seed)?,
-                Learned::Vocabulary.load(&self.root, &self.weights, self.perception_seed)?,
-            ]);
+        let slot = &mut guard[which as usize];
+        if slot.is_none() {
+            *slot = Some(which.load(&self.root, &self.weights, self.perception_seed)?);
         }
-        let pair = guard.as_mut().expect("loaded above");
-        Ok(f(&mut pair[which as usize]))
+        Ok(f(slot.as_mut().expect("loaded above")))
     }
 }
 

@@ -504,42 +504,98 @@ fn training_section(root: &Path, out: &mut String) -> Result<()> {
     writeln!(out, "## Training (from fixtures/learned/manifest.json)\n")?;
     writeln!(
         out,
-        "Command: `{}`. Architecture: {}. Training: {}. Heads learn {} (v1-style TTC and EP, \
-         as DrivoR's targets).\n",
+        "Command: `{}` (observation layout `{}`). Architecture: {}. Training: {}. Heads learn {} \
+         (v1-style TTC and EP, as DrivoR's targets). Round 0 trains every member from scratch on \
+         the exported sets; each later round (generalising scorer only) adds the samples TOAD \
+         visited with the previous round's scorer on training scenes, labelled with the true \
+         sub-metrics, and fine-tunes the members on the union.\n",
         m["command"].as_str().unwrap_or("?"),
+        m["layout"].as_str().unwrap_or("?"),
         m["architecture"],
         m["training"],
         m["head_targets"]
     )?;
     writeln!(
         out,
-        "| scorer | training rows | steps | threads | train time | final train BCE (sum of 6) | final val BCE | val ρ (PDMS) |"
+        "| scorer | round | training rows | members × steps | wall time | val BCE (sum of 6, mean over members) | val ρ (PDMS, held-out rows) |"
     )?;
-    writeln!(out, "|---|---|---|---|---|---|---|---|")?;
+    writeln!(out, "|---|---|---|---|---|---|---|")?;
+    let mut searched = String::new();
     for which in Learned::ALL {
         let s = &m["scorers"][which.stem()];
-        let rows = s["train_data"]["n_scenes"]
-            .as_str()
-            .and_then(|n| n.parse::<u64>().ok())
-            .zip(
-                s["train_data"]["per_scene"]
-                    .as_str()
-                    .and_then(|n| n.parse::<u64>().ok()),
-            )
-            .map_or_else(|| "?".to_string(), |(a, b)| format!("{a} scenes × {b}"));
-        writeln!(
-            out,
-            "| {} | {} | {} | {} | {:.1} min | {} | {} | {} |",
-            which.label(),
-            rows,
-            s["steps"],
-            s["threads"],
-            s["train_seconds"].as_f64().unwrap_or(f64::NAN) / 60.0,
-            s["final"]["train_bce_sum"],
-            s["final"]["val"]["bce_sum"],
-            s["final"]["val"]["spearman_pdms"]
-        )?;
+        let empty = Vec::new();
+        for round in s["rounds"].as_array().unwrap_or(&empty) {
+            let members = round["members"].as_array().unwrap_or(&empty);
+            let n = members.len().max(1) as f64;
+            let mean = |f: &dyn Fn(&serde_json::Value) -> Option<f64>| {
+                members.iter().filter_map(f).sum::<f64>() / n
+            };
+            let steps = members
+                .first()
+                .and_then(|x| x["steps"].as_u64())
+                .unwrap_or(0);
+            writeln!(
+                out,
+                "| {} | {} | {} | {} × {} | {:.1} min | {:.4} | {:.3} |",
+                which.label(),
+                round["round"],
+                round["train_rows"],
+                members.len(),
+                steps,
+                round["seconds"].as_f64().unwrap_or(f64::NAN) / 60.0,
+                mean(&|x| x["final"]["val"]["bce_sum"].as_f64()),
+                mean(&|x| x["final"]["val"]["spearman_pdms"].as_f64()),
+            )?;
+        }
+        for (round, report) in s["search_reports"]
+            .as_array()
+            .unwrap_or(&empty)
+            .iter()
+            .enumerate()
+        {
+            for split in [Split::Navtest, Split::Navhard] {
+                let r = &report[format!("{split:?}")];
+                let brier: Vec<String> = HEAD_NAMES
+                    .iter()
+                    .map(|h| {
+                        format!(
+                            "{:.1}",
+                            r["heads"][*h]["brier"].as_f64().unwrap_or(f64::NAN)
+                        )
+                    })
+                    .collect();
+                writeln!(
+                    searched,
+                    "| {} | {round} | {split:?} | {:.3} | {:.1} | {} |",
+                    which.label(),
+                    r["spearman"].as_f64().unwrap_or(f64::NAN),
+                    r["top1_regret"].as_f64().unwrap_or(f64::NAN),
+                    brier.join(" | ")
+                )?;
+            }
+        }
+        if let Some(t) = s["total_seconds"].as_f64() {
+            writeln!(
+                out,
+                "| {} | all rounds, with the searches | | | {:.1} min | | |",
+                which.label(),
+                t / 60.0
+            )?;
+        }
     }
+    writeln!(
+        out,
+        "\nEach round's scorer judged on its own search's samples, on **validation** scenes \
+         (the recipe, its sizes and its round count were chosen on these; `toad-eval search-data \
+         --subset val`): Spearman's ρ with the true metric, top-1 regret and the Brier score of \
+         each head (×100).\n"
+    )?;
+    writeln!(
+        out,
+        "| scorer | round | split | ρ | top-1 regret | Brier NC | DAC | TTC | EP | C |"
+    )?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|")?;
+    out.push_str(&searched);
     writeln!(out)?;
     Ok(())
 }
