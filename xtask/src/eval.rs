@@ -1,36 +1,178 @@
 //! `cargo xtask ablate` and `cargo xtask scorers`: run the toad-eval binary (which links
 //! libtorch, so it is built here, after libtorch is provisioned, rather than inside xtask).
+//!
+//! With `--isa-check` the report is made a second time with libtorch's kernels capped at AVX2
+//! (see isa.rs) into target/isa-check/, the two are compared cell by cell, and the report gets a
+//! section saying how far a rerun on other kernels moved its figures.
 
+use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 
 /// Runs `toad-eval <args>` in release mode with libtorch on the library path.
-fn toad_eval(root: &Path, args: &[String]) -> Result<()> {
+fn toad_eval(root: &Path, args: &[String], capped: bool) -> Result<()> {
     let lt = crate::libtorch::ensure(root)?;
     let machine = crate::bench_latency::machine_description();
-    crate::run(
-        lt.apply(&mut crate::cargo(root))
-            .args(["run", "--quiet", "--release", "-p", "toad-eval", "--"])
-            .arg("--root")
-            .arg(root)
-            .args(["--machine", &machine])
-            .args(args),
-    )
+    let mut cmd = crate::cargo(root);
+    lt.apply(&mut cmd)
+        .args(["run", "--quiet", "--release", "-p", "toad-eval", "--"])
+        .arg("--root")
+        .arg(root)
+        .args(["--machine", &machine])
+        .args(args);
+    if capped {
+        crate::isa::capped(&mut cmd);
+    }
+    crate::run(&mut cmd)
+}
+
+/// Runs a report (`ablate` or `scorers` with `--scenes`) into `doc`; with `isa_check`, again
+/// under the AVX2 caps, and appends the comparison.
+fn report(root: &Path, command: &str, scenes: usize, doc: &str, isa_check: bool) -> Result<()> {
+    let args = vec![command.to_string(), "--scenes".into(), scenes.to_string()];
+    toad_eval(root, &args, false)?;
+    if !isa_check {
+        return Ok(());
+    }
+    let other = root
+        .join("target/isa-check")
+        .join(Path::new(doc).file_name().context("a report file name")?);
+    let mut capped = vec!["--out".to_string(), other.display().to_string()];
+    capped.extend(args);
+    toad_eval(root, &capped, true)?;
+    let path = root.join(doc);
+    let native = std::fs::read_to_string(&path)?;
+    let rerun = std::fs::read_to_string(&other)?;
+    let section = compare_reports(&native, &rerun);
+    std::fs::write(&path, native + &section)?;
+    eprintln!("{command}: appended the AVX2-kernel comparison to {doc}");
+    Ok(())
 }
 
 /// The paper's tables with the learned scorers → docs/results/ablation.md.
-pub fn ablate(root: &Path, scenes: usize) -> Result<()> {
-    toad_eval(
+pub fn ablate(root: &Path, scenes: usize, isa_check: bool) -> Result<()> {
+    report(
         root,
-        &["ablate".into(), "--scenes".into(), scenes.to_string()],
+        "ablate",
+        scenes,
+        "docs/results/ablation.md",
+        isa_check,
     )
 }
 
 /// Ranking quality and calibration of both learned scorers → docs/scorers.md.
-pub fn scorers(root: &Path, scenes: usize) -> Result<()> {
-    toad_eval(
-        root,
-        &["scorers".into(), "--scenes".into(), scenes.to_string()],
-    )
+pub fn scorers(root: &Path, scenes: usize, isa_check: bool) -> Result<()> {
+    report(root, "scorers", scenes, "docs/scorers.md", isa_check)
+}
+
+/// The numbers in a table cell ("+3.2 ± 1.1 ▲" → 3.2, 1.1; "12 %" → 12).
+fn numbers(cell: &str) -> Vec<f64> {
+    cell.split(|c: char| c.is_whitespace() || matches!(c, '±' | '(' | ')' | '%' | '×'))
+        .filter_map(|w| w.trim_start_matches('+').parse::<f64>().ok())
+        .collect()
+}
+
+/// Whether a column holds a timing (which a rerun moves for other reasons than arithmetic).
+fn is_timing(header: &str) -> bool {
+    let h = header.to_lowercase();
+    h.contains("ms") || h.contains("time") || h.contains("min")
+}
+
+/// Compares two runs of one report table by table: the largest difference of any figure that
+/// is not a timing, and how many figures moved at all.
+pub fn compare_reports(native: &str, rerun: &str) -> String {
+    let mut compared = 0usize;
+    let mut moved = 0usize;
+    let mut per_table: Vec<(String, f64, usize)> = Vec::new();
+    let mut heading = String::new();
+    let mut header: Vec<String> = Vec::new();
+    let mut mismatched = 0usize;
+    for (a, b) in native.lines().zip(rerun.lines()) {
+        if let Some(h) = a.strip_prefix("#") {
+            heading = h.trim_start_matches('#').trim().to_string();
+            header.clear();
+            continue;
+        }
+        if !a.starts_with('|') || a.starts_with("|---") {
+            continue;
+        }
+        let cells_a: Vec<&str> = a.trim_matches('|').split('|').collect();
+        let cells_b: Vec<&str> = b.trim_matches('|').split('|').collect();
+        if header.is_empty() {
+            header = cells_a.iter().map(|c| c.trim().to_string()).collect();
+            continue;
+        }
+        if cells_a.len() != cells_b.len() {
+            mismatched += 1;
+            continue;
+        }
+        for (i, (x, y)) in cells_a.iter().zip(&cells_b).enumerate() {
+            if header.get(i).is_some_and(|h| is_timing(h)) {
+                continue;
+            }
+            let (nx, ny) = (numbers(x), numbers(y));
+            if nx.len() != ny.len() {
+                mismatched += 1;
+                continue;
+            }
+            for (p, q) in nx.iter().zip(&ny) {
+                compared += 1;
+                let d = (p - q).abs();
+                if d > 0.0 {
+                    moved += 1;
+                }
+                match per_table.iter_mut().find(|t| t.0 == heading) {
+                    Some(t) => {
+                        t.1 = t.1.max(d);
+                        t.2 += usize::from(d > 0.0);
+                    }
+                    None => per_table.push((heading.clone(), d, usize::from(d > 0.0))),
+                }
+            }
+        }
+    }
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "\n## On other kernels\n\n\
+         Generated with `--isa-check`: the report was made a second time on the same machine with \
+         libtorch's kernels capped at AVX2 (`ATEN_CPU_CAPABILITY=avx2`, \
+         `MKL_ENABLE_INSTRUCTIONS=AVX2`, `ONEDNN_MAX_CPU_ISA=AVX2`; what an AVX2-only CPU runs), \
+         and the two were compared figure by figure (timings left out). {moved} of {compared} \
+         figures moved{}; the largest change per table, in the table's own units:\n",
+        if mismatched > 0 {
+            format!(", and {mismatched} cells changed shape")
+        } else {
+            String::new()
+        }
+    );
+    let _ = writeln!(out, "| table | figures that moved | largest change |");
+    let _ = writeln!(out, "|---|---|---|");
+    for (t, d, n) in &per_table {
+        let _ = writeln!(out, "| {t} | {n} | {d:.3} |");
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_come_out_of_formatted_cells() {
+        assert_eq!(numbers(" +3.2 ± 1.1 ▲ "), vec![3.2, 1.1]);
+        assert_eq!(numbers("12 %"), vec![12.0]);
+        assert_eq!(numbers("9.6 (34 %)"), vec![9.6, 34.0]);
+        assert!(numbers("vanilla").is_empty());
+    }
+
+    #[test]
+    fn the_comparison_finds_the_moved_figure_and_skips_timings() {
+        let a = "# T\n| variant | score | ms / frame |\n|---|---|---|\n| x | 70.1 | 3.0 |\n| y | 60.0 | 4.0 |\n";
+        let b = "# T\n| variant | score | ms / frame |\n|---|---|---|\n| x | 70.3 | 9.0 |\n| y | 60.0 | 1.0 |\n";
+        let s = compare_reports(a, b);
+        assert!(s.contains("1 of 2 figures moved"), "{s}");
+        assert!(s.contains("| T | 1 | 0.200 |"), "{s}");
+    }
 }

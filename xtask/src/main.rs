@@ -31,12 +31,20 @@ enum Cmd {
         /// Test scenes per split.
         #[arg(long, default_value_t = 140)]
         scenes: usize,
+        /// Run it again with libtorch's kernels capped at AVX2 and append how far the figures
+        /// moved (doubles the time).
+        #[arg(long)]
+        isa_check: bool,
     },
     /// Measures ranking quality and calibration of the learned scorers; writes docs/scorers.md.
     Scorers {
         /// Test scenes per split.
         #[arg(long, default_value_t = 200)]
         scenes: usize,
+        /// Run it again with libtorch's kernels capped at AVX2 and append how far the figures
+        /// moved (doubles the time).
+        #[arg(long)]
+        isa_check: bool,
     },
     /// Runs the latency benchmarks and regenerates docs/performance.md.
     BenchLatency {
@@ -95,8 +103,8 @@ fn main() -> Result<()> {
     let root = workspace_root();
     match cli.command {
         Cmd::Test => run_tests(&root),
-        Cmd::Ablate { scenes } => eval::ablate(&root, scenes),
-        Cmd::Scorers { scenes } => eval::scorers(&root, scenes),
+        Cmd::Ablate { scenes, isa_check } => eval::ablate(&root, scenes, isa_check),
+        Cmd::Scorers { scenes, isa_check } => eval::scorers(&root, scenes, isa_check),
         Cmd::BenchLatency { quick, report_only } => {
             bench_latency::bench_latency(&root, quick, report_only)
         }

@@ -18,6 +18,9 @@ struct Cli {
     /// The machine, as the reports name it.
     #[arg(long, default_value = "unknown machine")]
     machine: String,
+    /// Write the report here instead of its place under docs/ (ablate, scorers).
+    #[arg(long)]
+    out: Option<PathBuf>,
     #[command(subcommand)]
     command: Cmd,
 }
@@ -101,6 +104,7 @@ fn main() -> Result<()> {
             cli.root.join("docs/scorers.md"),
         ),
     };
+    let path = cli.out.unwrap_or(path);
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
