@@ -132,6 +132,14 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
     let work = root.join("target/learned-work");
     std::fs::create_dir_all(&data)?;
     std::fs::create_dir_all(&work)?;
+    // Search data of an earlier run belongs to other scorers.
+    for entry in std::fs::read_dir(&data)? {
+        let path = entry?.path();
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+        if name.is_some_and(|n| n.starts_with("search.r")) {
+            std::fs::remove_file(&path)?;
+        }
+    }
     let vocabulary = Vocabulary::standard()?;
     let kinds: Vec<&str> = match recipe.only.as_deref() {
         Some(kind) => vec![kind],
