@@ -19,9 +19,10 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use toad::{
-    Choice, Control, Init, Inverse, Mode, Objective, Optimizer, Problem, Scorer, SearchSpace,
-    ToadConfig,
+    Choice, Control, Ensemble, Init, Inverse, Mode, Objective, Optimizer, Problem, Scorer,
+    SearchSpace, ToadConfig,
 };
+
 use toad_sim::{
     Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, Metrics, OracleScorer, Planner,
     Proposals, Scene, SingleTrajectoryPlanner, Split, Subset, Vocabulary, VocabularyPlanner,
@@ -44,6 +45,8 @@ pub const PLANNER_SEED: u64 = 0x1111;
 pub enum Reward {
     /// A learned scorer.
     Learned(Learned),
+    /// A learned ensemble ranking by its members' mean − κ·std (a pessimistic reward).
+    Pessimistic(Learned, f64),
     /// The true metric plus seeded noise (privileged reference).
     NoisyOracle,
 }
@@ -116,6 +119,11 @@ fn gain_rows(toad: &ToadConfig, with_rescoring: bool) -> Vec<Variant> {
             "+ TOAD, one member of the ensemble (N = 1)",
             toad.clone(),
             Reward::Learned(Learned::GeneralisingSingle),
+        ),
+        row(
+            "+ TOAD, ensemble mean − κ·std (κ = 1)",
+            toad.clone(),
+            Reward::Pessimistic(Learned::Generalising, 1.0),
         ),
         row("+ TOAD, smoothed BM⁻¹ (ρ = 1)", smoothed, GENERALISING),
         row(
@@ -361,6 +369,12 @@ fn evaluate(pool: &ScorerPool, frames: &Frames, variant: &Variant) -> Result<Row
                 Reward::Learned(which) => pool.with(which, |scorer| {
                     run_frame(config, scorer, scene, proposals, frames.metric)
                 })?,
+                Reward::Pessimistic(which, kappa) => {
+                    pool.with(which, |scorer| -> Result<FrameResult> {
+                        let mut reward = Ensemble::new(&mut *scorer, kappa)?;
+                        run_frame(config, &mut reward, scene, proposals, frames.metric)
+                    })?
+                }
             }
         })
         .collect::<Result<Vec<_>>>()?;

@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, Result, bail};
 use toad::{RewardError, Scorer, Trajectory, TrajectoryBatch};
-use toad_reward::frame_split;
+use toad_reward::{MemberScorer, frame_split};
 use toad_scorer_torch::{TorchFeatures, TorchScorer};
 use toad_sim::{Observation, Ranker, Scene, SceneRanker, SimError, TOKEN_DIM, TOKENS};
 
@@ -174,6 +174,44 @@ impl Scorer for SceneScorer {
         // Frame by frame, so that each frame's trajectories are chunked.
         for ((rows, part), frame) in batch.groups(per_frame).zip(features) {
             self.score(frame, part, &mut scores[rows])?;
+        }
+        Ok(())
+    }
+}
+
+impl MemberScorer for SceneScorer {
+    fn members(&self) -> usize {
+        MemberScorer::members(&self.torch)
+    }
+
+    /// Member-major `N × M`, the trajectories sent in sets of [`TRAINED_SET_SIZE`] like
+    /// [`Scorer::score`].
+    fn score_members(
+        &mut self,
+        features: &TorchFeatures,
+        batch: TrajectoryBatch<'_>,
+        out: &mut [f64],
+    ) -> Result<(), RewardError> {
+        let n = MemberScorer::members(&self.torch);
+        let m = batch.len();
+        if out.len() != n * m {
+            return Err(RewardError::ScoresLength {
+                expected: n * m,
+                got: out.len(),
+            });
+        }
+        if m <= TRAINED_SET_SIZE {
+            return self.torch.score_members(features, batch, out);
+        }
+        let mut part_out = vec![0.0; n * TRAINED_SET_SIZE];
+        for (rows, part) in batch.groups(TRAINED_SET_SIZE) {
+            let k = rows.len();
+            self.torch
+                .score_members(features, part, &mut part_out[..n * k])?;
+            for member in 0..n {
+                out[member * m + rows.start..member * m + rows.end]
+                    .copy_from_slice(&part_out[member * k..(member + 1) * k]);
+            }
         }
         Ok(())
     }

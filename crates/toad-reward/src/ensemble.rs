@@ -44,6 +44,30 @@ pub trait MemberScorer: Scorer {
     }
 }
 
+impl<S: MemberScorer + ?Sized> MemberScorer for &mut S {
+    fn members(&self) -> usize {
+        (**self).members()
+    }
+
+    fn score_members(
+        &mut self,
+        features: &Self::Features,
+        batch: TrajectoryBatch<'_>,
+        out: &mut [f64],
+    ) -> Result<(), RewardError> {
+        (**self).score_members(features, batch, out)
+    }
+
+    fn score_members_frames(
+        &mut self,
+        features: &[&Self::Features],
+        batch: TrajectoryBatch<'_>,
+        out: &mut [f64],
+    ) -> Result<(), RewardError> {
+        (**self).score_members_frames(features, batch, out)
+    }
+}
+
 /// Checks a multi-frame member call's shapes (`out` must hold `members × trajectories` values)
 /// and returns the number of trajectories per frame.
 pub fn member_frame_split(
