@@ -1,4 +1,4 @@
-//! `cargo xtask ablate` and `cargo xtask scorers`: run the toad-eval binary (which links
+//! `cargo xtask ablate`, `scorers` and `inverse`: run the toad-eval binary (which links
 //! libtorch, so it is built here, after libtorch is provisioned, rather than inside xtask).
 
 use std::path::Path;
@@ -27,10 +27,58 @@ pub fn ablate(root: &Path, scenes: usize) -> Result<()> {
     )
 }
 
-/// Ranking quality and calibration of both learned scorers → docs/scorers.md.
-pub fn scorers(root: &Path, scenes: usize) -> Result<()> {
+/// Ranking quality and calibration of both learned scorers and the reward-quality curve →
+/// docs/scorers.md and docs/results/reward_quality.{md,svg,png}; with `only_reward_quality`,
+/// the curve alone.
+pub fn scorers(
+    root: &Path,
+    scenes: usize,
+    quality_scenes: usize,
+    quality_subset: &str,
+    only_reward_quality: bool,
+) -> Result<()> {
+    if only_reward_quality {
+        let command = format!(
+            "cargo xtask scorers --only-reward-quality --quality-scenes {quality_scenes} \
+             --quality-subset {quality_subset}"
+        );
+        return toad_eval(
+            root,
+            &[
+                "reward-quality".into(),
+                "--scenes".into(),
+                quality_scenes.to_string(),
+                "--subset".into(),
+                quality_subset.into(),
+                "--command-line".into(),
+                command,
+            ],
+        );
+    }
     toad_eval(
         root,
-        &["scorers".into(), "--scenes".into(), scenes.to_string()],
+        &[
+            "scorers".into(),
+            "--scenes".into(),
+            scenes.to_string(),
+            "--quality-scenes".into(),
+            quality_scenes.to_string(),
+            "--quality-subset".into(),
+            quality_subset.into(),
+        ],
+    )
+}
+
+/// Exact against smoothed BM⁻¹ → docs/results/inverse.md.
+pub fn inverse(root: &Path, scenes: usize) -> Result<()> {
+    toad_eval(
+        root,
+        &[
+            "inverse".into(),
+            "--scenes".into(),
+            scenes.to_string(),
+            "--command-line".into(),
+            format!("cargo xtask inverse --scenes {scenes}"),
+        ],
     )
 }

@@ -32,10 +32,34 @@ enum Cmd {
         #[arg(long, default_value_t = 140)]
         scenes: usize,
     },
-    /// Measures ranking quality and calibration of the learned scorers; writes docs/scorers.md.
+    /// Measures ranking quality and calibration of the learned scorers and places them on the
+    /// reward-quality curve (synthetic rewards of known error: ρ on own-search samples against
+    /// TOAD's gain); writes docs/scorers.md and docs/results/reward_quality.{md,svg,png}. The
+    /// curve alone (--only-reward-quality, 120 val scenes per split, learned scorers that load)
+    /// takes about 10 minutes on 2 cores.
     Scorers {
         /// Test scenes per split.
         #[arg(long, default_value_t = 200)]
+        scenes: usize,
+        /// Scenes per split of the reward-quality curve.
+        #[arg(long, default_value_t = 120)]
+        quality_scenes: usize,
+        /// Subset of the reward-quality scenes.
+        #[arg(long, default_value = "val", value_parser = ["train", "val", "test"])]
+        quality_subset: String,
+        /// Only the reward-quality curve (synthetic rewards and the learned scorers that load):
+        /// writes docs/results/reward_quality.{md,svg,png}, leaves docs/scorers.md alone.
+        #[arg(long)]
+        only_reward_quality: bool,
+    },
+    /// Measures TOAD's BM⁻¹ choice: exact against smoothed (jerk weights 0.1, 0.3, 1, 3) for the
+    /// imitation, single and vocabulary planners on val scenes of both splits, with the noisy
+    /// oracle (σ = 0.05) and the generalising scorer (when it loads) as rewards; writes
+    /// docs/results/inverse.md. With the oracle only, about 15 minutes on 2 cores at the default
+    /// 100 scenes per split (the vocabulary planner's K = 100 searches dominate).
+    Inverse {
+        /// Validation scenes per split.
+        #[arg(long, default_value_t = 100)]
         scenes: usize,
     },
     /// Runs the latency benchmarks and regenerates docs/performance.md.
@@ -96,7 +120,19 @@ fn main() -> Result<()> {
     match cli.command {
         Cmd::Test => run_tests(&root),
         Cmd::Ablate { scenes } => eval::ablate(&root, scenes),
-        Cmd::Scorers { scenes } => eval::scorers(&root, scenes),
+        Cmd::Scorers {
+            scenes,
+            quality_scenes,
+            quality_subset,
+            only_reward_quality,
+        } => eval::scorers(
+            &root,
+            scenes,
+            quality_scenes,
+            &quality_subset,
+            only_reward_quality,
+        ),
+        Cmd::Inverse { scenes } => eval::inverse(&root, scenes),
         Cmd::BenchLatency { quick, report_only } => {
             bench_latency::bench_latency(&root, quick, report_only)
         }

@@ -8,9 +8,14 @@
 //! [`Recording`] (a scorer wrapper that keeps every trajectory a search asks about).
 
 mod ablate;
+pub mod inverse;
 mod learned;
+pub mod plot;
 mod quality;
+pub mod reward_quality;
 mod search_data;
+pub mod sources;
+pub mod synthetic;
 
 pub use ablate::{IMITATION_PROPOSALS, PLANNER_SEED, Reward, ablate, metric_name, metric_of};
 pub use learned::{

@@ -1,7 +1,8 @@
-//! `toad-eval ablate|scorers|search-data`: writes docs/results/ablation.md or docs/scorers.md,
-//! or search-in-the-loop training data.
+//! `toad-eval ablate|scorers|reward-quality|inverse|search-data`: writes
+//! docs/results/ablation.md, docs/scorers.md (with the reward-quality section),
+//! docs/results/reward_quality.md, docs/results/inverse.md, or search-in-the-loop training data.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -30,11 +31,54 @@ enum Cmd {
         #[arg(long, default_value_t = 140)]
         scenes: usize,
     },
-    /// Ranking quality and calibration of both scorers; writes docs/scorers.md.
+    /// Ranking quality and calibration of both scorers, then the reward-quality curve with
+    /// them placed on it; writes docs/scorers.md, docs/results/reward_quality.{md,svg,png}.
     Scorers {
         /// Test scenes per split.
         #[arg(long, default_value_t = 200)]
         scenes: usize,
+        /// Scenes per split of the reward-quality section.
+        #[arg(long, default_value_t = 120)]
+        quality_scenes: usize,
+        /// Subset the reward-quality scenes come from.
+        #[arg(long, default_value = "val", value_parser = ["train", "val", "test"])]
+        quality_subset: String,
+    },
+    /// The reward-quality curve alone (synthetic rewards, plus the learned scorers that load);
+    /// writes docs/results/reward_quality.{md,svg,png}.
+    RewardQuality {
+        /// Scenes per split.
+        #[arg(long, default_value_t = 120)]
+        scenes: usize,
+        /// Subset the scenes come from.
+        #[arg(long, default_value = "val", value_parser = ["train", "val", "test"])]
+        subset: String,
+        /// Leave the learned scorers out (the synthetic rewards only).
+        #[arg(long)]
+        no_learned: bool,
+        /// σ grid of the i.i.d. error (comma-separated; default 0,0.02,0.05,0.1,0.2,0.4,0.8).
+        #[arg(long, value_delimiter = ',')]
+        iid_sigmas: Option<Vec<f64>>,
+        /// σ grid of the smooth error (comma-separated; default 0,0.05,0.1,0.2,0.4,0.8,1.6).
+        #[arg(long, value_delimiter = ',')]
+        smooth_sigmas: Option<Vec<f64>>,
+        /// The command line to name in the page.
+        #[arg(long)]
+        command_line: Option<String>,
+    },
+    /// Exact against smoothed BM⁻¹ for the imitation, single and vocabulary planners on val
+    /// scenes, with the noisy oracle and the generalising scorer (when it loads) as rewards;
+    /// writes docs/results/inverse.md.
+    Inverse {
+        /// Validation scenes per split.
+        #[arg(long, default_value_t = 100)]
+        scenes: usize,
+        /// Leave the learned scorers out (the noisy oracle rewards and ranks).
+        #[arg(long)]
+        no_learned: bool,
+        /// The command line to name in the page.
+        #[arg(long)]
+        command_line: Option<String>,
     },
     /// Runs TOAD with a scorer module on train or val scenes of both splits and labels every
     /// sample it scored (training data for the next round of `cargo xtask train-scorers`);
@@ -96,16 +140,134 @@ fn main() -> Result<()> {
             toad_eval::ablate(&cli.root, scenes, &cli.machine)?,
             cli.root.join("docs/results/ablation.md"),
         ),
-        Cmd::Scorers { scenes } => (
-            toad_eval::scorer_report(&cli.root, scenes, &cli.machine)?,
-            cli.root.join("docs/scorers.md"),
-        ),
+        Cmd::Scorers {
+            scenes,
+            quality_scenes,
+            quality_subset,
+        } => {
+            let mut text = toad_eval::scorer_report(&cli.root, scenes, &cli.machine)?;
+            let command = format!(
+                "cargo xtask scorers --scenes {scenes} --quality-scenes {quality_scenes} \
+                 --quality-subset {quality_subset}"
+            );
+            let config = quality_config(quality_scenes, &quality_subset);
+            let rendered = reward_quality(&cli.root, &config, true, &command, &cli.machine)?;
+            text.push('\n');
+            text.push_str(&rendered.section);
+            write(
+                &cli.root.join(toad_eval::reward_quality::PAGE),
+                &rendered.page,
+            )?;
+            (text, cli.root.join("docs/scorers.md"))
+        }
+        Cmd::RewardQuality {
+            scenes,
+            subset,
+            no_learned,
+            iid_sigmas,
+            smooth_sigmas,
+            command_line,
+        } => {
+            let command = command_line.unwrap_or_else(|| {
+                format!("toad-eval reward-quality --scenes {scenes} --subset {subset}")
+            });
+            let mut config = quality_config(scenes, &subset);
+            if let Some(s) = iid_sigmas {
+                config.iid_sigmas = s;
+            }
+            if let Some(s) = smooth_sigmas {
+                config.smooth_sigmas = s;
+            }
+            let rendered = reward_quality(&cli.root, &config, !no_learned, &command, &cli.machine)?;
+            (
+                rendered.page,
+                cli.root.join(toad_eval::reward_quality::PAGE),
+            )
+        }
+        Cmd::Inverse {
+            scenes,
+            no_learned,
+            command_line,
+        } => {
+            use toad_eval::inverse::{InverseConfig, Rankers, measure, noisy_oracle};
+            use toad_eval::sources::learned;
+            let config = InverseConfig {
+                scenes,
+                ..InverseConfig::default()
+            };
+            let generalising = learned(&cli.root, toad_eval::Learned::Generalising);
+            let vocabulary = learned(&cli.root, toad_eval::Learned::Vocabulary);
+            // The ablation's rankers when both learned scorers load; else the noisy oracle
+            // ranks (and the page says so).
+            let loads = |s: &toad_eval::reward_quality::RewardSource| {
+                [toad_sim::Split::Navtest, toad_sim::Split::Navhard]
+                    .into_iter()
+                    .all(|split| s.make(split).is_ok())
+            };
+            let rankers = if !no_learned && loads(&generalising) && loads(&vocabulary) {
+                Rankers {
+                    imitation: learned(&cli.root, toad_eval::Learned::Generalising),
+                    vocabulary: learned(&cli.root, toad_eval::Learned::Vocabulary),
+                }
+            } else {
+                Rankers {
+                    imitation: noisy_oracle("noisy oracle (σ = 0.05)"),
+                    vocabulary: noisy_oracle("noisy oracle (σ = 0.05)"),
+                }
+            };
+            let mut rewards = vec![noisy_oracle("noisy oracle (σ = 0.05)")];
+            if !no_learned {
+                rewards.push(generalising);
+            }
+            let report = measure(&config, rankers, rewards)?;
+            let command =
+                command_line.unwrap_or_else(|| format!("toad-eval inverse --scenes {scenes}"));
+            (
+                report.markdown(&command, &cli.machine)?,
+                cli.root.join("docs/results/inverse.md"),
+            )
+        }
     };
+    write(&path, &text)?;
+    print!("{text}");
+    Ok(())
+}
+
+fn write(path: &Path, text: &str) -> Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    std::fs::write(&path, &text).with_context(|| format!("writing {}", path.display()))?;
-    print!("{text}");
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
     eprintln!("wrote {}", path.display());
     Ok(())
+}
+
+/// The default reward-quality configuration on `scenes` scenes of `subset` per split.
+fn quality_config(scenes: usize, subset: &str) -> toad_eval::reward_quality::QualityConfig {
+    let subset = match subset {
+        "train" => toad_sim::Subset::Train,
+        "test" => toad_sim::Subset::Test,
+        _ => toad_sim::Subset::Val,
+    };
+    toad_eval::reward_quality::QualityConfig {
+        scenes,
+        subset,
+        ..Default::default()
+    }
+}
+
+/// The reward-quality run, with the learned scorers that load when `with_learned`.
+fn reward_quality(
+    root: &Path,
+    config: &toad_eval::reward_quality::QualityConfig,
+    with_learned: bool,
+    command: &str,
+    machine: &str,
+) -> Result<toad_eval::reward_quality::Rendered> {
+    let others = if with_learned {
+        toad_eval::sources::all_learned(root)
+    } else {
+        Vec::new()
+    };
+    toad_eval::reward_quality::run(root, config, others, command, machine)
 }

@@ -160,7 +160,7 @@ fn ranks(values: &[f64]) -> Vec<f64> {
 }
 
 /// Spearman's ρ (None if either side is constant).
-fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
+pub(crate) fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
     let (ra, rb) = (ranks(a), ranks(b));
     let n = a.len() as f64;
     let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
