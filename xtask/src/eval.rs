@@ -1,4 +1,4 @@
-//! `cargo xtask ablate` and `cargo xtask scorers`: run the toad-eval binary (which links
+//! `cargo xtask ablate`, `scorers` and `inverse`: run the toad-eval binary (which links
 //! libtorch, so it is built here, after libtorch is provisioned, rather than inside xtask).
 //!
 //! With `--isa-check` the report is made a second time with libtorch's kernels capped at AVX2
@@ -29,8 +29,16 @@ fn toad_eval(root: &Path, args: &[String], capped: bool) -> Result<()> {
 
 /// Runs a report (`ablate` or `scorers` with `--scenes`) into `doc`; with `isa_check`, again
 /// under the AVX2 caps, and appends the comparison.
-fn report(root: &Path, command: &str, scenes: usize, doc: &str, isa_check: bool) -> Result<()> {
-    let args = vec![command.to_string(), "--scenes".into(), scenes.to_string()];
+fn report(
+    root: &Path,
+    command: &str,
+    scenes: usize,
+    extra: &[String],
+    doc: &str,
+    isa_check: bool,
+) -> Result<()> {
+    let mut args = vec![command.to_string(), "--scenes".into(), scenes.to_string()];
+    args.extend_from_slice(extra);
     toad_eval(root, &args, false)?;
     if !isa_check {
         return Ok(());
@@ -56,14 +64,70 @@ pub fn ablate(root: &Path, scenes: usize, isa_check: bool) -> Result<()> {
         root,
         "ablate",
         scenes,
+        &[],
         "docs/results/ablation.md",
         isa_check,
     )
 }
 
-/// Ranking quality and calibration of both learned scorers → docs/scorers.md.
-pub fn scorers(root: &Path, scenes: usize, isa_check: bool) -> Result<()> {
-    report(root, "scorers", scenes, "docs/scorers.md", isa_check)
+/// Ranking quality and calibration of both learned scorers and the reward-quality curve →
+/// docs/scorers.md and docs/results/reward_quality.{md,svg,png}; with `only_reward_quality`,
+/// the curve alone.
+pub fn scorers(
+    root: &Path,
+    scenes: usize,
+    quality_scenes: usize,
+    quality_subset: &str,
+    only_reward_quality: bool,
+    isa_check: bool,
+) -> Result<()> {
+    if only_reward_quality {
+        let command = format!(
+            "cargo xtask scorers --only-reward-quality --quality-scenes {quality_scenes} \
+             --quality-subset {quality_subset}"
+        );
+        return toad_eval(
+            root,
+            &[
+                "reward-quality".into(),
+                "--scenes".into(),
+                quality_scenes.to_string(),
+                "--subset".into(),
+                quality_subset.into(),
+                "--command-line".into(),
+                command,
+            ],
+            false,
+        );
+    }
+    report(
+        root,
+        "scorers",
+        scenes,
+        &[
+            "--quality-scenes".into(),
+            quality_scenes.to_string(),
+            "--quality-subset".into(),
+            quality_subset.into(),
+        ],
+        "docs/scorers.md",
+        isa_check,
+    )
+}
+
+/// Exact against smoothed BM⁻¹ → docs/results/inverse.md.
+pub fn inverse(root: &Path, scenes: usize) -> Result<()> {
+    toad_eval(
+        root,
+        &[
+            "inverse".into(),
+            "--scenes".into(),
+            scenes.to_string(),
+            "--command-line".into(),
+            format!("cargo xtask inverse --scenes {scenes}"),
+        ],
+        false,
+    )
 }
 
 /// The numbers in a table cell ("+3.2 ± 1.1 ▲" → 3.2, 1.1; "12 %" → 12).

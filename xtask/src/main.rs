@@ -36,15 +36,39 @@ enum Cmd {
         #[arg(long)]
         isa_check: bool,
     },
-    /// Measures ranking quality and calibration of the learned scorers; writes docs/scorers.md.
+    /// Measures ranking quality and calibration of the learned scorers and places them on the
+    /// reward-quality curve (synthetic rewards of known error: ρ on own-search samples against
+    /// TOAD's gain); writes docs/scorers.md and docs/results/reward_quality.{md,svg,png}. The
+    /// curve alone (--only-reward-quality, 120 val scenes per split, learned scorers that load)
+    /// takes about 10 minutes on 2 cores.
     Scorers {
         /// Test scenes per split.
         #[arg(long, default_value_t = 200)]
         scenes: usize,
-        /// Run it again with libtorch's kernels capped at AVX2 and append how far the figures
-        /// moved (doubles the time).
+        /// Run it again with libtorch's kernels capped at AVX2 and append how far the scorer
+        /// tables moved (the reward-quality curve is not rerun).
         #[arg(long)]
         isa_check: bool,
+        /// Scenes per split of the reward-quality curve.
+        #[arg(long, default_value_t = 120)]
+        quality_scenes: usize,
+        /// Subset of the reward-quality scenes.
+        #[arg(long, default_value = "val", value_parser = ["train", "val", "test"])]
+        quality_subset: String,
+        /// Only the reward-quality curve (synthetic rewards and the learned scorers that load):
+        /// writes docs/results/reward_quality.{md,svg,png}, leaves docs/scorers.md alone.
+        #[arg(long)]
+        only_reward_quality: bool,
+    },
+    /// Measures TOAD's BM⁻¹ choice: exact against smoothed (jerk weights 0.1, 0.3, 1, 3) for the
+    /// imitation, single and vocabulary planners on val scenes of both splits, with the noisy
+    /// oracle (σ = 0.05) and the generalising scorer (when it loads) as rewards; writes
+    /// docs/results/inverse.md. With the oracle only, about 15 minutes on 2 cores at the default
+    /// 100 scenes per split (the vocabulary planner's K = 100 searches dominate).
+    Inverse {
+        /// Validation scenes per split.
+        #[arg(long, default_value_t = 100)]
+        scenes: usize,
     },
     /// Runs the latency benchmarks and regenerates docs/performance.md.
     BenchLatency {
@@ -74,8 +98,11 @@ enum Cmd {
         /// Round-0 training steps per member (batches of 16 scenes × 64 trajectories).
         #[arg(long, default_value_t = 3000)]
         steps: usize,
-        /// Rounds of search in the loop (generalising scorer).
-        #[arg(long, default_value_t = 2)]
+        /// Rounds of search in the loop (generalising scorer). One: on validation scenes the
+        /// first round cut the own-search top-1 regret and every head's Brier score while ρ
+        /// stayed level, and a round costs about 25 minutes on 2 cores, which a second round
+        /// would take past the 90-minute budget for both scorers.
+        #[arg(long, default_value_t = 1)]
         rounds: usize,
         /// Training scenes per split searched per round.
         #[arg(long, default_value_t = 2000)]
@@ -104,7 +131,21 @@ fn main() -> Result<()> {
     match cli.command {
         Cmd::Test => run_tests(&root),
         Cmd::Ablate { scenes, isa_check } => eval::ablate(&root, scenes, isa_check),
-        Cmd::Scorers { scenes, isa_check } => eval::scorers(&root, scenes, isa_check),
+        Cmd::Scorers {
+            scenes,
+            isa_check,
+            quality_scenes,
+            quality_subset,
+            only_reward_quality,
+        } => eval::scorers(
+            &root,
+            scenes,
+            quality_scenes,
+            &quality_subset,
+            only_reward_quality,
+            isa_check,
+        ),
+        Cmd::Inverse { scenes } => eval::inverse(&root, scenes),
         Cmd::BenchLatency { quick, report_only } => {
             bench_latency::bench_latency(&root, quick, report_only)
         }
