@@ -248,16 +248,25 @@ pub fn worst(got: &[f64], want: &[f32], tolerance: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Multiplies the first trajectory layer's weights of the scorer's module by `factor` in place
-/// (a subtle bug: a mis-scaled input normalisation, a stale checkpoint of one layer).
+/// Multiplies the first trajectory layer's weights of the scorer's module by `factor` in place,
+/// in every member of an ensemble (a subtle bug: a mis-scaled input normalisation, a stale
+/// checkpoint of one layer).
 pub fn perturb_first_trajectory_layer(scorer: &TorchScorer, factor: f64) {
     let params = scorer.module().named_parameters().unwrap();
-    let (name, weight) = params
+    let first: Vec<_> = params
         .iter()
-        .find(|(n, t)| (n.starts_with("pos_embed.0.") || n == "pos_w1") && t.dim() == 2)
-        .expect("a first trajectory layer");
-    toad_scorer_torch::tch::no_grad(|| {
-        let _ = weight.shallow_clone().f_mul_scalar_(factor).unwrap();
-    });
-    eprintln!("perturbed {name} by ×{factor}");
+        .filter(|(n, t)| {
+            t.dim() == 2
+                && (n.starts_with("pos_embed.0.")
+                    || n == "pos_w1"
+                    || n.ends_with("traj_in.0.weight"))
+        })
+        .collect();
+    assert!(!first.is_empty(), "a first trajectory layer");
+    for (name, weight) in first {
+        toad_scorer_torch::tch::no_grad(|| {
+            let _ = weight.shallow_clone().f_mul_scalar_(factor).unwrap();
+        });
+        eprintln!("perturbed {name} by ×{factor}");
+    }
 }
