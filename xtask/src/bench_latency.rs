@@ -314,5 +314,48 @@ pub fn machine_description() -> String {
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(0);
-    format!("{model}, {cores} cores")
+    let flags: Vec<&str> = info
+        .lines()
+        .find_map(|l| l.strip_prefix("flags"))
+        .map(|r| {
+            r.trim_start_matches([' ', '\t', ':'])
+                .split_whitespace()
+                .collect()
+        })
+        .unwrap_or_default();
+    format!("{model} ({}), {cores} cores", isa_kind(&flags))
+}
+
+/// Which of the CPU kinds these machines come in (libtorch's float results and bf16 speed
+/// differ between them): AMX, AVX-512 with BF16, plain AVX-512, or AVX2 at most.
+fn isa_kind(flags: &[&str]) -> &'static str {
+    let has = |f: &str| flags.contains(&f);
+    if has("amx_bf16") {
+        "AVX-512 with BF16 and AMX"
+    } else if has("avx512_bf16") {
+        "AVX-512 with BF16, no AMX"
+    } else if has("avx512f") {
+        "AVX-512, no BF16, no AMX"
+    } else {
+        "no AVX-512"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::isa_kind;
+
+    #[test]
+    fn the_cpu_kind_comes_from_the_flags() {
+        assert_eq!(
+            isa_kind(&["avx512f", "avx512_bf16", "amx_bf16"]),
+            "AVX-512 with BF16 and AMX"
+        );
+        assert_eq!(
+            isa_kind(&["avx512f", "avx512_bf16"]),
+            "AVX-512 with BF16, no AMX"
+        );
+        assert_eq!(isa_kind(&["avx2", "avx512f"]), "AVX-512, no BF16, no AMX");
+        assert_eq!(isa_kind(&["avx2"]), "no AVX-512");
+    }
 }

@@ -84,8 +84,16 @@ fn gain_rows(toad: &ToadConfig, with_rescoring: bool) -> Vec<Variant> {
         mode,
         ..toad.clone()
     };
-    let smoothed = ToadConfig {
-        inverse: Inverse::Smoothed { jerk_weight: 1.0 },
+    // The other BM⁻¹ than the setting's own (toad's measured defaults, docs/results/inverse.md).
+    let (other_inverse, other_name) = match toad.inverse {
+        Inverse::Exact => (
+            Inverse::Smoothed { jerk_weight: 1.0 },
+            "+ TOAD, smoothed BM⁻¹ (ρ = 1)",
+        ),
+        Inverse::Smoothed { .. } => (Inverse::Exact, "+ TOAD, exact BM⁻¹"),
+    };
+    let other_inverse = ToadConfig {
+        inverse: other_inverse,
         ..toad.clone()
     };
     let mut rows = vec![
@@ -125,7 +133,7 @@ fn gain_rows(toad: &ToadConfig, with_rescoring: bool) -> Vec<Variant> {
             toad.clone(),
             Reward::Pessimistic(Learned::Generalising, 1.0),
         ),
-        row("+ TOAD, smoothed BM⁻¹ (ρ = 1)", smoothed, GENERALISING),
+        row(other_name, other_inverse, GENERALISING),
         row(
             "+ search w/ noisy oracle (reference)",
             toad.clone(),
@@ -484,8 +492,10 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
          (10, 13, 6, 14, 15, 2) on the navhard-like one. The oracle reference reward is the true \
          metric plus seeded noise of σ = {ORACLE_NOISE}. TOAD runs with the paper's defaults \
          (K = 5, M = 64, E = 8, β = 0.5, λa = 0.5, λc = 0.05) and K = 100 for the \
-         fixed-vocabulary planner; the \"smoothed BM⁻¹\" row maps proposals to controls by least \
-         squares with a jerk penalty (toad::Inverse::Smoothed) instead of the exact inverse. \
+         fixed-vocabulary planner, and with toad's default BM⁻¹, chosen by measurement on \
+         validation scenes (docs/results/inverse.md): least squares with a jerk penalty \
+         (toad::Inverse::Smoothed, ρ = 1) for the paper's setting, the exact inverse for the \
+         fixed-vocabulary one; the \"exact BM⁻¹\" / \"smoothed BM⁻¹\" row swaps it. \
          Scenes are the fixed test subsets; means of the true metric ×100 with their standard \
          error, and the paired difference from vanilla over the same frames with its standard \
          error (▲ / ▼: more than one standard error above / below 0); \"ms / frame\" is the \

@@ -44,7 +44,9 @@ impl SearchSpace {
     };
 }
 
-/// How the proposals are mapped to controls (BM⁻¹).
+/// How the proposals are mapped to controls (BM⁻¹). [`ToadConfig::default`] uses
+/// [`Inverse::DEFAULT`], the smoothed inverse with ρ = 1, chosen by measurement on validation
+/// scenes (`cargo xtask inverse`, docs/results/inverse.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Inverse {
@@ -58,6 +60,16 @@ pub enum Inverse {
         /// ρ ≥ 0 (0 is the exact inverse).
         jerk_weight: f64,
     },
+}
+
+impl Inverse {
+    /// The default BM⁻¹: least-squares speeds with jerk weight ρ = 1. On validation scenes of
+    /// both splits it gave TOAD (K = 5) the same or a better true metric than the exact inverse
+    /// for the imitation and the single-trajectory planner, with the noisy oracle and with the
+    /// learned scorer as reward (none of those differences was significantly negative):
+    /// imitation proposals are noisy, and their exact controls are jerky, which inflates
+    /// C_comf(u_base) and centres the trust region on an oscillating control sequence.
+    pub const DEFAULT: Inverse = Inverse::Smoothed { jerk_weight: 1.0 };
 }
 
 /// What [`crate::Optimizer::optimize`] does with the proposals.
@@ -121,7 +133,7 @@ impl Default for ToadConfig {
             objective: Objective::default(),
             init: Init::TrustRegion,
             space: SearchSpace::Controls,
-            inverse: Inverse::Exact,
+            inverse: Inverse::DEFAULT,
             mode: Mode::Search,
             seed: 0,
             deadline: None,
@@ -130,10 +142,15 @@ impl Default for ToadConfig {
 }
 
 impl ToadConfig {
-    /// The paper's setting for fixed-vocabulary planners: K = 100.
+    /// The paper's setting for fixed-vocabulary planners: K = 100, with the exact BM⁻¹.
     pub fn fixed_vocabulary() -> Self {
         Self {
             iterations: 100,
+            // Measured (docs/results/inverse.md): with the learned scorer as reward, smoothed
+            // vocabulary controls lowered the true metric on the navhard-like split by more than two
+            // standard errors while they raised it on the navtest-like one; the vocabulary keeps
+            // the exact inverse.
+            inverse: Inverse::Exact,
             ..Self::default()
         }
     }

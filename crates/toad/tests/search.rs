@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use common::{FailingScorer, fan, goal_reward, same_bits};
 use toad::{
-    Choice, Control, Counting, FnScorer, Horizon, Init, KinematicModel, Mode, Optimizer, Problem,
-    SearchSpace, ToadConfig, ZeroScorer,
+    Choice, Control, Counting, FnScorer, Horizon, Init, Inverse, KinematicModel, Mode, Optimizer,
+    Problem, SearchSpace, ToadConfig, ZeroScorer,
 };
 
 #[test]
@@ -119,6 +119,7 @@ fn smoothing_returns_the_projected_base_even_when_it_is_worse() {
     let problem = Problem::new(&proposals, 1, 8.0);
     let config = ToadConfig {
         mode: Mode::Smoothing,
+        inverse: Inverse::Exact,
         ..ToadConfig::default()
     };
     let mut toad = Optimizer::new(config).unwrap();
