@@ -971,9 +971,9 @@ mod tests {
         assert!((gain_at(&c, 0.4).unwrap() - 0.005).abs() < 1e-12);
         assert_eq!(gain_at(&c, 0.1), None);
         assert!((rho_where_gain_falls_to(&c, 0.5).unwrap() - 0.6).abs() < 1e-12);
-        // 0.02 → −0.01 crosses 0 a third of the way from ρ 0.6 to 0.2.
+        // 0.02 → −0.01 crosses 0 two thirds of the way from ρ 0.6 to 0.2.
         let zero = rho_where_gain_falls_to(&c, 0.0).unwrap();
-        assert!((zero - (0.6 - 0.4 / 3.0)).abs() < 1e-12);
+        assert!((zero - (0.6 - 0.4 * 2.0 / 3.0)).abs() < 1e-12, "{zero}");
         assert_eq!(rho_where_gain_falls_to(&c[..2], 0.0), None);
     }
 
