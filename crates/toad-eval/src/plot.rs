@@ -80,7 +80,7 @@ pub struct Figure {
     pub panels: Vec<Panel>,
 }
 
-/// The files [`write`] produced.
+/// The files [`write()`] produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlotFiles {
     /// The SVG.
