@@ -149,12 +149,10 @@ fn main() -> Result<()> {
             quality_subset,
         } => {
             let mut text = toad_eval::scorer_report(&cli.root, scenes, &cli.machine)?;
-            if cli.out.is_some() {
+            if let Some(path) = &cli.out {
                 // A rerun into another file (`--isa-check`) compares the scorer tables; the
                 // reward-quality curve and its figures stay those of the run under docs/.
-                let path = cli.out.clone().context("an output path")?;
-                write(&path, &text)?;
-                return Ok(());
+                return write(path, &text);
             }
             let command = format!(
                 "cargo xtask scorers --scenes {scenes} --quality-scenes {quality_scenes} \
