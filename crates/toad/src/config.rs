@@ -115,9 +115,16 @@ pub struct ToadConfig {
     pub mode: Mode,
     /// Seed of the sampler; one seed gives bit-identical results.
     pub seed: u64,
-    /// Stop iterating once this much time has passed since the call began, and return the best
-    /// so far (still never worse than τ_base).
+    /// The budget of the whole call (search and final selection). An iteration starts only when
+    /// it and the final selection are predicted to fit in what is left; when not even the
+    /// selection fits, τ_base is returned at once. Still never worse than τ_base. The re-scoring
+    /// baseline ignores it (it makes one scorer call whatever the budget).
     pub deadline: Option<Duration>,
+    /// The predicted cost of one iteration (sampling, one scorer call for all B×M samples, refit)
+    /// before this optimiser has measured one. Without it the first call of an optimiser starts
+    /// its first iteration whenever time is left, and may overshoot the deadline by one
+    /// iteration; later calls predict from the previous call's measurements.
+    pub iteration_estimate: Option<Duration>,
 }
 
 impl Default for ToadConfig {
@@ -137,6 +144,7 @@ impl Default for ToadConfig {
             mode: Mode::Search,
             seed: 0,
             deadline: None,
+            iteration_estimate: None,
         }
     }
 }

@@ -32,6 +32,7 @@
 pub struct ReadmeDoctests;
 
 mod config;
+mod deadline;
 mod error;
 mod outcome;
 mod population;
@@ -39,6 +40,7 @@ mod problem;
 mod search;
 
 pub use config::{Init, Inverse, Mode, SearchSpace, ToadConfig};
+pub use deadline::{Clock, Stop, SystemClock};
 pub use error::ToadError;
 pub use outcome::{Choice, Outcome};
 pub use problem::Problem;

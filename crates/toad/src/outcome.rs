@@ -4,6 +4,8 @@ use toad_cem::IterationStats;
 use toad_kin::{Control, Trajectory};
 use toad_reward::RewardError;
 
+use crate::Stop;
+
 /// Which trajectory the optimiser returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Choice {
@@ -38,10 +40,18 @@ pub struct Outcome {
     pub iterations: Vec<IterationStats>,
     /// Trajectories the scorer rated for this frame.
     pub evaluations: usize,
-    /// Whether the deadline cut the search short.
-    pub deadline_hit: bool,
+    /// Why the search stopped (K reached, the deadline, the scorer failing); the number of
+    /// iterations that ran is `iterations.len()`.
+    pub stop: Stop,
     /// The scorer's error, when it failed (τ_base is then returned).
     pub scorer_error: Option<RewardError>,
-    /// Wall time of the call.
+    /// Wall time of the call (on the optimiser's [`Clock`](crate::Clock)).
     pub elapsed: Duration,
+}
+
+impl Outcome {
+    /// Whether the deadline cut the search short (or left no time for the final selection).
+    pub fn deadline_hit(&self) -> bool {
+        matches!(self.stop, Stop::Deadline | Stop::DeadlineBeforeSelection)
+    }
 }

@@ -4,6 +4,7 @@
 //! 2. μ0 = u_base, σ0 = max(β·std(U), ε)                                   [`FrameState::prepare`]
 //! 3. for k = 1..K: draw M samples ~ N(μ, diag σ²), clamp, roll out τ = BM(u, v0),
 //!    J(u) = S(τ) − λa·C_anchor(u) − λc·C_comf(u), keep the top E, refit μ, σ  [`Optimizer::run`]
+//!    (under a deadline, only while this iteration and step 4 are predicted to fit)
 //! 4. τ_mean = BM(clamp(μ_K), v0); return argmax of S − λc·C_comf over {τ_mean, τ_base}
 //!    (τ_base unchanged when it wins, so the result is never worse than the base)   [`Optimizer::finish`]
 //!
@@ -11,12 +12,14 @@
 //! each frame refits its own Gaussian with its own sampler, so a frame's result does not depend
 //! on the others (given a scorer that rates each trajectory independently).
 
-use std::time::Instant;
+use std::sync::Arc;
+use std::time::Duration;
 
 use toad_cem::{Cem, CemConfig, IterationStats, Layout};
 use toad_kin::{ComfortStep, Control, Horizon, KinematicModel, Pose, Trajectory};
 use toad_reward::{RewardError, Scorer, TrajectoryBatch, ranks_above};
 
+use crate::deadline::{Budget, Clock, CostMemory, Stop, SystemClock};
 use crate::population::{self, Isa};
 use crate::{Choice, Init, Inverse, Mode, Outcome, Problem, SearchSpace, ToadConfig, ToadError};
 
@@ -39,17 +42,28 @@ pub struct Optimizer {
     frames: Vec<FrameState>,
     batch_poses: Vec<Pose>,
     batch_scores: Vec<f64>,
+    clock: Arc<dyn Clock>,
+    /// The last call's iteration and selection costs, which predict the next call's.
+    costs: CostMemory,
 }
 
 impl Optimizer {
     /// An optimiser with `config`, checked.
     pub fn new(config: ToadConfig) -> Result<Self, ToadError> {
+        Self::with_clock(config, Arc::new(SystemClock::new()))
+    }
+
+    /// An optimiser that reads time from `clock` (for the deadline and [`Outcome::elapsed`]); a
+    /// deterministic clock makes deadline behaviour testable.
+    pub fn with_clock(config: ToadConfig, clock: Arc<dyn Clock>) -> Result<Self, ToadError> {
         config.validate()?;
         Ok(Self {
             config,
             frames: Vec::new(),
             batch_poses: Vec::new(),
             batch_scores: Vec::new(),
+            clock,
+            costs: CostMemory::default(),
         })
     }
 
@@ -91,7 +105,8 @@ impl Optimizer {
         scorer: &mut S,
         requests: &[FrameRequest<'_, S::Features>],
     ) -> Vec<Result<Outcome, ToadError>> {
-        let start = Instant::now();
+        let clock = Arc::clone(&self.clock);
+        let start = clock.now();
         let config = &self.config;
         let m = config.samples;
         if self.frames.len() < requests.len() {
@@ -124,14 +139,25 @@ impl Optimizer {
         self.batch_poses.resize(rows * n, Pose::default());
         self.batch_scores.resize(rows, f64::NAN);
 
+        let iteration_rows = live.len() * m;
+        let selection_rows = live.len() * 2;
+        let mut budget = Budget::new(
+            config.deadline,
+            config.iteration_estimate,
+            &self.costs,
+            start,
+            iteration_rows,
+            selection_rows,
+        );
         let mut scorer_error = None;
-        let mut deadline_hit = false;
+        let mut stop = Stop::Completed;
         match config.mode {
             Mode::Search => {
                 // Step 3: K iterations of sample → clamp → BM → J → top E → refit.
                 for _k in 0..config.iterations {
-                    if config.deadline.is_some_and(|d| start.elapsed() >= d) {
-                        deadline_hit = true;
+                    let began = clock.now();
+                    if !budget.iteration_fits(began) {
+                        stop = Stop::Deadline;
                         break;
                     }
                     for (slot, &b) in live.iter().enumerate() {
@@ -143,6 +169,7 @@ impl Optimizer {
                         .expect("the batch buffer holds whole trajectories");
                     if let Err(e) = score_all(scorer, &features, batch, scores) {
                         scorer_error = Some(e);
+                        stop = Stop::ScorerFailed;
                         break;
                     }
                     for (slot, &b) in live.iter().enumerate() {
@@ -151,6 +178,7 @@ impl Optimizer {
                             errors[b] = Some(e);
                         }
                     }
+                    budget.record_iteration(clock.now().saturating_sub(began));
                 }
             }
             Mode::Smoothing | Mode::Rescoring => {}
@@ -158,9 +186,18 @@ impl Optimizer {
 
         // Step 4 (or a baseline's choice), frame by frame.
         let mut outcomes: Vec<Option<Outcome>> = (0..requests.len()).map(|_| None).collect();
+        let mut selection_cost = None;
+        let selection_start = clock.now();
         if config.mode == Mode::Rescoring {
             for &b in &live {
                 outcomes[b] = Some(self.rescore(scorer, &requests[b], b, n));
+            }
+        } else if scorer_error.is_none() && !budget.selection_fits(selection_start) {
+            // Not even step 4 fits: τ_base at once, unscored.
+            for &b in &live {
+                let mut outcome = self.frames[b].unscored_base(&requests[b].problem);
+                outcome.stop = Stop::DeadlineBeforeSelection;
+                outcomes[b] = Some(outcome);
             }
         } else {
             let failed = scorer_error.is_some();
@@ -174,6 +211,7 @@ impl Optimizer {
                     .expect("the batch buffer holds whole trajectories");
                 if let Err(e) = score_all(scorer, &features, batch, finals) {
                     scorer_error = Some(e);
+                    stop = Stop::ScorerFailed;
                 }
             }
             for (slot, &b) in live.iter().enumerate() {
@@ -192,12 +230,17 @@ impl Optimizer {
                 let mut outcome =
                     self.frames[b].finish(config, &requests[b].problem, mean_poses, scores);
                 outcome.scorer_error = error.take();
-                outcome.deadline_hit = deadline_hit;
+                outcome.stop = stop;
                 outcomes[b] = Some(outcome);
             }
+            if !failed && stop != Stop::ScorerFailed {
+                selection_cost =
+                    Some((clock.now().saturating_sub(selection_start), selection_rows));
+            }
         }
+        budget.remember(&mut self.costs, iteration_rows, selection_cost);
 
-        let elapsed = start.elapsed();
+        let elapsed = clock.now().saturating_sub(start);
         errors
             .into_iter()
             .zip(outcomes)
@@ -266,7 +309,11 @@ impl Optimizer {
             base_value: f64::NAN,
             iterations: Vec::new(),
             evaluations: count,
-            deadline_hit: false,
+            stop: if result.is_ok() {
+                Stop::Completed
+            } else {
+                Stop::ScorerFailed
+            },
             scorer_error: result.err(),
             elapsed: Default::default(),
         }
@@ -726,9 +773,27 @@ impl FrameState {
             base_value,
             iterations: std::mem::take(&mut self.stats),
             evaluations: self.evaluations + 2,
-            deadline_hit: false,
+            stop: Stop::Completed,
             scorer_error: None,
             elapsed: Default::default(),
+        }
+    }
+
+    /// τ_base as it is, unscored: what a call returns when the deadline leaves no time for step 4.
+    fn unscored_base(&mut self, problem: &Problem<'_>) -> Outcome {
+        Outcome {
+            trajectory: problem.base().clone(),
+            controls: self.base_controls.clone(),
+            choice: Choice::Base,
+            mean_score: f64::NAN,
+            mean_value: f64::NAN,
+            base_score: f64::NAN,
+            base_value: f64::NAN,
+            iterations: std::mem::take(&mut self.stats),
+            evaluations: self.evaluations,
+            stop: Stop::DeadlineBeforeSelection,
+            scorer_error: None,
+            elapsed: Duration::ZERO,
         }
     }
 }

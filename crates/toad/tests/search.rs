@@ -7,7 +7,7 @@ use std::time::Duration;
 use common::{FailingScorer, fan, goal_reward, same_bits};
 use toad::{
     Choice, Control, Counting, FnScorer, Horizon, Init, Inverse, KinematicModel, Mode, Optimizer,
-    Problem, SearchSpace, ToadConfig, ZeroScorer,
+    Problem, SearchSpace, Stop, ToadConfig, ZeroScorer,
 };
 
 #[test]
@@ -183,10 +183,13 @@ fn a_passed_deadline_stops_the_search_and_stays_never_worse() {
             &Problem::new(&proposals, 0, 8.0),
         )
         .unwrap();
-    assert!(out.deadline_hit);
+    // No time for anything: τ_base at once, unscored.
+    assert!(out.deadline_hit());
+    assert_eq!(out.stop, Stop::DeadlineBeforeSelection);
     assert!(out.iterations.is_empty());
-    assert!(!toad::Objective::default().use_anchor || out.mean_value.is_finite());
-    assert!(out.choice == Choice::Base || out.mean_value > out.base_value);
+    assert_eq!(out.evaluations, 0);
+    assert_eq!(out.choice, Choice::Base);
+    assert!(same_bits(out.trajectory.poses(), proposals[0].poses()));
     // A generous deadline changes nothing.
     let mut relaxed = Optimizer::new(ToadConfig {
         deadline: Some(Duration::from_secs(60)),
@@ -208,7 +211,8 @@ fn a_passed_deadline_stops_the_search_and_stays_never_worse() {
             &Problem::new(&proposals, 0, 8.0),
         )
         .unwrap();
-    assert!(!a.deadline_hit);
+    assert!(!a.deadline_hit());
+    assert_eq!(a.stop, Stop::Completed);
     assert!(same_bits(a.trajectory.poses(), b.trajectory.poses()));
 }
 
