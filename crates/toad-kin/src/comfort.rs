@@ -54,6 +54,40 @@ impl ComfortLimits {
         max_abs_yaw_accel: 1.93,
     };
 
+    /// Checks that every limit is finite, the acceleration bounds are ordered and every
+    /// magnitude bound is positive (what clamping to [`ComfortLimits::control_box`] needs).
+    pub fn validate(&self) -> Result<(), KinError> {
+        let bad = |name: &'static str, value: f64, expected: &'static str| {
+            Err(KinError::BadComfortLimit {
+                name,
+                value,
+                expected,
+            })
+        };
+        if !self.min_lon_accel.is_finite() {
+            return bad("min_lon_accel", self.min_lon_accel, "finite");
+        }
+        if !(self.max_lon_accel.is_finite() && self.max_lon_accel > self.min_lon_accel) {
+            return bad(
+                "max_lon_accel",
+                self.max_lon_accel,
+                "finite and above min_lon_accel",
+            );
+        }
+        for (name, value) in [
+            ("max_abs_lat_accel", self.max_abs_lat_accel),
+            ("max_abs_lon_jerk", self.max_abs_lon_jerk),
+            ("max_abs_jerk", self.max_abs_jerk),
+            ("max_abs_yaw_rate", self.max_abs_yaw_rate),
+            ("max_abs_yaw_accel", self.max_abs_yaw_accel),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return bad(name, value, "finite and > 0");
+            }
+        }
+        Ok(())
+    }
+
     /// True when every quantity of `step` lies strictly inside the limits.
     pub fn contains(&self, step: &ComfortStep) -> bool {
         step.lon_accel > self.min_lon_accel

@@ -39,6 +39,16 @@ pub enum KinError {
         /// The offending weight.
         value: f64,
     },
+    /// A comfort limit is not finite, or the bounds are on the wrong side of each other.
+    #[error("comfort limit {name} = {value} is invalid: it must be {expected}")]
+    BadComfortLimit {
+        /// The field of `ComfortLimits`.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        expected: &'static str,
+    },
     /// The model drives forward only.
     #[error(
         "the initial speed {speed} m/s is negative; the model drives forward only, so clamp small \

@@ -5,7 +5,9 @@ mod common;
 use common::*;
 use proptest::prelude::*;
 use std::f64::consts::{PI, TAU};
-use toad_kin::{Control, Horizon, KinError, KinematicModel, Pose, Trajectory, wrap_angle};
+use toad_kin::{
+    ComfortLimits, Control, Horizon, KinError, KinematicModel, Pose, Trajectory, wrap_angle,
+};
 
 const NON_FINITE: [f64; 3] = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
 
@@ -260,4 +262,38 @@ fn wrap_angle_edges() {
     }
     let w = wrap_angle(f64::MAX);
     assert!(w > -PI && w <= PI);
+}
+
+#[test]
+fn comfort_limits_that_cannot_bound_a_clamp_are_refused() {
+    assert!(ComfortLimits::NUPLAN.validate().is_ok());
+    let cases = [
+        ComfortLimits {
+            min_lon_accel: f64::NAN,
+            ..ComfortLimits::NUPLAN
+        },
+        ComfortLimits {
+            max_lon_accel: -5.0,
+            ..ComfortLimits::NUPLAN
+        },
+        ComfortLimits {
+            max_abs_yaw_rate: -0.1,
+            ..ComfortLimits::NUPLAN
+        },
+        ComfortLimits {
+            max_abs_jerk: f64::INFINITY,
+            ..ComfortLimits::NUPLAN
+        },
+        ComfortLimits {
+            max_abs_lat_accel: 0.0,
+            ..ComfortLimits::NUPLAN
+        },
+    ];
+    for limits in cases {
+        let err = limits.validate().unwrap_err();
+        assert!(
+            matches!(err, KinError::BadComfortLimit { .. }),
+            "{limits:?}: {err}"
+        );
+    }
 }

@@ -48,6 +48,16 @@ pub enum SimError {
         /// Index of the first bad pose.
         index: usize,
     },
+    /// A trajectory pose lies beyond [`crate::MAX_COORD`] of the ego.
+    #[error(
+        "trajectory pose {index} has a coordinate beyond 1e7 m ({value}); poses are in metres in the ego frame"
+    )]
+    TrajectoryOutOfRange {
+        /// Index of the first bad pose.
+        index: usize,
+        /// The bad coordinate.
+        value: f64,
+    },
     /// A scene file could not be decoded.
     #[error("corrupt scene data: {0}")]
     Decode(String),

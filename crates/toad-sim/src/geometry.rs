@@ -15,6 +15,10 @@ pub const GEOM_EPS: f64 = 1e-9;
 /// distances lose all precision, so such input is rejected as degenerate.
 pub const MAX_COORD: f64 = 1e7;
 
+/// The largest speed a scene may hold, m/s (ego, its history, agents, lane limits): above any road
+/// vehicle, and what bounds the work of one scoring call.
+pub const MAX_SPEED: f64 = 100.0;
+
 fn check_range(points: &[Vec2], what: &'static str) -> Result<(), SimError> {
     if let Some(i) = points.iter().position(|p| !p.is_finite()) {
         return Err(SimError::NonFinite { what, index: i });

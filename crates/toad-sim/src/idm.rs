@@ -140,11 +140,18 @@ fn curve_speed(path: &Polyline, s: f64, v: f64) -> f64 {
     let mut kmax: f64 = 0.0;
     let mut x = s;
     let (_, mut h_prev) = path.sample(x);
+    // Past the path's end the heading is the last segment's, so later chords add nothing: stop
+    // there. That bounds the loop by the path, whatever the speed (above 2⁵³ a step of 2 m no
+    // longer moves x, and `x < s + horizon` alone never ends).
+    let end = path.length();
     while x < s + horizon {
         x += 2.0;
         let (_, h) = path.sample(x);
         kmax = kmax.max(toad_kin::wrap_angle(h - h_prev).abs() / 2.0);
         h_prev = h;
+        if x >= end {
+            break;
+        }
     }
     if kmax < 1e-6 {
         f64::INFINITY
@@ -211,6 +218,27 @@ mod tests {
 
     fn road() -> Polyline {
         Polyline::new(vec![Vec2::new(-50.0, 0.0), Vec2::new(200.0, 0.0)]).unwrap()
+    }
+
+    #[test]
+    fn the_curve_look_ahead_is_bounded_by_the_path_whatever_the_speed() {
+        let bend = Polyline::new(vec![
+            Vec2::new(0.0, 0.0),
+            Vec2::new(50.0, 0.0),
+            Vec2::new(80.0, 20.0),
+        ])
+        .unwrap();
+        // Above 2⁵³ m/s the old `x += 2` loop never ended; now the chords stop past the end.
+        for v in [1e16, 1e300, f64::MAX] {
+            let limit = curve_speed(&bend, 10.0, v);
+            assert!(limit.is_finite() && limit > 0.0, "{v}: {limit}");
+        }
+        // The early stop changes nothing where the look-ahead ends inside the path.
+        assert_eq!(curve_speed(&road(), 0.0, 10.0), f64::INFINITY);
+        assert_eq!(
+            curve_speed(&bend, 10.0, 30.0).to_bits(),
+            curve_speed(&bend, 10.0, 1e9).to_bits()
+        );
     }
 
     #[test]

@@ -71,7 +71,7 @@ pub use export::{
 };
 pub use generate::{generate_scene, generate_scene_pair, scene_seed};
 pub use geometry::{
-    Aabb, MAX_COORD, OrientedBox, Polygon, Polyline, Projection, Vec2, convex_intersect,
+    Aabb, MAX_COORD, MAX_SPEED, OrientedBox, Polygon, Polyline, Projection, Vec2, convex_intersect,
     point_in_ring, point_segment_distance, rings_intersect, segment_intersects_convex,
     segments_intersect,
 };

@@ -548,6 +548,14 @@ fn simulate_ego<'a>(
     if let Some(i) = poses.iter().position(|p| !p.is_finite()) {
         return Err(SimError::NonFiniteTrajectory { index: i });
     }
+    if let Some(i) = poses
+        .iter()
+        .position(|p| p.x.abs().max(p.y.abs()) > crate::MAX_COORD)
+    {
+        let p = poses[i];
+        let value = if p.x.abs() > p.y.abs() { p.x } else { p.y };
+        return Err(SimError::TrajectoryOutOfRange { index: i, value });
+    }
     scene.validate()?;
     let cache = scene.cache();
     if cache.tracks.len() != scene.agents.len()

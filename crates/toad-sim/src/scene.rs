@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use toad_kin::{Pose, Trajectory};
 
 use crate::SimError;
-use crate::geometry::{OrientedBox, Polygon, Polyline, Vec2};
+use crate::geometry::{MAX_COORD, MAX_SPEED, OrientedBox, Polygon, Polyline, Vec2};
 
 /// Agent states per agent: t = 0, 0.1, …, 5.0 s (4 s of scoring plus the 1 s TTC look-ahead).
 pub const AGENT_STEPS: usize = 51;
@@ -574,8 +574,15 @@ impl Scene {
     pub fn validate(&self) -> Result<(), SimError> {
         let bad = |m: String| Err(SimError::InvalidScene(m));
         let e = &self.ego;
-        if !(e.speed.is_finite() && e.speed >= 0.0) {
-            return bad(format!("ego speed {} must be finite and ≥ 0", e.speed));
+        // Speeds beyond MAX_SPEED and positions beyond MAX_COORD are refused: within them one
+        // scoring call does bounded work (a bit flip can make a speed 1e300).
+        let speed_ok = |v: f64| v.is_finite() && (0.0..=MAX_SPEED).contains(&v);
+        let place_ok = |x: f64, y: f64| x.abs() <= MAX_COORD && y.abs() <= MAX_COORD;
+        if !speed_ok(e.speed) {
+            return bad(format!(
+                "ego speed {} must be finite and in 0 ..= {MAX_SPEED} m/s",
+                e.speed
+            ));
         }
         if !(e.accel.is_finite() && e.yaw_rate.is_finite() && e.steering_angle.is_finite()) {
             return bad("ego acceleration, yaw rate or steering angle is not finite".into());
@@ -593,6 +600,14 @@ impl Scene {
                 && h.yaw_rate.is_finite())
         }) {
             return bad("ego history contains a non-finite value".into());
+        }
+        if e.history
+            .iter()
+            .any(|h| !(h.speed.abs() <= MAX_SPEED && place_ok(h.pose.x, h.pose.y)))
+        {
+            return bad(format!(
+                "ego history has a speed beyond {MAX_SPEED} m/s or a position beyond {MAX_COORD} m"
+            ));
         }
         for a in &self.agents {
             if a.states.len() != AGENT_STEPS {
@@ -621,6 +636,19 @@ impl Scene {
             if !a.past.iter().all(finite) {
                 return bad(format!("agent {} has a non-finite past state", a.id));
             }
+            let in_range = |s: &AgentState| s.speed.abs() <= MAX_SPEED && place_ok(s.x, s.y);
+            if !(a.states.iter().all(in_range) && a.past.iter().all(in_range)) {
+                return bad(format!(
+                    "agent {} has a speed beyond {MAX_SPEED} m/s or a position beyond {MAX_COORD} m",
+                    a.id
+                ));
+            }
+            if !(a.length <= MAX_COORD && a.width <= MAX_COORD) {
+                return bad(format!(
+                    "agent {} has a box larger than {MAX_COORD} m",
+                    a.id
+                ));
+            }
             if let Reaction::Idm(p) = &a.reaction
                 && !p.is_valid()
             {
@@ -633,14 +661,19 @@ impl Scene {
         for l in &self.map.lanes {
             if !(l.width.is_finite()
                 && l.width > 0.0
-                && l.speed_limit.is_finite()
-                && l.speed_limit >= 0.0)
+                && l.width <= MAX_COORD
+                && speed_ok(l.speed_limit))
             {
                 return bad(format!("lane {} has a bad width or speed limit", l.id));
             }
         }
-        if self.expert.len() != 8 || self.expert.first_non_finite().is_some() {
-            return bad("the expert trajectory must have 8 finite poses".into());
+        if self.expert.len() != 8
+            || self.expert.first_non_finite().is_some()
+            || !self.expert.poses().iter().all(|p| place_ok(p.x, p.y))
+        {
+            return bad(format!(
+                "the expert trajectory must have 8 finite poses within {MAX_COORD} m"
+            ));
         }
         if !self.perception_noise.is_finite() || self.perception_noise < 0.0 {
             return bad("perception noise must be finite and ≥ 0".into());

@@ -415,3 +415,53 @@ fn the_vocabulary_covers_highway_speeds_with_yaw_rates_that_make_sense_there() {
     }
     assert!(fast >= 50, "{fast} entries faster than 25 m/s");
 }
+
+/// Runs `f` on a thread and fails the test if it has not returned after `seconds`.
+fn within<T: Send + 'static>(seconds: u64, f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    rx.recv_timeout(std::time::Duration::from_secs(seconds))
+        .expect("the call did not return (a hang)")
+}
+
+#[test]
+fn out_of_range_speeds_and_positions_are_refused_not_hung() {
+    let scene = Benchmark::new(Split::Navhard, 1, 77).scene(0).unwrap();
+    let trajectory = scene.expert.clone();
+    // A finite but huge ego speed (a bit flip in a scene file gives one) used to hang `score`.
+    for speed in [1e9, 1e16, f64::MAX] {
+        let mut bad = scene.clone();
+        bad.ego.speed = speed;
+        bad.invalidate_cache();
+        let t = trajectory.clone();
+        let result = within(30, move || bad.score(&t));
+        assert!(
+            matches!(result, Err(SimError::InvalidScene(_))),
+            "speed {speed}: {result:?}"
+        );
+    }
+    let mut bad = scene.clone();
+    if let Some(agent) = bad.agents.first_mut() {
+        agent.states[3].x = 1e12;
+        bad.invalidate_cache();
+        assert!(matches!(bad.validate(), Err(SimError::InvalidScene(_))));
+    }
+    let mut bad = scene.clone();
+    bad.map.lanes[0].speed_limit = 1e6;
+    assert!(matches!(bad.validate(), Err(SimError::InvalidScene(_))));
+    // A trajectory far outside the map is refused too.
+    let far: Vec<Pose> = (1..=8)
+        .map(|k| Pose::new(1e300 * k as f64 / 8.0, 0.0, 0.0))
+        .collect();
+    assert!(matches!(
+        scene.score(&Trajectory::new(far)),
+        Err(SimError::TrajectoryOutOfRange { index: 0, .. })
+    ));
+    // The accepted top speed still scores.
+    let mut fast = scene.clone();
+    fast.ego.speed = toad_sim::MAX_SPEED;
+    fast.invalidate_cache();
+    assert!(fast.score(&trajectory).is_ok());
+}

@@ -150,6 +150,11 @@ impl Default for ToadConfig {
 }
 
 impl ToadConfig {
+    /// The most CEM iterations K accepted (the paper's largest setting is 100).
+    pub const MAX_ITERATIONS: usize = 1_000_000;
+    /// The most samples M per iteration accepted (the paper's largest setting is 128).
+    pub const MAX_SAMPLES: usize = 1 << 16;
+
     /// The paper's setting for fixed-vocabulary planners: K = 100, with the exact BM⁻¹.
     pub fn fixed_vocabulary() -> Self {
         Self {
@@ -172,11 +177,19 @@ impl ToadConfig {
                 expected,
             })
         };
-        if self.iterations == 0 {
-            return bad("iterations", 0.0, "at least 1");
+        if !(1..=Self::MAX_ITERATIONS).contains(&self.iterations) {
+            return bad(
+                "iterations",
+                self.iterations as f64,
+                "in 1 ..= 1 000 000 (ToadConfig::MAX_ITERATIONS)",
+            );
         }
-        if self.samples == 0 {
-            return bad("samples", 0.0, "at least 1");
+        if !(1..=Self::MAX_SAMPLES).contains(&self.samples) {
+            return bad(
+                "samples",
+                self.samples as f64,
+                "in 1 ..= 65 536 (ToadConfig::MAX_SAMPLES)",
+            );
         }
         if self.elites == 0 {
             return bad("elites", 0.0, "at least 1");
@@ -232,6 +245,7 @@ impl ToadConfig {
             }
         }
         self.objective.validate()?;
+        self.objective.limits.validate()?;
         Ok(())
     }
 }

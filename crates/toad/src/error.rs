@@ -45,6 +45,31 @@ pub enum ToadError {
         /// The bad value.
         value: f64,
     },
+    /// A value is finite but outside the range the optimiser accepts (see [`crate::Problem`]'s
+    /// constants); within the ranges every output is finite.
+    #[error(
+        "{what} = {value} is out of the accepted range ({range}); check the planner's units and frame"
+    )]
+    OutOfRange {
+        /// What was out of range.
+        what: &'static str,
+        /// The value.
+        value: f64,
+        /// The accepted range.
+        range: &'static str,
+    },
+    /// The buffers for this call would not fit in memory.
+    #[error(
+        "the search buffers for {frames} frame(s) × M = {samples} samples × {poses} poses do not fit in memory;          optimise fewer frames per call or lower M"
+    )]
+    OutOfMemory {
+        /// Frames in the call.
+        frames: usize,
+        /// M.
+        samples: usize,
+        /// Poses per trajectory.
+        poses: usize,
+    },
     /// A frame of a multi-frame call has another number of poses than the first valid frame.
     #[error(
         "this frame's proposals have {got} poses but the batch's have {expected}; frames optimised together must share n_p"

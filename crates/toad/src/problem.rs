@@ -18,6 +18,19 @@ pub struct Problem<'a> {
 }
 
 impl<'a> Problem<'a> {
+    /// The fastest ego speed accepted, m/s (360 km/h: above any road vehicle).
+    pub const MAX_SPEED: f64 = 100.0;
+    /// The largest |x| or |y| of a pose accepted, m (poses are in the ego frame: 100 km).
+    pub const MAX_COORDINATE: f64 = 1.0e5;
+    /// The largest |heading| accepted, rad (headings may be unwrapped, not unbounded).
+    pub const MAX_HEADING: f64 = 1.0e4;
+    /// The accepted time steps, s.
+    pub const DT_RANGE: (f64, f64) = (1.0e-3, 10.0);
+    /// The most poses per proposal accepted.
+    pub const MAX_POSES: usize = 1000;
+    /// The largest |a| (m/s²) or |ω| (rad/s) of the last executed control accepted.
+    pub const MAX_LAST_CONTROL: f64 = 100.0;
+
     /// A problem on NAVSIM's grid (dt = 0.5 s) with no prior control (a = ω = 0).
     pub fn new(proposals: &'a [Trajectory], base_index: usize, speed: f64) -> Self {
         Self {
@@ -49,7 +62,9 @@ impl<'a> Problem<'a> {
         &self.proposals[self.base_index]
     }
 
-    /// Checks the problem and returns its horizon.
+    /// Checks the problem and returns its horizon. Beyond finiteness, every value must lie in the
+    /// ranges a planner can meet (the `MAX_*` and [`Problem::DT_RANGE`] constants): within them
+    /// every output of the optimiser is finite.
     pub fn validate(&self) -> Result<Horizon, ToadError> {
         let first = self.proposals.first().ok_or(ToadError::NoProposals)?;
         if self.base_index >= self.proposals.len() {
@@ -62,6 +77,15 @@ impl<'a> Problem<'a> {
             return Err(ToadError::EmptyProposal { index: 0 });
         }
         let horizon = Horizon::new(first.len(), self.dt)?;
+        let out_of_range = |what: &'static str, value: f64, range: &'static str| {
+            Err(ToadError::OutOfRange { what, value, range })
+        };
+        if !(Self::DT_RANGE.0..=Self::DT_RANGE.1).contains(&self.dt) {
+            return out_of_range("time step dt", self.dt, "1e-3 ..= 10 s");
+        }
+        if first.len() > Self::MAX_POSES {
+            return out_of_range("poses per proposal", first.len() as f64, "1 ..= 1000");
+        }
         for (index, t) in self.proposals.iter().enumerate() {
             if t.len() != first.len() {
                 return Err(ToadError::ProposalLength {
@@ -77,9 +101,30 @@ impl<'a> Problem<'a> {
                     value,
                 });
             }
+            for p in t.poses() {
+                if p.x.abs().max(p.y.abs()) > Self::MAX_COORDINATE {
+                    let value = if p.x.abs() > p.y.abs() { p.x } else { p.y };
+                    return out_of_range("pose coordinate", value, "|x|, |y| <= 1e5 m");
+                }
+                if p.heading.abs() > Self::MAX_HEADING {
+                    return out_of_range("pose heading", p.heading, "|heading| <= 1e4 rad");
+                }
+            }
         }
         toad_kin::check_speed(self.speed)?;
+        if self.speed > Self::MAX_SPEED {
+            return out_of_range("ego speed v0", self.speed, "0 ..= 100 m/s");
+        }
         self.last_control.check_finite("last executed control", 0)?;
+        for value in [self.last_control.accel, self.last_control.yaw_rate] {
+            if value.abs() > Self::MAX_LAST_CONTROL {
+                return out_of_range(
+                    "last executed control",
+                    value,
+                    "|a| <= 100 m/s², |ω| <= 100 rad/s",
+                );
+            }
+        }
         Ok(horizon)
     }
 }

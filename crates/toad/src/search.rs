@@ -136,8 +136,20 @@ impl Optimizer {
         let features: Vec<&S::Features> = live.iter().map(|&b| requests[b].features).collect();
         let n = steps.unwrap_or(1);
         let rows = live.len() * m.max(2);
-        self.batch_poses.resize(rows * n, Pose::default());
-        self.batch_scores.resize(rows, f64::NAN);
+        if grow(&mut self.batch_poses, rows.checked_mul(n), Pose::default()).is_err()
+            || grow(&mut self.batch_scores, Some(rows), f64::NAN).is_err()
+        {
+            return requests
+                .iter()
+                .map(|_| {
+                    Err(ToadError::OutOfMemory {
+                        frames: live.len(),
+                        samples: m,
+                        poses: n,
+                    })
+                })
+                .collect();
+        }
 
         let iteration_rows = live.len() * m;
         let selection_rows = live.len() * 2;
@@ -227,8 +239,13 @@ impl Optimizer {
                     [self.batch_scores[2 * slot], self.batch_scores[2 * slot + 1]]
                 };
                 let mean_poses = &self.batch_poses[slot * 2 * n..slot * 2 * n + n];
-                let mut outcome =
-                    self.frames[b].finish(config, &requests[b].problem, mean_poses, scores);
+                let mut outcome = self.frames[b].finish(
+                    config,
+                    &requests[b].problem,
+                    mean_poses,
+                    scores,
+                    error.is_some(),
+                );
                 outcome.scorer_error = error.take();
                 outcome.stop = stop;
                 outcomes[b] = Some(outcome);
@@ -318,6 +335,16 @@ impl Optimizer {
             elapsed: Default::default(),
         }
     }
+}
+
+/// Resizes `buffer` to `len` (None: the size overflowed) without aborting when memory runs out.
+fn grow<T: Clone>(buffer: &mut Vec<T>, len: Option<usize>, fill: T) -> Result<(), ()> {
+    let len = len.ok_or(())?;
+    if len > buffer.len() {
+        buffer.try_reserve(len - buffer.len()).map_err(|_| ())?;
+    }
+    buffer.resize(len, fill);
+    Ok(())
 }
 
 /// Scores a (multi-)frame batch; unwritten slots stay NaN and lose.
@@ -425,7 +452,8 @@ impl FrameState {
         self.last_control = problem.last_control;
         self.evaluations = 0;
         self.stats.clear();
-        self.stats.reserve(config.iterations);
+        // One entry per iteration; beyond a few thousand iterations the vector grows as it goes.
+        self.stats.reserve(config.iterations.min(4096));
         self.base_controls.resize(n, Control::default());
         invert(
             config,
@@ -708,12 +736,14 @@ impl FrameState {
     }
 
     /// Step 4: compares τ_mean (already decoded into `mean_poses`) with τ_base on S − λc·C_comf.
+    /// When the scorer failed, τ_base is returned whatever the mode and the objective.
     fn finish(
         &mut self,
         config: &ToadConfig,
         problem: &Problem<'_>,
         mean_poses: &[Pose],
         [mean_score, base_score]: [f64; 2],
+        scorer_failed: bool,
     ) -> Outcome {
         let n = self.horizon.steps();
         let model = KinematicModel::new(self.horizon);
@@ -744,7 +774,17 @@ impl FrameState {
         let finite = |s: f64| if s.is_finite() { s } else { f64::NAN };
         let mean_value = objective.selection_value(mean_score, mean_comfort);
         let base_value = objective.selection_value(base_score, base_comfort);
-        let (choice, trajectory, controls) = if config.mode == Mode::Smoothing {
+        // A candidate with a non-finite pose or control never leaves the optimiser (within the
+        // accepted input ranges none arises; this keeps the guarantee unconditional).
+        let mean_finite = mean_poses.iter().all(Pose::is_finite)
+            && self.controls[..n].iter().all(Control::is_finite);
+        let (choice, trajectory, controls) = if scorer_failed || !mean_finite {
+            (
+                Choice::Base,
+                problem.base().clone(),
+                self.base_controls.clone(),
+            )
+        } else if config.mode == Mode::Smoothing {
             (
                 Choice::Smoothed,
                 Trajectory::new(mean_poses.to_vec()),

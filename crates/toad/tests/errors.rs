@@ -263,3 +263,197 @@ fn a_failing_scorer_is_reported_to_every_frame_of_the_call() {
         assert_eq!(message, "the scorer failed: backend exploded");
     }
 }
+
+/// Every mode with every objective switch, for the hardening checks below.
+fn every_mode() -> Vec<ToadConfig> {
+    let mut configs = Vec::new();
+    for mode in [toad::Mode::Search, toad::Mode::Smoothing] {
+        for use_scorer in [true, false] {
+            let mut config = ToadConfig {
+                mode,
+                ..ToadConfig::default()
+            };
+            config.objective.use_scorer = use_scorer;
+            configs.push(config);
+        }
+    }
+    configs
+}
+
+#[test]
+fn comfort_limits_that_would_panic_a_clamp_are_refused_in_every_mode() {
+    // Smoothing used to panic in f64::clamp; search reported a CEM bounds error.
+    for config in every_mode() {
+        for limits in [
+            toad::ComfortLimits {
+                max_abs_yaw_rate: -0.5,
+                ..toad::ComfortLimits::NUPLAN
+            },
+            toad::ComfortLimits {
+                min_lon_accel: 3.0,
+                max_lon_accel: 1.0,
+                ..toad::ComfortLimits::NUPLAN
+            },
+            toad::ComfortLimits {
+                max_lon_accel: f64::NAN,
+                ..toad::ComfortLimits::NUPLAN
+            },
+        ] {
+            let mut bad = config.clone();
+            bad.objective.limits = limits;
+            let err = Optimizer::new(bad).unwrap_err();
+            assert!(
+                matches!(err, ToadError::Kin(KinError::BadComfortLimit { .. })),
+                "{:?}: {err}",
+                config.mode
+            );
+        }
+    }
+}
+
+#[test]
+fn sizes_beyond_the_bounds_are_refused_before_anything_is_allocated() {
+    // K = 1e9 aborted in `reserve`, M = 1e9 aborted, usize::MAX overflowed `m * n`.
+    for (iterations, samples) in [
+        (1_000_000_000, 64),
+        (usize::MAX, 64),
+        (5, 1_000_000_000),
+        (5, usize::MAX),
+    ] {
+        let err = Optimizer::new(ToadConfig {
+            iterations,
+            samples,
+            elites: 1,
+            deadline: Some(std::time::Duration::from_millis(50)),
+            ..ToadConfig::default()
+        })
+        .unwrap_err();
+        assert!(
+            matches!(err, ToadError::BadConfig { name, .. } if name == "iterations" || name == "samples"),
+            "K = {iterations}, M = {samples}: {err}"
+        );
+    }
+    // The bounds themselves are accepted.
+    assert!(
+        Optimizer::new(ToadConfig {
+            iterations: ToadConfig::MAX_ITERATIONS,
+            ..ToadConfig::default()
+        })
+        .is_ok()
+    );
+}
+
+#[test]
+fn finite_input_outside_the_accepted_ranges_is_refused() {
+    let good = fan(5.0, 4, 1.0, 0.0, 2);
+    let out_of_range = |problem: Problem<'_>| {
+        for config in every_mode() {
+            let result = Optimizer::new(config)
+                .unwrap()
+                .optimize(&mut ZeroScorer, &(), &problem);
+            assert!(
+                matches!(result, Err(ToadError::OutOfRange { .. })),
+                "{result:?}"
+            );
+        }
+    };
+    // Alternating ±f64::MAX poses used to give NaN poses in smoothing mode.
+    let huge: Vec<Trajectory> = (0..2)
+        .map(|_| {
+            Trajectory::new(
+                (0..8)
+                    .map(|k| {
+                        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                        toad::Pose::new(sign * f64::MAX, -sign * f64::MAX, 0.0)
+                    })
+                    .collect(),
+            )
+        })
+        .collect();
+    out_of_range(Problem::new(&huge, 0, 5.0));
+    // dt = f64::MAX gave inf poses; dt ≤ 1e-300 and v0 ≈ 1e308 gave non-finite controls.
+    out_of_range(Problem::new(&good, 0, 5.0).with_dt(f64::MAX));
+    out_of_range(Problem::new(&good, 0, 5.0).with_dt(1e-300));
+    out_of_range(Problem::new(&good, 0, 1e308));
+    out_of_range(Problem::new(&good, 0, 5.0).with_last_control(Control::new(1e300, 0.0)));
+    let mut spinning = good.clone();
+    spinning[1] = Trajectory::new(
+        spinning[1]
+            .poses()
+            .iter()
+            .map(|p| toad::Pose::new(p.x, p.y, 1e12))
+            .collect(),
+    );
+    out_of_range(Problem::new(&spinning, 0, 5.0));
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+    /// Within the accepted ranges every output is finite, in every mode, and a result that is
+    /// not the base is not worse than it.
+    #[test]
+    fn outputs_are_finite_for_any_input_in_range(
+        scale in -5.0f64..5.0,
+        dt_exp in -3.0f64..1.0,
+        speed in 0.0f64..=100.0,
+        accel in -100.0f64..=100.0,
+        yaw in -100.0f64..=100.0,
+        mode in 0usize..4,
+        seed in 0u64..1000,
+    ) {
+        let dt = 10f64.powf(dt_exp);
+        let proposals: Vec<Trajectory> = fan(speed.min(30.0), 3, 2.0, 1.0, seed)
+            .into_iter()
+            .map(|t| Trajectory::new(t.poses().iter().map(|p| {
+                toad::Pose::new(
+                    (p.x * 10f64.powf(scale)).clamp(-1e5, 1e5),
+                    (p.y * 10f64.powf(scale)).clamp(-1e5, 1e5),
+                    p.heading * 10f64.powf(scale.min(3.0)),
+                )
+            }).collect()))
+            .collect();
+        let problem = Problem::new(&proposals, 0, speed)
+            .with_dt(dt)
+            .with_last_control(Control::new(accel, yaw));
+        let config = every_mode().swap_remove(mode);
+        let mut scorer = toad::FnScorer::new(|t: &[toad::Pose]| -t[t.len() - 1].y.abs());
+        let out = Optimizer::new(config).unwrap().optimize(&mut scorer, &(), &problem).unwrap();
+        proptest::prop_assert!(out.trajectory.poses().iter().all(|p| p.is_finite()));
+        proptest::prop_assert!(out.controls.iter().all(|u| u.is_finite()));
+        if out.choice == toad::Choice::Mean {
+            proptest::prop_assert!(out.mean_value > out.base_value);
+        }
+    }
+}
+
+#[test]
+fn a_failing_scorer_returns_the_base_in_every_mode_and_objective() {
+    // Smoothing returned the smoothed trajectory, and use_scorer = false returned τ_mean, even
+    // though the scorer had failed.
+    let proposals = fan(6.0, 6, 1.0, 0.05, 3);
+    let problem = Problem::new(&proposals, 2, 6.0);
+    for config in every_mode() {
+        for fail_on in [0, 5] {
+            let mut scorer = common::FailingScorer { calls: 0, fail_on };
+            let out = Optimizer::new(config.clone())
+                .unwrap()
+                .optimize(&mut scorer, &(), &problem)
+                .unwrap();
+            if out.scorer_error.is_none() {
+                continue; // smoothing makes one call only: fail_on = 5 is never reached
+            }
+            assert_eq!(
+                out.choice,
+                toad::Choice::Base,
+                "{:?}, use_scorer {}",
+                config.mode,
+                config.objective.use_scorer
+            );
+            assert!(common::same_bits(
+                out.trajectory.poses(),
+                proposals[2].poses()
+            ));
+        }
+    }
+}
