@@ -3,6 +3,7 @@
 mod bench_latency;
 mod eval;
 mod fixtures;
+mod fuzz;
 mod isa;
 mod libtorch;
 mod scorers;
@@ -117,6 +118,17 @@ enum Cmd {
     },
     /// Installs libtorch 2.15.0 for tch (once, under target/) and prints the environment to use it.
     Libtorch,
+    /// Runs one coverage-guided fuzz target of fuzz/ (scene, optimize, torchscript) with
+    /// cargo-fuzz on the nightly toolchain (both installed on first use, a few minutes), seeded
+    /// with the project's own inputs; writes target/fuzz/<target>.{log,json} and regenerates
+    /// docs/fuzzing.md. Takes --time seconds plus the build (about 3 minutes the first time).
+    Fuzz {
+        /// The target: scene, optimize or torchscript.
+        target: String,
+        /// How long to fuzz, in seconds.
+        #[arg(long, default_value_t = 600)]
+        time: u64,
+    },
     /// Regenerates the TorchScript scorer fixtures (fixtures/scorers/) with PyTorch in target/torch-venv.
     Fixtures {
         /// Regenerate into target/fixtures-check and compare with the committed files instead.
@@ -130,6 +142,7 @@ fn main() -> Result<()> {
     let root = workspace_root();
     match cli.command {
         Cmd::Test => run_tests(&root),
+        Cmd::Fuzz { target, time } => fuzz::fuzz(&root, &target, time),
         Cmd::Ablate { scenes, isa_check } => eval::ablate(&root, scenes, isa_check),
         Cmd::Scorers {
             scenes,

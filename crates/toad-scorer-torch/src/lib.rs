@@ -48,6 +48,9 @@ mod error;
 mod scorer;
 
 pub use error::TorchScorerError;
-pub use scorer::{LoadOptions, ScoreStats, TorchFeatures, TorchScorer, set_intra_op_threads};
+pub use scorer::{
+    LoadOptions, MAX_MEMBERS, MAX_POSES, ScoreStats, TorchFeatures, TorchScorer,
+    set_intra_op_threads,
+};
 /// The tch version this crate is built on, for making observation tensors.
 pub use tch;

@@ -29,6 +29,13 @@ mod sig {
 /// Trajectories per frame in the load-time dry run.
 const DRY_M: usize = 2;
 
+/// The most poses per trajectory a module may declare (toad's `Problem::MAX_POSES`): a larger
+/// `num_poses()` is refused before anything is allocated for it.
+pub const MAX_POSES: usize = 1000;
+
+/// The most ensemble members a module may declare in `num_members()`.
+pub const MAX_MEMBERS: usize = 1024;
+
 /// The features of one frame, as `encode` returned them (one tensor or a tuple of tensors).
 ///
 /// Made by [`TorchScorer::encode_observation`] (or [`Scorer::encode`]); valid only with the
@@ -282,11 +289,11 @@ impl TorchScorer {
     /// Checks every method of the contract on the module's example observation.
     fn dry_run(&mut self) -> Result<(), Error> {
         let steps = match self.call_required("num_poses", sig::NUM_POSES, &[])? {
-            IValue::Int(n) if n > 0 => n as usize,
+            IValue::Int(n) if n > 0 && n as u64 <= MAX_POSES as u64 => n as usize,
             other => {
                 return Err(Error::OutputType {
                     method: "num_poses",
-                    expected: "a positive int",
+                    expected: "an int in 1 ..= 1000",
                     got: describe(&other),
                 });
             }
@@ -440,11 +447,11 @@ impl TorchScorer {
         all: TrajectoryBatch<'_>,
     ) -> Result<(), Error> {
         let declared = match self.module.method_is::<IValue>("num_members", &[]) {
-            Ok(IValue::Int(n)) if n > 0 => Some(n as usize),
+            Ok(IValue::Int(n)) if n > 0 && n as u64 <= MAX_MEMBERS as u64 => Some(n as usize),
             Ok(other) => {
                 return Err(Error::OutputType {
                     method: "num_members",
-                    expected: "a positive int",
+                    expected: "an int in 1 ..= 1024",
                     got: describe(&other),
                 });
             }

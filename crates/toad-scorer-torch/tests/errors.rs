@@ -102,6 +102,18 @@ fn missing_methods_are_named() {
         "{e}"
     );
     assert!(e.to_string().contains("encode(*observation"), "{e}");
+    // A billion poses used to make the dry run allocate 24 GB; a billion members are refused too.
+    for (file, method) in [
+        ("huge_num_poses", "num_poses"),
+        ("huge_num_members", "num_members"),
+    ] {
+        let e = load_err(bad(file));
+        assert!(
+            matches!(e, E::OutputType { method: m, .. } if m == method),
+            "{file}: {e}"
+        );
+        assert!(e.to_string().contains("1 ..= "), "{e}");
+    }
     let e = load_err(bad("no_num_poses"));
     assert!(
         matches!(
