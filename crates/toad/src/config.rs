@@ -115,9 +115,16 @@ pub struct ToadConfig {
     pub mode: Mode,
     /// Seed of the sampler; one seed gives bit-identical results.
     pub seed: u64,
-    /// Stop iterating once this much time has passed since the call began, and return the best
-    /// so far (still never worse than τ_base).
+    /// The budget of the whole call (search and final selection). An iteration starts only when
+    /// it and the final selection are predicted to fit in what is left; when not even the
+    /// selection fits, τ_base is returned at once. Still never worse than τ_base. The re-scoring
+    /// baseline ignores it (it makes one scorer call whatever the budget).
     pub deadline: Option<Duration>,
+    /// The predicted cost of one iteration (sampling, one scorer call for all B×M samples, refit)
+    /// before this optimiser has measured one. Without it the first call of an optimiser starts
+    /// its first iteration whenever time is left, and may overshoot the deadline by one
+    /// iteration; later calls predict from the previous call's measurements.
+    pub iteration_estimate: Option<Duration>,
 }
 
 impl Default for ToadConfig {
@@ -137,11 +144,17 @@ impl Default for ToadConfig {
             mode: Mode::Search,
             seed: 0,
             deadline: None,
+            iteration_estimate: None,
         }
     }
 }
 
 impl ToadConfig {
+    /// The most CEM iterations K accepted (the paper's largest setting is 100).
+    pub const MAX_ITERATIONS: usize = 1_000_000;
+    /// The most samples M per iteration accepted (the paper's largest setting is 128).
+    pub const MAX_SAMPLES: usize = 1 << 16;
+
     /// The paper's setting for fixed-vocabulary planners: K = 100, with the exact BM⁻¹.
     pub fn fixed_vocabulary() -> Self {
         Self {
@@ -164,11 +177,19 @@ impl ToadConfig {
                 expected,
             })
         };
-        if self.iterations == 0 {
-            return bad("iterations", 0.0, "at least 1");
+        if !(1..=Self::MAX_ITERATIONS).contains(&self.iterations) {
+            return bad(
+                "iterations",
+                self.iterations as f64,
+                "in 1 ..= 1 000 000 (ToadConfig::MAX_ITERATIONS)",
+            );
         }
-        if self.samples == 0 {
-            return bad("samples", 0.0, "at least 1");
+        if !(1..=Self::MAX_SAMPLES).contains(&self.samples) {
+            return bad(
+                "samples",
+                self.samples as f64,
+                "in 1 ..= 65 536 (ToadConfig::MAX_SAMPLES)",
+            );
         }
         if self.elites == 0 {
             return bad("elites", 0.0, "at least 1");
@@ -224,6 +245,7 @@ impl ToadConfig {
             }
         }
         self.objective.validate()?;
+        self.objective.limits.validate()?;
         Ok(())
     }
 }

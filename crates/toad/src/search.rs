@@ -4,6 +4,7 @@
 //! 2. μ0 = u_base, σ0 = max(β·std(U), ε)                                   [`FrameState::prepare`]
 //! 3. for k = 1..K: draw M samples ~ N(μ, diag σ²), clamp, roll out τ = BM(u, v0),
 //!    J(u) = S(τ) − λa·C_anchor(u) − λc·C_comf(u), keep the top E, refit μ, σ  [`Optimizer::run`]
+//!    (under a deadline, only while this iteration and step 4 are predicted to fit)
 //! 4. τ_mean = BM(clamp(μ_K), v0); return argmax of S − λc·C_comf over {τ_mean, τ_base}
 //!    (τ_base unchanged when it wins, so the result is never worse than the base)   [`Optimizer::finish`]
 //!
@@ -11,12 +12,14 @@
 //! each frame refits its own Gaussian with its own sampler, so a frame's result does not depend
 //! on the others (given a scorer that rates each trajectory independently).
 
-use std::time::Instant;
+use std::sync::Arc;
+use std::time::Duration;
 
 use toad_cem::{Cem, CemConfig, IterationStats, Layout};
 use toad_kin::{ComfortStep, Control, Horizon, KinematicModel, Pose, Trajectory};
 use toad_reward::{RewardError, Scorer, TrajectoryBatch, ranks_above};
 
+use crate::deadline::{Budget, Clock, CostMemory, Stop, SystemClock};
 use crate::population::{self, Isa};
 use crate::{Choice, Init, Inverse, Mode, Outcome, Problem, SearchSpace, ToadConfig, ToadError};
 
@@ -39,17 +42,28 @@ pub struct Optimizer {
     frames: Vec<FrameState>,
     batch_poses: Vec<Pose>,
     batch_scores: Vec<f64>,
+    clock: Arc<dyn Clock>,
+    /// The last call's iteration and selection costs, which predict the next call's.
+    costs: CostMemory,
 }
 
 impl Optimizer {
     /// An optimiser with `config`, checked.
     pub fn new(config: ToadConfig) -> Result<Self, ToadError> {
+        Self::with_clock(config, Arc::new(SystemClock::new()))
+    }
+
+    /// An optimiser that reads time from `clock` (for the deadline and [`Outcome::elapsed`]); a
+    /// deterministic clock makes deadline behaviour testable.
+    pub fn with_clock(config: ToadConfig, clock: Arc<dyn Clock>) -> Result<Self, ToadError> {
         config.validate()?;
         Ok(Self {
             config,
             frames: Vec::new(),
             batch_poses: Vec::new(),
             batch_scores: Vec::new(),
+            clock,
+            costs: CostMemory::default(),
         })
     }
 
@@ -91,7 +105,8 @@ impl Optimizer {
         scorer: &mut S,
         requests: &[FrameRequest<'_, S::Features>],
     ) -> Vec<Result<Outcome, ToadError>> {
-        let start = Instant::now();
+        let clock = Arc::clone(&self.clock);
+        let start = clock.now();
         let config = &self.config;
         let m = config.samples;
         if self.frames.len() < requests.len() {
@@ -121,17 +136,40 @@ impl Optimizer {
         let features: Vec<&S::Features> = live.iter().map(|&b| requests[b].features).collect();
         let n = steps.unwrap_or(1);
         let rows = live.len() * m.max(2);
-        self.batch_poses.resize(rows * n, Pose::default());
-        self.batch_scores.resize(rows, f64::NAN);
+        if grow(&mut self.batch_poses, rows.checked_mul(n), Pose::default()).is_err()
+            || grow(&mut self.batch_scores, Some(rows), f64::NAN).is_err()
+        {
+            return requests
+                .iter()
+                .map(|_| {
+                    Err(ToadError::OutOfMemory {
+                        frames: live.len(),
+                        samples: m,
+                        poses: n,
+                    })
+                })
+                .collect();
+        }
 
+        let iteration_rows = live.len() * m;
+        let selection_rows = live.len() * 2;
+        let mut budget = Budget::new(
+            config.deadline,
+            config.iteration_estimate,
+            &self.costs,
+            start,
+            iteration_rows,
+            selection_rows,
+        );
         let mut scorer_error = None;
-        let mut deadline_hit = false;
+        let mut stop = Stop::Completed;
         match config.mode {
             Mode::Search => {
                 // Step 3: K iterations of sample → clamp → BM → J → top E → refit.
                 for _k in 0..config.iterations {
-                    if config.deadline.is_some_and(|d| start.elapsed() >= d) {
-                        deadline_hit = true;
+                    let began = clock.now();
+                    if !budget.iteration_fits(began) {
+                        stop = Stop::Deadline;
                         break;
                     }
                     for (slot, &b) in live.iter().enumerate() {
@@ -143,6 +181,7 @@ impl Optimizer {
                         .expect("the batch buffer holds whole trajectories");
                     if let Err(e) = score_all(scorer, &features, batch, scores) {
                         scorer_error = Some(e);
+                        stop = Stop::ScorerFailed;
                         break;
                     }
                     for (slot, &b) in live.iter().enumerate() {
@@ -151,6 +190,7 @@ impl Optimizer {
                             errors[b] = Some(e);
                         }
                     }
+                    budget.record_iteration(clock.now().saturating_sub(began));
                 }
             }
             Mode::Smoothing | Mode::Rescoring => {}
@@ -158,9 +198,18 @@ impl Optimizer {
 
         // Step 4 (or a baseline's choice), frame by frame.
         let mut outcomes: Vec<Option<Outcome>> = (0..requests.len()).map(|_| None).collect();
+        let mut selection_cost = None;
+        let selection_start = clock.now();
         if config.mode == Mode::Rescoring {
             for &b in &live {
                 outcomes[b] = Some(self.rescore(scorer, &requests[b], b, n));
+            }
+        } else if scorer_error.is_none() && !budget.selection_fits(selection_start) {
+            // Not even step 4 fits: τ_base at once, unscored.
+            for &b in &live {
+                let mut outcome = self.frames[b].unscored_base(&requests[b].problem);
+                outcome.stop = Stop::DeadlineBeforeSelection;
+                outcomes[b] = Some(outcome);
             }
         } else {
             let failed = scorer_error.is_some();
@@ -174,6 +223,7 @@ impl Optimizer {
                     .expect("the batch buffer holds whole trajectories");
                 if let Err(e) = score_all(scorer, &features, batch, finals) {
                     scorer_error = Some(e);
+                    stop = Stop::ScorerFailed;
                 }
             }
             for (slot, &b) in live.iter().enumerate() {
@@ -189,15 +239,25 @@ impl Optimizer {
                     [self.batch_scores[2 * slot], self.batch_scores[2 * slot + 1]]
                 };
                 let mean_poses = &self.batch_poses[slot * 2 * n..slot * 2 * n + n];
-                let mut outcome =
-                    self.frames[b].finish(config, &requests[b].problem, mean_poses, scores);
+                let mut outcome = self.frames[b].finish(
+                    config,
+                    &requests[b].problem,
+                    mean_poses,
+                    scores,
+                    error.is_some(),
+                );
                 outcome.scorer_error = error.take();
-                outcome.deadline_hit = deadline_hit;
+                outcome.stop = stop;
                 outcomes[b] = Some(outcome);
             }
+            if !failed && stop != Stop::ScorerFailed {
+                selection_cost =
+                    Some((clock.now().saturating_sub(selection_start), selection_rows));
+            }
         }
+        budget.remember(&mut self.costs, iteration_rows, selection_cost);
 
-        let elapsed = start.elapsed();
+        let elapsed = clock.now().saturating_sub(start);
         errors
             .into_iter()
             .zip(outcomes)
@@ -266,11 +326,25 @@ impl Optimizer {
             base_value: f64::NAN,
             iterations: Vec::new(),
             evaluations: count,
-            deadline_hit: false,
+            stop: if result.is_ok() {
+                Stop::Completed
+            } else {
+                Stop::ScorerFailed
+            },
             scorer_error: result.err(),
             elapsed: Default::default(),
         }
     }
+}
+
+/// Resizes `buffer` to `len` (None: the size overflowed) without aborting when memory runs out.
+fn grow<T: Clone>(buffer: &mut Vec<T>, len: Option<usize>, fill: T) -> Result<(), ()> {
+    let len = len.ok_or(())?;
+    if len > buffer.len() {
+        buffer.try_reserve(len - buffer.len()).map_err(|_| ())?;
+    }
+    buffer.resize(len, fill);
+    Ok(())
 }
 
 /// Scores a (multi-)frame batch; unwritten slots stay NaN and lose.
@@ -378,7 +452,8 @@ impl FrameState {
         self.last_control = problem.last_control;
         self.evaluations = 0;
         self.stats.clear();
-        self.stats.reserve(config.iterations);
+        // One entry per iteration; beyond a few thousand iterations the vector grows as it goes.
+        self.stats.reserve(config.iterations.min(4096));
         self.base_controls.resize(n, Control::default());
         invert(
             config,
@@ -661,12 +736,14 @@ impl FrameState {
     }
 
     /// Step 4: compares τ_mean (already decoded into `mean_poses`) with τ_base on S − λc·C_comf.
+    /// When the scorer failed, τ_base is returned whatever the mode and the objective.
     fn finish(
         &mut self,
         config: &ToadConfig,
         problem: &Problem<'_>,
         mean_poses: &[Pose],
         [mean_score, base_score]: [f64; 2],
+        scorer_failed: bool,
     ) -> Outcome {
         let n = self.horizon.steps();
         let model = KinematicModel::new(self.horizon);
@@ -697,7 +774,17 @@ impl FrameState {
         let finite = |s: f64| if s.is_finite() { s } else { f64::NAN };
         let mean_value = objective.selection_value(mean_score, mean_comfort);
         let base_value = objective.selection_value(base_score, base_comfort);
-        let (choice, trajectory, controls) = if config.mode == Mode::Smoothing {
+        // A candidate with a non-finite pose or control never leaves the optimiser (within the
+        // accepted input ranges none arises; this keeps the guarantee unconditional).
+        let mean_finite = mean_poses.iter().all(Pose::is_finite)
+            && self.controls[..n].iter().all(Control::is_finite);
+        let (choice, trajectory, controls) = if scorer_failed || !mean_finite {
+            (
+                Choice::Base,
+                problem.base().clone(),
+                self.base_controls.clone(),
+            )
+        } else if config.mode == Mode::Smoothing {
             (
                 Choice::Smoothed,
                 Trajectory::new(mean_poses.to_vec()),
@@ -726,9 +813,27 @@ impl FrameState {
             base_value,
             iterations: std::mem::take(&mut self.stats),
             evaluations: self.evaluations + 2,
-            deadline_hit: false,
+            stop: Stop::Completed,
             scorer_error: None,
             elapsed: Default::default(),
+        }
+    }
+
+    /// τ_base as it is, unscored: what a call returns when the deadline leaves no time for step 4.
+    fn unscored_base(&mut self, problem: &Problem<'_>) -> Outcome {
+        Outcome {
+            trajectory: problem.base().clone(),
+            controls: self.base_controls.clone(),
+            choice: Choice::Base,
+            mean_score: f64::NAN,
+            mean_value: f64::NAN,
+            base_score: f64::NAN,
+            base_value: f64::NAN,
+            iterations: std::mem::take(&mut self.stats),
+            evaluations: self.evaluations,
+            stop: Stop::DeadlineBeforeSelection,
+            scorer_error: None,
+            elapsed: Duration::ZERO,
         }
     }
 }
