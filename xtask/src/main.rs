@@ -23,11 +23,14 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Runs every check CI runs: rustfmt, clippy -D warnings, all tests, the API docs (libtorch
-    /// is installed under target/ on first use unless LIBTORCH points at one).
+    /// Runs every check CI runs: rustfmt, clippy -D warnings, all tests (the golden tests a second
+    /// time with libtorch's kernels capped at AVX2), the API docs. Writes only under target/
+    /// (libtorch is installed there on first use unless LIBTORCH points at one); about 12 minutes
+    /// on a fresh 2-core machine.
     Test,
     /// Runs the paper's tables on the synthetic benchmark with the learned scorers and writes
-    /// docs/results/ablation.md (libtorch is installed under target/ on first use).
+    /// docs/results/ablation.md (libtorch is installed under target/ on first use); about 26
+    /// minutes at 140 test scenes per split on 2 cores (twice that with --isa-check).
     Ablate {
         /// Test scenes per split.
         #[arg(long, default_value_t = 140)]
