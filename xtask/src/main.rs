@@ -74,7 +74,10 @@ enum Cmd {
         #[arg(long, default_value_t = 100)]
         scenes: usize,
     },
-    /// Runs the latency benchmarks and regenerates docs/performance.md.
+    /// Runs the latency benchmarks (criterion: the search, the deadline grid quiet and under load,
+    /// toad-sim's scoring, the TorchScript heads, the lockstep frames) and regenerates
+    /// docs/performance.md from target/criterion; about 18 minutes on 2 cores (the machine
+    /// should be otherwise idle).
     BenchLatency {
         /// Shorter measurement (noisier figures).
         #[arg(long)]
@@ -119,7 +122,8 @@ enum Cmd {
         #[arg(long, value_parser = ["generalising", "vocabulary"])]
         only: Option<String>,
     },
-    /// Installs libtorch 2.15.0 for tch (once, under target/) and prints the environment to use it.
+    /// Installs libtorch 2.15.0 for tch (once, under target/libtorch, from the PyPI wheel; about a
+    /// minute) and prints the environment to use it.
     Libtorch,
     /// Runs one coverage-guided fuzz target of fuzz/ (scene, optimize, torchscript) with
     /// cargo-fuzz on the nightly toolchain (both installed on first use, a few minutes), seeded
@@ -132,7 +136,9 @@ enum Cmd {
         #[arg(long, default_value_t = 600)]
         time: u64,
     },
-    /// Regenerates the TorchScript scorer fixtures (fixtures/scorers/) with PyTorch in target/torch-venv.
+    /// Regenerates the TorchScript scorer fixtures (fixtures/scorers/) with PyTorch in
+    /// target/torch-venv (made on first use, several minutes); the export itself takes under a
+    /// minute.
     Fixtures {
         /// Regenerate into target/fixtures-check and compare with the committed files instead.
         #[arg(long)]

@@ -17,6 +17,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use toad::{
     Choice, Control, Ensemble, Init, Inverse, Mode, Objective, Optimizer, Problem, Scorer,
@@ -353,13 +354,20 @@ fn run_frame<S: Scorer<Observation = Scene>>(
     ))
 }
 
-/// Runs one variant over all frames (in parallel) and scores the result with the true metric.
-fn evaluate(pool: &ScorerPool, frames: &Frames, variant: &Variant) -> Result<RowResult> {
+/// Runs one variant over all frames (in parallel) and scores the result with the true metric;
+/// `bar` advances by one per frame.
+fn evaluate(
+    pool: &ScorerPool,
+    frames: &Frames,
+    variant: &Variant,
+    bar: &ProgressBar,
+) -> Result<RowResult> {
     let per_frame = frames
         .scenes
         .par_iter()
         .zip(&frames.proposals)
         .map(|(scene, proposals)| -> Result<FrameResult> {
+            let _tick = Tick(bar);
             let Some(config) = &variant.config else {
                 let m = scene.score(proposals.base_trajectory())?;
                 return Ok((
@@ -405,9 +413,58 @@ fn evaluate(pool: &ScorerPool, frames: &Frames, variant: &Variant) -> Result<Row
     })
 }
 
+/// Advances a progress bar by one when dropped (a frame counts whether it succeeded or not).
+struct Tick<'a>(&'a ProgressBar);
+
+impl Drop for Tick<'_> {
+    fn drop(&mut self) {
+        self.0.inc(1);
+    }
+}
+
+/// The run's progress bars: one for the whole run (in rows), one per table (in frames). Both
+/// are hidden when stderr is not a terminal, where the finished rows are printed one per line.
+struct Progress {
+    multi: MultiProgress,
+    overall: ProgressBar,
+}
+
+impl Progress {
+    fn new(rows: usize) -> Self {
+        let multi = MultiProgress::new();
+        let overall = multi.add(ProgressBar::new(rows as u64));
+        overall.set_style(
+            ProgressStyle::with_template("all tables [{bar:30}] {pos}/{len} rows, ETA {eta}")
+                .expect("a valid template"),
+        );
+        Self { multi, overall }
+    }
+
+    fn table(&self, title: &str, planner: &str, frames: usize) -> ProgressBar {
+        let bar = self.multi.add(ProgressBar::new(frames as u64));
+        bar.set_style(
+            ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} frames, ETA {eta}")
+                .expect("a valid template"),
+        );
+        bar.set_message(format!("{title} / {planner}"));
+        bar
+    }
+
+    /// A finished row: above the bars on a terminal, a plain line otherwise.
+    fn row(&self, line: String) {
+        if self.multi.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            let _ = self.multi.println(line);
+        }
+        self.overall.inc(1);
+    }
+}
+
 fn table(
     out: &mut String,
     pool: &ScorerPool,
+    progress: &Progress,
     title: &str,
     frames: &Frames,
     variants: &[Variant],
@@ -428,8 +485,9 @@ fn table(
     )?;
     writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|")?;
     let mut vanilla: Option<RowResult> = None;
+    let bar = progress.table(title, &frames.planner, variants.len() * frames.scenes.len());
     for v in variants {
-        let r = evaluate(pool, frames, v)?;
+        let r = evaluate(pool, frames, v, &bar)?;
         let base = vanilla.get_or_insert_with(|| r.clone());
         let rel = if base.mean > 0.0 {
             100.0 * (r.mean - base.mean) / base.mean
@@ -459,13 +517,14 @@ fn table(
             100.0 * r.changed,
             r.millis
         )?;
-        eprintln!(
+        progress.row(format!(
             "  {title} / {} / {}: {:.2}",
             frames.planner,
             v.name,
             100.0 * r.mean
-        );
+        ));
     }
+    bar.finish_and_clear();
     writeln!(out)?;
     Ok(())
 }
@@ -503,6 +562,12 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
          the cost of the reward included.\n"
     )?;
     let vocabulary = Arc::new(Vocabulary::standard()?);
+    // Rows of every table, for the overall bar: three gain tables per split, and the component
+    // and M/K/E tables on the navhard-like split.
+    let gain_tables = 2
+        * (2 * gain_rows(&ToadConfig::default(), true).len()
+            + gain_rows(&ToadConfig::default(), false).len());
+    let progress = Progress::new(gain_tables + component_rows().len() + grid_rows().len());
     for split in [Split::Navhard, Split::Navtest] {
         let (metric, weights) = metric_of(split);
         let pool = ScorerPool::new(root, weights, PLANNER_SEED);
@@ -534,6 +599,7 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
         table(
             &mut out,
             pool,
+            &progress,
             gain,
             &imitation,
             &gain_rows(&ToadConfig::default(), true),
@@ -541,6 +607,7 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
         table(
             &mut out,
             pool,
+            &progress,
             gain,
             &vocab,
             &gain_rows(&ToadConfig::fixed_vocabulary(), true),
@@ -548,6 +615,7 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
         table(
             &mut out,
             pool,
+            &progress,
             gain,
             &single,
             &gain_rows(&ToadConfig::default(), false),
@@ -556,6 +624,7 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
             table(
                 &mut out,
                 pool,
+                &progress,
                 "Component ablation (Tab. 3)",
                 &imitation,
                 &component_rows(),
@@ -563,12 +632,14 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
             table(
                 &mut out,
                 pool,
+                &progress,
                 "M, K and E (Fig. 3)",
                 &imitation,
                 &grid_rows(),
             )?;
         }
     }
+    progress.overall.finish_and_clear();
     writeln!(
         out,
         "Machine: {machine}. Wall time of the whole run: {:.0} s.",

@@ -316,11 +316,12 @@ impl Case {
                 _ => Mode::Search,
             },
             seed: u.arbitrary()?,
-            // Large K only under a deadline, so that a case stays short.
             deadline: None,
             ..ToadConfig::default()
         };
-        if config.iterations > 12 || u.ratio(1, 8)? {
+        // Large K or M only under a deadline, so that a case stays short (the work is legitimate,
+        // K·M rollouts, but under the sanitizer it would trip libFuzzer's timeout).
+        if config.iterations > 12 || config.samples > 48 || u.ratio(1, 8)? {
             config.deadline = Some(Duration::from_micros(u.int_in_range(0..=20_000)?));
         }
         config.objective.anchor_weight = draw_value(u, 0.0, 2.0)?;

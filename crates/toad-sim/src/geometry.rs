@@ -19,6 +19,13 @@ pub const MAX_COORD: f64 = 1e7;
 /// vehicle, and what bounds the work of one scoring call.
 pub const MAX_SPEED: f64 = 100.0;
 
+/// The largest |acceleration| (m/s²) or |yaw rate| (rad/s) a scene may hold, and the largest
+/// perception-noise scale.
+pub const MAX_RATE: f64 = 100.0;
+
+/// The largest |heading| or |steering angle| a scene may hold, rad (unwrapped, not unbounded).
+pub const MAX_HEADING: f64 = 1.0e4;
+
 fn check_range(points: &[Vec2], what: &'static str) -> Result<(), SimError> {
     if let Some(i) = points.iter().position(|p| !p.is_finite()) {
         return Err(SimError::NonFinite { what, index: i });

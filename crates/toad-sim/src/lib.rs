@@ -71,9 +71,9 @@ pub use export::{
 };
 pub use generate::{generate_scene, generate_scene_pair, scene_seed};
 pub use geometry::{
-    Aabb, MAX_COORD, MAX_SPEED, OrientedBox, Polygon, Polyline, Projection, Vec2, convex_intersect,
-    point_in_ring, point_segment_distance, rings_intersect, segment_intersects_convex,
-    segments_intersect,
+    Aabb, MAX_COORD, MAX_HEADING, MAX_RATE, MAX_SPEED, OrientedBox, Polygon, Polyline, Projection,
+    Vec2, convex_intersect, point_in_ring, point_segment_distance, rings_intersect,
+    segment_intersects_convex, segments_intersect,
 };
 pub use idm::{IdmParams, Obstacle, idm_rollout};
 pub use metrics::{MetricKind, Metrics, TRAJ_DT, TRAJ_POSES, two_frame_comfort};

@@ -9,7 +9,9 @@ use serde::{Deserialize, Serialize};
 use toad_kin::{Pose, Trajectory};
 
 use crate::SimError;
-use crate::geometry::{MAX_COORD, MAX_SPEED, OrientedBox, Polygon, Polyline, Vec2};
+use crate::geometry::{
+    MAX_COORD, MAX_HEADING, MAX_RATE, MAX_SPEED, OrientedBox, Polygon, Polyline, Vec2,
+};
 
 /// Agent states per agent: t = 0, 0.1, …, 5.0 s (4 s of scoring plus the 1 s TTC look-ahead).
 pub const AGENT_STEPS: usize = 51;
@@ -584,8 +586,14 @@ impl Scene {
                 e.speed
             ));
         }
-        if !(e.accel.is_finite() && e.yaw_rate.is_finite() && e.steering_angle.is_finite()) {
-            return bad("ego acceleration, yaw rate or steering angle is not finite".into());
+        // Rates and angles a vehicle can have; beyond them the observation's float32 tokens
+        // would overflow (a yaw rate of 1e57 is finite in f64, −∞ in f32).
+        let rate_ok = |x: f64| x.is_finite() && x.abs() <= MAX_RATE;
+        let heading_ok = |x: f64| x.is_finite() && x.abs() <= MAX_HEADING;
+        if !(rate_ok(e.accel) && rate_ok(e.yaw_rate) && heading_ok(e.steering_angle)) {
+            return bad(format!(
+                "ego acceleration, yaw rate or steering angle is not finite or beyond {MAX_RATE}                  (m/s², rad/s) / {MAX_HEADING} rad"
+            ));
         }
         if e.history.len() != HISTORY_STEPS {
             return bad(format!(
@@ -601,12 +609,15 @@ impl Scene {
         }) {
             return bad("ego history contains a non-finite value".into());
         }
-        if e.history
-            .iter()
-            .any(|h| !(h.speed.abs() <= MAX_SPEED && place_ok(h.pose.x, h.pose.y)))
-        {
+        if e.history.iter().any(|h| {
+            !(h.speed.abs() <= MAX_SPEED
+                && place_ok(h.pose.x, h.pose.y)
+                && heading_ok(h.pose.heading)
+                && rate_ok(h.accel)
+                && rate_ok(h.yaw_rate))
+        }) {
             return bad(format!(
-                "ego history has a speed beyond {MAX_SPEED} m/s or a position beyond {MAX_COORD} m"
+                "ego history has a speed beyond {MAX_SPEED} m/s, a position beyond {MAX_COORD} m,                  a heading beyond {MAX_HEADING} rad or a rate beyond {MAX_RATE}"
             ));
         }
         for a in &self.agents {
@@ -636,10 +647,13 @@ impl Scene {
             if !a.past.iter().all(finite) {
                 return bad(format!("agent {} has a non-finite past state", a.id));
             }
-            let in_range = |s: &AgentState| s.speed.abs() <= MAX_SPEED && place_ok(s.x, s.y);
+            let in_range = |s: &AgentState| {
+                s.speed.abs() <= MAX_SPEED && place_ok(s.x, s.y) && heading_ok(s.heading)
+            };
             if !(a.states.iter().all(in_range) && a.past.iter().all(in_range)) {
                 return bad(format!(
-                    "agent {} has a speed beyond {MAX_SPEED} m/s or a position beyond {MAX_COORD} m",
+                    "agent {} has a speed beyond {MAX_SPEED} m/s, a position beyond {MAX_COORD} m \
+                     or a heading beyond {MAX_HEADING} rad",
                     a.id
                 ));
             }
@@ -669,14 +683,19 @@ impl Scene {
         }
         if self.expert.len() != 8
             || self.expert.first_non_finite().is_some()
-            || !self.expert.poses().iter().all(|p| place_ok(p.x, p.y))
+            || !self
+                .expert
+                .poses()
+                .iter()
+                .all(|p| place_ok(p.x, p.y) && heading_ok(p.heading))
         {
             return bad(format!(
                 "the expert trajectory must have 8 finite poses within {MAX_COORD} m"
             ));
         }
-        if !self.perception_noise.is_finite() || self.perception_noise < 0.0 {
-            return bad("perception noise must be finite and ≥ 0".into());
+        if !(self.perception_noise.is_finite() && (0.0..=MAX_RATE).contains(&self.perception_noise))
+        {
+            return bad(format!("perception noise must be in 0 ..= {MAX_RATE}"));
         }
         Ok(())
     }

@@ -459,6 +459,27 @@ fn out_of_range_speeds_and_positions_are_refused_not_hung() {
         scene.score(&Trajectory::new(far)),
         Err(SimError::TrajectoryOutOfRange { index: 0, .. })
     ));
+    // A finite yaw rate beyond f32's range made the observation's ego token −∞ (found by the
+    // scene fuzzer); rates, headings and the noise scale are bounded now.
+    for set in [
+        |s: &mut Scene| s.ego.yaw_rate = -2e57,
+        |s: &mut Scene| s.ego.accel = 1e39,
+        |s: &mut Scene| s.ego.steering_angle = 1e300,
+        |s: &mut Scene| s.ego.history[3].yaw_rate = 1e200,
+        |s: &mut Scene| s.perception_noise = 1e40,
+        |s: &mut Scene| s.expert = Trajectory::new(vec![Pose::new(1.0, 0.0, 1e39); 8]),
+    ] {
+        let mut bad = scene.clone();
+        set(&mut bad);
+        bad.invalidate_cache();
+        assert!(matches!(bad.validate(), Err(SimError::InvalidScene(_))));
+    }
+    assert!(
+        Observation::perceive(&scene, 3)
+            .tokens
+            .iter()
+            .all(|t| t.is_finite())
+    );
     // The accepted top speed still scores.
     let mut fast = scene.clone();
     fast.ego.speed = toad_sim::MAX_SPEED;
