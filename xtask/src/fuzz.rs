@@ -41,6 +41,10 @@ const EARLIER_FINDINGS: &[&str] = &[
     "2026-12-16, optimize: a case with M in the thousands and no deadline took more than 10 s \
      under the sanitizer (legitimate work, K·M rollouts); the harness now sets a deadline \
      whenever K > 12 or M > 48.",
+    "2026-12-16, optimize (second run): with M = 44 702 and every J tied, one refit took 0.5 s \
+     (1 s under the sanitizer): toad-cem's elite ranking counted ranks among all tied \
+     candidates, quadratic in M. Above 256 candidates it now selects in O(M) (the same order, \
+     tested against a full sort on large tied and non-finite populations); the case takes 13 ms.",
 ];
 
 /// Runs `target` for `seconds` and regenerates docs/fuzzing.md.

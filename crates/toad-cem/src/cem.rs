@@ -647,6 +647,10 @@ fn scale_rows<const BOUNDED: bool>(
 /// The largest E for which [`rank_elites`] uses its insertion passes.
 const INSERTION_MAX_ELITES: usize = 32;
 
+/// The most candidates [`rank_elites`] ranks by counting (quadratic in their number); more, as
+/// when many J tie, go to the selection path.
+const MAX_CANDIDATES: usize = 256;
+
 /// Writes the E best rows in [`rank_order`], best first, to `order[..elites]`.
 ///
 /// Quickselect with a comparator that has to look up, classify and tie-break two values per
@@ -669,7 +673,9 @@ fn rank_elites(
     keys: &mut [f64],
     candidates: &mut [usize],
 ) {
-    if elites > INSERTION_MAX_ELITES {
+    // O(M + E log E) whatever the values: for many elites, and when ties leave too many
+    // candidates for the quadratic ranking below (all J equal or non-finite, say).
+    let select = |order: &mut [usize]| {
         for (i, slot) in order.iter_mut().enumerate() {
             *slot = i;
         }
@@ -678,6 +684,9 @@ fn rank_elites(
             order.select_nth_unstable_by(elites - 1, by_rank);
         }
         order[..elites].sort_unstable_by(by_rank);
+    };
+    if elites > INSERTION_MAX_ELITES {
+        select(order);
         return;
     }
     let key = |value: f64| {
@@ -707,6 +716,11 @@ fn rank_elites(
     for (row, &value) in values.iter().enumerate() {
         candidates[count] = row;
         count += usize::from(key(value) >= bound);
+    }
+
+    if count > MAX_CANDIDATES {
+        select(order);
+        return;
     }
 
     // 3. Each candidate's rank among the candidates: the number that beat it, i.e. earlier
@@ -815,12 +829,21 @@ mod tests {
             f64::NAN,
         ];
         for trial in 0..3000 {
-            let population = rng.random_range(1..120);
+            // Every 10th trial a large population, often all tied or all non-finite: more
+            // candidates than the counting pass takes.
+            let population = if trial % 10 == 0 {
+                rng.random_range(300..2000)
+            } else {
+                rng.random_range(1..120)
+            };
             let elites = rng.random_range(1..=population.min(INSERTION_MAX_ELITES + 8));
             let values: Vec<f64> = (0..population)
-                .map(|_| match rng.random_range(0..4) {
-                    0 => specials[rng.random_range(0..specials.len())],
-                    1 => f64::from(rng.random_range(-3i8..3)),
+                .map(|_| match (trial % 30, rng.random_range(0..4)) {
+                    (0, _) => 1.5,
+                    (10, _) => f64::NAN,
+                    (20, _) => f64::from(rng.random_range(-1i8..1)),
+                    (_, 0) => specials[rng.random_range(0..specials.len())],
+                    (_, 1) => f64::from(rng.random_range(-3i8..3)),
                     _ => rng.random::<f64>() * 10.0 - 5.0,
                 })
                 .collect();

@@ -72,6 +72,9 @@ pub fn optimize(data: &[u8]) {
     let Ok(case) = Case::draw(&mut u) else {
         return;
     };
+    if std::env::var_os("TOAD_FUZZ_DEBUG").is_some() {
+        eprintln!("{case:#?}");
+    }
     let mut scorer = FuzzScorer::new(case.behaviour);
     let problem = case.problem();
     let Ok(mut toad) = Optimizer::new(case.config.clone()) else {
@@ -237,6 +240,7 @@ impl Scorer for FuzzScorer {
 }
 
 /// One drawn case.
+#[derive(Debug)]
 struct Case {
     proposals: Vec<Trajectory>,
     base_index: usize,
