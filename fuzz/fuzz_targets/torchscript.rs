@@ -14,8 +14,9 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     };
     let poses = vec![Pose::default(); 2 * scorer.steps()];
     let batch = TrajectoryBatch::new(&poses, scorer.steps()).expect("whole trajectories");
-    if let Ok(IValue::TensorList(observation)) =
-        scorer.module().method_is::<IValue>("example_observation", &[])
+    if let Ok(IValue::TensorList(observation)) = scorer
+        .module()
+        .method_is::<IValue>("example_observation", &[])
         && let Ok(features) = scorer.encode_observation(&observation)
     {
         let mut scores = [0.0; 2];
