@@ -45,6 +45,11 @@ const EARLIER_FINDINGS: &[&str] = &[
      (1 s under the sanitizer): toad-cem's elite ranking counted ranks among all tied \
      candidates, quadratic in M. Above 256 candidates it now selects in O(M) (the same order, \
      tested against a full sort on large tied and non-finite populations); the case takes 13 ms.",
+    "2026-12-16, torchscript: a mutated module declaring a 31 GB tensor made the sanitizer's \
+     allocator abort inside libtorch's loader. Without the sanitizer libtorch throws \
+     std::bad_alloc and `load_bytes` returns `Corrupt` (15 ms, 288 MB peak RSS, checked by \
+     hand); the target now runs with allocator_may_return_null=1 and no libFuzzer malloc limit, \
+     so that it sees what production sees (the 4 GiB RSS limit stays).",
 ];
 
 /// Runs `target` for `seconds` and regenerates docs/fuzzing.md.
@@ -91,8 +96,15 @@ pub fn fuzz(root: &Path, target: &str, seconds: u64) -> Result<()> {
         // LeakSanitizer reports a few hundred bytes per input, allocated through tch's
         // `CModule::method_is` (argument IValues) and inside libtorch's allocator, and stops at
         // the first input. Off for this target; -rss_limit_mb still catches memory that grows.
-        cmd.arg("-detect_leaks=0")
-            .env("ASAN_OPTIONS", "detect_leaks=0:detect_odr_violation=0");
+        // A module may declare a tensor far larger than memory: libtorch's loader then throws
+        // std::bad_alloc, which the loader reports as a corrupt module. The sanitizer's allocator
+        // aborts instead unless it may return null, and libFuzzer's malloc limit (the RSS limit
+        // by default) would stop at the request itself: let both behave as production does.
+        cmd.args(["-detect_leaks=0", "-malloc_limit_mb=1048576"])
+            .env(
+                "ASAN_OPTIONS",
+                "detect_leaks=0:detect_odr_violation=0:allocator_may_return_null=1",
+            );
     }
     eprintln!("$ {cmd:?}");
     let output = cmd
