@@ -192,14 +192,15 @@ fn deadline_table(root: &Path, summary: &str) -> Result<String> {
             c[k].as_f64()
                 .with_context(|| format!("{k} missing in {}", path.display()))
         };
-        let budget = get("budget_ms")? * 1e6;
+        let budget_ms = get("budget_ms")?;
+        let budget = budget_ms * 1e6;
         let (p50, p99, max) = (get("p50_ns")?, get("p99_ns")?, get("max_ns")?);
         let mark = |ratio: f64, limit: f64| if ratio <= limit { "" } else { " ✗" };
         writeln!(
             table,
             "| {} | {} ms | {} | {} | {} | {} | {:.3}{} | {:.3}{} | {} | {:.1} % |",
             human(get("scorer_us")? * 1e3),
-            get("budget_ms")?,
+            budget_ms,
             get("calls")?,
             human(p50),
             human(p99),

@@ -141,13 +141,13 @@ pub fn fuzz(root: &Path, target: &str, seconds: u64) -> Result<()> {
 
 /// Installs the nightly toolchain and cargo-fuzz when missing.
 fn ensure_tools(root: &Path) -> Result<()> {
-    let has_nightly = Command::new("rustup")
-        .args(["run", "nightly", "rustc", "--version"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !has_nightly {
+    let succeeds = |cmd: &mut Command| {
+        cmd.stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if !succeeds(Command::new("rustup").args(["run", "nightly", "rustc", "--version"])) {
         run(Command::new("rustup").args([
             "toolchain",
             "install",
@@ -156,14 +156,11 @@ fn ensure_tools(root: &Path) -> Result<()> {
             "minimal",
         ]))?;
     }
-    let has_fuzz = Command::new("cargo")
-        .args(["+nightly", "fuzz", "--version"])
-        .env_remove("RUSTUP_TOOLCHAIN")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !has_fuzz {
+    if !succeeds(
+        Command::new("cargo")
+            .args(["+nightly", "fuzz", "--version"])
+            .env_remove("RUSTUP_TOOLCHAIN"),
+    ) {
         run(cargo(root).args(["install", "cargo-fuzz", "--locked"]))?;
     }
     Ok(())

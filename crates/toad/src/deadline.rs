@@ -132,6 +132,9 @@ pub(crate) struct Budget {
     selection: Option<Duration>,
     /// The configured estimate (the floor of a remembered cost's decay).
     estimate: Option<Duration>,
+    /// Trajectories scored per iteration and in the final selection.
+    iteration_rows: usize,
+    selection_rows: usize,
 }
 
 impl Budget {
@@ -152,15 +155,19 @@ impl Budget {
             prior_iteration: memory.iteration.predict(iteration_rows).or(estimate),
             selection: memory.selection.predict(selection_rows),
             estimate,
+            iteration_rows,
+            selection_rows,
         }
     }
 
-    fn elapsed(&self, now: Duration) -> Duration {
-        now.saturating_sub(self.start)
-    }
-
-    fn remaining(&self, now: Duration) -> Option<Duration> {
-        self.deadline.map(|d| d.saturating_sub(self.elapsed(now)))
+    /// Whether work predicted to cost `cost` fits in what is left at `now`: always without a
+    /// deadline, never once it has passed, and whenever time is left if there is no prediction.
+    fn fits(&self, now: Duration, cost: Option<Duration>) -> bool {
+        let Some(deadline) = self.deadline else {
+            return true;
+        };
+        let remaining = deadline.saturating_sub(now.saturating_sub(self.start));
+        !remaining.is_zero() && cost.is_none_or(|c| c <= remaining)
     }
 
     /// The predicted cost of the final selection: measured before, else one iteration's (scoring
@@ -173,27 +180,14 @@ impl Budget {
     /// Without any prediction (the first call of an optimiser with no configured estimate) an
     /// iteration is started whenever time is left.
     pub(crate) fn iteration_fits(&self, now: Duration) -> bool {
-        let Some(remaining) = self.remaining(now) else {
-            return true;
-        };
-        if remaining.is_zero() {
-            return false;
-        }
-        match self.iteration.or(self.prior_iteration) {
-            Some(iteration) => iteration + self.selection_cost().unwrap_or(iteration) <= remaining,
-            None => true,
-        }
+        let iteration = self.iteration.or(self.prior_iteration);
+        let with_selection = iteration.map(|i| i + self.selection_cost().unwrap_or(i));
+        self.fits(now, with_selection)
     }
 
     /// Whether the final selection fits in what is left at `now`.
     pub(crate) fn selection_fits(&self, now: Duration) -> bool {
-        let Some(remaining) = self.remaining(now) else {
-            return true;
-        };
-        if remaining.is_zero() {
-            return false;
-        }
-        self.selection_cost().is_none_or(|s| s <= remaining)
+        self.fits(now, self.selection_cost())
     }
 
     /// Records one iteration that took `time`.
@@ -201,24 +195,18 @@ impl Budget {
         self.iteration = Some(self.iteration.map_or(time, |t| t.max(time)));
     }
 
-    /// Updates `memory` with this call's measurements.
-    pub(crate) fn remember(
-        &self,
-        memory: &mut CostMemory,
-        iteration_rows: usize,
-        selection: Option<(Duration, usize)>,
-    ) {
+    /// Updates `memory` with this call's measurements (`selection`: the final selection's time,
+    /// when it ran and the scorer did not fail).
+    pub(crate) fn remember(&self, memory: &mut CostMemory, selection: Option<Duration>) {
         let floor = self.estimate.unwrap_or(Duration::ZERO);
-        match self.iteration {
-            Some(time) => memory.iteration.push(Cost {
-                time,
-                rows: iteration_rows,
-            }),
-            None => memory.iteration.decay(floor),
-        }
-        match selection {
-            Some((time, rows)) => memory.selection.push(Cost { time, rows }),
-            None => memory.selection.decay(floor),
+        for (stage, time, rows) in [
+            (&mut memory.iteration, self.iteration, self.iteration_rows),
+            (&mut memory.selection, selection, self.selection_rows),
+        ] {
+            match time {
+                Some(time) => stage.push(Cost { time, rows }),
+                None => stage.decay(floor),
+            }
         }
     }
 }
@@ -252,7 +240,7 @@ mod tests {
         let mut first = Budget::new(Some(20 * MS), None, &memory, Duration::ZERO, 64, 2);
         first.record_iteration(2 * MS);
         first.record_iteration(4 * MS);
-        first.remember(&mut memory, 64, Some((MS, 2)));
+        first.remember(&mut memory, Some(MS));
         // Same batch: 4 ms (the dearest) + 1 ms.
         let same = Budget::new(Some(5 * MS), None, &memory, Duration::ZERO, 64, 2);
         assert!(same.iteration_fits(Duration::ZERO));
@@ -273,7 +261,7 @@ mod tests {
         for (iteration, selection) in calls {
             let mut budget = Budget::new(Some(20 * MS), None, &memory, Duration::ZERO, 64, 2);
             budget.record_iteration(iteration);
-            budget.remember(&mut memory, 64, Some((selection, 2)));
+            budget.remember(&mut memory, Some(selection));
         }
         // The smaller of the last two: 1 ms + 1 ms fits in 2 ms.
         let next = Budget::new(Some(2 * MS), None, &memory, Duration::ZERO, 64, 2);
@@ -284,7 +272,7 @@ mod tests {
         for _ in 0..2 {
             let mut budget = Budget::new(Some(20 * MS), None, &memory, Duration::ZERO, 64, 2);
             budget.record_iteration(8 * MS);
-            budget.remember(&mut memory, 64, Some((8 * MS, 2)));
+            budget.remember(&mut memory, Some(8 * MS));
         }
         let mut skipped = 0;
         loop {
@@ -292,7 +280,7 @@ mod tests {
             if budget.selection_fits(Duration::ZERO) {
                 break;
             }
-            budget.remember(&mut memory, 64, None);
+            budget.remember(&mut memory, None);
             skipped += 1;
         }
         // 8 ms · (7/8)^11 ≈ 1.8 ms.
@@ -302,11 +290,11 @@ mod tests {
         let mut memory = CostMemory::default();
         let mut budget = Budget::new(Some(20 * MS), Some(3 * MS), &memory, Duration::ZERO, 64, 2);
         budget.record_iteration(8 * MS);
-        budget.remember(&mut memory, 64, Some((8 * MS, 2)));
+        budget.remember(&mut memory, Some(8 * MS));
         for _ in 0..100 {
             let budget = Budget::new(Some(2 * MS), Some(3 * MS), &memory, Duration::ZERO, 64, 2);
             assert!(!budget.selection_fits(Duration::ZERO));
-            budget.remember(&mut memory, 64, None);
+            budget.remember(&mut memory, None);
         }
         let budget = Budget::new(Some(3 * MS), Some(3 * MS), &memory, Duration::ZERO, 64, 2);
         assert!(budget.selection_fits(Duration::ZERO));

@@ -151,15 +151,13 @@ impl Optimizer {
                 .collect();
         }
 
-        let iteration_rows = live.len() * m;
-        let selection_rows = live.len() * 2;
         let mut budget = Budget::new(
             config.deadline,
             config.iteration_estimate,
             &self.costs,
             start,
-            iteration_rows,
-            selection_rows,
+            live.len() * m,
+            live.len() * 2,
         );
         let mut scorer_error = None;
         let mut stop = Stop::Completed;
@@ -207,9 +205,7 @@ impl Optimizer {
         } else if scorer_error.is_none() && !budget.selection_fits(selection_start) {
             // Not even step 4 fits: τ_base at once, unscored.
             for &b in &live {
-                let mut outcome = self.frames[b].unscored_base(&requests[b].problem);
-                outcome.stop = Stop::DeadlineBeforeSelection;
-                outcomes[b] = Some(outcome);
+                outcomes[b] = Some(self.frames[b].unscored_base(&requests[b].problem));
             }
         } else {
             let failed = scorer_error.is_some();
@@ -250,12 +246,11 @@ impl Optimizer {
                 outcome.stop = stop;
                 outcomes[b] = Some(outcome);
             }
-            if !failed && stop != Stop::ScorerFailed {
-                selection_cost =
-                    Some((clock.now().saturating_sub(selection_start), selection_rows));
+            if stop != Stop::ScorerFailed {
+                selection_cost = Some(clock.now().saturating_sub(selection_start));
             }
         }
-        budget.remember(&mut self.costs, iteration_rows, selection_cost);
+        budget.remember(&mut self.costs, selection_cost);
 
         let elapsed = clock.now().saturating_sub(start);
         errors
