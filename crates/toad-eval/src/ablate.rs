@@ -20,8 +20,8 @@ use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use toad::{
-    Choice, Control, Ensemble, Init, Inverse, Mode, Objective, Optimizer, Problem, Scorer,
-    SearchSpace, ToadConfig,
+    Choice, Control, Ensemble, Init, Inverse, Objective, Optimizer, Problem, Scorer, SearchSpace,
+    ToadConfig,
 };
 
 use toad_sim::{
@@ -52,28 +52,40 @@ pub enum Reward {
     NoisyOracle,
 }
 
-/// One row of a table: a name, the configuration it runs (`None`: the planner's τ_base) and
-/// its reward.
+/// What a row does with the planner's frame.
+#[derive(Debug, Clone)]
+enum Method {
+    /// Nothing: the planner's τ_base.
+    Vanilla,
+    /// TOAD's search with this configuration.
+    Search(ToadConfig),
+    /// Tab. 2's smoothing baseline with this configuration's BM⁻¹ and clamp.
+    Smoothing(ToadConfig),
+    /// Tab. 2's re-scoring baseline.
+    Rescoring,
+}
+
+/// One row of a table: a name, what it runs and its reward.
 pub struct Variant {
     name: String,
-    config: Option<ToadConfig>,
+    method: Method,
     reward: Reward,
 }
 
 fn row(name: &str, config: ToadConfig, reward: Reward) -> Variant {
+    method_row(name, Method::Search(config), reward)
+}
+
+fn method_row(name: &str, method: Method, reward: Reward) -> Variant {
     Variant {
         name: name.to_string(),
-        config: Some(config),
+        method,
         reward,
     }
 }
 
 fn vanilla() -> Variant {
-    Variant {
-        name: "vanilla".into(),
-        config: None,
-        reward: Reward::Learned(Learned::Generalising),
-    }
+    method_row("vanilla", Method::Vanilla, GENERALISING)
 }
 
 const GENERALISING: Reward = Reward::Learned(Learned::Generalising);
@@ -81,10 +93,6 @@ const VOCABULARY: Reward = Reward::Learned(Learned::Vocabulary);
 
 /// Tab. 2's rows for a planner whose TOAD setting is `toad`.
 fn gain_rows(toad: &ToadConfig, with_rescoring: bool) -> Vec<Variant> {
-    let with = |mode| ToadConfig {
-        mode,
-        ..toad.clone()
-    };
     // The other BM⁻¹ than the setting's own (toad's measured defaults, docs/results/inverse.md).
     let (other_inverse, other_name) = match toad.inverse {
         Inverse::Exact => (
@@ -99,17 +107,21 @@ fn gain_rows(toad: &ToadConfig, with_rescoring: bool) -> Vec<Variant> {
     };
     let mut rows = vec![
         vanilla(),
-        row("+ smoothing (BM)", with(Mode::Smoothing), GENERALISING),
+        method_row(
+            "+ smoothing (BM)",
+            Method::Smoothing(toad.clone()),
+            GENERALISING,
+        ),
     ];
     if with_rescoring {
-        rows.push(row(
+        rows.push(method_row(
             "+ re-scoring w/ generalising",
-            with(Mode::Rescoring),
+            Method::Rescoring,
             GENERALISING,
         ));
-        rows.push(row(
+        rows.push(method_row(
             "+ re-scoring w/ fixed-vocabulary",
-            with(Mode::Rescoring),
+            Method::Rescoring,
             VOCABULARY,
         ));
     }
@@ -325,22 +337,28 @@ fn sub_metrics(metric: MetricKind, m: &Metrics) -> [f64; 5] {
 /// optimiser's wall time in ms.
 type FrameResult = (f64, [f64; 5], bool, f64);
 
-/// Runs TOAD with `config` and `scorer` on one frame and scores the chosen trajectory.
+/// Runs `method` with `scorer` on one frame and scores the chosen trajectory.
 fn run_frame<S: Scorer<Observation = Scene>>(
-    config: &ToadConfig,
+    method: &Method,
     scorer: &mut S,
     scene: &Scene,
     proposals: &Proposals,
     metric: MetricKind,
 ) -> Result<FrameResult> {
-    let mut optimizer = Optimizer::new(config.clone())?;
     let features = scorer.encode(scene)?;
     let ego = &scene.ego;
     // The model drives forward only; the generator's speeds are ≥ 0 already.
     let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
         .with_last_control(Control::new(ego.accel, ego.yaw_rate));
     let start = Instant::now();
-    let outcome = optimizer.optimize(scorer, &features, &problem)?;
+    let outcome = match method {
+        Method::Search(config) => {
+            Optimizer::new(config.clone())?.optimize(scorer, &features, &problem)?
+        }
+        Method::Smoothing(config) => toad::smooth(config, &problem)?,
+        Method::Rescoring => toad::rescore(scorer, &features, &problem)?,
+        Method::Vanilla => unreachable!("vanilla rows are scored without a method"),
+    };
     let millis = start.elapsed().as_secs_f64() * 1e3;
     if let Some(e) = &outcome.scorer_error {
         anyhow::bail!("the scorer failed during the search: {e}");
@@ -368,7 +386,8 @@ fn evaluate(
         .zip(&frames.proposals)
         .map(|(scene, proposals)| -> Result<FrameResult> {
             let _tick = Tick(bar);
-            let Some(config) = &variant.config else {
+            let config = &variant.method;
+            if let Method::Vanilla = config {
                 let m = scene.score(proposals.base_trajectory())?;
                 return Ok((
                     frames.metric.of(&m),
@@ -376,7 +395,7 @@ fn evaluate(
                     false,
                     0.0,
                 ));
-            };
+            }
             match variant.reward {
                 Reward::NoisyOracle => {
                     let mut oracle = OracleScorer::noisy(frames.metric, ORACLE_NOISE, ORACLE_SEED);

@@ -19,7 +19,7 @@ use std::time::Duration;
 
 use arbitrary::{Result as DrawResult, Unstructured};
 use toad::{
-    Choice, ComfortLimits, Control, FrameRequest, Init, Inverse, Mode, Optimizer, Pose, Problem,
+    Choice, ComfortLimits, Control, FrameRequest, Init, Inverse, Optimizer, Pose, Problem,
     RewardError, Scorer, SearchSpace, ToadConfig, Trajectory, TrajectoryBatch,
 };
 use toad_sim::{Observation, Scene};
@@ -77,6 +77,21 @@ pub fn optimize(data: &[u8]) {
     }
     let mut scorer = FuzzScorer::new(case.behaviour);
     let problem = case.problem();
+    match case.method {
+        Method::Smooth => {
+            if let Ok(outcome) = toad::smooth(&case.config, &problem) {
+                check_outcome(&outcome, &problem);
+            }
+            return;
+        }
+        Method::Rescore => {
+            if let Ok(outcome) = toad::rescore(&mut scorer, &(), &problem) {
+                check_outcome(&outcome, &problem);
+            }
+            return;
+        }
+        Method::Search => {}
+    }
     let Ok(mut toad) = Optimizer::new(case.config.clone()) else {
         return;
     };
@@ -248,8 +263,17 @@ struct Case {
     dt: f64,
     last_control: Control,
     config: ToadConfig,
+    method: Method,
     behaviour: Behaviour,
     frames: usize,
+}
+
+/// What a case runs: the search, or one of Tab. 2's baselines.
+#[derive(Debug, Clone, Copy)]
+enum Method {
+    Search,
+    Smooth,
+    Rescore,
 }
 
 impl Case {
@@ -284,6 +308,7 @@ impl Case {
         let base_index = draw_size(u, 0, count.saturating_sub(1))?;
         let last_control = Control::new(draw_value(u, -3.0, 3.0)?, draw_value(u, -0.5, 0.5)?);
         let samples = draw_size(u, 1, 48)?;
+        let method;
         let mut config = ToadConfig {
             iterations: draw_size(u, 1, 12)?,
             samples,
@@ -314,12 +339,14 @@ impl Case {
                     jerk_weight: draw_value(u, 0.0, 4.0)?,
                 }
             },
-            mode: match u.int_in_range(0..=5)? {
-                0 => Mode::Smoothing,
-                1 => Mode::Rescoring,
-                _ => Mode::Search,
+            seed: {
+                method = match u.int_in_range(0..=5)? {
+                    0 => Method::Smooth,
+                    1 => Method::Rescore,
+                    _ => Method::Search,
+                };
+                u.arbitrary()?
             },
-            seed: u.arbitrary()?,
             deadline: None,
             ..ToadConfig::default()
         };
@@ -364,6 +391,7 @@ impl Case {
             dt,
             last_control,
             config,
+            method,
             behaviour,
             frames: u.int_in_range(1..=3)?,
         })

@@ -190,6 +190,33 @@ impl Objective {
         comfort_cost(profile, &self.limits, self.comfort_terms)
     }
 
+    /// C_comf(u) of a control sequence `controls` whose end-of-step speeds are `speeds`, driven
+    /// after `last_control` at speed `v0` with steps of `dt` seconds: the sum of
+    /// [`Self::comfort_step_cost`] over the steps' [`ComfortStep::between`], in step order. Equal
+    /// bit for bit to [`Self::comfort_cost`] of toad-kin's `comfort_profile_into`, without the
+    /// profile buffer.
+    pub fn comfort_cost_of(
+        &self,
+        controls: &[Control],
+        speeds: &[f64],
+        v0: f64,
+        last_control: Control,
+        dt: f64,
+    ) -> f64 {
+        debug_assert_eq!(controls.len(), speeds.len());
+        let inv_dt = 1.0 / dt;
+        let mut previous = last_control;
+        let mut previous_lat = ComfortStep::initial_lat_accel(v0, last_control);
+        let mut total = 0.0;
+        for (&u, &v) in controls.iter().zip(speeds) {
+            let q = ComfortStep::between(previous, previous_lat, u, v, inv_dt);
+            total += self.comfort_step_cost(&q);
+            previous = u;
+            previous_lat = q.lat_accel;
+        }
+        total
+    }
+
     /// One step's share of C_comf under this objective's limits and terms.
     #[inline]
     pub fn comfort_step_cost(&self, step: &ComfortStep) -> f64 {

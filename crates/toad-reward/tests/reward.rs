@@ -233,3 +233,32 @@ fn batch_groups_cover_every_row_once_in_order() {
     assert_eq!(batch.groups(100).next().unwrap().0, 0..7);
     assert_eq!(batch.groups(0).count(), 0);
 }
+
+proptest::proptest! {
+    /// The streaming C_comf equals the profile's C_comf bit for bit, for any controls (rolled
+    /// out by BM, so the speeds are consistent), history and objective switches.
+    #[test]
+    fn streaming_comfort_cost_equals_the_profile_cost(
+        controls in proptest::collection::vec((-8.0f64..5.0, -2.0f64..2.0), 8),
+        v0 in 0.0f64..30.0,
+        last in (-3.0f64..3.0, -0.5f64..0.5),
+        terms_mask in 0u8..64,
+    ) {
+        use toad_kin::{ComfortStep, Control, Horizon, KinematicModel};
+        let model = KinematicModel::new(Horizon::NAVSIM);
+        let controls: Vec<Control> = controls.into_iter().map(|(a, w)| Control::new(a, w)).collect();
+        let (_, speeds) = model.rollout(&controls, v0).unwrap().into_parts();
+        let last = Control::new(last.0, last.1);
+        let mut objective = toad_reward::Objective::default();
+        let t = &mut objective.comfort_terms;
+        for (bit, term) in [&mut t.lon_accel, &mut t.lat_accel, &mut t.lon_jerk, &mut t.jerk,
+            &mut t.yaw_rate, &mut t.yaw_accel].into_iter().enumerate() {
+            *term = terms_mask & (1 << bit) != 0;
+        }
+        let mut profile = vec![ComfortStep::default(); 8];
+        model.comfort_profile_into(&controls, &speeds, v0, last, &mut profile);
+        let expected = objective.comfort_cost(&profile);
+        let streamed = objective.comfort_cost_of(&controls, &speeds, v0, last, Horizon::NAVSIM.dt());
+        proptest::prop_assert_eq!(streamed.to_bits(), expected.to_bits());
+    }
+}

@@ -72,18 +72,6 @@ impl Inverse {
     pub const DEFAULT: Inverse = Inverse::Smoothed { jerk_weight: 1.0 };
 }
 
-/// What [`crate::Optimizer::optimize`] does with the proposals.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Mode {
-    /// TOAD: CEM search, then the better of τ_mean and τ_base.
-    Search,
-    /// Baseline "smoothing": BM(clamp(BM⁻¹(τ_base))) is returned as it is (it may be worse).
-    Smoothing,
-    /// Baseline "re-scoring": the proposal with the highest S is returned.
-    Rescoring,
-}
-
 /// Every setting of the optimiser. Defaults are the paper's (§4.1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -111,14 +99,11 @@ pub struct ToadConfig {
     pub space: SearchSpace,
     /// How proposals (and τ_base) become controls.
     pub inverse: Inverse,
-    /// Search or one of the baselines.
-    pub mode: Mode,
     /// Seed of the sampler; one seed gives bit-identical results.
     pub seed: u64,
     /// The budget of the whole call (search and final selection). An iteration starts only when
     /// it and the final selection are predicted to fit in what is left; when not even the
-    /// selection fits, τ_base is returned at once. Still never worse than τ_base. The re-scoring
-    /// baseline ignores it (it makes one scorer call whatever the budget).
+    /// selection fits, τ_base is returned at once. Still never worse than τ_base.
     pub deadline: Option<Duration>,
     /// The predicted cost of one iteration (sampling, one scorer call for all B×M samples, refit)
     /// before this optimiser has measured one. Without it the first call of an optimiser starts
@@ -141,7 +126,6 @@ impl Default for ToadConfig {
             init: Init::TrustRegion,
             space: SearchSpace::Controls,
             inverse: Inverse::DEFAULT,
-            mode: Mode::Search,
             seed: 0,
             deadline: None,
             iteration_estimate: None,

@@ -5,7 +5,9 @@
 //! inverse kinematic model, runs K CEM iterations of M samples around u_base (kept in a trust
 //! region by the anchor and comfort regularisers), and returns the better of the converged mean
 //! and τ_base — so it is never worse than the base under S − λc·C_comf. The algorithm is in one
-//! place, [`Optimizer`]'s module, in the paper's order and names.
+//! place, the search module (`src/search.rs`), in the paper's order and names; [`Optimizer`]
+//! runs it for one frame or many in lockstep, and [`smooth`] and [`rescore`] are Tab. 2's
+//! baselines.
 //!
 //! ```
 //! use toad::{FnScorer, Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory};
@@ -31,20 +33,24 @@
 #[doc = include_str!("../../../README.md")]
 pub struct ReadmeDoctests;
 
+mod baseline;
 mod config;
 mod deadline;
 mod error;
+mod lockstep;
 mod outcome;
 mod population;
 mod problem;
 mod search;
+mod space;
 
-pub use config::{Init, Inverse, Mode, SearchSpace, ToadConfig};
+pub use baseline::{rescore, smooth};
+pub use config::{Init, Inverse, SearchSpace, ToadConfig};
 pub use deadline::{Clock, Stop, SystemClock};
 pub use error::ToadError;
+pub use lockstep::{FrameRequest, Optimizer};
 pub use outcome::{Choice, Outcome};
 pub use problem::Problem;
-pub use search::{FrameRequest, Optimizer};
 
 pub use toad_cem::IterationStats;
 pub use toad_kin::{

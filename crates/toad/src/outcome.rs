@@ -1,3 +1,4 @@
+use std::sync::Arc;
 use std::time::Duration;
 
 use toad_cem::IterationStats;
@@ -43,15 +44,40 @@ pub struct Outcome {
     /// Why the search stopped (K reached, the deadline, the scorer failing); the number of
     /// iterations that ran is `iterations.len()`.
     pub stop: Stop,
-    /// The scorer's error, when it failed (τ_base is then returned).
-    pub scorer_error: Option<RewardError>,
+    /// The scorer's error, when it failed (τ_base is then returned). Every frame of a failed
+    /// multi-frame call holds the same typed error.
+    pub scorer_error: Option<Arc<RewardError>>,
     /// Wall time of the call (on the optimiser's [`Clock`](crate::Clock)).
     pub elapsed: Duration,
 }
 
 impl Outcome {
+    /// `trajectory` with its controls, chosen as `choice`, before anything was scored: the
+    /// scores NaN, no iterations, no evaluations.
+    pub(crate) fn new(trajectory: Trajectory, controls: Vec<Control>, choice: Choice) -> Self {
+        Self {
+            trajectory,
+            controls,
+            choice,
+            mean_score: f64::NAN,
+            mean_value: f64::NAN,
+            base_score: f64::NAN,
+            base_value: f64::NAN,
+            iterations: Vec::new(),
+            evaluations: 0,
+            stop: Stop::Completed,
+            scorer_error: None,
+            elapsed: Duration::ZERO,
+        }
+    }
+
     /// Whether the deadline cut the search short (or left no time for the final selection).
     pub fn deadline_hit(&self) -> bool {
         matches!(self.stop, Stop::Deadline | Stop::DeadlineBeforeSelection)
     }
+}
+
+/// `s` when finite, else NaN (the outcome's scores are NaN when there is no usable score).
+pub(crate) fn finite_or_nan(s: f64) -> f64 {
+    if s.is_finite() { s } else { f64::NAN }
 }

@@ -2,7 +2,10 @@
 mod common;
 
 use common::fan;
-use toad::{Control, KinError, Optimizer, Problem, ToadConfig, ToadError, Trajectory, ZeroScorer};
+use toad::{
+    Control, KinError, Optimizer, Problem, RewardError, ToadConfig, ToadError, Trajectory,
+    ZeroScorer,
+};
 
 fn optimize(problem: &Problem<'_>) -> Result<toad::Outcome, ToadError> {
     Optimizer::new(ToadConfig::default())
@@ -252,6 +255,7 @@ fn a_failing_scorer_is_reported_to_every_frame_of_the_call() {
     let results = Optimizer::new(ToadConfig::default())
         .unwrap()
         .optimize_frames(&mut scorer, &requests);
+    let mut errors = Vec::new();
     for (result, (proposals, base)) in results.into_iter().zip([(&a, 1), (&b, 2)]) {
         let outcome = result.expect("a scorer failure is not an input error");
         assert_eq!(outcome.choice, toad::Choice::Base);
@@ -259,31 +263,83 @@ fn a_failing_scorer_is_reported_to_every_frame_of_the_call() {
             outcome.trajectory.poses(),
             proposals[base].poses()
         ));
-        let message = outcome.scorer_error.expect("recorded").to_string();
-        assert_eq!(message, "the scorer failed: backend exploded");
+        // Every frame holds the scorer's typed error itself, not a message copied from it.
+        let error = outcome.scorer_error.expect("recorded");
+        assert!(
+            matches!(&*error, RewardError::Scorer { message, .. } if message == "backend exploded"),
+            "{error:?}"
+        );
+        errors.push(error);
+    }
+    assert!(std::sync::Arc::ptr_eq(&errors[0], &errors[1]));
+}
+
+#[test]
+fn a_call_where_every_frame_has_bad_input_does_not_call_the_scorer() {
+    let good = fan(5.0, 4, 1.0, 0.0, 5);
+    let requests = [
+        toad::FrameRequest {
+            features: &(),
+            problem: Problem::new(&good, 9, 5.0),
+            seed: 1,
+        },
+        toad::FrameRequest {
+            features: &(),
+            problem: Problem::new(&good, 0, f64::NAN),
+            seed: 2,
+        },
+    ];
+    let mut scorer = toad::Counting::new(ZeroScorer);
+    let results = Optimizer::new(ToadConfig::default())
+        .unwrap()
+        .optimize_frames(&mut scorer, &requests);
+    assert!(results.iter().all(Result::is_err), "{results:?}");
+    assert_eq!(scorer.calls(), 0);
+}
+
+/// The search and the two baselines, the first two with and without S in the objective.
+#[derive(Debug, Clone)]
+enum Method {
+    Search(ToadConfig),
+    Smooth(ToadConfig),
+    Rescore,
+}
+
+impl Method {
+    fn run<S: toad::Scorer<Features = ()>>(
+        &self,
+        scorer: &mut S,
+        problem: &Problem<'_>,
+    ) -> Result<toad::Outcome, ToadError> {
+        match self {
+            Method::Search(config) => {
+                Optimizer::new(config.clone())?.optimize(scorer, &(), problem)
+            }
+            Method::Smooth(config) => toad::smooth(config, problem),
+            Method::Rescore => toad::rescore(scorer, &(), problem),
+        }
     }
 }
 
-/// Every mode with every objective switch, for the hardening checks below.
-fn every_mode() -> Vec<ToadConfig> {
-    let mut configs = Vec::new();
-    for mode in [toad::Mode::Search, toad::Mode::Smoothing] {
-        for use_scorer in [true, false] {
-            let mut config = ToadConfig {
-                mode,
-                ..ToadConfig::default()
-            };
-            config.objective.use_scorer = use_scorer;
-            configs.push(config);
-        }
+/// Every method with every objective switch, for the hardening checks below.
+fn every_method() -> Vec<Method> {
+    let mut methods = Vec::new();
+    for use_scorer in [true, false] {
+        let mut config = ToadConfig::default();
+        config.objective.use_scorer = use_scorer;
+        methods.push(Method::Search(config.clone()));
+        methods.push(Method::Smooth(config));
     }
-    configs
+    methods.push(Method::Rescore);
+    methods
 }
 
 #[test]
 fn comfort_limits_that_would_panic_a_clamp_are_refused_in_every_mode() {
     // Smoothing used to panic in f64::clamp; search reported a CEM bounds error.
-    for config in every_mode() {
+    let proposals = fan(6.0, 3, 1.0, 0.0, 3);
+    let problem = Problem::new(&proposals, 0, 6.0);
+    for method in every_method() {
         for limits in [
             toad::ComfortLimits {
                 max_abs_yaw_rate: -0.5,
@@ -299,13 +355,22 @@ fn comfort_limits_that_would_panic_a_clamp_are_refused_in_every_mode() {
                 ..toad::ComfortLimits::NUPLAN
             },
         ] {
-            let mut bad = config.clone();
-            bad.objective.limits = limits;
-            let err = Optimizer::new(bad).unwrap_err();
+            let err = match &method {
+                Method::Search(config) => {
+                    let mut bad = config.clone();
+                    bad.objective.limits = limits;
+                    Optimizer::new(bad).unwrap_err()
+                }
+                Method::Smooth(config) => {
+                    let mut bad = config.clone();
+                    bad.objective.limits = limits;
+                    toad::smooth(&bad, &problem).unwrap_err()
+                }
+                Method::Rescore => continue, // has no comfort limits
+            };
             assert!(
                 matches!(err, ToadError::Kin(KinError::BadComfortLimit { .. })),
-                "{:?}: {err}",
-                config.mode
+                "{method:?}: {err}"
             );
         }
     }
@@ -347,10 +412,8 @@ fn sizes_beyond_the_bounds_are_refused_before_anything_is_allocated() {
 fn finite_input_outside_the_accepted_ranges_is_refused() {
     let good = fan(5.0, 4, 1.0, 0.0, 2);
     let out_of_range = |problem: Problem<'_>| {
-        for config in every_mode() {
-            let result = Optimizer::new(config)
-                .unwrap()
-                .optimize(&mut ZeroScorer, &(), &problem);
+        for method in every_method() {
+            let result = method.run(&mut ZeroScorer, &problem);
             assert!(
                 matches!(result, Err(ToadError::OutOfRange { .. })),
                 "{result:?}"
@@ -399,7 +462,7 @@ proptest::proptest! {
         speed in 0.0f64..=100.0,
         accel in -100.0f64..=100.0,
         yaw in -100.0f64..=100.0,
-        mode in 0usize..4,
+        method in 0usize..5,
         seed in 0u64..1000,
     ) {
         let dt = 10f64.powf(dt_exp);
@@ -416,9 +479,9 @@ proptest::proptest! {
         let problem = Problem::new(&proposals, 0, speed)
             .with_dt(dt)
             .with_last_control(Control::new(accel, yaw));
-        let config = every_mode().swap_remove(mode);
+        let method = every_method().swap_remove(method);
         let mut scorer = toad::FnScorer::new(|t: &[toad::Pose]| -t[t.len() - 1].y.abs());
-        let out = Optimizer::new(config).unwrap().optimize(&mut scorer, &(), &problem).unwrap();
+        let out = method.run(&mut scorer, &problem).unwrap();
         proptest::prop_assert!(out.trajectory.poses().iter().all(|p| p.is_finite()));
         proptest::prop_assert!(out.controls.iter().all(|u| u.is_finite()));
         if out.choice == toad::Choice::Mean {
@@ -428,28 +491,22 @@ proptest::proptest! {
 }
 
 #[test]
-fn a_failing_scorer_returns_the_base_in_every_mode_and_objective() {
-    // Smoothing returned the smoothed trajectory, and use_scorer = false returned τ_mean, even
-    // though the scorer had failed.
+fn a_failing_scorer_returns_the_base_in_every_method_and_objective() {
+    // use_scorer = false returned τ_mean even though the scorer had failed.
     let proposals = fan(6.0, 6, 1.0, 0.05, 3);
     let problem = Problem::new(&proposals, 2, 6.0);
-    for config in every_mode() {
+    for method in every_method() {
+        if matches!(method, Method::Smooth(_)) {
+            continue; // smoothing does not call the scorer
+        }
         for fail_on in [0, 5] {
             let mut scorer = common::FailingScorer { calls: 0, fail_on };
-            let out = Optimizer::new(config.clone())
-                .unwrap()
-                .optimize(&mut scorer, &(), &problem)
-                .unwrap();
+            let out = method.run(&mut scorer, &problem).unwrap();
             if out.scorer_error.is_none() {
-                continue; // smoothing makes one call only: fail_on = 5 is never reached
+                continue; // re-scoring makes one call only: fail_on = 5 is never reached
             }
-            assert_eq!(
-                out.choice,
-                toad::Choice::Base,
-                "{:?}, use_scorer {}",
-                config.mode,
-                config.objective.use_scorer
-            );
+            assert_eq!(out.choice, toad::Choice::Base, "{method:?}");
+            assert_eq!(out.stop, toad::Stop::ScorerFailed, "{method:?}");
             assert!(common::same_bits(
                 out.trajectory.poses(),
                 proposals[2].poses()

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use common::{FailingScorer, fan, goal_reward, same_bits};
 use toad::{
-    Choice, Control, Counting, FnScorer, Horizon, Init, Inverse, KinematicModel, Mode, Optimizer,
+    Choice, Control, Counting, FnScorer, Horizon, Init, Inverse, KinematicModel, Optimizer,
     Problem, SearchSpace, Stop, ToadConfig, ZeroScorer,
 };
 
@@ -118,13 +118,10 @@ fn smoothing_returns_the_projected_base_even_when_it_is_worse() {
     let proposals = fan(8.0, 4, 1.0, 0.05, 7);
     let problem = Problem::new(&proposals, 1, 8.0);
     let config = ToadConfig {
-        mode: Mode::Smoothing,
         inverse: Inverse::Exact,
         ..ToadConfig::default()
     };
-    let mut toad = Optimizer::new(config).unwrap();
-    let mut scorer = FnScorer::new(goal_reward(30.0, 0.0));
-    let out = toad.optimize(&mut scorer, &(), &problem).unwrap();
+    let out = toad::smooth(&config, &problem).unwrap();
     assert_eq!(out.choice, Choice::Smoothed);
     assert!(out.iterations.is_empty());
     // Independently: BM(clamp(BM⁻¹(τ_base))) with toad-kin's allocating API.
@@ -150,19 +147,13 @@ fn rescoring_returns_the_best_proposal_unchanged() {
     let best = (0..proposals.len())
         .max_by(|&a, &b| rate(proposals[a].poses()).total_cmp(&rate(proposals[b].poses())))
         .unwrap();
-    let config = ToadConfig {
-        mode: Mode::Rescoring,
-        ..ToadConfig::default()
-    };
-    let mut toad = Optimizer::new(config).unwrap();
     let base = if best == 0 { 1 } else { 0 };
-    let out = toad
-        .optimize(
-            &mut FnScorer::new(goal_reward(20.0, 0.0)),
-            &(),
-            &Problem::new(&proposals, base, 8.0),
-        )
-        .unwrap();
+    let out = toad::rescore(
+        &mut FnScorer::new(goal_reward(20.0, 0.0)),
+        &(),
+        &Problem::new(&proposals, base, 8.0),
+    )
+    .unwrap();
     assert_eq!(out.choice, Choice::Proposal(best));
     assert!(same_bits(out.trajectory.poses(), proposals[best].poses()));
     assert_eq!(out.evaluations, 30);
