@@ -332,8 +332,8 @@ fn report(root: &Path) -> Result<()> {
          ## The search without a scorer\n\n{table}\n\
          For scale: a PyTorch loop with the public reference's semantics (sample 64, clamp, roll out,\n\
          comfort and anchor costs, top 8, refit; zero-cost scorer, batch 1, n_p = 8) takes 2.1 ms at\n\
-         K = 5 and 40 ms at K = 100 on these 2-core machines (measured separately, see\n\
-         `shared/notes/cpu_measurements.md`; not re-run by this command).\n\n\
+         K = 5 and 40 ms at K = 100 on these 2-core machines (measured separately on an Intel Xeon with AMX,\n\
+         2026-12-14, with PyTorch 2.15 and 2 threads; not re-run by this command).\n\n\
          ## The deadline (ToadConfig::deadline)\n\n\
          `optimize` with K = 100 (so the budget always binds), M = 64, 8 proposals and a scorer that\n\
          busy-waits a fixed time per call, its cost configured as `iteration_estimate`; every call's\n\

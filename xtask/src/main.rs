@@ -3,6 +3,7 @@
 mod bench_latency;
 mod eval;
 mod fixtures;
+mod flags;
 mod fuzz;
 mod isa;
 mod libtorch;
@@ -12,139 +13,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand};
+use clap::Parser;
 
-#[derive(Parser)]
-#[command(name = "cargo xtask", about = "toad-rs project automation")]
-struct Cli {
-    #[command(subcommand)]
-    command: Cmd,
-}
-
-#[derive(Subcommand)]
-enum Cmd {
-    /// Runs every check CI runs: rustfmt, clippy -D warnings, all tests (the golden tests a second
-    /// time with libtorch's kernels capped at AVX2), the API docs. Writes only under target/
-    /// (libtorch is installed there on first use unless LIBTORCH points at one); about 12 minutes
-    /// on a fresh 2-core machine.
-    Test,
-    /// Runs the paper's tables on the synthetic benchmark with the learned scorers and writes
-    /// docs/results/ablation.md (libtorch is installed under target/ on first use); about 26
-    /// minutes at 140 test scenes per split on 2 cores (twice that with --isa-check).
-    Ablate {
-        /// Test scenes per split.
-        #[arg(long, default_value_t = 140)]
-        scenes: usize,
-        /// Run it again with libtorch's kernels capped at AVX2 and append how far the figures
-        /// moved (doubles the time).
-        #[arg(long)]
-        isa_check: bool,
-    },
-    /// Measures ranking quality and calibration of the learned scorers and places them on the
-    /// reward-quality curve (synthetic rewards of known error: ρ on own-search samples against
-    /// TOAD's gain); writes docs/scorers.md and docs/results/reward_quality.{md,svg,png}. The
-    /// curve alone (--only-reward-quality, 120 val scenes per split, learned scorers that load)
-    /// takes about 10 minutes on 2 cores.
-    Scorers {
-        /// Test scenes per split.
-        #[arg(long, default_value_t = 200)]
-        scenes: usize,
-        /// Run it again with libtorch's kernels capped at AVX2 and append how far the scorer
-        /// tables moved (the reward-quality curve is not rerun).
-        #[arg(long)]
-        isa_check: bool,
-        /// Scenes per split of the reward-quality curve.
-        #[arg(long, default_value_t = 120)]
-        quality_scenes: usize,
-        /// Subset of the reward-quality scenes.
-        #[arg(long, default_value = "val", value_parser = ["train", "val", "test"])]
-        quality_subset: String,
-        /// Only the reward-quality curve (synthetic rewards and the learned scorers that load):
-        /// writes docs/results/reward_quality.{md,svg,png}, leaves docs/scorers.md alone.
-        #[arg(long)]
-        only_reward_quality: bool,
-    },
-    /// Measures TOAD's BM⁻¹ choice: exact against smoothed (jerk weights 0.1, 0.3, 1, 3) for the
-    /// imitation, single and vocabulary planners on val scenes of both splits, with the noisy
-    /// oracle (σ = 0.05) and the generalising scorer (when it loads) as rewards; writes
-    /// docs/results/inverse.md. With the oracle only, about 15 minutes on 2 cores at the default
-    /// 100 scenes per split (the vocabulary planner's K = 100 searches dominate).
-    Inverse {
-        /// Validation scenes per split.
-        #[arg(long, default_value_t = 100)]
-        scenes: usize,
-    },
-    /// Runs the latency benchmarks (criterion: the search, the deadline grid quiet and under load,
-    /// toad-sim's scoring, the TorchScript heads, the lockstep frames) and regenerates
-    /// docs/performance.md from target/criterion; about 18 minutes on 2 cores (the machine
-    /// should be otherwise idle).
-    BenchLatency {
-        /// Shorter measurement (noisier figures).
-        #[arg(long)]
-        quick: bool,
-        /// Only regenerate docs/performance.md from the last results.
-        #[arg(long)]
-        report_only: bool,
-    },
-    /// Exports toad-sim training sets and trains the generalising and the fixed-vocabulary
-    /// scorers (fixtures/learned/) with PyTorch in target/torch-venv: round 0 on the exported
-    /// sets, then rounds of search in the loop for the generalising scorer (TOAD with the current
-    /// scorer on training scenes, its samples labelled and added), a validation report of every
-    /// round's own-search figures, and the final ensembles with goldens and manifest. Writes
-    /// target/learned-data, target/learned-work and fixtures/learned; about an hour on 2 cores.
-    TrainScorers {
-        /// Training scenes per split (train subsets) of the round-0 sets.
-        #[arg(long, default_value_t = 5000)]
-        scenes: usize,
-        /// Validation scenes per split (val subsets).
-        #[arg(long, default_value_t = 250)]
-        val_scenes: usize,
-        /// Members of each scorer's ensemble.
-        #[arg(long, default_value_t = 4)]
-        members: usize,
-        /// Round-0 training steps per member (batches of 16 scenes × 64 trajectories).
-        #[arg(long, default_value_t = 3000)]
-        steps: usize,
-        /// Rounds of search in the loop (generalising scorer). One: on validation scenes the
-        /// first round cut the own-search top-1 regret and every head's Brier score while ρ
-        /// stayed level, and a round costs about 25 minutes on 2 cores, which a second round
-        /// would take past the 90-minute budget for both scorers.
-        #[arg(long, default_value_t = 1)]
-        rounds: usize,
-        /// Training scenes per split searched per round.
-        #[arg(long, default_value_t = 2000)]
-        search_scenes: usize,
-        /// Fine-tuning steps per member per round.
-        #[arg(long, default_value_t = 1000)]
-        round_steps: usize,
-        /// Retrain one scorer only (`generalising` or `vocabulary`); the other one's files and
-        /// manifest entry stay.
-        #[arg(long, value_parser = ["generalising", "vocabulary"])]
-        only: Option<String>,
-    },
-    /// Installs libtorch 2.15.0 for tch (once, under target/libtorch, from the PyPI wheel; about a
-    /// minute) and prints the environment to use it.
-    Libtorch,
-    /// Runs one coverage-guided fuzz target of fuzz/ (scene, optimize, torchscript) with
-    /// cargo-fuzz on the nightly toolchain (both installed on first use, a few minutes), seeded
-    /// with the project's own inputs; writes target/fuzz/<target>.{log,json} and regenerates
-    /// docs/fuzzing.md. Takes --time seconds plus the build (about 3 minutes the first time).
-    Fuzz {
-        /// The target: scene, optimize or torchscript.
-        target: String,
-        /// How long to fuzz, in seconds.
-        #[arg(long, default_value_t = 600)]
-        time: u64,
-    },
-    /// Regenerates the TorchScript scorer fixtures (fixtures/scorers/) with PyTorch in
-    /// target/torch-venv (made on first use, several minutes); the export itself takes under a
-    /// minute.
-    Fixtures {
-        /// Regenerate into target/fixtures-check and compare with the committed files instead.
-        #[arg(long)]
-        check: bool,
-    },
-}
+use flags::{Cli, Cmd};
 
 fn main() -> Result<()> {
     let cli = Cli::parse();

@@ -130,3 +130,135 @@ fn the_toolchain_is_pinned() {
     let toolchain = fs::read_to_string(root().join("rust-toolchain.toml")).unwrap();
     assert!(toolchain.contains("channel = \"1.95.0\""));
 }
+
+/// The manifests of every workspace member (crates/*, xtask).
+fn member_manifests() -> Vec<(PathBuf, String)> {
+    crates()
+        .into_iter()
+        .chain([root().join("xtask")])
+        .map(|dir| {
+            let manifest = fs::read_to_string(dir.join("Cargo.toml")).unwrap();
+            (dir, manifest)
+        })
+        .collect()
+}
+
+#[test]
+fn every_workspace_dependency_is_used() {
+    let workspace = fs::read_to_string(root().join("Cargo.toml")).unwrap();
+    let table = &workspace[workspace.find("[workspace.dependencies]").unwrap()..];
+    let table = &table["[workspace.dependencies]".len()..];
+    let table = &table[..table.find("\n[").unwrap_or(table.len())];
+    let manifests = member_manifests();
+    for line in table.lines() {
+        let Some((name, _)) = line.split_once('=') else {
+            continue;
+        };
+        let name = name.trim();
+        if name.is_empty() || name.starts_with('#') {
+            continue;
+        }
+        let used = manifests.iter().any(|(_, m)| {
+            m.lines().any(|l| {
+                let l = l.trim();
+                l.starts_with(&format!("{name}.workspace"))
+                    || (l.starts_with(&format!("{name} ")) && l.contains("workspace = true"))
+            })
+        });
+        assert!(
+            used,
+            "the workspace declares `{name}` but no member uses it: remove it from Cargo.toml"
+        );
+    }
+}
+
+/// Every `.rs` file under `dir`, recursively.
+fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            if path.file_name().is_some_and(|n| n != "target") {
+                rust_files(&path, out);
+            }
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+}
+
+#[test]
+fn unsafe_lives_in_its_one_module() {
+    // Library code: only the run-time ISA dispatch of the population pass. Tests: only the
+    // counting allocators that prove the hot loops allocate nothing (GlobalAlloc is unsafe).
+    let allowed_src = root().join("crates/toad/src/population.rs");
+    let mut files = Vec::new();
+    for dir in crates().into_iter().chain([root().join("xtask")]) {
+        rust_files(&dir, &mut files);
+    }
+    for file in files {
+        let text = fs::read_to_string(&file).unwrap();
+        let code_uses_unsafe = text.lines().any(|l| {
+            let code = l.split("//").next().unwrap_or_default();
+            code.contains("unsafe ") || code.contains("unsafe{")
+        });
+        if !code_uses_unsafe || file == allowed_src {
+            continue;
+        }
+        let is_test = file.components().any(|c| c.as_os_str() == "tests");
+        assert!(
+            is_test && text.contains("#[global_allocator]"),
+            "{}: `unsafe` belongs in crates/toad/src/population.rs (library) or in a test's \
+             counting allocator only",
+            file.display()
+        );
+    }
+}
+
+/// README.md and every Markdown file under docs/.
+fn documents() -> Vec<PathBuf> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        for entry in fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk(&path, out);
+            } else if path.extension().is_some_and(|e| e == "md") {
+                out.push(path);
+            }
+        }
+    }
+    let mut docs = vec![root().join("README.md")];
+    walk(&root().join("docs"), &mut docs);
+    docs
+}
+
+#[test]
+fn documents_link_only_to_what_is_in_the_repository() {
+    for doc in documents() {
+        let text = fs::read_to_string(&doc).unwrap();
+        let name = doc.strip_prefix(root()).unwrap().display().to_string();
+        for outside in ["shared/notes", "../shared", "/work/"] {
+            assert!(
+                !text.contains(outside),
+                "{name} cites `{outside}…`, which is not in the repository: quote the figure \
+                 with its machine and date instead"
+            );
+        }
+        // Markdown links and images: a relative target must exist (anchors and URLs aside).
+        for (i, _) in text.match_indices("](") {
+            let rest = &text[i + 2..];
+            let Some(end) = rest.find(')') else { continue };
+            let target = rest[..end].split('#').next().unwrap_or_default().trim();
+            if target.is_empty() || target.contains("://") || target.starts_with("mailto:") {
+                continue;
+            }
+            let path = doc.parent().unwrap().join(target);
+            assert!(
+                path.exists(),
+                "{name} links to `{target}`, which does not exist in the repository"
+            );
+        }
+    }
+}

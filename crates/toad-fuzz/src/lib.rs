@@ -19,8 +19,8 @@ use std::time::Duration;
 
 use arbitrary::{Result as DrawResult, Unstructured};
 use toad::{
-    Choice, ComfortLimits, Control, FrameRequest, Init, Inverse, Optimizer, Pose, Problem,
-    RewardError, Scorer, SearchSpace, ToadConfig, Trajectory, TrajectoryBatch,
+    BatchFnScorer, Choice, ComfortLimits, Control, FrameRequest, Init, Inverse, Optimizer, Pose,
+    Problem, RewardError, Scorer, SearchSpace, ToadConfig, Trajectory, TrajectoryBatch,
 };
 use toad_sim::{Observation, Scene};
 
@@ -75,7 +75,7 @@ pub fn optimize(data: &[u8]) {
     if std::env::var_os("TOAD_FUZZ_DEBUG").is_some() {
         eprintln!("{case:#?}");
     }
-    let mut scorer = FuzzScorer::new(case.behaviour);
+    let mut scorer = fuzz_scorer(case.behaviour);
     let problem = case.problem();
     match case.method {
         Method::Smooth => {
@@ -193,39 +193,18 @@ enum Behaviour {
     Constant { value: f64 },
 }
 
-struct FuzzScorer {
-    behaviour: Behaviour,
-    calls: usize,
-}
-
-impl FuzzScorer {
-    fn new(behaviour: Behaviour) -> Self {
-        Self {
-            behaviour,
-            calls: 0,
-        }
-    }
-}
-
-impl Scorer for FuzzScorer {
-    type Observation = ();
-    type Features = ();
-    fn encode(&mut self, _: &()) -> Result<(), RewardError> {
-        Ok(())
-    }
-    fn score(
-        &mut self,
-        _: &(),
-        batch: TrajectoryBatch<'_>,
-        scores: &mut [f64],
-    ) -> Result<(), RewardError> {
-        let call = self.calls;
-        self.calls += 1;
+/// The scorer a case draws: its behaviour belongs to the call (which call fails, where the holes
+/// fall), so it rates whole batches.
+fn fuzz_scorer(behaviour: Behaviour) -> impl Scorer<Observation = (), Features = ()> {
+    let mut calls = 0;
+    BatchFnScorer::new(move |batch: TrajectoryBatch<'_>, scores: &mut [f64]| {
+        let call = calls;
+        calls += 1;
         let smooth = |t: &[Pose], x: f64, y: f64| {
             let end = t[t.len() - 1];
             -((end.x - x).powi(2) + (end.y - y).powi(2)) / 10.0
         };
-        match self.behaviour {
+        match behaviour {
             Behaviour::Smooth { x_goal, y_goal } => {
                 for (s, t) in scores.iter_mut().zip(batch.iter()) {
                     *s = smooth(t, x_goal, y_goal);
@@ -251,7 +230,7 @@ impl Scorer for FuzzScorer {
             Behaviour::Constant { value } => scores.fill(value),
         }
         Ok(())
-    }
+    })
 }
 
 /// One drawn case.

@@ -56,4 +56,4 @@ pub use objective::{
     ranks_above,
 };
 pub use scorer::{Scorer, TrajectoryBatch, frame_split};
-pub use scorers::{Counting, FnScorer, ZeroScorer};
+pub use scorers::{BatchFnScorer, Counting, FnScorer, ZeroScorer};

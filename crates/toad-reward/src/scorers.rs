@@ -79,6 +79,56 @@ where
     }
 }
 
+/// A scorer from a closure rating a whole batch at once, which may fail: for behaviour that
+/// belongs to a call rather than to a trajectory (a cost per call, a failure on a given call, a
+/// backend's hole pattern). The frame carries no features; a multi-frame call is one closure call
+/// over all frames' trajectories, as a batched network makes it.
+pub struct BatchFnScorer<F> {
+    rate: F,
+}
+
+impl<F> BatchFnScorer<F>
+where
+    F: FnMut(TrajectoryBatch<'_>, &mut [f64]) -> Result<(), RewardError>,
+{
+    /// Wraps `rate`, which writes one score per trajectory of the batch.
+    pub fn new(rate: F) -> Self {
+        Self { rate }
+    }
+}
+
+impl<F> Scorer for BatchFnScorer<F>
+where
+    F: FnMut(TrajectoryBatch<'_>, &mut [f64]) -> Result<(), RewardError>,
+{
+    type Observation = ();
+    type Features = ();
+
+    fn encode(&mut self, _: &()) -> Result<(), RewardError> {
+        Ok(())
+    }
+
+    fn score(
+        &mut self,
+        _: &(),
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        check_len(&batch, scores)?;
+        (self.rate)(batch, scores)
+    }
+
+    fn score_frames(
+        &mut self,
+        features: &[&()],
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        crate::frame_split(features.len(), batch.len(), scores.len())?;
+        (self.rate)(batch, scores)
+    }
+}
+
 /// Wraps a scorer and counts what it is asked: frames encoded, scoring calls, trajectories rated.
 #[derive(Debug, Clone, Default)]
 pub struct Counting<S> {

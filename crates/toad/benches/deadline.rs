@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use criterion::{BenchmarkId, Criterion, black_box, criterion_group, criterion_main};
 use toad::{
-    Control, Horizon, KinematicModel, Optimizer, Pose, Problem, RewardError, Scorer, Stop,
-    ToadConfig, Trajectory, TrajectoryBatch,
+    BatchFnScorer, Control, Horizon, KinematicModel, Optimizer, Pose, Problem, RewardError, Scorer,
+    Stop, ToadConfig, Trajectory, TrajectoryBatch,
 };
 
 /// Scorer costs per call (µs) and budgets (ms) of the grid.
@@ -19,23 +19,9 @@ const COSTS_US: [u64; 5] = [250, 500, 1_000, 2_000, 5_000];
 const BUDGETS_MS: [u64; 4] = [2, 5, 10, 20];
 
 /// Busy-waits `cost` per call (a sleep's granularity is too coarse), then rates the end point.
-struct SpinScorer {
-    cost: Duration,
-}
-
-impl Scorer for SpinScorer {
-    type Observation = ();
-    type Features = ();
-    fn encode(&mut self, _: &()) -> Result<(), RewardError> {
-        Ok(())
-    }
-    fn score(
-        &mut self,
-        _: &(),
-        batch: TrajectoryBatch<'_>,
-        scores: &mut [f64],
-    ) -> Result<(), RewardError> {
-        let until = Instant::now() + self.cost;
+fn spin_scorer(cost: Duration) -> impl Scorer<Observation = (), Features = ()> {
+    BatchFnScorer::new(move |batch: TrajectoryBatch<'_>, scores: &mut [f64]| {
+        let until = Instant::now() + cost;
         while Instant::now() < until {
             std::hint::spin_loop();
         }
@@ -43,8 +29,8 @@ impl Scorer for SpinScorer {
             let end: Pose = t[t.len() - 1];
             *s = -((end.x - 36.0).powi(2) + (end.y - 2.0).powi(2)) / 10.0;
         }
-        Ok(())
-    }
+        Ok::<(), RewardError>(())
+    })
 }
 
 fn proposals() -> Vec<Trajectory> {
@@ -97,9 +83,7 @@ fn bench(c: &mut Criterion) {
                 ..ToadConfig::default()
             })
             .unwrap();
-            let mut scorer = SpinScorer {
-                cost: Duration::from_micros(cost_us),
-            };
+            let mut scorer = spin_scorer(Duration::from_micros(cost_us));
             // The first call of an optimiser predicts from the estimate alone; it is left out of
             // the distribution.
             toad.optimize(&mut scorer, &(), &problem).unwrap();

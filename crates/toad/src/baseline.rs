@@ -15,11 +15,7 @@ pub fn smooth(config: &ToadConfig, problem: &Problem<'_>) -> Result<Outcome, Toa
     config.validate()?;
     let horizon = problem.validate()?;
     let n = horizon.steps();
-    let dynamics = Dynamics {
-        model: KinematicModel::new(horizon),
-        speed: problem.speed,
-        last_control: problem.last_control,
-    };
+    let dynamics = Dynamics::of(problem, horizon);
     let mut base_controls = vec![Control::default(); n];
     dynamics.invert(config.inverse, problem.base().poses(), &mut base_controls)?;
     let controls: Vec<Control> = base_controls

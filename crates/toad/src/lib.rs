@@ -57,6 +57,6 @@ pub use toad_kin::{
     ComfortLimits, ComfortStep, Control, Horizon, KinError, KinematicModel, Pose, Trajectory,
 };
 pub use toad_reward::{
-    ComfortTerms, Counting, Ensemble, FnScorer, MemberScorer, Members, Objective, RewardError,
-    Scorer, TrajectoryBatch, ZeroScorer, anchor_cost, comfort_cost,
+    BatchFnScorer, ComfortTerms, Counting, Ensemble, FnScorer, MemberScorer, Members, Objective,
+    RewardError, Scorer, TrajectoryBatch, ZeroScorer, anchor_cost, comfort_cost,
 };

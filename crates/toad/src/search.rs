@@ -15,7 +15,7 @@
 //! driver that runs many frames in lockstep, the deadline and the scorer calls is `lockstep.rs`.
 
 use toad_cem::{Cem, CemConfig, IterationStats};
-use toad_kin::{Control, Horizon, KinematicModel, Pose, Trajectory};
+use toad_kin::{Control, Horizon, Pose, Trajectory};
 use toad_reward::ranks_above;
 
 use crate::outcome::finite_or_nan;
@@ -56,11 +56,7 @@ impl FrameSearch {
     ) -> Result<Horizon, ToadError> {
         let horizon = problem.validate()?;
         let n = horizon.steps();
-        let dynamics = Dynamics {
-            model: KinematicModel::new(horizon),
-            speed: problem.speed,
-            last_control: problem.last_control,
-        };
+        let dynamics = Dynamics::of(problem, horizon);
         self.dynamics = Some(dynamics);
         self.evaluations = 0;
         self.stats.clear();

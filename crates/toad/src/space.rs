@@ -4,7 +4,7 @@
 //! regularisers C_anchor and C_comf are there.
 
 use toad_cem::Layout;
-use toad_kin::{Control, KinematicModel, Pose};
+use toad_kin::{Control, Horizon, KinematicModel, Pose};
 use toad_reward::mean_squared_deviation;
 
 use crate::population::{self, Isa};
@@ -19,6 +19,15 @@ pub(crate) struct Dynamics {
 }
 
 impl Dynamics {
+    /// The dynamics of a validated `problem` on its `horizon`.
+    pub fn of(problem: &Problem<'_>, horizon: Horizon) -> Self {
+        Self {
+            model: KinematicModel::new(horizon),
+            speed: problem.speed,
+            last_control: problem.last_control,
+        }
+    }
+
     /// BM⁻¹(τ, v0) with the configured inverse, into `controls`.
     pub fn invert(
         &self,

@@ -7,11 +7,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use common::{FailingScorer, fan, goal_reward, same_bits};
+use common::{failing_scorer, fan, goal_reward, same_bits};
 use proptest::prelude::*;
 use toad::{
-    Choice, Clock, FrameRequest, Optimizer, Pose, Problem, RewardError, Scorer, Stop, ToadConfig,
-    Trajectory, TrajectoryBatch,
+    BatchFnScorer, Choice, Clock, Counting, FrameRequest, Optimizer, Pose, Problem, Scorer, Stop,
+    ToadConfig, Trajectory, TrajectoryBatch,
 };
 
 /// A clock that only moves when told to.
@@ -32,59 +32,29 @@ impl Clock for FakeClock {
     }
 }
 
-/// Rates by `goal_reward`; every call costs `per_call + per_row · rows` on the fake clock.
-struct TimedScorer {
-    clock: Arc<FakeClock>,
+/// Rates by `goal_reward`; every call (one for all frames, like a batched backend) costs
+/// `per_call + per_row · rows` on the fake clock. Counted, so tests can read the calls made.
+fn timed_scorer(
+    clock: &Arc<FakeClock>,
     per_call: Duration,
     per_row: Duration,
-    calls: usize,
+) -> Counting<impl Scorer<Observation = (), Features = ()> + use<>> {
+    let clock = Arc::clone(clock);
+    let mut rate = goal_reward(34.0, 2.5);
+    Counting::new(BatchFnScorer::new(
+        move |batch: TrajectoryBatch<'_>, scores: &mut [f64]| {
+            clock.advance(call_cost(per_call, per_row, batch.len()));
+            for (s, t) in scores.iter_mut().zip(batch.iter()) {
+                *s = rate(t);
+            }
+            Ok(())
+        },
+    ))
 }
 
-impl TimedScorer {
-    fn new(clock: &Arc<FakeClock>, per_call: Duration, per_row: Duration) -> Self {
-        Self {
-            clock: Arc::clone(clock),
-            per_call,
-            per_row,
-            calls: 0,
-        }
-    }
-
-    fn cost(&self, rows: usize) -> Duration {
-        self.per_call + self.per_row * rows as u32
-    }
-}
-
-impl Scorer for TimedScorer {
-    type Observation = ();
-    type Features = ();
-    fn encode(&mut self, _: &()) -> Result<(), RewardError> {
-        Ok(())
-    }
-    fn score(
-        &mut self,
-        _: &(),
-        batch: TrajectoryBatch<'_>,
-        scores: &mut [f64],
-    ) -> Result<(), RewardError> {
-        self.calls += 1;
-        self.clock.advance(self.cost(batch.len()));
-        let mut rate = goal_reward(34.0, 2.5);
-        for (s, t) in scores.iter_mut().zip(batch.iter()) {
-            *s = rate(t);
-        }
-        Ok(())
-    }
-    fn score_frames(
-        &mut self,
-        features: &[&()],
-        batch: TrajectoryBatch<'_>,
-        scores: &mut [f64],
-    ) -> Result<(), RewardError> {
-        // One call for all frames, like a batched backend.
-        let _ = features;
-        self.score(&(), batch, scores)
-    }
+/// What one call of `timed_scorer` costs for `rows` trajectories.
+fn call_cost(per_call: Duration, per_row: Duration, rows: usize) -> Duration {
+    per_call + per_row * rows as u32
 }
 
 const MS: Duration = Duration::from_millis(1);
@@ -109,7 +79,7 @@ fn the_search_stops_when_the_next_iteration_and_the_selection_would_not_fit() {
     let proposals = proposals();
     let problem = Problem::new(&proposals, 0, 8.0);
     // 1 ms per call whatever the batch; a 3.5 ms budget and no estimate.
-    let mut scorer = TimedScorer::new(&clock, MS, Duration::ZERO);
+    let mut scorer = timed_scorer(&clock, MS, Duration::ZERO);
     let mut toad = Optimizer::with_clock(
         deadline_config(Duration::from_micros(3500), None),
         clock.clone(),
@@ -122,7 +92,7 @@ fn the_search_stops_when_the_next_iteration_and_the_selection_would_not_fit() {
     assert_eq!(out.stop, Stop::Deadline);
     assert!(out.deadline_hit());
     assert_eq!(out.elapsed, 3 * MS);
-    assert_eq!(scorer.calls, 3);
+    assert_eq!(scorer.calls(), 3);
     assert_eq!(out.evaluations, 2 * 64 + 2);
 
     // The next call predicts from this one (1 ms per iteration, 1 ms for the selection) and
@@ -138,7 +108,7 @@ fn a_binding_deadline_only_truncates_the_search() {
     let clock = Arc::new(FakeClock::default());
     let proposals = proposals();
     let problem = Problem::new(&proposals, 2, 8.0);
-    let mut scorer = TimedScorer::new(&clock, MS, Duration::ZERO);
+    let mut scorer = timed_scorer(&clock, MS, Duration::ZERO);
     let mut timed = Optimizer::with_clock(
         deadline_config(Duration::from_micros(4500), Some(MS)),
         clock,
@@ -158,7 +128,7 @@ fn a_binding_deadline_only_truncates_the_search() {
     assert_eq!(cut.mean_value.to_bits(), full.mean_value.to_bits());
 }
 
-/// The same reward as `TimedScorer`, without a clock.
+/// The same reward as `timed_scorer`, without a clock.
 fn common_scorer() -> toad::FnScorer<impl FnMut(&[Pose]) -> f64> {
     toad::FnScorer::new(goal_reward(34.0, 2.5))
 }
@@ -168,13 +138,13 @@ fn no_time_for_the_selection_returns_the_base_at_once() {
     let clock = Arc::new(FakeClock::default());
     let proposals = proposals();
     let problem = Problem::new(&proposals, 5, 8.0);
-    let mut scorer = TimedScorer::new(&clock, 2 * MS, Duration::ZERO);
+    let mut scorer = timed_scorer(&clock, 2 * MS, Duration::ZERO);
     let mut toad = Optimizer::with_clock(deadline_config(MS, Some(2 * MS)), clock.clone()).unwrap();
     let out = toad.optimize(&mut scorer, &(), &problem).unwrap();
     assert_eq!(out.stop, Stop::DeadlineBeforeSelection);
     assert_eq!(out.choice, Choice::Base);
     assert!(same_bits(out.trajectory.poses(), proposals[5].poses()));
-    assert_eq!(scorer.calls, 0);
+    assert_eq!(scorer.calls(), 0);
     assert_eq!(out.evaluations, 0);
     assert_eq!(out.elapsed, Duration::ZERO);
     assert!(out.base_value.is_nan() && out.mean_value.is_nan());
@@ -190,7 +160,7 @@ fn the_outcome_says_why_the_search_stopped() {
     assert_eq!(done.iterations.len(), 5);
     assert!(!done.deadline_hit());
     for fail_on in [1, 5] {
-        let mut failing = FailingScorer { calls: 0, fail_on };
+        let mut failing = failing_scorer(fail_on);
         let out = toad.optimize(&mut failing, &(), &problem).unwrap();
         assert_eq!(out.stop, Stop::ScorerFailed, "failing on call {fail_on}");
         assert_eq!(out.choice, Choice::Base);
@@ -204,7 +174,7 @@ fn the_lockstep_call_shares_one_budget_and_scales_its_prediction_with_the_batch(
     let proposals = proposals();
     // 0.2 ms per call and 10 µs per trajectory: one frame's iteration costs 0.84 ms, four
     // frames' 2.76 ms.
-    let mut scorer = TimedScorer::new(&clock, Duration::from_micros(200), 10 * US);
+    let mut scorer = timed_scorer(&clock, Duration::from_micros(200), 10 * US);
     let budget = 9 * MS;
     let mut toad = Optimizer::with_clock(deadline_config(budget, None), clock.clone()).unwrap();
     // A first single-frame call teaches the optimiser its costs at B = 1.
@@ -253,8 +223,9 @@ proptest! {
         let clock = Arc::new(FakeClock::default());
         let proposals = proposals();
         let problem = Problem::new(&proposals, base, 8.0);
-        let mut scorer = TimedScorer::new(&clock, Duration::from_micros(per_call_us), Duration::from_micros(per_row_us));
-        let iteration = scorer.cost(64);
+        let (per_call, per_row) = (Duration::from_micros(per_call_us), Duration::from_micros(per_row_us));
+        let mut scorer = timed_scorer(&clock, per_call, per_row);
+        let iteration = call_cost(per_call, per_row, 64);
         let budget = Duration::from_micros(budget_us);
         let mut toad = Optimizer::with_clock(
             deadline_config(budget, Some(iteration)),

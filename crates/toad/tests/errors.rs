@@ -248,10 +248,7 @@ fn a_failing_scorer_is_reported_to_every_frame_of_the_call() {
             seed: 2,
         },
     ];
-    let mut scorer = common::FailingScorer {
-        calls: 0,
-        fail_on: 1,
-    };
+    let mut scorer = common::failing_scorer(1);
     let results = Optimizer::new(ToadConfig::default())
         .unwrap()
         .optimize_frames(&mut scorer, &requests);
@@ -500,7 +497,7 @@ fn a_failing_scorer_returns_the_base_in_every_method_and_objective() {
             continue; // smoothing does not call the scorer
         }
         for fail_on in [0, 5] {
-            let mut scorer = common::FailingScorer { calls: 0, fail_on };
+            let mut scorer = common::failing_scorer(fail_on);
             let out = method.run(&mut scorer, &problem).unwrap();
             if out.scorer_error.is_none() {
                 continue; // re-scoring makes one call only: fail_on = 5 is never reached

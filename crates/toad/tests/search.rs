@@ -4,7 +4,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{FailingScorer, fan, goal_reward, same_bits};
+use common::{failing_scorer, fan, goal_reward, same_bits};
 use toad::{
     Choice, Control, Counting, FnScorer, Horizon, Init, Inverse, KinematicModel, Optimizer,
     Problem, SearchSpace, Stop, ToadConfig, ZeroScorer,
@@ -84,7 +84,7 @@ fn a_failing_scorer_returns_the_base_with_the_error() {
     let problem = Problem::new(&proposals, 2, 8.0);
     for fail_on in [0, 2, 5] {
         // Call 5 is the final scoring of τ_mean and τ_base (calls 0–4 are the iterations).
-        let mut scorer = FailingScorer { calls: 0, fail_on };
+        let mut scorer = failing_scorer(fail_on);
         let mut toad = Optimizer::new(ToadConfig::default()).unwrap();
         let out = toad.optimize(&mut scorer, &(), &problem).unwrap();
         assert_eq!(out.choice, Choice::Base, "fail_on {fail_on}");

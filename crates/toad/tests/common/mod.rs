@@ -2,7 +2,8 @@
 #![allow(dead_code)]
 
 use toad::{
-    Control, Horizon, KinematicModel, Pose, RewardError, Scorer, Trajectory, TrajectoryBatch,
+    BatchFnScorer, Control, Horizon, KinematicModel, Pose, RewardError, Scorer, Trajectory,
+    TrajectoryBatch,
 };
 
 /// Proposals rolled out from `base` controls plus per-proposal offsets, with optional pose noise.
@@ -43,34 +44,20 @@ pub fn goal_reward(x_goal: f64, y_goal: f64) -> impl FnMut(&[Pose]) -> f64 {
 }
 
 /// A scorer that fails on its `fail_on`-th call (0-based), and rates by `goal_reward` otherwise.
-pub struct FailingScorer {
-    pub calls: usize,
-    pub fail_on: usize,
-}
-
-impl Scorer for FailingScorer {
-    type Observation = ();
-    type Features = ();
-    fn encode(&mut self, _: &()) -> Result<(), RewardError> {
-        Ok(())
-    }
-    fn score(
-        &mut self,
-        _: &(),
-        batch: TrajectoryBatch<'_>,
-        scores: &mut [f64],
-    ) -> Result<(), RewardError> {
-        let call = self.calls;
-        self.calls += 1;
-        if call == self.fail_on {
+pub fn failing_scorer(fail_on: usize) -> impl Scorer<Observation = (), Features = ()> {
+    let mut calls = 0;
+    let mut rate = goal_reward(30.0, 2.0);
+    BatchFnScorer::new(move |batch: TrajectoryBatch<'_>, scores: &mut [f64]| {
+        let call = calls;
+        calls += 1;
+        if call == fail_on {
             return Err(RewardError::scorer("backend exploded"));
         }
-        let mut rate = goal_reward(30.0, 2.0);
         for (s, t) in scores.iter_mut().zip(batch.iter()) {
             *s = rate(t);
         }
         Ok(())
-    }
+    })
 }
 
 /// Bitwise equality of two pose sequences.
