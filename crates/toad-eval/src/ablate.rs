@@ -25,16 +25,13 @@ use toad::{
 };
 
 use toad_sim::{
-    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, Metrics, OracleScorer, Planner,
-    Proposals, Scene, SingleTrajectoryPlanner, Split, Subset, Vocabulary, VocabularyPlanner,
+    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, Metrics, Planner, Proposals, Scene,
+    SingleTrajectoryPlanner, Split, Subset, Vocabulary, VocabularyPlanner,
 };
 
 use crate::learned::{Learned, PooledRanker, ScorerPool, WEIGHTS_V1, WEIGHTS_V2};
+use crate::reference::{ORACLE_NOISE, SUB_METRIC_NAMES, noisy_oracle};
 
-/// Noise of the oracle reference reward (metric units, i.e. score points / 100).
-const ORACLE_NOISE: f64 = 0.05;
-/// Seed of that noise.
-const ORACLE_SEED: u64 = 7;
 /// Proposals of the on-the-fly planner (as in its scorer's training set).
 pub const IMITATION_PROPOSALS: usize = 16;
 /// Seed of the planners' perception and policy noise; the scorers perceive with it too, so a
@@ -307,7 +304,7 @@ struct RowResult {
     stderr: f64,
     changed: f64,
     millis: f64,
-    /// Means of the sub-metrics in [`SUB_METRICS`] order.
+    /// Means of the sub-metrics in [`SUB_METRIC_NAMES`] order.
     sub: [f64; 5],
 }
 
@@ -322,9 +319,6 @@ fn paired_difference(a: &[f64], b: &[f64]) -> (f64, f64) {
     let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n as f64 - 1.0).max(1.0);
     (mean, (var / n as f64).sqrt())
 }
-
-/// The sub-metrics a table breaks the aggregate into (v1 TTC and EP under PDMS, v2 under EPDMS).
-const SUB_METRICS: [&str; 5] = ["NC", "DAC", "TTC", "EP", "C"];
 
 fn sub_metrics(metric: MetricKind, m: &Metrics) -> [f64; 5] {
     match metric {
@@ -398,7 +392,7 @@ fn evaluate(
             }
             match variant.reward {
                 Reward::NoisyOracle => {
-                    let mut oracle = OracleScorer::noisy(frames.metric, ORACLE_NOISE, ORACLE_SEED);
+                    let mut oracle = noisy_oracle(frames.metric);
                     run_frame(config, &mut oracle, scene, proposals, frames.metric)
                 }
                 Reward::Learned(which) => pool.with(which, |scorer| {
@@ -500,7 +494,7 @@ fn table(
     writeln!(
         out,
         "| variant | {metric} (×100) | ± s.e. | Δ vs vanilla (paired) | vs vanilla | {} | frames changed | ms / frame |",
-        SUB_METRICS.join(" | ")
+        SUB_METRIC_NAMES.join(" | ")
     )?;
     writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|")?;
     let mut vanilla: Option<RowResult> = None;

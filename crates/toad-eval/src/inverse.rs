@@ -653,7 +653,7 @@ impl InverseReport {
 /// The noisy oracle TOAD's reference rows use (σ = 0.05, seed 7), as a reward source.
 pub fn noisy_oracle(name: &str) -> RewardSource {
     RewardSource::new(name, |split| {
-        Ok(toad_sim::OracleScorer::noisy(metric_of(split).0, 0.05, 7))
+        Ok(crate::reference::noisy_oracle(metric_of(split).0))
     })
 }
 

@@ -12,6 +12,7 @@ pub mod inverse;
 mod learned;
 pub mod plot;
 mod quality;
+mod reference;
 pub mod reward_quality;
 mod search_data;
 pub mod sources;

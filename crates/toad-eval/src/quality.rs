@@ -24,6 +24,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
+use crate::reference::{ORACLE_NOISE, SUB_METRIC_NAMES};
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -68,9 +69,6 @@ impl Set {
     }
 }
 
-/// Noise of the oracle that drives the neutral search.
-const ORACLE_NOISE: f64 = 0.05;
-
 /// One scene's evaluation on one set.
 #[derive(Debug, Default)]
 pub(crate) struct SceneEval {
@@ -88,8 +86,6 @@ pub(crate) struct SceneEval {
 /// The heads the sub-score table reports, as columns of `sub_scores` (nc, dac, ttc, ep, ddc,
 /// comfort).
 const HEAD_COLUMNS: [usize; 5] = [0, 1, 2, 3, 5];
-/// Their names.
-const HEAD_NAMES: [&str; 5] = ["NC", "DAC", "TTC", "EP", "C"];
 
 /// What each head was trained on (v1-style TTC and EP; NC of 0.5 counts as a failure).
 fn head_targets(m: &toad_sim::Metrics) -> [f64; 5] {
@@ -277,7 +273,7 @@ impl Cell {
     /// The figures as JSON: ρ, regret, calibration and per head the Brier score and failure
     /// rate (×100 like the tables).
     pub(crate) fn to_json(&self) -> serde_json::Value {
-        let heads: serde_json::Map<String, serde_json::Value> = HEAD_NAMES
+        let heads: serde_json::Map<String, serde_json::Value> = SUB_METRIC_NAMES
             .iter()
             .zip(&self.heads)
             .map(|(name, (brier, fail))| {
@@ -484,7 +480,11 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
          was trained on: NC with 0.5 as a failure, DAC, v1 TTC, v1 EP, C; ×100, lower is better) \
          and, in brackets, how often that sub-metric fails among the set's trajectories.\n"
     )?;
-    writeln!(out, "| split | scorer | set | {} |", HEAD_NAMES.join(" | "))?;
+    writeln!(
+        out,
+        "| split | scorer | set | {} |",
+        SUB_METRIC_NAMES.join(" | ")
+    )?;
     writeln!(out, "|---|---|---|---|---|---|---|---|")?;
     out.push_str(&head_table);
     writeln!(out)?;
@@ -555,7 +555,7 @@ fn training_section(root: &Path, out: &mut String) -> Result<()> {
         {
             for split in [Split::Navtest, Split::Navhard] {
                 let r = &report[format!("{split:?}")];
-                let brier: Vec<String> = HEAD_NAMES
+                let brier: Vec<String> = SUB_METRIC_NAMES
                     .iter()
                     .map(|h| {
                         format!(
