@@ -33,8 +33,12 @@ pub enum KinError {
         /// The value itself.
         value: f64,
     },
-    /// The smoothed inverse's jerk weight is negative or not finite.
-    #[error("the jerk weight of the smoothed inverse must be finite and >= 0 (got {value})")]
+    /// The smoothed inverse's jerk weight is negative, not finite, or so large (≳ 1e306) that
+    /// its normal equations overflow.
+    #[error(
+        "the jerk weight of the smoothed inverse must be finite and >= 0, and small enough not to \
+         overflow its normal equations (got {value})"
+    )]
     InvalidJerkWeight {
         /// The offending weight.
         value: f64,

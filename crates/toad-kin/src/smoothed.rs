@@ -115,7 +115,11 @@ impl KinematicModel {
             }
             accumulate(normal, rhs, n, &row, -known, jerk_weight);
         }
-        cholesky_solve(normal, rhs, n);
+        // H depends only on ρ and n (see `cholesky_solve`), so a failed factorisation is the
+        // weight's fault: it only happens when ρ is so large that H overflows.
+        if !cholesky_solve(normal, rhs, n) {
+            return Err(KinError::InvalidJerkWeight { value: jerk_weight });
+        }
         let inv_dt = 1.0 / dt;
         let mut v_prev = v0;
         for (c, &v) in controls.iter_mut().zip(rhs.iter()) {
@@ -158,14 +162,28 @@ fn accumulate(
     }
 }
 
-/// Solves H x = g in place (x overwrites g) for symmetric positive definite H by Cholesky.
-fn cholesky_solve(h: &mut [f64], g: &mut [f64], n: usize) {
+/// Solves H x = g in place (x overwrites g) for symmetric positive definite H by Cholesky;
+/// false when a pivot is not positive (or NaN), with `g` then unspecified.
+///
+/// Near-singular rule: none is needed. H = AᵀA + ρ·RᵀR, where A (the fidelity rows) and R (the
+/// jerk rows, with v_0 and v_{−1} known) are both lower triangular with nonzero diagonals, so H
+/// is positive definite for every ρ ≥ 0 with a condition number bounded independently of ρ
+/// (below 10⁴ at n = 8, tested against nalgebra's SVD). Its pivots therefore stay far from zero;
+/// only an overflowing ρ (≳ 10³⁰⁶, H = ∞) makes one fail, and the caller reports that as a bad
+/// weight. The arithmetic is the earlier solver's operation for operation (that one floored the
+/// pivot at `f64::MIN_POSITIVE`, which never triggered), so the results are bit-identical; it is
+/// kept hand-written because it beats nalgebra's fixed-size Cholesky at this size
+/// (benches/spd_solve.rs).
+fn cholesky_solve(h: &mut [f64], g: &mut [f64], n: usize) -> bool {
     for j in 0..n {
         let mut d = h[j * n + j];
         for k in 0..j {
             d -= h[j * n + k] * h[j * n + k];
         }
-        let d = d.max(f64::MIN_POSITIVE).sqrt();
+        if d.is_nan() || d <= 0.0 {
+            return false;
+        }
+        let d = d.sqrt();
         h[j * n + j] = d;
         for i in j + 1..n {
             let mut s = h[i * n + j];
@@ -189,11 +207,68 @@ fn cholesky_solve(h: &mut [f64], g: &mut [f64], n: usize) {
         }
         g[i] = s / h[i * n + i];
     }
+    true
 }
 
 #[cfg(test)]
+#[path = "../tests/support/cholesky_reference.rs"]
+mod cholesky_reference;
+
+#[cfg(test)]
 mod tests {
+    use super::{cholesky_reference as reference, cholesky_solve};
     use crate::{Control, Horizon, KinError, KinematicModel, Pose};
+
+    const RHOS: [f64; 8] = [0.0, 1e-4, 0.1, 1.0, 10.0, 1e4, 1e9, 1e300];
+
+    #[test]
+    fn normal_matrix_condition_is_bounded_for_every_weight() {
+        for n in [1, 2, 4, 8, 16] {
+            for rho in RHOS {
+                let h = reference::normal_matrix(n, rho);
+                let s = nalgebra::DMatrix::from_row_slice(n, n, &h).singular_values();
+                let kappa = s.max() / s.min();
+                let bound = if n <= 8 { 1e4 } else { 1e6 };
+                assert!(kappa < bound, "n {n}, ρ {rho:e}: κ = {kappa:e}");
+            }
+        }
+    }
+
+    #[test]
+    fn solver_is_bit_identical_to_the_earlier_one() {
+        let mut next = lcg(11);
+        for n in 1..=32 {
+            for rho in RHOS {
+                let h = reference::normal_matrix(n, rho);
+                let g: Vec<f64> = (0..n).map(|_| 20.0 * next()).collect();
+                let (mut h_new, mut g_new) = (h.clone(), g.clone());
+                let (mut h_old, mut g_old) = (h, g);
+                assert!(cholesky_solve(&mut h_new, &mut g_new, n));
+                reference::cholesky_solve(&mut h_old, &mut g_old, n);
+                for (a, b) in g_new.iter().zip(&g_old) {
+                    assert_eq!(a.to_bits(), b.to_bits(), "n {n}, ρ {rho:e}");
+                }
+            }
+        }
+        // An overflowing weight: H holds ∞, a pivot is NaN, the solve refuses.
+        let mut h = reference::normal_matrix(8, f64::MAX);
+        assert!(!cholesky_solve(&mut h, &mut [1.0; 8], 8));
+    }
+
+    #[test]
+    fn an_overflowing_weight_is_a_typed_error() {
+        let model = KinematicModel::new(Horizon::NAVSIM);
+        let poses: Vec<Pose> = (1..=8).map(|k| Pose::new(k as f64, 0.0, 0.0)).collect();
+        let mut u = vec![Control::default(); 8];
+        assert!(matches!(
+            model.invert_smoothed_into(&poses, 2.0, 0.0, f64::MAX, &mut u),
+            Err(KinError::InvalidJerkWeight { .. })
+        ));
+        model
+            .invert_smoothed_into(&poses, 2.0, 0.0, 1e300, &mut u)
+            .unwrap();
+        assert!(u.iter().all(Control::is_finite));
+    }
 
     fn lcg(seed: u64) -> impl FnMut() -> f64 {
         let mut s = seed;
