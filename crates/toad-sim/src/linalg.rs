@@ -1,100 +1,50 @@
-//! Tiny dense linear algebra for the least-squares fits (Savitzky–Golay weights, the LQR
-//! tracker's velocity and curvature profiles). Matrices are row-major `Vec<f64>` of n × n.
+//! Dense solves for the least-squares fits, by nalgebra: the Savitzky–Golay weights (Gram
+//! matrices of polyorder + 1 = 3 or 4 unknowns, `sg.rs`) and the LQR tracker's velocity profile
+//! (one 40 × 40 normal matrix, `sim.rs`). Both are solved once per process and cached, so the
+//! dynamic, allocating `DMatrix` costs nothing that matters (benches/linalg.rs measures it next
+//! to the hand-written solvers these replaced). Matrices are row-major slices of n × n.
+//!
+//! Near-singular rule: there is none. Every matrix solved here is nonsingular by construction
+//! (the Gram matrix of 1, t, …, t^p over more than p distinct abscissae; the velocity normal
+//! matrix dt²·CᵀC + λ·DᵀD with C lower triangular and nonzero on its diagonal), and a
+//! factorisation that fails anyway gives `None`, never a made-up answer along a "zero
+//! direction". NAVSIM's tracker applies `np.linalg.pinv` to the velocity normal matrix; its
+//! condition number is about 3·10³ (tests/linalg.rs), far from pinv's cutoff (singular values
+//! below 10⁻¹⁵ · the largest), so there the pseudo-inverse is the inverse and Cholesky gives
+//! NAVSIM's answer up to rounding.
 
-/// Solves `a · x = b` for symmetric positive semi-definite `a` (n × n, row-major) by Cholesky
-/// with a pivot floor: a pivot below `1e-13 · max diagonal` is treated as a zero direction and
-/// the corresponding unknown is set by the remaining equations (like a pseudo-inverse would give
-/// a minimum-norm answer along it). Returns `None` only for non-finite input.
+use nalgebra::{DMatrix, DVector};
+
+/// Solves `a · x = b` for symmetric positive definite `a` (n × n, row-major) by Cholesky.
+/// Returns `None` for non-finite input, an `a` that is not positive definite, or a non-finite
+/// result.
 pub fn solve_spd(a: &[f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
-    debug_assert_eq!(a.len(), n * n);
-    debug_assert_eq!(b.len(), n);
-    if a.iter().chain(b).any(|v| !v.is_finite()) {
-        return None;
-    }
-    let max_diag = (0..n).map(|i| a[i * n + i].abs()).fold(0.0, f64::max);
-    let floor = 1e-13 * max_diag.max(f64::MIN_POSITIVE);
-    let mut l = vec![0.0; n * n];
-    let mut zero = vec![false; n];
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= l[j * n + k] * l[j * n + k];
-        }
-        if d <= floor {
-            zero[j] = true;
-            continue;
-        }
-        let djj = d.sqrt();
-        l[j * n + j] = djj;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= l[i * n + k] * l[j * n + k];
-            }
-            l[i * n + j] = s / djj;
-        }
-    }
-    // Forward: L y = b.
-    let mut y = vec![0.0; n];
-    for i in 0..n {
-        if zero[i] {
-            continue;
-        }
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i * n + k] * y[k];
-        }
-        y[i] = s / l[i * n + i];
-    }
-    // Backward: Lᵀ x = y.
-    let mut x = vec![0.0; n];
-    for i in (0..n).rev() {
-        if zero[i] {
-            continue;
-        }
-        let mut s = y[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * x[k];
-        }
-        x[i] = s / l[i * n + i];
-    }
-    Some(x)
+    let (a, b) = checked(a, b, n)?;
+    finite(a.cholesky()?.solve(&b))
 }
 
-/// Solves `a · x = b` for a general square `a` by Gaussian elimination with partial pivoting.
-/// Returns `None` when `a` is singular to working precision.
+/// Solves `a · x = b` for a general square `a` (n × n, row-major) by LU with partial pivoting.
+/// Returns `None` for non-finite input, a singular `a` (an exactly zero pivot), or a non-finite
+/// result.
 pub fn solve_general(a: &[f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
-    let mut m = a.to_vec();
-    let mut x = b.to_vec();
-    for c in 0..n {
-        let p = (c..n).max_by(|&i, &j| m[i * n + c].abs().total_cmp(&m[j * n + c].abs()))?;
-        if m[p * n + c].abs() < 1e-300 || !m[p * n + c].is_finite() {
-            return None;
-        }
-        if p != c {
-            for k in 0..n {
-                m.swap(p * n + k, c * n + k);
-            }
-            x.swap(p, c);
-        }
-        for r in c + 1..n {
-            let f = m[r * n + c] / m[c * n + c];
-            if f != 0.0 {
-                for k in c..n {
-                    m[r * n + k] -= f * m[c * n + k];
-                }
-                x[r] -= f * x[c];
-            }
-        }
+    let (a, b) = checked(a, b, n)?;
+    finite(a.lu().solve(&b)?)
+}
+
+fn checked(a: &[f64], b: &[f64], n: usize) -> Option<(DMatrix<f64>, DVector<f64>)> {
+    if a.len() != n * n || b.len() != n || a.iter().chain(b).any(|v| !v.is_finite()) {
+        return None;
     }
-    for r in (0..n).rev() {
-        let mut s = x[r];
-        for k in r + 1..n {
-            s -= m[r * n + k] * x[k];
-        }
-        x[r] = s / m[r * n + r];
-    }
-    Some(x)
+    Some((
+        DMatrix::from_row_slice(n, n, a),
+        DVector::from_column_slice(b),
+    ))
+}
+
+fn finite(x: DVector<f64>) -> Option<Vec<f64>> {
+    x.iter()
+        .all(|v| v.is_finite())
+        .then(|| x.as_slice().to_vec())
 }
 
 #[cfg(test)]
@@ -120,11 +70,16 @@ mod tests {
     }
 
     #[test]
-    fn singular_directions_do_not_blow_up() {
+    fn singular_or_bad_input_gives_none() {
         let a = [1.0, 0.0, 0.0, 0.0];
-        let x = solve_spd(&a, &[2.0, 0.0], 2).unwrap();
-        assert_eq!(x, vec![2.0, 0.0]);
+        assert!(solve_spd(&a, &[2.0, 0.0], 2).is_none());
         assert!(solve_general(&a, &[2.0, 0.0], 2).is_none());
+        // Indefinite: LU solves it, Cholesky refuses.
+        let a = [0.0, 1.0, 1.0, 0.0];
+        assert!(solve_spd(&a, &[1.0, 2.0], 2).is_none());
+        assert_eq!(solve_general(&a, &[1.0, 2.0], 2), Some(vec![2.0, 1.0]));
         assert!(solve_spd(&[f64::NAN], &[1.0], 1).is_none());
+        assert!(solve_general(&[1.0], &[f64::INFINITY], 1).is_none());
+        assert!(solve_spd(&[1.0, 2.0], &[1.0], 1).is_none());
     }
 }
