@@ -93,12 +93,163 @@ const DEADLINE_RUNS: [(&str, &str); 2] = [
     ("loaded", "criterion/deadline/loaded.json"),
 ];
 
+/// Library choices measured side by side: a criterion group, the variants timed in it (the one
+/// the code uses first), and what they are.
+struct Choice {
+    package: &'static str,
+    bench: &'static str,
+    group: &'static str,
+    what: &'static str,
+    variants: &'static [(&'static str, &'static str)],
+}
+
+const CHOICES: &[Choice] = &[
+    Choice {
+        package: "toad-kin",
+        bench: "spd_solve",
+        group: "spd_solve_8",
+        what: "smoothed BM⁻¹ normal equations, 8 × 8 SPD, per proposal",
+        variants: &[
+            ("handwritten", "hand-written stack Cholesky (kept)"),
+            ("nalgebra_fixed", "nalgebra `SMatrix<f64, 8, 8>` Cholesky"),
+            ("nalgebra_dynamic", "nalgebra `DMatrix` Cholesky"),
+        ],
+    },
+    Choice {
+        package: "toad-sim",
+        bench: "linalg",
+        group: "linalg_velocity_40x40_40rhs",
+        what: "tracker velocity operator, 40 × 40 SPD × 40 right-hand sides, once per process",
+        variants: &[
+            ("nalgebra", "nalgebra `DMatrix` Cholesky (used)"),
+            ("handwritten", "old hand-written Cholesky"),
+        ],
+    },
+    Choice {
+        package: "toad-sim",
+        bench: "linalg",
+        group: "linalg_savgol_3x3",
+        what: "Savitzky–Golay weights, 3 × 3, once per filter",
+        variants: &[
+            ("nalgebra", "nalgebra `DMatrix` LU (used)"),
+            ("handwritten", "old hand-written Gaussian elimination"),
+        ],
+    },
+    Choice {
+        package: "toad-sim",
+        bench: "linalg",
+        group: "linalg_savgol_4x4",
+        what: "Savitzky–Golay weights, 4 × 4, once per filter",
+        variants: &[
+            ("nalgebra", "nalgebra `DMatrix` LU (used)"),
+            ("handwritten", "old hand-written Gaussian elimination"),
+        ],
+    },
+    Choice {
+        package: "toad-sim",
+        bench: "polygon",
+        group: "point_in_polygon_star_90_4096",
+        what: "4 096 point-in-polygon queries, concave star of 90 vertices",
+        variants: &[
+            ("grid", "`Polygon::contains`, occupancy grid (used)"),
+            ("no_index", "`point_in_ring`, plain crossing number"),
+        ],
+    },
+    Choice {
+        package: "toad-sim",
+        bench: "polygon",
+        group: "point_in_polygon_corridor_402_4096",
+        what: "4 096 point-in-polygon queries, winding corridor of 402 vertices",
+        variants: &[
+            ("grid", "`Polygon::contains`, occupancy grid (used)"),
+            ("no_index", "`point_in_ring`, plain crossing number"),
+        ],
+    },
+];
+
+/// Heading of the library-choice section, which `--libraries-only` replaces in place.
+const CHOICES_HEADING: &str = "## Library choices (dense solves, polygon index)";
+
 /// Runs the benches and regenerates docs/performance.md.
 pub fn bench_latency(root: &Path, quick: bool, report_only: bool) -> Result<()> {
     if !report_only {
         run_benches(root, quick)?;
+        run_choice_benches(root, quick)?;
     }
     report(root)
+}
+
+/// Runs only the library-choice benches and rewrites their section of docs/performance.md,
+/// leaving the rest of the document as the last full run wrote it.
+pub fn libraries_only(root: &Path, quick: bool) -> Result<()> {
+    run_choice_benches(root, quick)?;
+    let path = root.join("docs/performance.md");
+    let doc = fs::read_to_string(&path).with_context(|| format!("no {}", path.display()))?;
+    let section = choices_section(root)?;
+    let doc = match doc.find(CHOICES_HEADING) {
+        Some(start) => {
+            let rest = &doc[start + CHOICES_HEADING.len()..];
+            let end = rest
+                .find("\n## ")
+                .map_or(doc.len(), |i| start + CHOICES_HEADING.len() + i + 1);
+            format!("{}{section}{}", &doc[..start], &doc[end..])
+        }
+        None => format!(
+            "{}\n{section}",
+            doc.trim_end_matches('\n').to_owned() + "\n"
+        ),
+    };
+    fs::write(&path, doc)?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+fn run_choice_benches(root: &Path, quick: bool) -> Result<()> {
+    let mut seen = Vec::new();
+    for c in CHOICES {
+        if seen.contains(&(c.package, c.bench)) {
+            continue;
+        }
+        seen.push((c.package, c.bench));
+        let mut cmd = cargo(root);
+        cmd.args(["bench", "-p", c.package, "--bench", c.bench, "--"]);
+        if quick {
+            cmd.args(["--warm-up-time", "1", "--measurement-time", "2"]);
+        }
+        run(&mut cmd)?;
+    }
+    Ok(())
+}
+
+/// The library-choice section: each variant's time and its ratio to the first (the one used).
+fn choices_section(root: &Path) -> Result<String> {
+    let machine = machine_description();
+    let mut s = format!(
+        "{CHOICES_HEADING}\n\n\
+         Where a library could replace hand-written code, both are benchmarked in one criterion run\n\
+         (toad-kin's benches/spd_solve.rs, toad-sim's benches/linalg.rs and benches/polygon.rs), so\n\
+         read the ratio column, not the absolute times. The solvers' numerical rules and the\n\
+         agreement tests are described in toad-kin's `smoothed.rs` and toad-sim's `linalg.rs`.\n\
+         Measured on {machine} (shared with other work, so noisy).\n\n\
+         | computation | variant | mean | 95 % CI | vs first row |\n|---|---|---|---|---|\n"
+    );
+    for c in CHOICES {
+        let mut first = None;
+        for (id, variant) in c.variants {
+            let e = read_estimate(root, &format!("{}/{id}", c.group))?;
+            let base = *first.get_or_insert(e.mean);
+            writeln!(
+                s,
+                "| {} | {variant} | {} | {} – {} | {:.2}× |",
+                c.what,
+                human(e.mean),
+                human(e.low),
+                human(e.high),
+                e.mean / base
+            )?;
+        }
+    }
+    Ok(s)
 }
 
 fn run_benches(root: &Path, quick: bool) -> Result<()> {
@@ -353,7 +504,9 @@ fn report(root: &Path) -> Result<()> {
          ## Frames in lockstep (Optimizer::optimize_frames with a TorchScript scorer)\n\n\
          B frames optimised together, K = 5, M = 64, 16 proposals each: every iteration makes one\n\
          `forward_frames` call for all B × 64 samples. The bf16 head (fixtures/scorers/make_bf16.py)\n\
-         runs its network in bfloat16 and aggregates the scores in float32.\n\n{frames}"
+         runs its network in bfloat16 and aggregates the scores in float32.\n\n{frames}\n\
+         {choices}",
+        choices = choices_section(root)?,
     );
     let path = root.join("docs/performance.md");
     fs::write(&path, doc)?;

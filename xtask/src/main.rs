@@ -85,6 +85,10 @@ enum Cmd {
         /// Only regenerate docs/performance.md from the last results.
         #[arg(long)]
         report_only: bool,
+        /// Run only the library-choice benches (solvers, polygon index; about 1 minute) and
+        /// rewrite only their section of docs/performance.md.
+        #[arg(long, conflicts_with = "report_only")]
+        libraries_only: bool,
     },
     /// Exports toad-sim training sets and trains the generalising and the fixed-vocabulary
     /// scorers (fixtures/learned/) with PyTorch in target/torch-venv: round 0 on the exported
@@ -168,8 +172,16 @@ fn main() -> Result<()> {
             isa_check,
         ),
         Cmd::Inverse { scenes } => eval::inverse(&root, scenes),
-        Cmd::BenchLatency { quick, report_only } => {
-            bench_latency::bench_latency(&root, quick, report_only)
+        Cmd::BenchLatency {
+            quick,
+            report_only,
+            libraries_only,
+        } => {
+            if libraries_only {
+                bench_latency::libraries_only(&root, quick)
+            } else {
+                bench_latency::bench_latency(&root, quick, report_only)
+            }
         }
         Cmd::TrainScorers {
             scenes,
