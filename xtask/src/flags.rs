@@ -74,6 +74,10 @@ pub enum Cmd {
         /// Only regenerate docs/performance.md from the last results.
         #[arg(long)]
         report_only: bool,
+        /// Run only the library-choice benches (solvers, polygon index; about 1 minute) and
+        /// rewrite only their section of docs/performance.md.
+        #[arg(long, conflicts_with = "report_only")]
+        libraries_only: bool,
     },
     /// Exports toad-sim training sets and trains the generalising and the fixed-vocabulary
     /// scorers (fixtures/learned/) with PyTorch in target/torch-venv: round 0 on the exported

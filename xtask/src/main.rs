@@ -39,8 +39,16 @@ fn main() -> Result<()> {
             isa_check,
         ),
         Cmd::Inverse { scenes } => eval::inverse(&root, scenes),
-        Cmd::BenchLatency { quick, report_only } => {
-            bench_latency::bench_latency(&root, quick, report_only)
+        Cmd::BenchLatency {
+            quick,
+            report_only,
+            libraries_only,
+        } => {
+            if libraries_only {
+                bench_latency::libraries_only(&root, quick)
+            } else {
+                bench_latency::bench_latency(&root, quick, report_only)
+            }
         }
         Cmd::TrainScorers {
             scenes,
