@@ -735,6 +735,22 @@ impl Polyline {
     }
 }
 
+/// Inserts points so that no segment is longer than `step`.
+pub(crate) fn densify(pts: &[Vec2], step: f64) -> Vec<Vec2> {
+    let mut out = Vec::with_capacity(pts.len());
+    for w in pts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let n = ((b - a).norm() / step).ceil().max(1.0) as usize;
+        for i in 0..n {
+            out.push(a + (b - a) * (i as f64 / n as f64));
+        }
+    }
+    if let Some(l) = pts.last() {
+        out.push(*l);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,7 +4,7 @@
 use toad_kin::{Pose, Trajectory};
 
 use crate::geometry::{Polyline, Vec2};
-use crate::metrics::{TRAJ_DT, TRAJ_POSES};
+use crate::scene::{TRAJ_DT, TRAJ_POSES};
 use crate::sim::VehicleParams;
 
 /// IDM parameters (PDM-Closed's `BatchIDMPolicy` defaults).
@@ -198,7 +198,7 @@ pub(crate) fn lane_change_path(
     start_s: f64,
     length: f64,
 ) -> Polyline {
-    let dense = crate::generate::densify(route.points(), 2.0);
+    let dense = crate::geometry::densify(route.points(), 2.0);
     let out: Vec<Vec2> = dense
         .iter()
         .map(|&p| {

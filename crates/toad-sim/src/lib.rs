@@ -76,7 +76,7 @@ pub use geometry::{
     segment_intersects_convex, segments_intersect,
 };
 pub use idm::{IdmParams, Obstacle, idm_rollout};
-pub use metrics::{MetricKind, Metrics, TRAJ_DT, TRAJ_POSES, two_frame_comfort};
+pub use metrics::{MetricKind, Metrics, two_frame_comfort};
 pub use observation::{
     AGENT_ROW, BOUNDARY_ROW, BOUNDARY_TOKENS, LANE_ROW, LANE_TOKENS, MAP_RANGE, MAX_AGENTS,
     OBSERVATION_LAYOUT, OBSERVATION_LAYOUT_VERSION, Observation, PerceivedAgent, PerceptionNoise,
@@ -91,7 +91,7 @@ pub use render::render_svg;
 pub use scene::{
     AGENT_PAST_STEPS, AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command,
     EgoHistoryState, EgoState, Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Reaction,
-    SCENE_DT, SCENE_FORMAT_VERSION, Scene, SceneId, Split, Subset,
+    SCENE_DT, SCENE_FORMAT_VERSION, Scene, SceneId, Split, Subset, TRAJ_DT, TRAJ_POSES,
 };
 pub use sg::SavGol;
 pub use sim::{

@@ -7,14 +7,9 @@ use toad_kin::{Pose, Trajectory};
 use crate::comfort::{ComfortInput, extended_comfort, is_comfortable};
 use crate::geometry::{Aabb, OrientedBox, Vec2, convex_intersect, segment_intersects_convex};
 use crate::reactive::{ReactivePath, ReactiveScratch, resimulate};
-use crate::scene::{Agent, AgentClass, AgentState, AreaKind, Reaction, Scene};
+use crate::scene::{Agent, AgentClass, AgentState, AreaKind, Reaction, Scene, TRAJ_DT, TRAJ_POSES};
 use crate::sim::{EgoSimState, SIM_STATES, Simulation, VehicleParams, initial_state, simulate};
 use crate::{SimError, planners};
-
-/// NAVSIM's trajectory grid: 8 poses, 0.5 s apart.
-pub const TRAJ_POSES: usize = 8;
-/// Its step (s).
-pub const TRAJ_DT: f64 = 0.5;
 
 const STOPPED_SPEED_TTC: f64 = 5e-3;
 const STOPPED_SPEED_COLLISION: f64 = 5e-2;

@@ -11,9 +11,9 @@ use toad_reward::{RewardError, Scorer, TrajectoryBatch};
 use crate::SimError;
 use crate::geometry::{Polyline, Vec2};
 use crate::idm::{IdmParams, Obstacle, idm_rollout};
-use crate::metrics::{MetricKind, TRAJ_POSES};
+use crate::metrics::MetricKind;
 use crate::observation::{Observation, PerceivedAgent};
-use crate::scene::{AgentClass, Scene};
+use crate::scene::{AgentClass, Scene, TRAJ_POSES};
 
 /// A planner's output: proposals T and the index of the one it would drive, τ_base.
 #[derive(Debug, Clone, PartialEq)]

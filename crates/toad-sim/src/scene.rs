@@ -13,6 +13,11 @@ use crate::geometry::{
     MAX_COORD, MAX_HEADING, MAX_RATE, MAX_SPEED, OrientedBox, Polygon, Polyline, Vec2,
 };
 
+/// NAVSIM's trajectory grid: 8 poses, 0.5 s apart (the expert, every planned and scored
+/// trajectory).
+pub const TRAJ_POSES: usize = 8;
+/// Its step (s).
+pub const TRAJ_DT: f64 = 0.5;
 /// Agent states per agent: t = 0, 0.1, …, 5.0 s (4 s of scoring plus the 1 s TTC look-ahead).
 pub const AGENT_STEPS: usize = 51;
 /// Ego history states: t = −1.5, −1.4, …, 0 s (the last one is the current state).
@@ -681,7 +686,7 @@ impl Scene {
                 return bad(format!("lane {} has a bad width or speed limit", l.id));
             }
         }
-        if self.expert.len() != 8
+        if self.expert.len() != TRAJ_POSES
             || self.expert.first_non_finite().is_some()
             || !self
                 .expert
