@@ -23,7 +23,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use toad_sim::{
-    DatasetConfig, ImitationFlaws, PerturbationBases, Split, Subset, Vocabulary, export_dataset,
+    ImitationFlaws, Split, Subset, Vocabulary,
+    export::{DatasetConfig, PerturbationBases, export_dataset},
 };
 
 /// Proposals of the on-the-fly planner, here and in the ablation (`toad-eval`).

@@ -26,7 +26,8 @@ use toad::{
 
 use toad_sim::{
     Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, Metrics, OracleScorer, Planner,
-    Proposals, Scene, SingleTrajectoryPlanner, Split, Subset, Vocabulary, VocabularyPlanner,
+    Proposals, SceneEval, Split, Subset, Vocabulary, VocabularyPlanner,
+    planners::SingleTrajectoryPlanner,
 };
 
 use crate::learned::{Learned, PooledRanker, ScorerPool, WEIGHTS_V1, WEIGHTS_V2};
@@ -261,12 +262,12 @@ struct Frames {
     split: Split,
     metric: MetricKind,
     planner: String,
-    scenes: Vec<Scene>,
+    scenes: Vec<SceneEval>,
     proposals: Vec<Proposals>,
 }
 
 /// Plans every scene in parallel.
-fn plan_all<P, F>(split: Split, scenes: &[Scene], make: F) -> Result<Frames>
+fn plan_all<P, F>(split: Split, scenes: &[SceneEval], make: F) -> Result<Frames>
 where
     P: Planner,
     F: Fn() -> P + Sync,
@@ -326,10 +327,10 @@ fn sub_metrics(metric: MetricKind, m: &Metrics) -> [f64; 5] {
 type FrameResult = (f64, [f64; 5], bool, f64);
 
 /// Runs TOAD with `config` and `scorer` on one frame and scores the chosen trajectory.
-fn run_frame<S: Scorer<Observation = Scene>>(
+fn run_frame<S: Scorer<Observation = SceneEval>>(
     config: &ToadConfig,
     scorer: &mut S,
-    scene: &Scene,
+    scene: &SceneEval,
     proposals: &Proposals,
     metric: MetricKind,
 ) -> Result<FrameResult> {
@@ -577,7 +578,11 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
                 which,
             })
         };
-        let scenes = Benchmark::subset(split, Subset::Test, scenes).generate_all()?;
+        let scenes = Benchmark::subset(split, Subset::Test, scenes)
+            .generate_all()?
+            .into_iter()
+            .map(SceneEval::new)
+            .collect::<Result<Vec<_>, _>>()?;
         let flaws = ImitationFlaws::default();
         let imitation = plan_all(split, &scenes, || ImitationPlanner {
             proposals: IMITATION_PROPOSALS,

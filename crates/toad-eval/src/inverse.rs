@@ -23,8 +23,9 @@ use toad::{
     Choice, Control, Horizon, Inverse, KinematicModel, Objective, Optimizer, Problem, ToadConfig,
 };
 use toad_sim::{
-    Benchmark, ImitationFlaws, MetricKind, Planner, Proposals, Ranker, Scene, SceneRanker,
-    SingleTrajectoryPlanner, Split, Subset, Vocabulary, imitation_proposals,
+    Benchmark, ImitationFlaws, MetricKind, Planner, Proposals, Ranker, SceneEval, Split, Subset,
+    Vocabulary,
+    planners::{SceneRanker, SingleTrajectoryPlanner, imitation_proposals},
 };
 
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_name, metric_of};
@@ -179,7 +180,7 @@ struct FrameResult {
 fn run_frame(
     scorer: &mut DynSceneScorer,
     config: &ToadConfig,
-    scene: &Scene,
+    scene: &SceneEval,
     proposals: &Proposals,
     metric: MetricKind,
 ) -> Result<FrameResult> {
@@ -219,7 +220,7 @@ struct Cell {
 
 fn plan(
     split: Split,
-    scenes: &[Scene],
+    scenes: &[SceneEval],
     rankers: &Rankers,
     vocabulary: &Arc<Vocabulary>,
     planner: InversePlanner,
@@ -301,7 +302,11 @@ pub fn measure(
     let mut cells = Vec::new();
     for split in [Split::Navtest, Split::Navhard] {
         let (metric, _) = metric_of(split);
-        let scenes = Benchmark::subset(split, config.subset, config.scenes).generate_all()?;
+        let scenes = Benchmark::subset(split, config.subset, config.scenes)
+            .generate_all()?
+            .into_iter()
+            .map(SceneEval::new)
+            .collect::<Result<Vec<_>, _>>()?;
         for &planner in &config.planners {
             let t0 = Instant::now();
             let proposals = plan(split, &scenes, &rankers, &vocabulary, planner)

@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use toad::{RewardError, Scorer, Trajectory, TrajectoryBatch};
 use toad_reward::{MemberScorer, frame_split};
 use toad_scorer_torch::{TorchFeatures, TorchScorer};
-use toad_sim::{Observation, Ranker, Scene, SceneRanker, SimError, TOKEN_DIM, TOKENS};
+use toad_sim::{Ranker, SceneEval, SimError, TOKEN_DIM, TOKENS, planners::SceneRanker};
 
 /// Aggregation weights (noc, dac, ddc, ttc, ep, comfort): NAVSIM v1 / DrivoR's yaml defaults.
 pub const WEIGHTS_V1: [f32; 6] = [1.0, 1.0, 0.0, 5.0, 5.0, 2.0];
@@ -139,11 +139,11 @@ impl SceneScorer {
 }
 
 impl Scorer for SceneScorer {
-    type Observation = Scene;
+    type Observation = SceneEval;
     type Features = TorchFeatures;
 
-    fn encode(&mut self, scene: &Scene) -> Result<TorchFeatures, RewardError> {
-        let obs = Observation::perceive(scene, self.perception_seed);
+    fn encode(&mut self, scene: &SceneEval) -> Result<TorchFeatures, RewardError> {
+        let obs = scene.perceive(self.perception_seed);
         self.torch
             .encode_slices(&[(&obs.tokens, &[TOKENS, TOKEN_DIM])])
             .map_err(|e| RewardError::scorer_source(format!("learned scorer: {e}"), e))
@@ -316,7 +316,7 @@ pub struct PooledRanker {
 impl Ranker for PooledRanker {
     fn rank(
         &mut self,
-        scene: &Scene,
+        scene: &SceneEval,
         proposals: &[Trajectory],
         scores: &mut [f64],
     ) -> Result<(), SimError> {
@@ -330,7 +330,7 @@ impl Ranker for PooledRanker {
 
 fn rank_with(
     scorer: &mut SceneScorer,
-    scene: &Scene,
+    scene: &SceneEval,
     proposals: &[Trajectory],
     scores: &mut [f64],
 ) -> Result<(), SimError> {

@@ -30,8 +30,8 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 use toad::{Control, Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
 use toad_sim::{
-    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, Scene, Split,
-    Subset, Vocabulary,
+    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, SceneEval,
+    Split, Subset, Vocabulary,
 };
 
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_name, metric_of};
@@ -73,7 +73,7 @@ const ORACLE_NOISE: f64 = 0.05;
 
 /// One scene's evaluation on one set.
 #[derive(Debug, Default)]
-pub(crate) struct SceneEval {
+pub(crate) struct SceneQuality {
     spearman: Option<f64>,
     regret: f64,
     /// (predicted PDMS, true PDMS) per trajectory.
@@ -113,7 +113,7 @@ struct Predictions {
 /// Scores and sub-scores of `trajectories` (in sets of the training size, in order).
 fn predictions(
     scorer: &mut SceneScorer,
-    scene: &Scene,
+    scene: &SceneEval,
     trajectories: &[Pose],
 ) -> Result<Predictions> {
     let features = scorer.encode(scene)?;
@@ -175,10 +175,10 @@ pub(crate) fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
 
 pub(crate) fn evaluate_set(
     scorer: &mut SceneScorer,
-    scene: &Scene,
+    scene: &SceneEval,
     poses: &[Pose],
     metric: MetricKind,
-) -> Result<SceneEval> {
+) -> Result<SceneQuality> {
     let Predictions {
         scores,
         pdms: predicted,
@@ -205,7 +205,7 @@ pub(crate) fn evaluate_set(
         .max_by(|a, b| a.1.total_cmp(b.1))
         .map_or(0, |(i, _)| i);
     let best = truth.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    Ok(SceneEval {
+    Ok(SceneQuality {
         spearman: spearman(&scores, &truth),
         regret: best - truth[pick],
         calibration: predicted.into_iter().zip(pdms).collect(),
@@ -219,14 +219,14 @@ pub(crate) fn evaluate_set(
 fn set_poses(
     set: Set,
     scorer: &mut SceneScorer,
-    scene: &Scene,
+    scene: &SceneEval,
     vocabulary: &Vocabulary,
     proposals: &toad_sim::Proposals,
     metric: MetricKind,
 ) -> Result<Vec<Pose>> {
-    fn searched<S: Scorer<Observation = Scene>>(
+    fn searched<S: Scorer<Observation = SceneEval>>(
         scorer: S,
-        scene: &Scene,
+        scene: &SceneEval,
         proposals: &toad_sim::Proposals,
     ) -> Result<Vec<Pose>> {
         let mut recording = Recording::new(scorer);
@@ -299,7 +299,7 @@ impl Cell {
     }
 }
 
-pub(crate) fn summarise(evals: &[SceneEval]) -> Cell {
+pub(crate) fn summarise(evals: &[SceneQuality]) -> Cell {
     let rhos: Vec<f64> = evals.iter().filter_map(|e| e.spearman).collect();
     let all: Vec<(f64, f64)> = evals
         .iter()
@@ -374,12 +374,16 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
         let (metric, weights) = metric_of(split);
         let pool = ScorerPool::new(root, weights, PLANNER_SEED);
         let bench = Benchmark::subset(split, Subset::Test, scenes);
-        let scene_list = bench.generate_all()?;
+        let scene_list = bench
+            .generate_all()?
+            .into_iter()
+            .map(SceneEval::new)
+            .collect::<Result<Vec<_>, _>>()?;
         for which in Learned::ALL {
             // One pass per scene over the three sets, in parallel over scenes.
-            let per_scene: Vec<[SceneEval; 4]> = scene_list
+            let per_scene: Vec<[SceneQuality; 4]> = scene_list
                 .par_iter()
-                .map(|scene| -> Result<[SceneEval; 4]> {
+                .map(|scene| -> Result<[SceneQuality; 4]> {
                     let mut planner = ImitationPlanner {
                         proposals: IMITATION_PROPOSALS,
                         flaws: ImitationFlaws::default(),
@@ -390,8 +394,8 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
                         seed: PLANNER_SEED,
                     };
                     let proposals = planner.plan(scene)?;
-                    pool.with(which, |scorer| -> Result<[SceneEval; 4]> {
-                        let mut evals = Set::ALL.map(|_| SceneEval::default());
+                    pool.with(which, |scorer| -> Result<[SceneQuality; 4]> {
+                        let mut evals = Set::ALL.map(|_| SceneQuality::default());
                         for (slot, set) in Set::ALL.into_iter().enumerate() {
                             let poses =
                                 set_poses(set, scorer, scene, &vocabulary, &proposals, metric)?;
@@ -402,9 +406,9 @@ pub fn report(root: &Path, scenes: usize, machine: &str) -> Result<String> {
                 })
                 .collect::<Result<_>>()?;
             for (slot, set) in Set::ALL.into_iter().enumerate() {
-                let evals: Vec<SceneEval> = per_scene
+                let evals: Vec<SceneQuality> = per_scene
                     .iter()
-                    .map(|s| SceneEval {
+                    .map(|s| SceneQuality {
                         spearman: s[slot].spearman,
                         regret: s[slot].regret,
                         calibration: s[slot].calibration.clone(),
@@ -602,7 +606,7 @@ fn training_section(root: &Path, out: &mut String) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::{SceneEval, ranks, spearman, summarise};
+    use super::{SceneQuality, ranks, spearman, summarise};
 
     #[test]
     fn ties_share_their_average_rank() {
@@ -625,7 +629,7 @@ mod tests {
 
     #[test]
     fn calibration_error_is_zero_when_predictions_are_right_on_average_per_bin() {
-        let exact = SceneEval {
+        let exact = SceneQuality {
             spearman: Some(1.0),
             regret: 0.0,
             calibration: vec![(0.15, 0.1), (0.15, 0.2), (0.95, 0.95)],
@@ -635,7 +639,7 @@ mod tests {
         };
         let c = summarise(&[exact]);
         assert!(c.ece.abs() < 1e-12 && c.bias.abs() < 1e-12);
-        let biased = SceneEval {
+        let biased = SceneQuality {
             spearman: None,
             regret: 0.2,
             calibration: vec![(0.9, 0.5), (0.8, 0.4)],

@@ -29,8 +29,8 @@ use toad::{
     TrajectoryBatch,
 };
 use toad_sim::{
-    Benchmark, ImitationFlaws, MetricKind, Planner, Proposals, Ranker, Scene, SceneRanker,
-    SingleTrajectoryPlanner, Split, Subset, imitation_proposals,
+    Benchmark, ImitationFlaws, MetricKind, Planner, Proposals, Ranker, SceneEval, Split, Subset,
+    planners::{SceneRanker, SingleTrajectoryPlanner, imitation_proposals},
 };
 
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_name, metric_of};
@@ -47,20 +47,20 @@ pub const REWARD_SEED: u64 = 7;
 
 /// A scorer over toad-sim scenes behind one object type, so that rewards of different types
 /// (a synthetic reward, a TorchScript module, an ensemble of them) go through one procedure.
-pub type DynSceneScorer = dyn Scorer<Observation = Scene, Features = Box<dyn Any>> + Send;
+pub type DynSceneScorer = dyn Scorer<Observation = SceneEval, Features = Box<dyn Any>> + Send;
 
 /// Adapts a scorer to [`DynSceneScorer`]: its features travel boxed and are unboxed on each call.
 struct Erased<S>(S);
 
 impl<S> Scorer for Erased<S>
 where
-    S: Scorer<Observation = Scene>,
+    S: Scorer<Observation = SceneEval>,
     S::Features: 'static,
 {
-    type Observation = Scene;
+    type Observation = SceneEval;
     type Features = Box<dyn Any>;
 
-    fn encode(&mut self, scene: &Scene) -> Result<Box<dyn Any>, RewardError> {
+    fn encode(&mut self, scene: &SceneEval) -> Result<Box<dyn Any>, RewardError> {
         Ok(Box::new(self.0.encode(scene)?))
     }
 
@@ -99,7 +99,7 @@ where
 /// Boxes a scorer as a [`DynSceneScorer`].
 pub fn boxed<S>(scorer: S) -> Box<DynSceneScorer>
 where
-    S: Scorer<Observation = Scene> + Send + 'static,
+    S: Scorer<Observation = SceneEval> + Send + 'static,
     S::Features: 'static,
 {
     Box::new(Erased(scorer))
@@ -145,7 +145,7 @@ impl RewardSource {
     /// split's aggregation weights, see [`metric_of`]).
     pub fn new<S, F>(name: impl Into<String>, make: F) -> Self
     where
-        S: Scorer<Observation = Scene> + Send + 'static,
+        S: Scorer<Observation = SceneEval> + Send + 'static,
         S::Features: 'static,
         F: Fn(Split) -> Result<S> + Send + Sync + 'static,
     {
@@ -272,7 +272,7 @@ pub(crate) struct SceneOutcome {
 pub(crate) fn search_scene(
     scorer: &mut DynSceneScorer,
     config: &ToadConfig,
-    scene: &Scene,
+    scene: &SceneEval,
     proposals: &Proposals,
     metric: MetricKind,
 ) -> Result<SceneOutcome> {
@@ -316,7 +316,7 @@ pub(crate) fn search_scene(
     })
 }
 
-fn true_metric(scene: &Scene, poses: &[Pose], metric: MetricKind) -> Result<f64> {
+fn true_metric(scene: &SceneEval, poses: &[Pose], metric: MetricKind) -> Result<f64> {
     Ok(metric.of(&scene.score(&Trajectory::new(poses.to_vec()))?))
 }
 
@@ -354,7 +354,7 @@ pub(crate) fn argmax(scores: &[f64]) -> usize {
 }
 
 /// The imitation planner's proposals for `scene`, τ_base picked by `scorer`.
-fn imitation_with(scorer: &mut DynSceneScorer, scene: &Scene) -> Result<Proposals> {
+fn imitation_with(scorer: &mut DynSceneScorer, scene: &SceneEval) -> Result<Proposals> {
     let trajectories = imitation_proposals(
         scene,
         IMITATION_PROPOSALS,
@@ -503,7 +503,11 @@ pub fn measure(config: &QualityConfig, others: Vec<RewardSource>) -> Result<Rewa
     let mut points = Vec::new();
     for split in [Split::Navtest, Split::Navhard] {
         let (metric, _) = metric_of(split);
-        let scenes = Benchmark::subset(split, config.subset, config.scenes).generate_all()?;
+        let scenes = Benchmark::subset(split, config.subset, config.scenes)
+            .generate_all()?
+            .into_iter()
+            .map(SceneEval::new)
+            .collect::<Result<Vec<_>, _>>()?;
         let single = scenes
             .par_iter()
             .map(|scene| {

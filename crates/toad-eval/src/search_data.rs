@@ -20,13 +20,14 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 use toad::{Control, Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
 use toad_sim::{
-    Benchmark, ImitationFlaws, Planner, Proposals, Ranker, Scene, SceneRanker, SceneRows,
-    SingleTrajectoryPlanner, Split, Subset, Vocabulary, imitation_proposals, write_dataset,
+    Benchmark, ImitationFlaws, Planner, Proposals, Ranker, SceneEval, Split, Subset, Vocabulary,
+    export::{SceneRows, write_dataset},
+    planners::{SceneRanker, SingleTrajectoryPlanner, imitation_proposals},
 };
 
 use crate::ablate::{IMITATION_PROPOSALS, metric_of};
 use crate::learned::{Recording, SceneScorer};
-use crate::quality::{SceneEval, evaluate_set, summarise};
+use crate::quality::{SceneQuality, evaluate_set, summarise};
 
 /// Rows per scene in the written file (the training script's set size).
 pub const ROWS_PER_SCENE: usize = 64;
@@ -78,7 +79,7 @@ struct Searched {
 
 fn search(
     scorer: &mut SceneScorer,
-    scene: &Scene,
+    scene: &SceneEval,
     proposals: &Proposals,
     iterations: usize,
 ) -> Result<Searched> {
@@ -110,7 +111,7 @@ fn search(
 fn proposals_for(
     index: usize,
     scorer: &mut SceneScorer,
-    scene: &Scene,
+    scene: &SceneEval,
     vocabulary: &Vocabulary,
     planner_seed: u64,
 ) -> Result<Proposals> {
@@ -193,18 +194,22 @@ fn pick_rows(searched: &Searched, seed: u64) -> Vec<(i64, Trajectory)> {
 }
 
 /// Per split: the rows, and each scene's evaluation of the scorer on its own search's samples.
-type SplitResult = (Vec<SceneRows>, Vec<SceneEval>);
+type SplitResult = (Vec<SceneRows>, Vec<SceneQuality>);
 
 fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Result<SplitResult> {
     let (metric, weights) = metric_of(split);
-    let scenes = Benchmark::subset(split, cfg.subset, cfg.scenes).generate_all()?;
+    let scenes = Benchmark::subset(split, cfg.subset, cfg.scenes)
+        .generate_all()?
+        .into_iter()
+        .map(SceneEval::new)
+        .collect::<Result<Vec<_>, _>>()?;
     let evaluate = cfg.report.is_some();
     let per_scene = scenes
         .par_iter()
         .enumerate()
         .map_init(
             || SceneScorer::load(&cfg.module, None, weights, cfg.perception_seed),
-            |scorer, (i, scene)| -> Result<(SceneRows, Option<SceneEval>)> {
+            |scorer, (i, scene)| -> Result<(SceneRows, Option<SceneQuality>)> {
                 let scorer = scorer.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
                 let proposals = proposals_for(i, scorer, scene, vocabulary, cfg.planner_seed)?;
                 let iterations = if planner_of(i) == "vocabulary" { 10 } else { 5 };

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use toad::{RewardError, Scorer, TrajectoryBatch};
 use toad_reward::Ensemble;
 use toad_scorer_torch::{TorchFeatures, TorchScorer};
-use toad_sim::{OBSERVATION_LAYOUT, Observation, Scene, TOKEN_DIM, TOKENS};
+use toad_sim::{OBSERVATION_LAYOUT, SceneEval, TOKEN_DIM, TOKENS};
 
 use crate::ablate::{PLANNER_SEED, metric_of};
 use crate::learned::{Learned, TRAINED_SET_SIZE};
@@ -84,11 +84,11 @@ impl EnsembleScene {
 }
 
 impl Scorer for EnsembleScene {
-    type Observation = Scene;
+    type Observation = SceneEval;
     type Features = TorchFeatures;
 
-    fn encode(&mut self, scene: &Scene) -> Result<TorchFeatures, RewardError> {
-        let obs = Observation::perceive(scene, PLANNER_SEED);
+    fn encode(&mut self, scene: &SceneEval) -> Result<TorchFeatures, RewardError> {
+        let obs = scene.perceive(PLANNER_SEED);
         self.ensemble
             .inner_mut()
             .encode_slices(&[(&obs.tokens, &[TOKENS, TOKEN_DIM])])

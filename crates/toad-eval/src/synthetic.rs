@@ -27,7 +27,7 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 use toad::{Pose, RewardError, Scorer, TrajectoryBatch};
-use toad_sim::{MetricKind, OracleScorer, Scene};
+use toad_sim::{MetricKind, OracleScorer, SceneEval};
 
 /// Number of random Fourier features J.
 pub const SMOOTH_FEATURES: usize = 64;
@@ -92,7 +92,7 @@ impl SmoothError {
     }
 
     /// The function drawn for `scene` under `seed`.
-    pub fn for_scene(seed: u64, scene: &Scene) -> Self {
+    pub fn for_scene(seed: u64, scene: &SceneEval) -> Self {
         Self::new(mix(seed, scene.id.seed))
     }
 
@@ -165,7 +165,7 @@ pub struct SyntheticReward {
 /// truth of the samples reads it here instead of simulating them a second time).
 #[derive(Debug, Clone)]
 pub struct SyntheticFeatures {
-    scene: Arc<Scene>,
+    scene: Arc<SceneEval>,
     smooth: Option<SmoothError>,
     truths: RefCell<Vec<f64>>,
 }
@@ -190,10 +190,10 @@ impl SyntheticReward {
 }
 
 impl Scorer for SyntheticReward {
-    type Observation = Scene;
+    type Observation = SceneEval;
     type Features = SyntheticFeatures;
 
-    fn encode(&mut self, scene: &Scene) -> Result<SyntheticFeatures, RewardError> {
+    fn encode(&mut self, scene: &SceneEval) -> Result<SyntheticFeatures, RewardError> {
         if !(self.sigma.is_finite() && self.sigma >= 0.0) {
             return Err(RewardError::scorer(format!(
                 "synthetic reward: σ must be finite and ≥ 0, got {}",
@@ -370,6 +370,7 @@ mod tests {
         let scene = toad_sim::Benchmark::new(toad_sim::Split::Navtest, 1, 5)
             .scene(0)
             .unwrap();
+        let scene = toad_sim::SceneEval::new(scene).unwrap();
         for sigma in [f64::NAN, -0.1, f64::INFINITY] {
             let mut r = SyntheticReward::new(MetricKind::Pdms, ErrorKind::Smooth, sigma, 1);
             assert!(r.encode(&scene).is_err(), "σ = {sigma}");
@@ -381,6 +382,7 @@ mod tests {
         let scene = toad_sim::Benchmark::new(toad_sim::Split::Navtest, 1, 5)
             .scene(0)
             .unwrap();
+        let scene = toad_sim::SceneEval::new(scene).unwrap();
         let t = arc(scene.ego.speed.max(1.0), 0.0, 0.0);
         let truth = OracleScorer::exact(MetricKind::Pdms).score_one(&scene, &t);
         let batch = TrajectoryBatch::new(&t, POSES).unwrap();

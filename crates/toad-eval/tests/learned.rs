@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use toad::{Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
 use toad_eval::{Learned, LearnedRanker, Recording, TRAINED_SET_SIZE, WEIGHTS_V1};
-use toad_sim::{Benchmark, Ranker, SceneRanker, Split, Subset, Vocabulary};
+use toad_sim::{Benchmark, Ranker, Split, Subset, Vocabulary, planners::SceneRanker};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -15,6 +15,7 @@ fn long_lists_are_scored_in_sets_of_the_training_size() {
     let scene = Benchmark::subset(Split::Navtest, Subset::Test, 1)
         .scene(0)
         .unwrap();
+    let scene = toad_sim::SceneEval::new(scene).unwrap();
     let vocab = Vocabulary::cluster(150, 1, 5).unwrap();
     let poses: Vec<Pose> = vocab
         .trajectories()
@@ -61,6 +62,7 @@ fn the_ranker_and_the_recording_see_what_the_scorer_sees() {
     let scene = Benchmark::subset(Split::Navhard, Subset::Test, 2)
         .scene(1)
         .unwrap();
+    let scene = toad_sim::SceneEval::new(scene).unwrap();
     let scorer = Learned::Generalising.load(&root(), &WEIGHTS_V1, 9).unwrap();
     let mut ranker: LearnedRanker = SceneRanker(scorer);
     let proposals: Vec<Trajectory> = Vocabulary::cluster(20, 1, 2)

@@ -6,8 +6,8 @@
 //! (part of `cargo xtask test`). A harness returning normally means the input got a result or a
 //! typed error; a panic, a hang or an abort is a finding.
 //!
-//! - [`scene`]: `Scene::from_bytes`, then perception and scoring of the expert and of trajectories
-//!   drawn from the rest of the bytes.
+//! - [`scene`]: `Scene::from_bytes`, then perception and scoring (`SceneEval`) of the expert and
+//!   of trajectories drawn from the rest of the bytes.
 //! - [`optimize`]: `Optimizer::optimize` and `optimize_frames` on problems, configurations and
 //!   scorer behaviours drawn from the bytes, checking that outputs are finite and never worse
 //!   than the base under the final check.
@@ -22,7 +22,7 @@ use toad::{
     Choice, ComfortLimits, Control, FrameRequest, Init, Inverse, Mode, Optimizer, Pose, Problem,
     RewardError, Scorer, SearchSpace, ToadConfig, Trajectory, TrajectoryBatch,
 };
-use toad_sim::{Observation, Scene};
+use toad_sim::{Observation, Scene, SceneEval};
 
 /// Decodes a scene; when it is valid, perceives it and scores its expert and up to four
 /// trajectories read from the bytes after the scene (raw floats: NaN, ±∞ and huge values
@@ -36,6 +36,7 @@ pub fn scene(data: &[u8]) {
         observation.tokens.iter().all(|t| t.is_finite()),
         "perception of a valid scene gave a non-finite token"
     );
+    let scene = SceneEval::new(scene).expect("a decoded scene is valid");
     let expert = scene
         .score(&scene.expert)
         .expect("a valid scene scores its own expert");

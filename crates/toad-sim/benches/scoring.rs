@@ -8,7 +8,16 @@ use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rayon::prelude::*;
-use toad_sim::{Benchmark, Family, Observation, Split, Vocabulary};
+use toad_sim::{Benchmark, Family, Observation, SceneEval, Split, Vocabulary};
+
+/// The evaluations of `bench`'s scenes.
+fn evaluations(bench: &Benchmark) -> Vec<SceneEval> {
+    let scenes = bench.generate_all().expect("scenes");
+    scenes
+        .into_iter()
+        .map(|s| SceneEval::new(s).expect("valid scene"))
+        .collect()
+}
 
 fn bench(c: &mut Criterion) {
     let vocab = Vocabulary::cluster(256, 3, 11).expect("vocabulary");
@@ -20,7 +29,7 @@ fn bench(c: &mut Criterion) {
         .cloned()
         .collect();
     let bench = Benchmark::new(Split::Navtest, Family::ALL.len(), 3);
-    let scenes = bench.generate_all().expect("scenes");
+    let scenes = evaluations(&bench);
     for s in &scenes {
         // Warm the per-scene caches (agent boxes, reference planner, expert).
         s.score(&s.expert).expect("score");
@@ -40,9 +49,7 @@ fn bench(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("perceive");
     g.measurement_time(Duration::from_secs(3));
-    let navhard = Benchmark::new(Split::Navhard, Family::ALL.len(), 3)
-        .generate_all()
-        .expect("scenes");
+    let navhard = evaluations(&Benchmark::new(Split::Navhard, Family::ALL.len(), 3));
     for (split, set) in [("navtest", &scenes), ("navhard", &navhard)] {
         for s in set.iter() {
             let name = format!("{}/{split}", s.family.name());
@@ -50,16 +57,12 @@ fn bench(c: &mut Criterion) {
                 let mut seed = 0;
                 b.iter(|| {
                     seed += 1;
-                    black_box(Observation::perceive(s, seed))
+                    black_box(s.perceive(seed))
                 })
             });
             g.bench_function(format!("fresh/{name}"), |b| {
                 b.iter_batched(
-                    || {
-                        let mut fresh = s.clone();
-                        fresh.invalidate_cache();
-                        fresh
-                    },
+                    || s.scene().clone(),
                     |fresh| black_box(Observation::perceive(&fresh, 1)),
                     criterion::BatchSize::SmallInput,
                 )
@@ -77,7 +80,7 @@ fn bench(c: &mut Criterion) {
                 let total: f64 = (0..1000)
                     .into_par_iter()
                     .map(|i| {
-                        let scene = bench.scene(i).expect("scene");
+                        let scene = SceneEval::new(bench.scene(i).expect("scene")).expect("valid");
                         trajs
                             .iter()
                             .map(|t| scene.score(t).expect("score").pdms())

@@ -3,7 +3,7 @@
 //!
 //! `cargo run -p toad-sim --release --example acceptance -- [scenes per family and split]`
 
-use toad_sim::{Benchmark, Family, Split, scene_seed};
+use toad_sim::{Benchmark, Family, SceneEval, Split, generate::scene_seed};
 
 fn main() -> Result<(), toad_sim::SimError> {
     let n: usize = std::env::args()
@@ -26,7 +26,7 @@ fn main() -> Result<(), toad_sim::SimError> {
                 if s.id.seed == scene_seed(bench.seed, i as u64) {
                     first += 1;
                 }
-                let m = s.score(&s.expert)?;
+                let m = SceneEval::new(s.clone())?.score(&s.expert)?;
                 if m.nc < 1.0 || m.dac < 1.0 {
                     never += 1;
                 }

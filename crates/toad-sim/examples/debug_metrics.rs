@@ -1,5 +1,5 @@
 //! Prints the sub-metrics of the expert and of PDM-Closed on a few scenes (a debugging aid).
-use toad_sim::{Benchmark, MetricKind, PdmClosed, Planner, Split};
+use toad_sim::{Benchmark, MetricKind, PdmClosed, Planner, SceneEval, Split};
 
 fn main() -> Result<(), toad_sim::SimError> {
     let n: usize = std::env::args()
@@ -8,7 +8,7 @@ fn main() -> Result<(), toad_sim::SimError> {
         .unwrap_or(14);
     for split in [Split::Navtest, Split::Navhard] {
         for scene in Benchmark::new(split, n, 1).scenes() {
-            let scene = scene?;
+            let scene = SceneEval::new(scene?)?;
             let plan = PdmClosed {
                 metric: MetricKind::Epdms,
             }

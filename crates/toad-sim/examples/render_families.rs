@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use toad_sim::{Benchmark, Family, Split, render_svg};
+use toad_sim::{Benchmark, Family, SceneEval, Split, export::render_svg};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -18,7 +18,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&out)?;
     let bench = Benchmark::new(split, Family::ALL.len(), seed);
     for scene in bench.scenes() {
-        let scene = scene?;
+        let scene = SceneEval::new(scene?)?;
         // Blue: the reference planner (PDM-Closed analogue); green: the expert.
         let svg = render_svg(&scene, &[scene.reference_trajectory().clone()]);
         let path = out.join(format!("{}.svg", scene.family.name()));

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use toad_sim::{
     Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, PdmClosed, Planner,
-    SingleTrajectoryPlanner, Split, Vocabulary, VocabularyPlanner,
+    SceneEval, Split, Vocabulary, VocabularyPlanner, planners::SingleTrajectoryPlanner,
 };
 
 /// The CPU's model name and core count (from /proc/cpuinfo; "an unknown CPU" elsewhere).
@@ -49,7 +49,11 @@ fn main() -> Result<(), toad_sim::SimError> {
     let started = Instant::now();
     for split in [Split::Navtest, Split::Navhard] {
         let t = Instant::now();
-        let scenes = Benchmark::new(split, n, 1).generate_all()?;
+        let scenes = Benchmark::new(split, n, 1)
+            .generate_all()?
+            .into_iter()
+            .map(SceneEval::new)
+            .collect::<Result<Vec<_>, _>>()?;
         eprintln!(
             "{split:?}: generated {n} scenes in {:.2} s",
             t.elapsed().as_secs_f64()

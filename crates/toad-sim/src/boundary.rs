@@ -9,8 +9,7 @@
 //! resampled at most [`BOUNDARY_STEP`] apart with the polygon's corners kept.
 
 use crate::geometry::{Aabb, Vec2, point_segment_distance};
-use crate::observation::MAP_RANGE;
-use crate::scene::{Area, Map, Scene};
+use crate::scene::{Area, Map};
 
 /// Largest distance between consecutive boundary points (m).
 pub const BOUNDARY_STEP: f64 = 3.0;
@@ -39,16 +38,6 @@ impl Map {
     /// method.
     pub fn drivable_boundary(&self, range: f64) -> Vec<Vec<Vec2>> {
         boundary_runs(&self.areas, range)
-    }
-}
-
-impl Scene {
-    /// [`Map::drivable_boundary`] within the observation's range, computed once per scene (kept
-    /// with the scoring caches; [`Scene::invalidate_cache`] drops it).
-    pub(crate) fn drivable_boundary(&self) -> &[Vec<Vec2>] {
-        self.cache()
-            .boundary
-            .get_or_init(|| self.map.drivable_boundary(MAP_RANGE))
     }
 }
 

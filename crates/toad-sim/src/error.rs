@@ -48,7 +48,7 @@ pub enum SimError {
         /// Index of the first bad pose.
         index: usize,
     },
-    /// A trajectory pose lies beyond [`crate::MAX_COORD`] of the ego.
+    /// A trajectory pose lies beyond [`crate::geometry::MAX_COORD`] of the ego.
     #[error(
         "trajectory pose {index} has a coordinate beyond 1e7 m ({value}); poses are in metres in the ego frame"
     )]

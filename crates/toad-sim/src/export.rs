@@ -18,7 +18,7 @@
 //! (toad-eval's search-in-the-loop data). `__metadata__` (a
 //! string-to-string map, as safetensors requires) records the split, the base seed, S, M, the
 //! column names, the perturbation bases, the observation layout (`layout_version`: `"2"`;
-//! `token_types`: the JSON list of [`crate::token_types`], one type per token row) and the
+//! `token_types`: the JSON list of [`crate::observation::token_types`], one type per token row) and the
 //! generator and scene-format versions.
 
 use std::io::Write;
@@ -30,10 +30,15 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 use toad_kin::{ComfortLimits, Control, Horizon, KinematicModel, Pose, Trajectory};
 
-use crate::observation::{OBSERVATION_LAYOUT_VERSION, Observation, TOKEN_DIM, TOKENS, token_types};
-use crate::planners::{ImitationFlaws, Vocabulary, imitation_proposals, pdm_closed_proposals};
-use crate::scene::{Family, Scene, Split, Subset};
-use crate::{Benchmark, SimError};
+use crate::SimError;
+use crate::generate::Benchmark;
+use crate::observation::{OBSERVATION_LAYOUT_VERSION, TOKEN_DIM, TOKENS, token_types};
+use crate::planners::{ImitationFlaws, Vocabulary, imitation_proposals};
+use crate::reference::pdm_candidates;
+use crate::scene::{Family, Split, Subset};
+use crate::scene_eval::SceneEval;
+
+pub use crate::render::render_svg;
 
 /// Columns of the `targets` tensor.
 pub const TARGET_COLUMNS: [&str; 13] = [
@@ -145,11 +150,11 @@ impl SceneRows {
     /// Perceives `scene` with `perception_seed` and labels every `(source, trajectory)` with its
     /// true sub-metrics (trajectories of another length are an error).
     pub fn label(
-        scene: &Scene,
+        scene: &SceneEval,
         perception_seed: u64,
         rows: &[(i64, Trajectory)],
     ) -> Result<SceneRows, SimError> {
-        let obs = Observation::perceive(scene, perception_seed);
+        let obs = scene.perceive(perception_seed);
         let mut out = SceneRows {
             tokens: obs.tokens,
             trajs: Vec::with_capacity(rows.len() * 24),
@@ -349,7 +354,7 @@ pub fn export_dataset(
     let rows: Vec<SceneRows> = (0..config.n_scenes)
         .into_par_iter()
         .map(|i| -> Result<SceneRows, SimError> {
-            let scene = bench.scene(i)?;
+            let scene = SceneEval::new(bench.scene(i)?)?;
             let mut rng = Pcg64Mcg::seed_from_u64(scene.id.seed ^ 0xDA7A);
             let mut trajs: Vec<(i64, Trajectory)> = Vec::with_capacity(m);
             for _ in 0..config.from_vocabulary {
@@ -358,7 +363,7 @@ pub fn export_dataset(
             }
             let bases = match config.bases {
                 PerturbationBases::PdmClosed => {
-                    let mut b = pdm_closed_proposals(&scene);
+                    let mut b = pdm_candidates(&scene);
                     b.push(scene.expert.clone());
                     b
                 }

@@ -1,18 +1,17 @@
 //! Deterministic scene generation: road builder, scenario families, splits.
 
-use std::sync::OnceLock;
-
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
 use toad_kin::{Pose, Trajectory, wrap_angle};
 
 use crate::SimError;
 use crate::geometry::{Polygon, Polyline, Vec2};
-use crate::idm::{IdmParams, idm_rollout};
+use crate::reference::Expert;
 use crate::scene::{
     AGENT_PAST_STEPS, AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Command,
     EgoHistoryState, EgoState, Family, HISTORY_STEPS, IdmReaction, Lane, LaneKind, Map, Reaction,
-    SCENE_DT, Scene, SceneId, Split,
+    SCENE_DT, Scene, SceneId, Split, Subset, TRAJ_POSES,
 };
 use crate::sim::VehicleParams;
 
@@ -1237,6 +1236,72 @@ fn gen_intersection(ctx: &mut Ctx) -> Result<Layout, SimError> {
     })
 }
 
+/// A reproducible sequence of scenes of one split.
+///
+/// Scene i has family `Family::ALL[i % 9]` (so every family is equally represented) and is
+/// generated from `scene_seed(seed, i)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Benchmark {
+    /// The split.
+    pub split: Split,
+    /// Number of scenes.
+    pub n_scenes: usize,
+    /// Base seed.
+    pub seed: u64,
+}
+
+impl Benchmark {
+    /// `n_scenes` scenes of `split` from `seed`.
+    pub fn new(split: Split, n_scenes: usize, seed: u64) -> Self {
+        Self {
+            split,
+            n_scenes,
+            seed,
+        }
+    }
+
+    /// The fixed train / val / test subset of `split` (its seed is [`Subset::base_seed`]).
+    pub fn subset(split: Split, subset: Subset, n_scenes: usize) -> Self {
+        Self::new(split, n_scenes, subset.base_seed(split))
+    }
+
+    /// Scene `index` (any index works; the sequence is infinite, `n_scenes` bounds iteration).
+    pub fn scene(&self, index: usize) -> Result<Scene, SimError> {
+        let family = Family::ALL[index % Family::ALL.len()];
+        generate_scene(
+            self.split,
+            index as u64,
+            scene_seed(self.seed, index as u64),
+            Some(family),
+        )
+    }
+
+    /// Scene `index` and its previous frame (0.5 s earlier, in its own ego frame), as
+    /// `(previous, current)`, for EC (see [`generate_scene_pair`] and [`two_frame_comfort`]).
+    pub fn scene_pair(&self, index: usize) -> Result<(Scene, Scene), SimError> {
+        let family = Family::ALL[index % Family::ALL.len()];
+        generate_scene_pair(
+            self.split,
+            index as u64,
+            scene_seed(self.seed, index as u64),
+            Some(family),
+        )
+    }
+
+    /// The scenes, one after another.
+    pub fn scenes(&self) -> impl Iterator<Item = Result<Scene, SimError>> + '_ {
+        (0..self.n_scenes).map(|i| self.scene(i))
+    }
+
+    /// All scenes, generated in parallel (rayon), in order.
+    pub fn generate_all(&self) -> Result<Vec<Scene>, SimError> {
+        (0..self.n_scenes)
+            .into_par_iter()
+            .map(|i| self.scene(i))
+            .collect()
+    }
+}
+
 /// How many times a scene whose expert collides or leaves the road is redrawn.
 const MAX_TRIES: u64 = 8;
 
@@ -1258,7 +1323,7 @@ pub fn generate_scene(
 /// The scene of [`generate_scene`] and its previous frame, 0.5 s earlier, as
 /// `(previous, current)`: the same world (map, agents, ego motion) seen from the ego's pose at
 /// t = −0.5 s, with its own expert. Plan and score both, then
-/// [`crate::two_frame_comfort`] gives EC for the current frame.
+/// [`crate::metrics::two_frame_comfort`] gives EC for the current frame.
 pub fn generate_scene_pair(
     split: Split,
     index: u64,
@@ -1266,7 +1331,7 @@ pub fn generate_scene_pair(
     family: Option<Family>,
 ) -> Result<(Scene, Scene), SimError> {
     let (world, current) = accepted_world(split, index, seed, family)?;
-    Ok((world.frame(PREV_STEPS)?, current))
+    Ok((world.frame(PREV_STEPS)?.scene, current))
 }
 
 fn accepted_world(
@@ -1283,14 +1348,11 @@ fn accepted_world(
             scene_seed(seed, 0xA77E_0000 + attempt)
         };
         let world = draw_world(split, index, s, family)?;
-        let scene = world.frame(0)?;
-        let ok = crate::metrics::evaluate(&scene, scene.expert.poses())
-            .map(|e| e.nc == 1.0 && e.dac == 1.0)
-            .unwrap_or(false);
-        if ok {
-            return Ok((world, scene));
+        let frame = world.frame(0)?;
+        if frame.expert_clean {
+            return Ok((world, frame.scene));
         }
-        last = Some((world, scene));
+        last = Some((world, frame.scene));
     }
     last.ok_or_else(|| SimError::InvalidArgument("no scene generated".into()))
 }
@@ -1388,18 +1450,24 @@ fn draw_world(
     })
 }
 
+/// One generated frame of a world: its scene and whether the scene's expert drives clean.
+struct Frame {
+    scene: Scene,
+    expert_clean: bool,
+}
+
 /// A rigid transform into the frame of `origin`.
 #[derive(Clone, Copy)]
-struct Frame {
+struct Transform {
     origin: Vec2,
     cos: f64,
     sin: f64,
     heading: f64,
 }
 
-impl Frame {
-    fn at(p: Pose) -> Frame {
-        Frame {
+impl Transform {
+    fn at(p: Pose) -> Transform {
+        Transform {
             origin: Vec2::new(p.x, p.y),
             cos: p.heading.cos(),
             sin: p.heading.sin(),
@@ -1427,11 +1495,11 @@ impl Frame {
 
 impl World {
     /// The scene `back` steps (0.1 s) before the current frame, in the ego frame of that time.
-    fn frame(&self, back: usize) -> Result<Scene, SimError> {
+    fn frame(&self, back: usize) -> Result<Frame, SimError> {
         let n_track = self.ego_track.len();
         let now = n_track - 1 - back;
         let ego_now = self.ego_track[now];
-        let f = Frame::at(ego_now.pose);
+        let f = Transform::at(ego_now.pose);
         let history: Vec<EgoHistoryState> = self.ego_track[now + 1 - HISTORY_STEPS..=now]
             .iter()
             .map(|h| EgoHistoryState {
@@ -1515,95 +1583,18 @@ impl World {
             map,
             agents,
             route,
-            expert: Trajectory::new(vec![Pose::default(); 8]),
+            // A placeholder: the expert is chosen on the scene without it.
+            expert: Trajectory::new(vec![Pose::default(); TRAJ_POSES]),
             perception_noise: self.noise,
-            cache: OnceLock::new(),
         };
-        scene.expert = expert(&scene);
-        scene.cache = OnceLock::new();
+        // The expert is simulated on this draft, which must be valid for that.
         scene.validate()?;
-        Ok(scene)
+        let expert = Expert::of(&scene);
+        scene.expert = expert.trajectory;
+        scene.validate()?;
+        Ok(Frame {
+            scene,
+            expert_clean: expert.clean,
+        })
     }
-}
-
-/// The "human" row: the best, by EPDMS with EP normalised among its own candidates, of IDM
-/// rollouts at several target speeds on the route and on lane changes to either side, on the
-/// true futures; staying in lane wins ties.
-fn expert(scene: &Scene) -> Trajectory {
-    let limit = scene.speed_limit();
-    let o = Vec2::new(0.0, 0.0);
-    let mut cands = Vec::new();
-    let w = scene.map.lanes.first().map_or(3.5, |l| l.width);
-    for shift in [0.0, w, -w] {
-        let path = if shift == 0.0 {
-            scene.route.clone()
-        } else {
-            let len = (3.0 * scene.ego.speed).max(20.0);
-            crate::idm::lane_change_path(&scene.route, shift, scene.route.project(o).s + 3.0, len)
-        };
-        let pr = path.project(o);
-        for (f, decel, jerk) in [
-            (0.5, 3.5, 2.5),
-            (0.7, 3.5, 2.5),
-            (0.85, 3.5, 2.5),
-            (1.0, 3.5, 2.5),
-            (0.85, 6.0, 8.0),
-        ] {
-            let idm = IdmParams {
-                accel_max: 1.2,
-                decel_max: decel,
-                max_jerk: jerk,
-                ..IdmParams::pdm(f * limit)
-            };
-            cands.push((
-                shift != 0.0,
-                idm_rollout(
-                    &path,
-                    pr.s,
-                    scene.ego.speed,
-                    scene.ego.accel,
-                    pr.lateral,
-                    2.0,
-                    &idm,
-                    0,
-                    |k| {
-                        scene
-                            .agents
-                            .iter()
-                            .map(|a| {
-                                let s = a.states[k.min(a.states.len() - 1)];
-                                crate::idm::Obstacle {
-                                    center: Vec2::new(s.x, s.y),
-                                    heading: s.heading,
-                                    speed: s.speed,
-                                    half_length: 0.5 * a.length,
-                                    half_width: 0.5 * a.width,
-                                }
-                            })
-                            .collect()
-                    },
-                ),
-            ));
-        }
-    }
-    let evals: Vec<_> = cands
-        .iter()
-        .map(|(_, t)| crate::metrics::evaluate(scene, t.poses()).ok())
-        .collect();
-    let best_raw = evals
-        .iter()
-        .flatten()
-        .map(|e| e.progress * e.multi_v2())
-        .fold(0.0, f64::max);
-    let mut best = (f64::NEG_INFINITY, 0);
-    for (i, e) in evals.iter().enumerate() {
-        if let Some(e) = e {
-            let m = e.metrics(best_raw, 1.0, 1.0);
-            let s = m.epdms() - if cands[i].0 { 0.02 } else { 0.0 };
-            if s > best.0 + 1e-12 {
-                best = (s, i);
-            }
-        }
-    }
-    cands.swap_remove(best.1).1
 }

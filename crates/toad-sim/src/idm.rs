@@ -189,6 +189,15 @@ fn lead_gap(path: &Polyline, s: f64, obstacles: &[Obstacle], veh: &VehicleParams
     best
 }
 
+/// `route` shifted sideways by `d` metres (left positive); `route` itself when the offset is
+/// degenerate.
+pub(crate) fn offset_path(route: &Polyline, d: f64) -> Polyline {
+    if d == 0.0 {
+        return route.clone();
+    }
+    Polyline::new(route.offset(d)).unwrap_or_else(|_| route.clone())
+}
+
 /// `route` shifted sideways by `shift` metres (left positive), blended in smoothly between arc
 /// lengths `start_s` and `start_s + length`: a lane-change path. Long segments are densified to
 /// 2 m first so the shifted path bends smoothly.

@@ -21,10 +21,10 @@
 //!   point past the lane's end repeats the end. Segments whose nearest point is within
 //!   [`MAP_RANGE`] are sorted by that distance and the nearest [`LANE_TOKENS`] kept: on the ego's
 //!   road they reach 160 m ahead, a 4 s trajectory at 35 m/s plus the car.
-//! * **Boundary**: [`crate::Map::drivable_boundary`] (the outline of the union of
+//! * **Boundary**: [`crate::scene::Map::drivable_boundary`] (the outline of the union of
 //!   `map.areas`, shared edges left out), cut into pieces of 7 points that share end points;
 //!   pieces within [`MAP_RANGE`] sorted by distance, the nearest [`BOUNDARY_TOKENS`] kept.
-//! * **Agent yaw rate and acceleration** come from a tracker over [`crate::Agent::past`] (never
+//! * **Agent yaw rate and acceleration** come from a tracker over [`crate::scene::Agent::past`] (never
 //!   the future): the mean of the backward differences from the oldest past state to t = 0, i.e.
 //!   (x(0) − x(t_oldest)) / |t_oldest|, exact for a constant yaw rate or acceleration and lagging
 //!   a change by half the window; plus perception noise ([`PerceptionNoise::yaw_rate`],
@@ -40,6 +40,9 @@ use toad_kin::wrap_angle;
 
 use crate::geometry::{Vec2, point_segment_distance};
 use crate::scene::{Agent, AgentClass, LaneKind, SCENE_DT, Scene};
+
+// The spacing of the outline points the boundary tokens hold.
+pub use crate::boundary::BOUNDARY_STEP;
 
 /// The version of the token layout described in this module (1: 61 rows, no boundary).
 pub const OBSERVATION_LAYOUT_VERSION: u32 = 2;
@@ -186,6 +189,8 @@ fn track(a: &Agent) -> (f64, f64) {
 
 impl Observation {
     /// Perceives `scene` at t = 0 with the scene's noise scale, deterministically from `seed`.
+    /// It computes the drivable area's outline each time; [`crate::SceneEval::perceive`] keeps
+    /// it per scene.
     pub fn perceive(scene: &Scene, seed: u64) -> Observation {
         Self::perceive_with(scene, seed, &PerceptionNoise::default())
     }
@@ -193,6 +198,18 @@ impl Observation {
     /// As [`Observation::perceive`] with an explicit noise model. An agent without states (an
     /// invalid scene) is not perceived.
     pub fn perceive_with(scene: &Scene, seed: u64, noise: &PerceptionNoise) -> Observation {
+        let outline = scene.map.drivable_boundary(MAP_RANGE);
+        Self::perceive_outlined(scene, &outline, seed, noise)
+    }
+
+    /// As [`Observation::perceive_with`], with `outline` the scene's
+    /// `map.drivable_boundary(MAP_RANGE)`.
+    pub(crate) fn perceive_outlined(
+        scene: &Scene,
+        outline: &[Vec<Vec2>],
+        seed: u64,
+        noise: &PerceptionNoise,
+    ) -> Observation {
         let k = scene.perception_noise;
         let mut rng = Pcg64Mcg::seed_from_u64(seed ^ scene.id.seed.rotate_left(17));
         // The tracker's noise has its own stream, so the draws of layout 1 are unchanged.
@@ -225,7 +242,7 @@ impl Observation {
                 accel: accel + noise.accel * k * accel_noise,
             });
         }
-        let tokens = tokens(scene, &agents);
+        let tokens = tokens(scene, outline, &agents);
         Observation { agents, tokens }
     }
 }
@@ -243,7 +260,7 @@ fn polyline_distance(pts: &[Vec2]) -> f64 {
     }
 }
 
-fn tokens(scene: &Scene, agents: &[PerceivedAgent]) -> Vec<f32> {
+fn tokens(scene: &Scene, outline: &[Vec<Vec2>], agents: &[PerceivedAgent]) -> Vec<f32> {
     let mut t = vec![0.0f32; TOKENS * TOKEN_DIM];
     let e = &scene.ego;
     let row = |i: usize| i * TOKEN_DIM;
@@ -293,7 +310,7 @@ fn tokens(scene: &Scene, agents: &[PerceivedAgent]) -> Vec<f32> {
     }
 
     lane_tokens(scene, &mut t[row(LANE_ROW)..row(BOUNDARY_ROW)]);
-    boundary_tokens(scene, &mut t[row(BOUNDARY_ROW)..row(ROUTE_ROW)]);
+    boundary_tokens(outline, &mut t[row(BOUNDARY_ROW)..row(ROUTE_ROW)]);
     route_tokens(scene, &mut t[row(ROUTE_ROW)..]);
     t
 }
@@ -354,8 +371,7 @@ fn lane_tokens(scene: &Scene, out: &mut [f32]) {
     }
 }
 
-fn boundary_tokens(scene: &Scene, out: &mut [f32]) {
-    let runs = scene.drivable_boundary();
+fn boundary_tokens(runs: &[Vec<Vec2>], out: &mut [f32]) {
     let step = BOUNDARY_POINTS - 1;
     let mut pieces: Vec<(f64, &[Vec2])> = Vec::new();
     for run in runs.iter() {

@@ -9,11 +9,16 @@ use toad_kin::{Control, Horizon, KinematicModel, Pose, Trajectory};
 use toad_reward::{RewardError, Scorer, TrajectoryBatch};
 
 use crate::SimError;
-use crate::geometry::{Polyline, Vec2};
-use crate::idm::{IdmParams, Obstacle, idm_rollout};
-use crate::metrics::MetricKind;
-use crate::observation::{Observation, PerceivedAgent};
+use crate::evaluation::MetricKind;
+use crate::geometry::Vec2;
+use crate::idm::{lane_change_path, offset_path};
+use crate::observation::PerceivedAgent;
+use crate::reference::pdm_candidates;
 use crate::scene::{AgentClass, Scene, TRAJ_POSES};
+use crate::scene_eval::SceneEval;
+
+// The motion primitive the planners are built from.
+pub use crate::idm::{IdmParams, Obstacle, idm_rollout};
 
 /// A planner's output: proposals T and the index of the one it would drive, τ_base.
 #[derive(Debug, Clone, PartialEq)]
@@ -36,8 +41,8 @@ pub trait Planner {
     /// A short name for tables.
     fn name(&self) -> &str;
     /// Proposals and the selected index for `scene`. Planners that model perception see only
-    /// [`Observation::perceive`] of the scene (plus its map and route); privileged ones see all.
-    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError>;
+    /// [`SceneEval::perceive`] of the scene (plus its map and route); privileged ones see all.
+    fn plan(&mut self, scene: &SceneEval) -> Result<Proposals, SimError>;
 }
 
 /// Rates proposals for a scene (higher is better): the scorer a planner picks with.
@@ -45,7 +50,7 @@ pub trait Ranker {
     /// Writes one score per trajectory of `proposals` into `scores`.
     fn rank(
         &mut self,
-        scene: &Scene,
+        scene: &SceneEval,
         proposals: &[Trajectory],
         scores: &mut [f64],
     ) -> Result<(), SimError>;
@@ -69,14 +74,14 @@ fn reward_err(e: RewardError) -> SimError {
     SimError::InvalidArgument(format!("scorer failed: {e}"))
 }
 
-/// Adapts any [`Scorer`] whose observation is a [`Scene`] (such as [`OracleScorer`]).
+/// Adapts any [`Scorer`] whose observation is a [`SceneEval`] (such as [`OracleScorer`]).
 #[derive(Debug, Clone)]
 pub struct SceneRanker<S>(pub S);
 
-impl<S: Scorer<Observation = Scene>> Ranker for SceneRanker<S> {
+impl<S: Scorer<Observation = SceneEval>> Ranker for SceneRanker<S> {
     fn rank(
         &mut self,
-        scene: &Scene,
+        scene: &SceneEval,
         proposals: &[Trajectory],
         scores: &mut [f64],
     ) -> Result<(), SimError> {
@@ -88,7 +93,7 @@ impl<S: Scorer<Observation = Scene>> Ranker for SceneRanker<S> {
 }
 
 /// Adapts a [`Scorer`] that reads observation tokens (`[f32]`, the layout of
-/// [`Observation`]); the tokens are perceived with `seed`.
+/// [`crate::Observation`]); the tokens are perceived with `seed`.
 #[derive(Debug, Clone)]
 pub struct TokenRanker<S> {
     /// The scorer.
@@ -100,12 +105,12 @@ pub struct TokenRanker<S> {
 impl<S: Scorer<Observation = [f32]>> Ranker for TokenRanker<S> {
     fn rank(
         &mut self,
-        scene: &Scene,
+        scene: &SceneEval,
         proposals: &[Trajectory],
         scores: &mut [f64],
     ) -> Result<(), SimError> {
         let poses = flatten(proposals)?;
-        let obs = Observation::perceive(scene, self.seed);
+        let obs = scene.perceive(self.seed);
         let f = self.scorer.encode(&obs.tokens).map_err(reward_err)?;
         let batch = TrajectoryBatch::new(&poses, TRAJ_POSES).map_err(reward_err)?;
         self.scorer.score(&f, batch, scores).map_err(reward_err)
@@ -163,7 +168,7 @@ impl OracleScorer {
     }
 
     /// The (noisy) score of one trajectory.
-    pub fn score_one(&self, scene: &Scene, poses: &[Pose]) -> f64 {
+    pub fn score_one(&self, scene: &SceneEval, poses: &[Pose]) -> f64 {
         let truth = match scene.score_with_simulation(poses) {
             Ok((m, _)) => self.metric.of(&m),
             Err(_) => return 0.0,
@@ -180,16 +185,17 @@ fn splitmix(mut z: u64) -> u64 {
 }
 
 impl Scorer for OracleScorer {
-    type Observation = Scene;
-    type Features = Arc<Scene>;
+    type Observation = SceneEval;
+    /// The scene itself (a cheap clone that shares its caches).
+    type Features = SceneEval;
 
-    fn encode(&mut self, observation: &Scene) -> Result<Arc<Scene>, RewardError> {
-        Ok(Arc::new(observation.clone()))
+    fn encode(&mut self, observation: &SceneEval) -> Result<SceneEval, RewardError> {
+        Ok(observation.clone())
     }
 
     fn score(
         &mut self,
-        features: &Arc<Scene>,
+        features: &SceneEval,
         batch: TrajectoryBatch<'_>,
         scores: &mut [f64],
     ) -> Result<(), RewardError> {
@@ -209,7 +215,7 @@ impl Scorer for OracleScorer {
 impl Ranker for OracleScorer {
     fn rank(
         &mut self,
-        scene: &Scene,
+        scene: &SceneEval,
         proposals: &[Trajectory],
         scores: &mut [f64],
     ) -> Result<(), SimError> {
@@ -238,7 +244,7 @@ fn argmax(scores: &[f64]) -> usize {
 
 fn rank_and_pick(
     ranker: &mut dyn Ranker,
-    scene: &Scene,
+    scene: &SceneEval,
     trajectories: Vec<Trajectory>,
 ) -> Result<Proposals, SimError> {
     let mut scores = vec![0.0; trajectories.len()];
@@ -247,28 +253,6 @@ fn rank_and_pick(
         base: argmax(&scores),
         trajectories,
     })
-}
-
-/// PDM-Closed's speed fractions and lateral offsets.
-const PDM_SPEED_FRACTIONS: [f64; 5] = [0.2, 0.4, 0.6, 0.8, 1.0];
-const PDM_OFFSETS: [f64; 3] = [-1.0, 0.0, 1.0];
-
-/// The true obstacles at step k (privileged).
-fn true_obstacles(scene: &Scene, k: usize) -> Vec<Obstacle> {
-    scene
-        .agents
-        .iter()
-        .map(|a| {
-            let s = a.states[k.min(a.states.len() - 1)];
-            Obstacle {
-                center: Vec2::new(s.x, s.y),
-                heading: s.heading,
-                speed: s.speed,
-                half_length: 0.5 * a.length,
-                half_width: 0.5 * a.width,
-            }
-        })
-        .collect()
 }
 
 /// Constant-velocity forecasts of perceived agents at step k.
@@ -293,40 +277,6 @@ fn forecast(agents: &[PerceivedAgent], k: usize) -> Vec<Obstacle> {
         .collect()
 }
 
-fn offset_path(route: &Polyline, d: f64) -> Polyline {
-    if d == 0.0 {
-        return route.clone();
-    }
-    Polyline::new(route.offset(d)).unwrap_or_else(|_| route.clone())
-}
-
-/// The 15 PDM-Closed proposals: IDM at 5 target speeds (0.2 … 1.0 × the speed limit) × lateral
-/// offsets {−1, 0, +1} m of the route centreline, on the true agent futures.
-pub(crate) fn pdm_closed_proposals(scene: &Scene) -> Vec<Trajectory> {
-    let limit = scene.speed_limit();
-    let mut out = Vec::with_capacity(15);
-    let o = Vec2::new(0.0, 0.0);
-    for d in PDM_OFFSETS {
-        let path = offset_path(&scene.route, d);
-        let pr = path.project(o);
-        for f in PDM_SPEED_FRACTIONS {
-            let idm = IdmParams::pdm(f * limit);
-            out.push(idm_rollout(
-                &path,
-                pr.s,
-                scene.ego.speed,
-                scene.ego.accel,
-                pr.lateral,
-                2.0,
-                &idm,
-                0,
-                |k| true_obstacles(scene, k),
-            ));
-        }
-    }
-    out
-}
-
 /// The privileged PDM-Closed analogue: 15 IDM proposals on the true state, the best picked by
 /// the true metric (the upper-bound row of a table).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -339,9 +289,9 @@ impl Planner for PdmClosed {
     fn name(&self) -> &str {
         "pdm_closed"
     }
-    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError> {
+    fn plan(&mut self, scene: &SceneEval) -> Result<Proposals, SimError> {
         let mut oracle = OracleScorer::exact(self.metric);
-        rank_and_pick(&mut oracle, scene, pdm_closed_proposals(scene))
+        rank_and_pick(&mut oracle, scene, pdm_candidates(scene))
     }
 }
 
@@ -490,7 +440,7 @@ impl Planner for VocabularyPlanner {
     fn name(&self) -> &str {
         "vocabulary"
     }
-    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError> {
+    fn plan(&mut self, scene: &SceneEval) -> Result<Proposals, SimError> {
         rank_and_pick(
             self.ranker.as_mut(),
             scene,
@@ -561,7 +511,7 @@ fn imitation_proposal(
         let (lo, hi) = flaws.lane_change_s;
         let dur = rng.random_range(lo..hi.max(lo + 1e-6));
         let len = dur * scene.ego.speed.max(3.0);
-        path = crate::idm::lane_change_path(&path, side, s_ego + rng.random_range(0.0..10.0), len);
+        path = lane_change_path(&path, side, s_ego + rng.random_range(0.0..10.0), len);
     }
     let pr = path.project(Vec2::new(0.0, 0.0));
     idm_rollout(
@@ -580,12 +530,12 @@ fn imitation_proposal(
 /// The proposals [`ImitationPlanner`] draws for `scene` with `seed`, before ranking (the
 /// dataset exporter uses them so a scorer trains on exactly what the planner proposes).
 pub fn imitation_proposals(
-    scene: &Scene,
+    scene: &SceneEval,
     count: usize,
     flaws: &ImitationFlaws,
     seed: u64,
 ) -> Vec<Trajectory> {
-    let obs = Observation::perceive(scene, seed);
+    let obs = scene.perceive(seed);
     let mut rng = Pcg64Mcg::seed_from_u64(seed ^ scene.id.seed.wrapping_mul(0x2545_F491_4F6C_DD1D));
     (0..count)
         .map(|_| imitation_proposal(scene, &obs.agents, flaws, &mut rng))
@@ -610,7 +560,7 @@ impl Planner for ImitationPlanner {
     fn name(&self) -> &str {
         "imitation"
     }
-    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError> {
+    fn plan(&mut self, scene: &SceneEval) -> Result<Proposals, SimError> {
         if self.proposals == 0 {
             return Err(SimError::InvalidArgument("zero proposals".into()));
         }
@@ -632,8 +582,8 @@ impl Planner for SingleTrajectoryPlanner {
     fn name(&self) -> &str {
         "single"
     }
-    fn plan(&mut self, scene: &Scene) -> Result<Proposals, SimError> {
-        let obs = Observation::perceive(scene, self.seed);
+    fn plan(&mut self, scene: &SceneEval) -> Result<Proposals, SimError> {
+        let obs = scene.perceive(self.seed);
         let mut rng = Pcg64Mcg::seed_from_u64(self.seed ^ scene.id.seed.wrapping_mul(0x9E37_79B9));
         Ok(Proposals {
             trajectories: vec![imitation_proposal(

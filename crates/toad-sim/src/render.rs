@@ -5,14 +5,15 @@ use std::fmt::Write;
 use toad_kin::Trajectory;
 
 use crate::geometry::{OrientedBox, Vec2};
-use crate::scene::{AgentClass, AreaKind, LaneKind, Reaction, Scene};
+use crate::scene::{AgentClass, AreaKind, LaneKind, Reaction};
+use crate::scene_eval::SceneEval;
 use crate::sim::VehicleParams;
 
 /// Draws `scene` as an SVG (x forward to the right, y up): drivable areas and their outline
 /// (dark grey: what the observation's boundary tokens hold), lanes (route lanes tinted), agents at t = 0 with their 4 s futures dotted (IDM-reactive agents outlined in
 /// magenta, their futures re-simulated against the expert), the ego box, the route, the expert
 /// (green) and the extra `trajectories` (blue).
-pub fn render_svg(scene: &Scene, trajectories: &[Trajectory]) -> String {
+pub fn render_svg(scene: &SceneEval, trajectories: &[Trajectory]) -> String {
     // Urban scenes fit 120 m × 90 m; a highway expert covers up to 140 m in 4 s, so the window
     // (and the picture) grows ahead to hold it.
     let reach = scene

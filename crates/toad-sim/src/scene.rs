@@ -3,8 +3,6 @@
 //! Every scene lives in the ego rear-axle frame at t = 0 (ego at the origin, heading 0), so
 //! trajectories in NAVSIM's local format need no transformation.
 
-use std::sync::{Arc, OnceLock};
-
 use serde::{Deserialize, Serialize};
 use toad_kin::{Pose, Trajectory};
 
@@ -399,13 +397,11 @@ pub struct SceneId {
 
 /// One frame of the benchmark.
 ///
-/// Built by the generator, [`Scene::new`] or [`Scene::from_bytes`], all of which validate it. The
-/// fields are public for reading and for building variants: a scene keeps per-scene caches (agent
-/// boxes, the reference planner's run, the expert's evaluation, the drivable area's outline the
-/// observation reads) that clones share, so after editing a field call
-/// [`Scene::invalidate_cache`]. Scoring re-validates the scene and returns
-/// [`SimError::InvalidScene`] rather than panicking on an inconsistent edit.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// Plain data, built by the generator, [`Scene::new`] or [`Scene::from_bytes`], all of which
+/// validate it. The fields are public for reading and for building variants; scoring and
+/// perception go through a [`crate::SceneEval`], which validates the scene again when it is
+/// built and keeps the per-scene caches (so an edited scene never meets stale ones).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Scene {
     /// Provenance.
     pub id: SceneId,
@@ -424,21 +420,6 @@ pub struct Scene {
     pub expert: Trajectory,
     /// Perception noise scale of this scene's split (1 on navtest; larger on navhard).
     pub perception_noise: f64,
-    #[serde(skip)]
-    pub(crate) cache: OnceLock<Arc<crate::metrics::SceneCache>>,
-}
-
-impl PartialEq for Scene {
-    fn eq(&self, o: &Self) -> bool {
-        self.id == o.id
-            && self.family == o.family
-            && self.ego == o.ego
-            && self.map == o.map
-            && self.agents == o.agents
-            && self.route == o.route
-            && self.expert == o.expert
-            && self.perception_noise == o.perception_noise
-    }
 }
 
 const MAX_SCENE_BYTES: usize = 64 << 20;
@@ -539,7 +520,6 @@ impl<A: Into<Agent>> From<LegacyScene<A>> for Scene {
             route: l.route,
             expert: l.expert,
             perception_noise: l.perception_noise,
-            cache: OnceLock::new(),
         }
     }
 }
@@ -566,15 +546,9 @@ impl Scene {
             route,
             expert,
             perception_noise,
-            cache: OnceLock::new(),
         };
         s.validate()?;
         Ok(s)
-    }
-
-    /// Drops the per-scene caches (call after editing a field; they are rebuilt on demand).
-    pub fn invalidate_cache(&mut self) {
-        self.cache = OnceLock::new();
     }
 
     /// Checks every invariant the scorer relies on.

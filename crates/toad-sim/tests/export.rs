@@ -2,8 +2,10 @@
 
 use toad_kin::{ComfortLimits, Horizon, KinematicModel, Pose, Trajectory};
 use toad_sim::{
-    Benchmark, DatasetConfig, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer,
-    PerturbationBases, Planner, SceneRanker, SimError, Split, Vocabulary, export_dataset,
+    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, SceneEval,
+    SimError, Split, Vocabulary,
+    export::{DatasetConfig, PerturbationBases, export_dataset},
+    planners::SceneRanker,
 };
 
 /// Reads one tensor of a safetensors file as raw bytes plus its shape.
@@ -73,7 +75,7 @@ fn the_generalising_set_holds_exactly_the_imitation_planners_proposals_then_pert
     let trajs = f32s(&trajs);
     let bench = Benchmark::new(Split::Navtest, 3, 41);
     for i in 0..3 {
-        let scene = bench.scene(i).unwrap();
+        let scene = SceneEval::new(bench.scene(i).unwrap()).unwrap();
         let mut planner = ImitationPlanner {
             proposals: 5,
             flaws,

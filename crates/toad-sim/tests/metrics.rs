@@ -4,9 +4,13 @@
 
 use toad_kin::{Pose, Trajectory};
 use toad_sim::{
-    AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Family, Lane, LaneKind, Map,
-    MetricKind, OracleScorer, Planner, Polyline, Reaction, Scene, SceneId, SimError, Split, Vec2,
-    two_frame_comfort,
+    Family, MetricKind, OracleScorer, Planner, Scene, SceneEval, SimError, Split,
+    geometry::{Polyline, Vec2},
+    metrics::two_frame_comfort,
+    scene::{
+        AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Lane, LaneKind, Map, Reaction,
+        SceneId,
+    },
 };
 
 mod common;
@@ -82,7 +86,7 @@ fn smooth(x: f64) -> f64 {
     x * x * (3.0 - 2.0 * x)
 }
 
-fn scene_with(v: f64, agents: Vec<Agent>, expert: Trajectory, history_accel: f64) -> Scene {
+fn scene_with(v: f64, agents: Vec<Agent>, expert: Trajectory, history_accel: f64) -> SceneEval {
     let route = Polyline::new(vec![Vec2::new(-100.0, 0.0), Vec2::new(300.0, 0.0)]).unwrap();
     let id = SceneId {
         split: Split::Navtest,
@@ -99,10 +103,11 @@ fn scene_with(v: f64, agents: Vec<Agent>, expert: Trajectory, history_accel: f64
         expert,
         1.0,
     )
+    .and_then(SceneEval::new)
     .unwrap()
 }
 
-fn scene(v: f64, agents: Vec<Agent>) -> Scene {
+fn scene(v: f64, agents: Vec<Agent>) -> SceneEval {
     scene_with(v, agents, plan(v, 0.0, |_| 0.0), 0.0)
 }
 

@@ -4,11 +4,17 @@
 mod common;
 
 use toad_sim::{
-    AGENT_PAST_STEPS, AGENT_ROW, AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind,
-    BOUNDARY_ROW, BOUNDARY_STEP, BOUNDARY_TOKENS, Benchmark, Family, LANE_ROW, LANE_TOKENS, Lane,
-    LaneKind, MAP_RANGE, MAX_AGENTS, Map, OBSERVATION_LAYOUT_VERSION, Observation, PerceptionNoise,
-    Polyline, ROUTE_ROW, ROUTE_TOKENS, Reaction, Scene, SceneId, Split, TOKEN_DIM, TOKENS, Vec2,
-    token_types,
+    Benchmark, Family, Observation, Scene, Split, TOKEN_DIM, TOKENS,
+    geometry::{Polyline, Vec2},
+    observation::{
+        AGENT_ROW, BOUNDARY_ROW, BOUNDARY_STEP, BOUNDARY_TOKENS, LANE_ROW, LANE_TOKENS, MAP_RANGE,
+        MAX_AGENTS, OBSERVATION_LAYOUT_VERSION, PerceptionNoise, ROUTE_ROW, ROUTE_TOKENS,
+        token_types,
+    },
+    scene::{
+        AGENT_PAST_STEPS, AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Lane,
+        LaneKind, Map, Reaction, SceneId,
+    },
 };
 
 use common::{ego, plan, rect};
@@ -125,7 +131,9 @@ fn boundary_tokens_have_the_drivable_area_on_their_left() {
             let pts = boundary_points(&o.tokens, i);
             let d = pts
                 .windows(2)
-                .map(|w| toad_sim::point_segment_distance(Vec2::new(0.0, 0.0), w[0], w[1]))
+                .map(|w| {
+                    toad_sim::geometry::point_segment_distance(Vec2::new(0.0, 0.0), w[0], w[1])
+                })
                 .fold(f64::INFINITY, f64::min);
             assert!(
                 d <= MAP_RANGE + 1e-3 && d >= prev_d - 1e-3,
@@ -190,7 +198,7 @@ fn no_boundary_token_lies_on_an_edge_two_areas_share() {
                 let mid = (w[0] + w[1]) * 0.5;
                 let on_shared = shared
                     .iter()
-                    .any(|(p, q)| toad_sim::point_segment_distance(mid, *p, *q) < 0.05);
+                    .any(|(p, q)| toad_sim::geometry::point_segment_distance(mid, *p, *q) < 0.05);
                 assert!(
                     !on_shared,
                     "{:?}: boundary segment {w:?} on the centre line",

@@ -3,9 +3,13 @@
 
 use toad_kin::Trajectory;
 use toad_sim::{
-    AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Benchmark, Family, IdmReaction,
-    Lane, LaneKind, Map, Metrics, OrientedBox, Polyline, Reaction, SIM_STATES, Scene, SceneId,
-    SimError, Split, Vec2, VehicleParams, convex_intersect,
+    Benchmark, Family, Metrics, Scene, SceneEval, SimError, Split,
+    geometry::{OrientedBox, Polyline, Vec2, convex_intersect},
+    scene::{
+        AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, IdmReaction, Lane, LaneKind,
+        Map, Reaction, SceneId,
+    },
+    sim::{SIM_STATES, VehicleParams},
 };
 
 mod common;
@@ -57,7 +61,7 @@ fn cruising(id: u32, x0: f64, y: f64, v: f64, reaction: Reaction) -> Agent {
     }
 }
 
-fn scene(agents: Vec<Agent>, v: f64) -> Scene {
+fn raw_scene(agents: Vec<Agent>, v: f64) -> Scene {
     let route = Polyline::new(vec![Vec2::new(-200.0, 0.0), Vec2::new(300.0, 0.0)]).unwrap();
     let expert = plan(v, 0.0, |_| 0.0);
     let id = SceneId {
@@ -78,6 +82,10 @@ fn scene(agents: Vec<Agent>, v: f64) -> Scene {
     .unwrap()
 }
 
+fn scene(agents: Vec<Agent>, v: f64) -> SceneEval {
+    SceneEval::new(raw_scene(agents, v)).unwrap()
+}
+
 const V: f64 = 12.0;
 /// Bumper-to-bumper gap of the follower behind the ego at t = 0 (m): IDM's comfortable gap at
 /// 12 m/s, so a reactive follower replays its log while the ego cruises.
@@ -93,7 +101,7 @@ fn reactive() -> Reaction {
 }
 
 /// The ego's boxes over the 41 simulated states.
-fn ego_boxes(scene: &Scene, t: &Trajectory) -> Vec<[Vec2; 4]> {
+fn ego_boxes(scene: &SceneEval, t: &Trajectory) -> Vec<[Vec2; 4]> {
     let veh = VehicleParams::PACIFICA;
     let (_, sim) = scene.score_with_simulation(t.poses()).unwrap();
     sim.states
@@ -106,7 +114,7 @@ fn ego_boxes(scene: &Scene, t: &Trajectory) -> Vec<[Vec2; 4]> {
 }
 
 /// The steps (of 41) at which agent `a`'s scored future overlaps the ego.
-fn collisions(scene: &Scene, t: &Trajectory, a: usize) -> Vec<usize> {
+fn collisions(scene: &SceneEval, t: &Trajectory, a: usize) -> Vec<usize> {
     let future = &scene.agent_futures(t.poses()).unwrap()[a];
     let agent = &scene.agents[a];
     ego_boxes(scene, t)
@@ -122,7 +130,7 @@ fn collisions(scene: &Scene, t: &Trajectory, a: usize) -> Vec<usize> {
 }
 
 /// Gap (m) between the ego's rear bumper and the follower's front bumper at each of the 41 steps.
-fn rear_gaps(scene: &Scene, t: &Trajectory, a: usize) -> Vec<f64> {
+fn rear_gaps(scene: &SceneEval, t: &Trajectory, a: usize) -> Vec<f64> {
     let veh = VehicleParams::PACIFICA;
     let (_, sim) = scene.score_with_simulation(t.poses()).unwrap();
     let future = &scene.agent_futures(t.poses()).unwrap()[a];
@@ -197,7 +205,7 @@ fn being_rear_ended_is_not_the_egos_fault() {
 
 /// The ego changes into the left lane over 2.5 s while braking at 4 m/s², in front of a
 /// follower 7 m behind in that lane at the ego's speed.
-fn cut_in_and_brake(reaction: Reaction) -> (Scene, Trajectory) {
+fn cut_in_and_brake(reaction: Reaction) -> (SceneEval, Trajectory) {
     let x0 = -VehicleParams::PACIFICA.rear_length - 7.0 - 2.25;
     let s = scene(vec![cruising(3, x0, W, 10.0, reaction)], 10.0);
     let t = plan(10.0, -4.0, |t| {
@@ -320,14 +328,15 @@ fn scenes_with_reactive_agents_survive_bincode_and_json() {
     let bytes = s.to_bytes().unwrap();
     assert_eq!(&bytes[..4], b"TSCN");
     let back = Scene::from_bytes(&bytes).unwrap();
-    assert!(back == s, "bincode is exact");
+    assert!(back == *s, "bincode is exact");
     assert_eq!(back.agents[1].reaction, s.agents[1].reaction);
+    let back = SceneEval::new(back).unwrap();
     assert_eq!(
         bits(&back.score(&brake).unwrap()),
         bits(&s.score(&brake).unwrap())
     );
-    let json = serde_json::to_string(&s).unwrap();
-    let back: Scene = serde_json::from_str(&json).unwrap();
+    let json = serde_json::to_string(s.scene()).unwrap();
+    let back = SceneEval::new(serde_json::from_str(&json).unwrap()).unwrap();
     // JSON floats may come back an ulp off; the reactions come back as they were.
     let reactions = |s: &Scene| s.agents.iter().map(|a| a.reaction).collect::<Vec<_>>();
     assert_eq!(reactions(&back), reactions(&s));
@@ -375,23 +384,22 @@ fn bad_idm_parameters_and_stale_caches_are_typed_errors() {
     ] {
         // The IDM term itself does not panic on them.
         let _ = bad.interaction(5.0, 10.0, 0.0);
-        let mut s = scene(vec![follower(Reaction::Replay)], V);
+        let mut s = raw_scene(vec![follower(Reaction::Replay)], V);
         s.agents[0].reaction = Reaction::Idm(bad);
         assert!(matches!(s.validate(), Err(SimError::InvalidScene(_))));
-        assert!(matches!(
-            s.score(&plan(V, 0.0, |_| 0.0)),
-            Err(SimError::InvalidScene(_))
-        ));
         assert!(Scene::from_bytes(&s.to_bytes().unwrap()).is_err());
+        assert!(matches!(SceneEval::new(s), Err(SimError::InvalidScene(_))));
     }
-    // Making an agent reactive after the caches were built, without invalidating them.
-    let mut s = scene(vec![follower(Reaction::Replay)], V);
+    // Making an agent reactive: a new evaluation of the edited scene re-simulates it.
+    let mut edited = raw_scene(vec![follower(Reaction::Replay)], V);
     let t = plan(V, -5.0, |_| 0.0);
-    s.score(&t).unwrap();
-    s.agents[0].reaction = reactive();
-    assert!(matches!(s.score(&t), Err(SimError::InvalidScene(_))));
-    s.invalidate_cache();
-    assert!(s.score(&t).is_ok());
+    let replayed = SceneEval::new(edited.clone()).unwrap();
+    edited.agents[0].reaction = reactive();
+    let s = SceneEval::new(edited).unwrap();
+    assert_ne!(
+        s.agent_futures(t.poses()).unwrap(),
+        replayed.agent_futures(t.poses()).unwrap()
+    );
     // Wrong trajectories stay errors on the reactive path too.
     assert!(matches!(
         s.agent_futures(&t.poses()[..3]),
@@ -404,7 +412,7 @@ fn generated_scenes_have_reactive_followers_that_react() {
     let b = Benchmark::new(Split::Navhard, 28, 77);
     let (mut reactive_agents, mut reacted) = (0, 0);
     for s in b.scenes() {
-        let s = s.unwrap();
+        let s = SceneEval::new(s.unwrap()).unwrap();
         let stop = plan(s.ego.speed, -6.0, |_| 0.0);
         let futures = s.agent_futures(stop.poses()).unwrap();
         for (a, f) in s.agents.iter().zip(&futures) {
@@ -449,7 +457,7 @@ fn highway_traffic_beside_and_behind_the_ego_reacts_to_it() {
     for split in [Split::Navtest, Split::Navhard] {
         let b = Benchmark::new(split, 4 * Family::ALL.len(), 19);
         for s in b.scenes() {
-            let s = s.unwrap();
+            let s = SceneEval::new(s.unwrap()).unwrap();
             if !matches!(s.family, Family::Highway | Family::HighwayMerge) {
                 continue;
             }

@@ -4,11 +4,19 @@ use std::sync::Arc;
 
 use toad_kin::{Pose, Trajectory};
 use toad_sim::{
-    Benchmark, DatasetConfig, Family, ImitationFlaws, ImitationPlanner, MAX_AGENTS, MetricKind,
-    OBSERVATION_LAYOUT_VERSION, Observation, OracleScorer, PdmClosed, Planner, Scene, SimError,
-    SingleTrajectoryPlanner, Split, Subset, TOKEN_DIM, TOKENS, Vec2, Vocabulary, VocabularyPlanner,
-    export_dataset, render_svg, token_types,
+    Benchmark, Family, ImitationFlaws, ImitationPlanner, MetricKind, Observation, OracleScorer,
+    PdmClosed, Planner, Scene, SceneEval, SimError, Split, Subset, TOKEN_DIM, TOKENS, Vocabulary,
+    VocabularyPlanner,
+    export::{DatasetConfig, export_dataset, render_svg},
+    geometry::Vec2,
+    observation::{MAX_AGENTS, OBSERVATION_LAYOUT_VERSION, token_types},
+    planners::SingleTrajectoryPlanner,
 };
+
+/// The evaluation of a scene that must be valid.
+fn eval(scene: Scene) -> SceneEval {
+    SceneEval::new(scene).unwrap()
+}
 
 #[test]
 fn generation_is_deterministic_and_covers_every_family() {
@@ -51,8 +59,11 @@ fn bincode_round_trip_and_corrupt_input() {
     let bytes = s.to_bytes().unwrap();
     let back = Scene::from_bytes(&bytes).unwrap();
     assert_eq!(back, s);
-    // Scores agree after the round trip (caches are rebuilt).
-    assert_eq!(back.score(&s.expert).unwrap(), s.score(&s.expert).unwrap());
+    // Scores agree after the round trip.
+    assert_eq!(
+        eval(back).score(&s.expert).unwrap(),
+        eval(s.clone()).score(&s.expert).unwrap()
+    );
     // Truncated, garbage, trailing bytes: typed errors, no panic.
     assert!(matches!(
         Scene::from_bytes(&bytes[..bytes.len() / 2]),
@@ -80,7 +91,7 @@ fn experts_are_clean_and_navhard_is_harder() {
     for (k, split) in [Split::Navtest, Split::Navhard].into_iter().enumerate() {
         let b = Benchmark::new(split, 14, 5);
         for s in b.scenes() {
-            let s = s.unwrap();
+            let s = eval(s.unwrap());
             let m = s.score(&s.expert).unwrap();
             assert_eq!(m.dac, 1.0, "{:?} {:?}", s.family, s.id);
             let single = SingleTrajectoryPlanner {
@@ -116,24 +127,19 @@ fn observation_tokens_have_the_documented_shape_and_no_future() {
         }
     }
     assert_eq!(Observation::perceive(&future, 1).tokens, o.tokens);
-    // Edited scenes: stale caches are refused, invalidated ones rescored, broken ones rejected.
+    // The evaluation of a scene and its cached outline give the same tokens.
+    let evaluated = eval(s.clone());
+    assert_eq!(evaluated.perceive(1), o);
+    evaluated.score(&s.expert).unwrap();
+    // Edited scenes are scored by a new evaluation; broken ones are rejected by it.
     let mut fewer = s.clone();
-    s.score(&s.expert).unwrap();
     fewer.agents.pop();
-    if !s.agents.is_empty() {
-        assert!(matches!(
-            fewer.score(&s.expert),
-            Err(SimError::InvalidScene(_))
-        ));
-    }
-    fewer.invalidate_cache();
-    fewer.score(&s.expert).unwrap();
+    eval(fewer).score(&s.expert).unwrap();
     let mut broken = s.clone();
     if let Some(a) = broken.agents.first_mut() {
         a.states.clear();
-        broken.invalidate_cache();
         assert!(matches!(
-            broken.score(&s.expert),
+            SceneEval::new(broken),
             Err(SimError::InvalidScene(_))
         ));
     }
@@ -147,7 +153,7 @@ fn observation_tokens_have_the_documented_shape_and_no_future() {
 
 #[test]
 fn planners_propose_and_pick() {
-    let s = Benchmark::new(Split::Navtest, 2, 8).scene(1).unwrap();
+    let s = eval(Benchmark::new(Split::Navtest, 2, 8).scene(1).unwrap());
     let vocab = Arc::new(Vocabulary::cluster(64, 2, 1).unwrap());
     assert_eq!(vocab.len(), 64);
     assert!(Vocabulary::cluster(0, 1, 1).is_err());
@@ -193,7 +199,7 @@ fn planners_propose_and_pick() {
 
 #[test]
 fn noisy_oracle_is_a_deterministic_function_of_the_trajectory() {
-    let s = Benchmark::new(Split::Navtest, 1, 2).scene(0).unwrap();
+    let s = eval(Benchmark::new(Split::Navtest, 1, 2).scene(0).unwrap());
     let o = OracleScorer::noisy(MetricKind::Pdms, 0.1, 9);
     let a = o.score_one(&s, s.expert.poses());
     assert_eq!(a, o.score_one(&s, s.expert.poses()));
@@ -274,7 +280,7 @@ fn export_writes_a_readable_safetensors_file() {
 #[test]
 fn render_produces_svg_for_each_family() {
     for s in Benchmark::new(Split::Navtest, Family::ALL.len(), 1).scenes() {
-        let s = s.unwrap();
+        let s = eval(s.unwrap());
         let svg = render_svg(&s, &[s.reference_trajectory().clone()]);
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
         assert!(svg.contains(s.family.name()));
@@ -307,9 +313,13 @@ fn previous_frames_see_the_same_world_and_give_extended_comfort() {
             };
             assert!((d(&prev, 5) - d(&cur, 0)).abs() < 1e-9);
         }
-        let (_, sp) = prev.score_with_simulation(prev.expert.poses()).unwrap();
-        let (mut m, sc) = cur.score_with_simulation(cur.expert.poses()).unwrap();
-        ec_sum += toad_sim::two_frame_comfort(&sp, &sc, &mut m);
+        let (_, sp) = eval(prev.clone())
+            .score_with_simulation(prev.expert.poses())
+            .unwrap();
+        let (mut m, sc) = eval(cur.clone())
+            .score_with_simulation(cur.expert.poses())
+            .unwrap();
+        ec_sum += toad_sim::metrics::two_frame_comfort(&sp, &sc, &mut m);
         assert!(m.ec.is_some());
     }
     // A majority (4 of the 7 urban families before the highway ones existed).
@@ -339,7 +349,7 @@ fn highway_families_appear_in_both_splits_at_highway_speed_with_valid_experts() 
             );
             assert!(s.ego.speed >= 0.8 * limit - 1e-9 && s.ego.speed <= 1.05 * limit + 1e-9);
             assert!(s.map.lanes.iter().all(|l| l.speed_limit >= 25.0));
-            let m = s.score(&s.expert).unwrap();
+            let m = eval(s.clone()).score(&s.expert).unwrap();
             assert_eq!((m.nc, m.dac), (1.0, 1.0), "{:?} {:?}", s.family, s.id);
             assert!(
                 m.progress > 60.0,
@@ -358,7 +368,7 @@ fn highway_families_appear_in_both_splits_at_highway_speed_with_valid_experts() 
                     highway += 1;
                     assert!((3..=4).contains(&s.map.lanes.len()));
                     assert_eq!(s.map.areas.len(), 1);
-                    assert_eq!(s.ego.command, toad_sim::Command::Straight);
+                    assert_eq!(s.ego.command, toad_sim::scene::Command::Straight);
                 }
                 _ => {
                     merge += 1;
@@ -370,7 +380,7 @@ fn highway_families_appear_in_both_splits_at_highway_speed_with_valid_experts() 
                     let main = &s.map.lanes[0];
                     let end = *ramp.centerline.points().last().unwrap();
                     assert!(end.x > 40.0 && end.x < main.centerline.points().last().unwrap().x);
-                    if s.ego.command == toad_sim::Command::Left {
+                    if s.ego.command == toad_sim::scene::Command::Left {
                         ego_merges += 1;
                         // The ego starts in the ending lane and its route leaves it before the end.
                         assert!(ramp.polygon.contains(Vec2::new(0.0, 0.0)));
@@ -403,7 +413,7 @@ fn the_vocabulary_covers_highway_speeds_with_yaw_rates_that_make_sense_there() {
         fastest > 133.0,
         "the fastest entry covers {fastest} m in 4 s"
     );
-    const { assert!(toad_sim::VOCABULARY_MAX_SPEED >= 35.0) };
+    const { assert!(toad_sim::planners::VOCABULARY_MAX_SPEED >= 35.0) };
     let mut fast = 0;
     for t in vocab.trajectories().iter().filter(|t| reach(t) > 100.0) {
         fast += 1;
@@ -434,9 +444,8 @@ fn out_of_range_speeds_and_positions_are_refused_not_hung() {
     for speed in [1e9, 1e16, f64::MAX] {
         let mut bad = scene.clone();
         bad.ego.speed = speed;
-        bad.invalidate_cache();
         let t = trajectory.clone();
-        let result = within(30, move || bad.score(&t));
+        let result = within(30, move || SceneEval::new(bad).and_then(|e| e.score(&t)));
         assert!(
             matches!(result, Err(SimError::InvalidScene(_))),
             "speed {speed}: {result:?}"
@@ -445,7 +454,6 @@ fn out_of_range_speeds_and_positions_are_refused_not_hung() {
     let mut bad = scene.clone();
     if let Some(agent) = bad.agents.first_mut() {
         agent.states[3].x = 1e12;
-        bad.invalidate_cache();
         assert!(matches!(bad.validate(), Err(SimError::InvalidScene(_))));
     }
     let mut bad = scene.clone();
@@ -456,7 +464,7 @@ fn out_of_range_speeds_and_positions_are_refused_not_hung() {
         .map(|k| Pose::new(1e300 * k as f64 / 8.0, 0.0, 0.0))
         .collect();
     assert!(matches!(
-        scene.score(&Trajectory::new(far)),
+        eval(scene.clone()).score(&Trajectory::new(far)),
         Err(SimError::TrajectoryOutOfRange { index: 0, .. })
     ));
     // A finite yaw rate beyond f32's range made the observation's ego token −∞ (found by the
@@ -471,7 +479,6 @@ fn out_of_range_speeds_and_positions_are_refused_not_hung() {
     ] {
         let mut bad = scene.clone();
         set(&mut bad);
-        bad.invalidate_cache();
         assert!(matches!(bad.validate(), Err(SimError::InvalidScene(_))));
     }
     assert!(
@@ -482,7 +489,6 @@ fn out_of_range_speeds_and_positions_are_refused_not_hung() {
     );
     // The accepted top speed still scores.
     let mut fast = scene.clone();
-    fast.ego.speed = toad_sim::MAX_SPEED;
-    fast.invalidate_cache();
-    assert!(fast.score(&trajectory).is_ok());
+    fast.ego.speed = toad_sim::geometry::MAX_SPEED;
+    assert!(eval(fast).score(&trajectory).is_ok());
 }

@@ -2,7 +2,10 @@
 #![allow(dead_code)]
 
 use toad_kin::{Pose, Trajectory};
-use toad_sim::{Command, EgoHistoryState, EgoState, HISTORY_STEPS, Polygon, Vec2};
+use toad_sim::{
+    geometry::{Polygon, Vec2},
+    scene::{Command, EgoHistoryState, EgoState, HISTORY_STEPS},
+};
 
 /// The axis-aligned rectangle [x0, x1] × [y0, y1].
 pub fn rect(x0: f64, y0: f64, x1: f64, y1: f64) -> Polygon {

@@ -1,15 +1,17 @@
-//! PDMS / EPDMS and every sub-metric, following NAVSIM's PDM scorer (facts §2–§4).
+//! PDMS / EPDMS and every sub-metric of one simulated trajectory, following NAVSIM's PDM scorer
+//! (facts §2–§4). EP's normaliser (the reference planner) and the human penalty filter are
+//! applied above, by [`crate::scene_eval::SceneEval`].
 
-use std::sync::{Arc, OnceLock};
+use toad_kin::Pose;
 
-use toad_kin::{Pose, Trajectory};
-
+use crate::SimError;
 use crate::comfort::{ComfortInput, extended_comfort, is_comfortable};
-use crate::geometry::{Aabb, OrientedBox, Vec2, convex_intersect, segment_intersects_convex};
+use crate::geometry::{
+    Aabb, MAX_COORD, OrientedBox, Vec2, convex_intersect, segment_intersects_convex,
+};
 use crate::reactive::{ReactivePath, ReactiveScratch, resimulate};
-use crate::scene::{Agent, AgentClass, AgentState, AreaKind, Reaction, Scene, TRAJ_DT, TRAJ_POSES};
+use crate::scene::{Agent, AgentClass, AgentState, AreaKind, Scene, TRAJ_DT, TRAJ_POSES};
 use crate::sim::{EgoSimState, SIM_STATES, Simulation, VehicleParams, initial_state, simulate};
-use crate::{SimError, planners};
 
 const STOPPED_SPEED_TTC: f64 = 5e-3;
 const STOPPED_SPEED_COLLISION: f64 = 5e-2;
@@ -185,32 +187,15 @@ thread_local! {
         const { std::cell::Cell::new(None) };
 }
 
-/// What is computed once per scene.
-pub(crate) struct SceneCache {
+/// What scoring precomputes once per scene: the agents' boxes over time, the reactive agents'
+/// paths, the history's comfort inputs and the ego's initial simulation state. Built from a
+/// validated scene; it is only valid for that scene's agents and ego.
+pub(crate) struct ScoringCache {
     tracks: Vec<Track>,
     /// The reactive agents' paths (empty when every agent is replayed).
     reactive: Vec<ReactivePath>,
     history: Vec<ComfortInput>,
     initial: EgoSimState,
-    reference: OnceLock<Reference>,
-    expert: OnceLock<Option<Evaluation>>,
-    /// The drivable area's outline near the ego, for the observation (built on first use).
-    pub(crate) boundary: OnceLock<Vec<Vec<Vec2>>>,
-}
-
-impl std::fmt::Debug for SceneCache {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("SceneCache { .. }")
-    }
-}
-
-/// The privileged reference planner's run: EP's normaliser.
-#[derive(Debug, Clone)]
-pub(crate) struct Reference {
-    pub(crate) trajectory: Trajectory,
-    progress: f64,
-    multi_v1: f64,
-    multi_v2: f64,
 }
 
 /// Unnormalised sub-metrics of one simulated trajectory.
@@ -279,7 +264,7 @@ impl Evaluation {
     }
 }
 
-fn comfort_inputs(states: &[EgoSimState]) -> Vec<ComfortInput> {
+pub(crate) fn comfort_inputs(states: &[EgoSimState]) -> Vec<ComfortInput> {
     states
         .iter()
         .map(|s| ComfortInput {
@@ -290,100 +275,6 @@ fn comfort_inputs(states: &[EgoSimState]) -> Vec<ComfortInput> {
             yaw_accel: s.yaw_accel,
         })
         .collect()
-}
-
-impl Scene {
-    pub(crate) fn cache(&self) -> &SceneCache {
-        self.cache.get_or_init(|| Arc::new(SceneCache::build(self)))
-    }
-
-    /// The privileged reference (PDM-Closed analogue) whose progress normalises EP.
-    pub(crate) fn reference(&self) -> &Reference {
-        self.cache().reference.get_or_init(|| {
-            let proposals = planners::pdm_closed_proposals(self);
-            let evals: Vec<Option<Evaluation>> = proposals
-                .iter()
-                .map(|t| evaluate(self, t.poses()).ok())
-                .collect();
-            // PDM-Closed's own selection: v1 PDMS with EP normalised among its proposals.
-            let best_raw = evals
-                .iter()
-                .flatten()
-                .map(|e| e.progress * e.multi_v1())
-                .fold(0.0, f64::max);
-            let mut best = (f64::NEG_INFINITY, 0usize);
-            for (i, e) in evals.iter().enumerate() {
-                if let Some(e) = e {
-                    let s = e.metrics(best_raw, 1.0, 1.0).pdms();
-                    if s > best.0 + 1e-12 {
-                        best = (s, i);
-                    }
-                }
-            }
-            let i = best.1;
-            match &evals[i] {
-                Some(e) => Reference {
-                    trajectory: proposals[i].clone(),
-                    progress: e.progress,
-                    multi_v1: e.multi_v1(),
-                    multi_v2: e.multi_v2(),
-                },
-                None => Reference {
-                    trajectory: proposals[i].clone(),
-                    progress: 0.0,
-                    multi_v1: 0.0,
-                    multi_v2: 0.0,
-                },
-            }
-        })
-    }
-
-    /// The comfort checks of `poses`' simulation (which of the six fail, for diagnostics).
-    pub fn comfort_checks(
-        &self,
-        poses: &[Pose],
-    ) -> Result<crate::comfort::ComfortChecks, SimError> {
-        let e = evaluate(self, poses)?;
-        Ok(crate::comfort::comfort_checks(
-            &comfort_inputs(&e.sim.states),
-            VehicleParams::PACIFICA.rear_axle_to_center(),
-        ))
-    }
-
-    /// The reference planner's selected trajectory (PDM-Closed analogue): EP is relative to its
-    /// progress.
-    pub fn reference_trajectory(&self) -> &Trajectory {
-        &self.reference().trajectory
-    }
-
-    fn expert_eval(&self) -> Option<&Evaluation> {
-        self.cache()
-            .expert
-            .get_or_init(|| evaluate(self, self.expert.poses()).ok())
-            .as_ref()
-    }
-
-    /// Scores `trajectory` (8 poses at 0.5 s in the ego frame): simulation, every sub-metric, EP
-    /// against the reference planner, and the expert's zero-mask for the human penalty filter.
-    pub fn score(&self, trajectory: &Trajectory) -> Result<Metrics, SimError> {
-        Ok(self.score_with_simulation(trajectory.poses())?.0)
-    }
-
-    /// As [`Scene::score`], also returning the simulation (for EC on the next frame).
-    pub fn score_with_simulation(&self, poses: &[Pose]) -> Result<(Metrics, Simulation), SimError> {
-        let e = evaluate(self, poses)?;
-        let r = self.reference();
-        let mut m = e.metrics(r.progress, r.multi_v1, r.multi_v2);
-        if let Some(h) = self.expert_eval() {
-            let hm = h.metrics(r.progress, r.multi_v1, r.multi_v2);
-            for (i, v) in hm.epdms_terms().iter().enumerate() {
-                if *v == 0.0 {
-                    m.human_zero |= 1 << i;
-                }
-            }
-        }
-        Ok((m, e.sim))
-    }
 }
 
 /// EC between the previous frame's simulation (0.5 s earlier) and the current one; sets
@@ -401,8 +292,9 @@ pub fn two_frame_comfort(
     ec
 }
 
-impl SceneCache {
-    fn build(scene: &Scene) -> SceneCache {
+impl ScoringCache {
+    /// The precomputation for `scene` (which the caller has validated).
+    pub(crate) fn build(scene: &Scene) -> ScoringCache {
         let tracks = scene.agents.iter().map(Track::of).collect();
         let reactive = scene
             .agents
@@ -425,15 +317,77 @@ impl SceneCache {
             })
             .collect();
         let e = &scene.ego;
-        SceneCache {
+        ScoringCache {
             tracks,
             reactive,
             history,
             initial: initial_state(e.speed, e.accel, e.steering_angle, &VehicleParams::PACIFICA),
-            reference: OnceLock::new(),
-            expert: OnceLock::new(),
-            boundary: OnceLock::new(),
         }
+    }
+
+    /// Simulates and evaluates `poses` on `scene`, the scene this cache was built for (EP left
+    /// unnormalised).
+    pub(crate) fn evaluate(&self, scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimError> {
+        let sim = self.simulate_ego(poses)?;
+        let mut buffers = REACTIVE_BUFFERS.take().unwrap_or_default();
+        let result = evaluate_with(scene, self, sim, &mut buffers);
+        REACTIVE_BUFFERS.set(Some(buffers));
+        Ok(result)
+    }
+
+    /// Checks `poses` and simulates the ego.
+    fn simulate_ego(&self, poses: &[Pose]) -> Result<Simulation, SimError> {
+        if poses.len() != TRAJ_POSES {
+            return Err(SimError::TrajectoryLength {
+                expected: TRAJ_POSES,
+                got: poses.len(),
+            });
+        }
+        if let Some(i) = poses.iter().position(|p| !p.is_finite()) {
+            return Err(SimError::NonFiniteTrajectory { index: i });
+        }
+        if let Some(i) = poses
+            .iter()
+            .position(|p| p.x.abs().max(p.y.abs()) > MAX_COORD)
+        {
+            let p = poses[i];
+            let value = if p.x.abs() > p.y.abs() { p.x } else { p.y };
+            return Err(SimError::TrajectoryOutOfRange { index: i, value });
+        }
+        let sim = simulate(&self.initial, poses, TRAJ_DT, &VehicleParams::PACIFICA);
+        if sim
+            .states
+            .iter()
+            .any(|s| !(s.x.is_finite() && s.y.is_finite() && s.heading.is_finite()))
+        {
+            return Err(SimError::NonFiniteTrajectory { index: 0 });
+        }
+        Ok(sim)
+    }
+
+    /// The agents' futures as `poses` is scored on `scene`: the replayed states of
+    /// non-reactive agents, the re-simulated ones of reactive agents.
+    pub(crate) fn agent_futures(
+        &self,
+        scene: &Scene,
+        poses: &[Pose],
+    ) -> Result<Vec<Vec<AgentState>>, SimError> {
+        let sim = self.simulate_ego(poses)?;
+        let mut out: Vec<Vec<AgentState>> = scene.agents.iter().map(|a| a.states.clone()).collect();
+        if !self.reactive.is_empty() {
+            let mut states = Vec::new();
+            resimulate(
+                &scene.agents,
+                &self.reactive,
+                &sim.states,
+                &mut ReactiveScratch::default(),
+                &mut states,
+            );
+            for (p, st) in self.reactive.iter().zip(states) {
+                out[p.agent] = st;
+            }
+        }
+        Ok(out)
     }
 }
 
@@ -520,90 +474,9 @@ fn centroid(c: &[Vec2; 4]) -> Vec2 {
     (c[0] + c[1] + c[2] + c[3]) * 0.25
 }
 
-/// Simulates and evaluates `poses` on `scene` (EP left unnormalised).
-pub(crate) fn evaluate(scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimError> {
-    let (cache, sim) = simulate_ego(scene, poses)?;
-    let mut buffers = REACTIVE_BUFFERS.take().unwrap_or_default();
-    let result = evaluate_with(scene, cache, sim, &mut buffers);
-    REACTIVE_BUFFERS.set(Some(buffers));
-    Ok(result)
-}
-
-/// Checks `poses` and the scene and simulates the ego.
-fn simulate_ego<'a>(
-    scene: &'a Scene,
-    poses: &[Pose],
-) -> Result<(&'a SceneCache, Simulation), SimError> {
-    if poses.len() != TRAJ_POSES {
-        return Err(SimError::TrajectoryLength {
-            expected: TRAJ_POSES,
-            got: poses.len(),
-        });
-    }
-    if let Some(i) = poses.iter().position(|p| !p.is_finite()) {
-        return Err(SimError::NonFiniteTrajectory { index: i });
-    }
-    if let Some(i) = poses
-        .iter()
-        .position(|p| p.x.abs().max(p.y.abs()) > crate::MAX_COORD)
-    {
-        let p = poses[i];
-        let value = if p.x.abs() > p.y.abs() { p.x } else { p.y };
-        return Err(SimError::TrajectoryOutOfRange { index: i, value });
-    }
-    scene.validate()?;
-    let cache = scene.cache();
-    if cache.tracks.len() != scene.agents.len()
-        || cache.reactive.len()
-            != scene
-                .agents
-                .iter()
-                .filter(|a| a.reaction != Reaction::Replay)
-                .count()
-    {
-        return Err(SimError::InvalidScene(
-            "the agents changed after the scene's caches were built; call invalidate_cache".into(),
-        ));
-    }
-    let sim = simulate(&cache.initial, poses, TRAJ_DT, &VehicleParams::PACIFICA);
-    if sim
-        .states
-        .iter()
-        .any(|s| !(s.x.is_finite() && s.y.is_finite() && s.heading.is_finite()))
-    {
-        return Err(SimError::NonFiniteTrajectory { index: 0 });
-    }
-    Ok((cache, sim))
-}
-
-impl Scene {
-    /// The agents' futures as `poses` is scored: the replayed [`Agent::states`] of
-    /// non-reactive agents, the re-simulated ones of reactive agents (see [`Reaction::Idm`]),
-    /// one vector of [`crate::AGENT_STEPS`] states per agent, in the order of
-    /// [`Scene::agents`].
-    pub fn agent_futures(&self, poses: &[Pose]) -> Result<Vec<Vec<AgentState>>, SimError> {
-        let (cache, sim) = simulate_ego(self, poses)?;
-        let mut out: Vec<Vec<AgentState>> = self.agents.iter().map(|a| a.states.clone()).collect();
-        if !cache.reactive.is_empty() {
-            let mut states = Vec::new();
-            resimulate(
-                &self.agents,
-                &cache.reactive,
-                &sim.states,
-                &mut ReactiveScratch::default(),
-                &mut states,
-            );
-            for (p, st) in cache.reactive.iter().zip(states) {
-                out[p.agent] = st;
-            }
-        }
-        Ok(out)
-    }
-}
-
 fn evaluate_with(
     scene: &Scene,
-    cache: &SceneCache,
+    cache: &ScoringCache,
     sim: Simulation,
     buffers: &mut ReactiveBuffers,
 ) -> Evaluation {
