@@ -25,8 +25,8 @@ use toad::{
 };
 
 use toad_sim::{
-    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, Metrics, Planner, Proposals, Scene,
-    SingleTrajectoryPlanner, Split, Subset, Vocabulary, VocabularyPlanner,
+    Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, Metrics, Planner, Proposals,
+    SceneEval, Split, Subset, Vocabulary, VocabularyPlanner, planners::SingleTrajectoryPlanner,
 };
 
 use crate::learned::{Learned, PooledRanker, ScorerPool, WEIGHTS_V1, WEIGHTS_V2};
@@ -270,12 +270,12 @@ struct Frames {
     split: Split,
     metric: MetricKind,
     planner: String,
-    scenes: Vec<Scene>,
+    scenes: Vec<SceneEval>,
     proposals: Vec<Proposals>,
 }
 
 /// Plans every scene in parallel.
-fn plan_all<P, F>(split: Split, scenes: &[Scene], make: F) -> Result<Frames>
+fn plan_all<P, F>(split: Split, scenes: &[SceneEval], make: F) -> Result<Frames>
 where
     P: Planner,
     F: Fn() -> P + Sync,
@@ -332,10 +332,10 @@ fn sub_metrics(metric: MetricKind, m: &Metrics) -> [f64; 5] {
 type FrameResult = (f64, [f64; 5], bool, f64);
 
 /// Runs `method` with `scorer` on one frame and scores the chosen trajectory.
-fn run_frame<S: Scorer<Observation = Scene>>(
+fn run_frame<S: Scorer<Observation = SceneEval>>(
     method: &Method,
     scorer: &mut S,
-    scene: &Scene,
+    scene: &SceneEval,
     proposals: &Proposals,
     metric: MetricKind,
 ) -> Result<FrameResult> {
@@ -590,7 +590,11 @@ pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
                 which,
             })
         };
-        let scenes = Benchmark::subset(split, Subset::Test, scenes).generate_all()?;
+        let scenes = Benchmark::subset(split, Subset::Test, scenes)
+            .generate_all()?
+            .into_iter()
+            .map(SceneEval::new)
+            .collect::<Result<Vec<_>, _>>()?;
         let flaws = ImitationFlaws::default();
         let imitation = plan_all(split, &scenes, || ImitationPlanner {
             proposals: IMITATION_PROPOSALS,

@@ -9,7 +9,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use toad_sim::{Polygon, Vec2, point_in_ring};
+use toad_sim::geometry::{Polygon, Vec2, point_in_ring};
 
 fn star() -> Vec<Vec2> {
     (0..90)

@@ -5,7 +5,7 @@
 //! around the boundary tolerance and the grid's edge padding).
 
 use proptest::prelude::*;
-use toad_sim::{Polygon, Vec2, point_in_ring};
+use toad_sim::geometry::{Polygon, Vec2, point_in_ring};
 
 /// A star-shaped ring: vertex i at angle 2πi/n (jittered) and radius r_i, around `centre`.
 fn ring(centre: Vec2, scale: f64, radii: &[f64], jitter: &[f64]) -> Vec<Vec2> {
