@@ -262,3 +262,65 @@ fn documents_link_only_to_what_is_in_the_repository() {
         }
     }
 }
+
+#[test]
+fn toad_sim_data_flows_one_way() {
+    // Lowest first: a module may import (`crate::…` outside comments) only modules before it.
+    // The same order is written in crates/toad-sim/src/lib.rs.
+    const ORDER: [&str; 18] = [
+        "error",
+        "geometry",
+        "linalg",
+        "sg",
+        "comfort",
+        "sim",
+        "scene",
+        "boundary",
+        "idm",
+        "reactive",
+        "evaluation",
+        "reference",
+        "observation",
+        "scene_eval",
+        "planners",
+        "generate",
+        "render",
+        "export",
+    ];
+    let src = root().join("crates/toad-sim/src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    for file in files {
+        let module = file.file_stem().unwrap().to_str().unwrap().to_string();
+        if module == "lib" {
+            continue;
+        }
+        let rank = ORDER
+            .iter()
+            .position(|m| *m == module)
+            .unwrap_or_else(|| panic!("toad-sim module `{module}` is not in the layering order"));
+        let text = fs::read_to_string(&file).unwrap();
+        for line in text.lines() {
+            let code = line.split("//").next().unwrap_or_default();
+            for (i, _) in code.match_indices("crate::") {
+                let name: String = code[i + "crate::".len()..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                // `crate::metrics` is lib.rs's re-export of comfort, evaluation, scene_eval, sg.
+                let target = if name == "metrics" {
+                    "scene_eval"
+                } else {
+                    &name
+                };
+                if let Some(target_rank) = ORDER.iter().position(|m| *m == target) {
+                    assert!(
+                        target_rank < rank,
+                        "toad-sim: {module} imports {name}, which sits above it in the layering \
+                         (data flows generate → scene → observation | evaluation → planners)"
+                    );
+                }
+            }
+        }
+    }
+}

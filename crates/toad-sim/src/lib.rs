@@ -54,7 +54,9 @@
 // Numeric kernels index several arrays with one counter; iterators would obscure them.
 #![allow(clippy::needless_range_loop)]
 
-// Implementation modules, lowest first: each imports only modules listed before it.
+// Layering, lowest first (each module imports only those before it; xtask's tidy test checks it):
+// error, geometry, linalg, sg, comfort, sim, scene, boundary, idm, reactive, evaluation,
+// reference, observation, scene_eval, planners, generate, render, export.
 mod boundary;
 mod comfort;
 mod error;
