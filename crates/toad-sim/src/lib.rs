@@ -55,8 +55,10 @@
 #![allow(clippy::needless_range_loop)]
 
 // Layering, lowest first (each module imports only those before it; xtask's tidy test checks it):
-// error, geometry, linalg, sg, comfort, sim, scene, boundary, idm, reactive, evaluation,
-// reference, observation, scene_eval, planners, generate, render, export.
+// error, geometry (ring, polygon, polyline), linalg, sg, comfort, sim, scene, boundary, idm,
+// reactive, evaluation, reference, observation, scene_eval, planners, generate, render, export.
+// A parenthesised list is the module's submodules, in their own order; they reach their parent
+// and siblings through `super::`.
 mod boundary;
 mod comfort;
 mod error;
