@@ -267,9 +267,9 @@ fn documents_link_only_to_what_is_in_the_repository() {
 fn toad_sim_data_flows_one_way() {
     // Lowest first: a module may import (`crate::…` outside comments) only modules before it.
     // The same order is written in crates/toad-sim/src/lib.rs. A file in a module's directory
-    // (geometry/ring.rs, …) is a submodule named by its stem; it follows its parent, reaching the
-    // parent and its siblings through `super::`.
-    const ORDER: [&str; 21] = [
+    // (geometry/ring.rs, generate/road.rs, …) is a submodule named by its stem; it follows its
+    // parent, reaching the parent and its siblings through `super::`.
+    const ORDER: [&str; 26] = [
         "error",
         "geometry",
         "ring",
@@ -289,6 +289,11 @@ fn toad_sim_data_flows_one_way() {
         "scene_eval",
         "planners",
         "generate",
+        "road",
+        "urban",
+        "highway",
+        "world",
+        "benchmark",
         "render",
         "export",
     ];

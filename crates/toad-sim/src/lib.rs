@@ -56,9 +56,9 @@
 
 // Layering, lowest first (each module imports only those before it; xtask's tidy test checks it):
 // error, geometry (ring, polygon, polyline), linalg, sg, comfort, sim, scene, boundary, idm,
-// reactive, evaluation, reference, observation, scene_eval, planners, generate, render, export.
-// A parenthesised list is the module's submodules, in their own order; they reach their parent
-// and siblings through `super::`.
+// reactive, evaluation, reference, observation, scene_eval, planners, generate (road, urban,
+// highway, world, benchmark), render, export. A parenthesised list is the module's submodules,
+// in their own order; they reach their parent and siblings through `super::`.
 mod boundary;
 mod comfort;
 mod error;
