@@ -8,8 +8,8 @@
 //! | `tokens` | F32 | [S, TOKENS, TOKEN_DIM] | [`crate::Observation`] tokens |
 //! | `trajectories` | F32 | [S, M, 8, 3] | (x, y, heading) per pose |
 //! | `targets` | F32 | [S, M, 13] | columns of [`TARGET_COLUMNS`] |
-//! | `scene_seed` | I64 | [S] | the seed each scene was generated from |
-//! | `family` | I64 | [S] | index into `Family::ALL` |
+//! | `scene_seed` | I64 | \[S\] | the seed each scene was generated from |
+//! | `family` | I64 | \[S\] | index into `Family::ALL` |
 //! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal, 5 search-like sample, 6 hard negative drifting off the road, 7 hard negative braking to a crawl (other writers of [`write_dataset`] use ≥ 8) |
 //!
 //! Rows of a scene come in that order: vocabulary, imitation proposals, control-space

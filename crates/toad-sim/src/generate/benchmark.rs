@@ -47,7 +47,7 @@ impl Benchmark {
     }
 
     /// Scene `index` and its previous frame (0.5 s earlier, in its own ego frame), as
-    /// `(previous, current)`, for EC (see [`generate_scene_pair`] and [`two_frame_comfort`]).
+    /// `(previous, current)`, for EC (see [`generate_scene_pair`] and [`two_frame_comfort`](crate::metrics::two_frame_comfort)).
     pub fn scene_pair(&self, index: usize) -> Result<(Scene, Scene), SimError> {
         let family = Family::ALL[index % Family::ALL.len()];
         generate_scene_pair(
