@@ -94,10 +94,13 @@ const DEADLINE_RUNS: [(&str, &str); 2] = [
 ];
 
 /// Library choices measured side by side: a criterion group, the variants timed in it (the one
-/// the code uses first), and what they are.
+/// the code uses first; a variant this CPU cannot run has no estimate and is left out), and what
+/// they are.
 struct Choice {
     package: &'static str,
     bench: &'static str,
+    /// Cargo features the bench needs.
+    features: &'static str,
     group: &'static str,
     what: &'static str,
     variants: &'static [(&'static str, &'static str)],
@@ -107,6 +110,7 @@ const CHOICES: &[Choice] = &[
     Choice {
         package: "toad-kin",
         bench: "spd_solve",
+        features: "",
         group: "spd_solve_8",
         what: "smoothed BM⁻¹ normal equations, 8 × 8 SPD, per proposal",
         variants: &[
@@ -118,6 +122,7 @@ const CHOICES: &[Choice] = &[
     Choice {
         package: "toad-sim",
         bench: "linalg",
+        features: "",
         group: "linalg_velocity_40x40_40rhs",
         what: "tracker velocity operator, 40 × 40 SPD × 40 right-hand sides, once per process",
         variants: &[
@@ -128,6 +133,7 @@ const CHOICES: &[Choice] = &[
     Choice {
         package: "toad-sim",
         bench: "linalg",
+        features: "",
         group: "linalg_savgol_3x3",
         what: "Savitzky–Golay weights, 3 × 3, once per filter",
         variants: &[
@@ -138,6 +144,7 @@ const CHOICES: &[Choice] = &[
     Choice {
         package: "toad-sim",
         bench: "linalg",
+        features: "",
         group: "linalg_savgol_4x4",
         what: "Savitzky–Golay weights, 4 × 4, once per filter",
         variants: &[
@@ -148,6 +155,7 @@ const CHOICES: &[Choice] = &[
     Choice {
         package: "toad-sim",
         bench: "polygon",
+        features: "",
         group: "point_in_polygon_star_90_4096",
         what: "4 096 point-in-polygon queries, concave star of 90 vertices",
         variants: &[
@@ -158,6 +166,7 @@ const CHOICES: &[Choice] = &[
     Choice {
         package: "toad-sim",
         bench: "polygon",
+        features: "",
         group: "point_in_polygon_corridor_402_4096",
         what: "4 096 point-in-polygon queries, winding corridor of 402 vertices",
         variants: &[
@@ -165,10 +174,32 @@ const CHOICES: &[Choice] = &[
             ("no_index", "`point_in_ring`, plain crossing number"),
         ],
     },
+    Choice {
+        package: "toad",
+        bench: "population",
+        features: "bench-internals",
+        group: "population_pass",
+        what: "one iteration's BM, C_comf and C_anchor of M = 64 samples, n_p = 8",
+        variants: &[
+            (
+                "avx512",
+                "hand-written population pass, 8 lanes, AVX-512 (used where present)",
+            ),
+            (
+                "avx2",
+                "the same pass compiled for AVX2 (used without AVX-512)",
+            ),
+            ("portable", "the same pass, portable build (SSE2)"),
+            (
+                "one_by_one",
+                "one sample at a time (toad-kin `rollout_trusted`, toad-reward C_comf)",
+            ),
+        ],
+    },
 ];
 
 /// Heading of the library-choice section, which `--libraries-only` replaces in place.
-const CHOICES_HEADING: &str = "## Library choices (dense solves, polygon index)";
+const CHOICES_HEADING: &str = "## Library choices (dense solves, polygon index, the SIMD pass)";
 
 /// Runs the benches and regenerates docs/performance.md.
 pub fn bench_latency(root: &Path, quick: bool, report_only: bool) -> Result<()> {
@@ -212,7 +243,11 @@ fn run_choice_benches(root: &Path, quick: bool) -> Result<()> {
         }
         seen.push((c.package, c.bench));
         let mut cmd = cargo(root);
-        cmd.args(["bench", "-p", c.package, "--bench", c.bench, "--"]);
+        cmd.args(["bench", "-p", c.package, "--bench", c.bench]);
+        if !c.features.is_empty() {
+            cmd.args(["--features", c.features]);
+        }
+        cmd.arg("--");
         if quick {
             cmd.args(["--warm-up-time", "1", "--measurement-time", "2"]);
         }
@@ -227,7 +262,8 @@ fn choices_section(root: &Path) -> Result<String> {
     let mut s = format!(
         "{CHOICES_HEADING}\n\n\
          Where a library could replace hand-written code, both are benchmarked in one criterion run\n\
-         (toad-kin's benches/spd_solve.rs, toad-sim's benches/linalg.rs and benches/polygon.rs), so\n\
+         (toad-kin's benches/spd_solve.rs, toad-sim's benches/linalg.rs and benches/polygon.rs, toad's\n\
+         benches/population.rs for the hand-written SIMD pass), so\n\
          read the ratio column, not the absolute times. The solvers' numerical rules and the\n\
          agreement tests are described in toad-kin's `smoothed.rs` and toad-sim's `linalg.rs`.\n\
          Measured on {machine} (shared with other work, so noisy).\n\n\
@@ -236,6 +272,14 @@ fn choices_section(root: &Path) -> Result<String> {
     for c in CHOICES {
         let mut first = None;
         for (id, variant) in c.variants {
+            let path = root
+                .join("target/criterion")
+                .join(c.group)
+                .join(id)
+                .join("new/estimates.json");
+            if c.package == "toad" && !path.exists() {
+                continue; // an instruction set this CPU does not have
+            }
             let e = read_estimate(root, &format!("{}/{id}", c.group))?;
             let base = *first.get_or_insert(e.mean);
             writeln!(

@@ -193,7 +193,7 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
 fn unsafe_lives_in_its_one_module() {
     // Library code: only the run-time ISA dispatch of the population pass. Tests: only the
     // counting allocators that prove the hot loops allocate nothing (GlobalAlloc is unsafe).
-    let allowed_src = root().join("crates/toad/src/population.rs");
+    let allowed_src = root().join("crates/toad/src/population_pass.rs");
     let mut files = Vec::new();
     for dir in crates().into_iter().chain([root().join("xtask")]) {
         rust_files(&dir, &mut files);
@@ -210,7 +210,7 @@ fn unsafe_lives_in_its_one_module() {
         let is_test = file.components().any(|c| c.as_os_str() == "tests");
         assert!(
             is_test && text.contains("#[global_allocator]"),
-            "{}: `unsafe` belongs in crates/toad/src/population.rs (library) or in a test's \
+            "{}: `unsafe` belongs in crates/toad/src/population_pass.rs (library) or in a test's \
              counting allocator only",
             file.display()
         );
@@ -276,8 +276,8 @@ fn toad_sim_data_flows_one_way() {
         "polygon",
         "polyline",
         "linalg",
-        "sg",
-        "comfort",
+        "savgol",
+        "comfort_checks",
         "sim",
         "scene",
         "boundary",

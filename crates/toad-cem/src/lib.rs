@@ -32,16 +32,16 @@
 //! the statistics vector of [`Cem::run`]; [`Cem::reset`] reuses a CEM for a new problem of the
 //! same size.
 
+mod batch_objective;
 mod cem;
 mod config;
 mod error;
 mod normal;
-mod objective;
 mod stats;
 mod ziggurat_tables;
 
+pub use batch_objective::{BatchObjective, Counting, FnObjective, PerSample};
 pub use cem::{Cem, Layout};
 pub use config::CemConfig;
 pub use error::{CemError, RunError};
-pub use objective::{BatchObjective, Counting, FnObjective, PerSample};
 pub use stats::IterationStats;

@@ -24,7 +24,7 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("bm_rollout_unchecked_8x0.5s", |b| {
         b.iter(|| {
-            model.rollout_unchecked(
+            model.rollout_trusted(
                 black_box(&controls),
                 black_box(7.0),
                 &mut poses,
@@ -52,7 +52,7 @@ fn bench(c: &mut Criterion) {
                     u[k] = Control::new(pair[0], pair[1]);
                 }
                 let span = r * 8..(r + 1) * 8;
-                model.rollout_unchecked(
+                model.rollout_trusted(
                     &u,
                     7.0,
                     &mut many_poses[span.clone()],

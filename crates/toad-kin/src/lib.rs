@@ -20,13 +20,13 @@
 
 mod comfort;
 mod error;
+mod lanes;
 mod model;
-mod rows;
 mod smoothed;
 mod types;
 
 pub use comfort::{ComfortLimits, ComfortStep};
 pub use error::KinError;
+pub use lanes::{LANES, RolloutLanes};
 pub use model::{KinematicModel, Rollout, check_speed};
-pub use rows::{LANES, RolloutLanes};
 pub use types::{Control, Horizon, Pose, Trajectory, wrap_angle};

@@ -115,17 +115,19 @@ impl KinematicModel {
         for (index, c) in controls.iter().enumerate() {
             c.check_finite("control", index)?;
         }
-        self.rollout_unchecked(controls, v0, poses, speeds);
+        self.rollout_trusted(controls, v0, poses, speeds);
         Ok(())
     }
 
-    /// BM without input validation, for hot loops whose inputs are valid by construction.
+    /// BM on input the caller vouches for ("trusted": validated once upstream, or valid by
+    /// construction, as a search's clamped samples are), for hot loops. Safe for any input — it
+    /// skips the checks, not memory safety: [`Self::rollout_into`] is the same with the checks.
     ///
     /// Lengths must match the horizon (checked only in debug builds; extra entries are ignored,
     /// missing ones leave the outputs short); non-finite input gives non-finite output rather
     /// than an error.
     #[inline]
-    pub fn rollout_unchecked(
+    pub fn rollout_trusted(
         &self,
         controls: &[Control],
         v0: f64,
@@ -187,13 +189,15 @@ impl KinematicModel {
                 value,
             });
         }
-        self.invert_unchecked(poses, v0, controls);
+        self.invert_trusted(poses, v0, controls);
         Ok(())
     }
 
-    /// BM⁻¹ without input validation (lengths checked in debug builds only).
+    /// BM⁻¹ on input the caller vouches for, like [`Self::rollout_trusted`]: [`Self::invert_into`]
+    /// without the checks (lengths checked in debug builds only; non-finite poses give
+    /// non-finite controls).
     #[inline]
-    pub fn invert_unchecked(&self, poses: &[Pose], v0: f64, controls: &mut [Control]) {
+    pub fn invert_trusted(&self, poses: &[Pose], v0: f64, controls: &mut [Control]) {
         let n = self.horizon.steps();
         debug_assert!(poses.len() == n && controls.len() == n);
         let inv_dt = 1.0 / self.horizon.dt();

@@ -71,7 +71,7 @@ impl KinematicModel {
         }
         // The exact inverse gives the yaw rates and, through its speeds, the projected
         // mid-step speeds m_k = ½(v_{k−1} + v_k) before the clamp; recompute them directly.
-        self.invert_unchecked(poses, v0, controls);
+        self.invert_trusted(poses, v0, controls);
         let dt = h.dt();
         let mut stack = [0.0_f64; MAX_STACK_STEPS * (MAX_STACK_STEPS + 2)];
         let mut heap = Vec::new();

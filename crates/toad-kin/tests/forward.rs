@@ -101,7 +101,7 @@ proptest! {
         prop_assert_eq!(&s2[..], r.speeds());
         let mut p3 = vec![Pose::default(); n];
         let mut s3 = vec![0.0; n];
-        m.rollout_unchecked(controls, v0, &mut p3, &mut s3);
+        m.rollout_trusted(controls, v0, &mut p3, &mut s3);
         prop_assert_eq!(&p3[..], r.poses());
         prop_assert_eq!(&s3[..], r.speeds());
     }

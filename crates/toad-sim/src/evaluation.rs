@@ -5,7 +5,7 @@
 use toad_kin::Pose;
 
 use crate::SimError;
-use crate::comfort::{ComfortInput, extended_comfort, is_comfortable};
+use crate::comfort_checks::{ComfortInput, extended_comfort, is_comfortable};
 use crate::geometry::{
     Aabb, MAX_COORD, OrientedBox, Vec2, convex_intersect, segment_intersects_convex,
 };

@@ -55,12 +55,12 @@
 #![allow(clippy::needless_range_loop)]
 
 // Layering, lowest first (each module imports only those before it; xtask's tidy test checks it):
-// error, geometry (ring, polygon, polyline), linalg, sg, comfort, sim, scene, boundary, idm,
+// error, geometry (ring, polygon, polyline), linalg, savgol, comfort_checks, sim, scene, boundary, idm,
 // reactive, evaluation, reference, observation, scene_eval, planners, generate (road, urban,
 // highway, world, benchmark), render, export. A parenthesised list is the module's submodules,
 // in their own order; they reach their parent and siblings through `super::`.
 mod boundary;
-mod comfort;
+mod comfort_checks;
 mod error;
 mod evaluation;
 pub mod export;
@@ -73,20 +73,20 @@ pub mod planners;
 mod reactive;
 mod reference;
 mod render;
+mod savgol;
 pub mod scene;
 mod scene_eval;
-mod sg;
 pub mod sim;
 
 /// Scoring: [`SceneEval`] (a scene with its per-scene caches), the [`Metrics`] it gives, and the
 /// comfort checks behind C, HC and EC.
 pub mod metrics {
-    pub use crate::comfort::{
+    pub use crate::comfort_checks::{
         ComfortChecks, ComfortInput, comfort_checks, extended_comfort, is_comfortable,
     };
     pub use crate::evaluation::{MetricKind, Metrics, two_frame_comfort};
+    pub use crate::savgol::SavGol;
     pub use crate::scene_eval::SceneEval;
-    pub use crate::sg::SavGol;
 }
 
 pub use error::SimError;

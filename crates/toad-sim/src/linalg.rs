@@ -1,5 +1,5 @@
 //! Dense solves for the least-squares fits, by nalgebra: the Savitzky–Golay weights (Gram
-//! matrices of polyorder + 1 = 3 or 4 unknowns, `sg.rs`) and the LQR tracker's velocity profile
+//! matrices of polyorder + 1 = 3 or 4 unknowns, `savgol.rs`) and the LQR tracker's velocity profile
 //! (one 40 × 40 normal matrix, `sim.rs`). Both are solved once per process and cached, so the
 //! dynamic, allocating `DMatrix` costs nothing that matters (benches/linalg.rs measures it next
 //! to the hand-written solvers these replaced). Matrices are row-major slices of n × n.

@@ -8,7 +8,7 @@ use std::sync::{Arc, OnceLock};
 use toad_kin::{Pose, Trajectory};
 
 use crate::SimError;
-use crate::comfort::{ComfortChecks, comfort_checks};
+use crate::comfort_checks::{ComfortChecks, comfort_checks};
 use crate::evaluation::{Evaluation, Metrics, ScoringCache, comfort_inputs};
 use crate::geometry::Vec2;
 use crate::observation::{MAP_RANGE, Observation, PerceptionNoise};

@@ -26,7 +26,7 @@ pub fn smooth(config: &ToadConfig, problem: &Problem<'_>) -> Result<Outcome, Toa
     let mut speeds = vec![0.0; n];
     dynamics
         .model
-        .rollout_unchecked(&controls, problem.speed, &mut poses, &mut speeds);
+        .rollout_trusted(&controls, problem.speed, &mut poses, &mut speeds);
     let finite = poses.iter().all(|p: &toad_kin::Pose| p.is_finite())
         && controls.iter().all(Control::is_finite);
     Ok(if finite {

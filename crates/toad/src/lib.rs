@@ -39,12 +39,22 @@ mod deadline;
 mod error;
 mod lockstep;
 mod outcome;
-mod population;
+mod population_pass;
 mod problem;
 mod search;
 mod space;
 
 pub use baseline::{rescore, smooth};
+
+/// Internals for toad's own benches (feature `bench-internals`): the population pass on a chosen
+/// instruction set. Not a stable API.
+#[cfg(feature = "bench-internals")]
+#[doc(hidden)]
+pub mod bench_internals {
+    pub use crate::population_pass::{
+        Isa, Pass as PopulationPass, evaluate as evaluate_population,
+    };
+}
 pub use config::{Init, Inverse, SearchSpace, ToadConfig};
 pub use deadline::{Clock, Stop, SystemClock};
 pub use error::ToadError;
@@ -59,4 +69,5 @@ pub use toad_kin::{
 pub use toad_reward::{
     BatchFnScorer, ComfortTerms, Counting, Ensemble, FnScorer, MemberScorer, Members, Objective,
     RewardError, Scorer, TrajectoryBatch, ZeroScorer, anchor_cost, comfort_cost,
+    mean_squared_deviation,
 };

@@ -7,7 +7,7 @@ use toad_cem::Layout;
 use toad_kin::{Control, Horizon, KinematicModel, Pose};
 use toad_reward::mean_squared_deviation;
 
-use crate::population::{self, Isa};
+use crate::population_pass::{self as population, Isa};
 use crate::{Inverse, Problem, SearchSpace, ToadConfig, ToadError};
 
 /// A frame's dynamics: BM's horizon, v0 and the control executed just before t = 0.
@@ -36,7 +36,7 @@ impl Dynamics {
         controls: &mut [Control],
     ) -> Result<(), ToadError> {
         match inverse {
-            Inverse::Exact => self.model.invert_unchecked(poses, self.speed, controls),
+            Inverse::Exact => self.model.invert_trusted(poses, self.speed, controls),
             Inverse::Smoothed { jerk_weight } => self.model.invert_smoothed_into(
                 poses,
                 self.speed,
@@ -270,7 +270,7 @@ impl Space for ControlSpace {
         }
         dynamics
             .model
-            .rollout_unchecked(controls, dynamics.speed, poses, speeds);
+            .rollout_trusted(controls, dynamics.speed, poses, speeds);
     }
 }
 
@@ -371,7 +371,7 @@ impl Space for PoseSpace {
         }
         dynamics
             .model
-            .invert_unchecked(poses, dynamics.speed, controls);
+            .invert_trusted(poses, dynamics.speed, controls);
         inverse_speeds(
             controls,
             dynamics.speed,

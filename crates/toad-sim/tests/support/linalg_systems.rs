@@ -34,7 +34,7 @@ pub fn velocity_normal_matrix() -> (Vec<f64>, impl Fn(usize, usize) -> f64) {
     (g, c)
 }
 
-/// The Savitzky–Golay normal equations of sg.rs: Gram matrix of t^0..t^p over the centred
+/// The Savitzky–Golay normal equations of savgol.rs: Gram matrix of t^0..t^p over the centred
 /// window, right-hand side the `deriv`-th derivative of the monomials at `at`.
 pub fn savgol_system(
     window: usize,

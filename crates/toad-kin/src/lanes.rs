@@ -1,6 +1,6 @@
 //! BM over many control sequences at once. [`RolloutLanes`] advances W rollouts in lockstep, one
 //! step at a time, so the per-step arithmetic is straight-line code over lanes that vectorises;
-//! every lane performs exactly the operations of [`KinematicModel::rollout_unchecked`], in the
+//! every lane performs exactly the operations of [`KinematicModel::rollout_trusted`], in the
 //! same order, so the results are bit-identical to rolling each sequence out on its own.
 //! [`KinematicModel::rollout_rows`] drives it over a row-major matrix of sequences; callers that
 //! hold a population dimension-major (one contiguous slice per control dimension) feed it
@@ -18,7 +18,7 @@ pub const LANES: usize = 8;
 ///
 /// After each [`step`](RolloutLanes::step), [`x`](RolloutLanes::x), [`y`](RolloutLanes::y),
 /// [`heading`](RolloutLanes::heading) and [`speed`](RolloutLanes::speed) hold each lane's pose and
-/// end-of-step speed v_k, bit-identical to [`KinematicModel::rollout_unchecked`] of that lane's
+/// end-of-step speed v_k, bit-identical to [`KinematicModel::rollout_trusted`] of that lane's
 /// controls.
 #[derive(Debug, Clone, Copy)]
 pub struct RolloutLanes<const W: usize> {
@@ -125,7 +125,7 @@ impl KinematicModel {
     /// BM of every row of `controls`, a row-major matrix of control sequences laid out
     /// `[a_1, ω_1, a_2, ω_2, …]` (2·n_p values per row), all from speed `v0`. Poses and speeds are
     /// written row-major, n_p per row. No validation beyond debug-build length checks; the
-    /// result equals [`KinematicModel::rollout_unchecked`] on each row bit for bit.
+    /// result equals [`KinematicModel::rollout_trusted`] on each row bit for bit.
     pub fn rollout_rows(&self, controls: &[f64], v0: f64, poses: &mut [Pose], speeds: &mut [f64]) {
         let n = self.horizon().steps();
         let d = 2 * n;
@@ -158,9 +158,9 @@ impl KinematicModel {
 impl KinematicModel {
     /// BM⁻¹ of every trajectory of `trajectories` from speed `v0`, written row-major into
     /// `controls` (n_p per trajectory), W trajectories in lockstep. No validation beyond
-    /// debug-build length checks; the result equals [`KinematicModel::invert_unchecked`] of each
+    /// debug-build length checks; the result equals [`KinematicModel::invert_trusted`] of each
     /// trajectory bit for bit. A lane whose trajectory has a half-turn step (the rare branch of
-    /// the inverse) is redone with `invert_unchecked` itself. Pick W for the vector width the
+    /// the inverse) is redone with `invert_trusted` itself. Pick W for the vector width the
     /// caller is compiled for (4 or 8 doubles); the function is inlined into its caller.
     #[inline(always)]
     pub fn invert_lanes<const W: usize>(
@@ -238,7 +238,7 @@ impl KinematicModel {
             }
             for (l, t) in group.iter().enumerate() {
                 if half_turn[l] {
-                    self.invert_unchecked(t.poses(), v0, &mut out[l * n..(l + 1) * n]);
+                    self.invert_trusted(t.poses(), v0, &mut out[l * n..(l + 1) * n]);
                 }
             }
         }
@@ -314,7 +314,7 @@ mod tests {
             model.invert_lanes::<8>(&trajectories, 5.0, &mut wide);
             for (i, t) in trajectories.iter().enumerate() {
                 let mut single = vec![Control::default(); steps];
-                model.invert_unchecked(t.poses(), 5.0, &mut single);
+                model.invert_trusted(t.poses(), 5.0, &mut single);
                 let bits = |c: &[Control]| {
                     c.iter()
                         .flat_map(|u| [u.accel.to_bits(), u.yaw_rate.to_bits()])
@@ -376,7 +376,7 @@ mod tests {
                     .collect();
                 let mut p = vec![Pose::default(); steps];
                 let mut s = vec![0.0; steps];
-                model.rollout_unchecked(&u, v0, &mut p, &mut s);
+                model.rollout_trusted(&u, v0, &mut p, &mut s);
                 assert!(
                     same(&p, &poses[r * steps..(r + 1) * steps]),
                     "row {r} of {rows}"

@@ -4,7 +4,7 @@
 //! The CEM holds the population column-major (one contiguous slice of M values per control
 //! dimension), so every step of every term is straight-line code over W samples at a time, with
 //! each sample's rollout and comfort state held in registers across the n_p steps. Each lane does
-//! exactly the scalar operations of `rollout_unchecked`, `ComfortStep::between` summed by
+//! exactly the scalar operations of `rollout_trusted`, `ComfortStep::between` summed by
 //! `comfort_cost`, and `mean_squared_deviation`, in the same order, so the results equal the
 //! sample-by-sample computation bit for bit, whatever W and whichever instruction set.
 //!
@@ -17,12 +17,14 @@ use toad_reward::Objective;
 
 /// The inputs shared by every sample of one frame's population.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Pass<'a> {
+pub struct Pass<'a> {
+    /// BM on the frame's horizon.
     pub model: KinematicModel,
     /// v0.
     pub speed: f64,
     /// The control executed just before t = 0.
     pub last_control: Control,
+    /// C_comf's limits and terms.
     pub objective: &'a Objective,
     /// u_base, flat `[a_1, ω_1, …]`.
     pub anchor: &'a [f64],
@@ -30,7 +32,7 @@ pub(crate) struct Pass<'a> {
 
 /// The instruction set the pass runs with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Isa {
+pub enum Isa {
     /// Whatever the build targets (SSE2 on a default x86-64 build).
     Portable,
     /// AVX2, four f64 lanes per instruction.
@@ -43,7 +45,7 @@ pub(crate) enum Isa {
 
 impl Isa {
     /// The widest instruction set this CPU has (detected once by `std` and cached).
-    pub(crate) fn detect() -> Isa {
+    pub fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
@@ -56,9 +58,21 @@ impl Isa {
         Isa::Portable
     }
 
-    /// Every instruction set this CPU can run (for the tests comparing them).
-    #[cfg(test)]
-    pub(crate) fn available() -> Vec<Isa> {
+    /// Its name, as the benches label it.
+    #[cfg(feature = "bench-internals")]
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Portable => "portable",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => "avx2",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => "avx512",
+        }
+    }
+
+    /// Every instruction set this CPU can run (for the tests and benches comparing them).
+    #[cfg(any(test, feature = "bench-internals"))]
+    pub fn available() -> Vec<Isa> {
         let mut all = vec![Isa::Portable];
         #[cfg(target_arch = "x86_64")]
         {
@@ -76,7 +90,7 @@ impl Isa {
 /// Evaluates the column-major population `samples` (`[2·n_p × M]`, M = `anchor_costs.len()`):
 /// writes each sample's poses row-major into `poses` (`[M × n_p]`), C_anchor into
 /// `anchor_costs` and C_comf into `comfort_costs`.
-pub(crate) fn evaluate(
+pub fn evaluate(
     isa: Isa,
     pass: &Pass<'_>,
     samples: &[f64],
@@ -224,9 +238,9 @@ fn lanes_of<const W: usize>(column: &[f64], first: usize, count: usize) -> [f64;
 }
 
 /// The pass, W samples at a time (a last, partial group computes on zero lanes and stores only
-/// its own samples). W = 8 on every instruction set: measured as fast as 4 with SSE2, faster
-/// with AVX2 (more independent work per step despite the spills), and faster than 16 with
-/// AVX-512.
+/// its own samples). W = 8 on every instruction set. toad's benches/population.rs times the
+/// pass on each instruction set against the same work one sample at a time (the table is in
+/// docs/performance.md, "Library choices").
 #[inline(always)]
 fn evaluate_lanes<const W: usize>(
     pass: &Pass<'_>,
@@ -308,7 +322,7 @@ mod tests {
             .collect();
         let mut expected = vec![Control::default(); 21 * 8];
         for (t, out) in proposals.iter().zip(expected.chunks_exact_mut(8)) {
-            model.invert_unchecked(t.poses(), 6.0, out);
+            model.invert_trusted(t.poses(), 6.0, out);
         }
         let bits = |c: &[Control]| {
             c.iter()
@@ -391,7 +405,7 @@ mod tests {
                         .collect();
                     let mut speeds = vec![0.0; steps];
                     let poses = &mut expected_poses[i * steps..(i + 1) * steps];
-                    model.rollout_unchecked(&u, v0, poses, &mut speeds);
+                    model.rollout_trusted(&u, v0, poses, &mut speeds);
                     let mut profile = vec![ComfortStep::default(); steps];
                     model.comfort_profile_into(&u, &speeds, v0, last, &mut profile);
                     expected_comfort[i] = objective.comfort_cost(&profile);

@@ -3,7 +3,7 @@
 
 use std::sync::OnceLock;
 
-use crate::sg::SavGol;
+use crate::savgol::SavGol;
 
 /// What the comfort checks read from one state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
