@@ -2,6 +2,8 @@
 //! same Gaussian, bit for bit.
 
 use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
 use toad_cem::{Cem, CemConfig, CemError, Layout};
 
 fn bits(x: &[f64]) -> Vec<u64> {
@@ -38,7 +40,7 @@ proptest! {
         };
         let (mut rows, mut columns) = (make(Layout::RowMajor), make(Layout::ColumnMajor));
         prop_assert_eq!(columns.layout(), Layout::ColumnMajor);
-        let mut state = value_seed;
+        let mut ties = Pcg64Mcg::seed_from_u64(value_seed);
         for _ in 0..4 {
             rows.sample();
             columns.sample();
@@ -53,8 +55,7 @@ proptest! {
             // Values with ties, so the tie-break matters too.
             let values: Vec<f64> = (0..population)
                 .map(|_| {
-                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                    ((state >> 60) as f64) - 7.0
+                    f64::from(ties.random_range(0u8..16)) - 7.0
                 })
                 .collect();
             let a = rows.refit(&values).unwrap();

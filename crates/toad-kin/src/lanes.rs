@@ -249,15 +249,11 @@ impl KinematicModel {
 mod tests {
     use crate::{Control, Horizon, KinematicModel, Pose};
 
-    /// A seeded stream of uniform numbers in [−1, 1) (a 64-bit LCG's top 53 bits).
+    /// A seeded stream of uniform numbers in [−1, 1).
     fn symmetric(seed: u64) -> impl FnMut() -> f64 {
-        let mut state = seed;
-        move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        }
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+        move || rng.random_range(-1.0..1.0)
     }
 
     fn same(a: &[Pose], b: &[Pose]) -> bool {

@@ -270,14 +270,11 @@ mod tests {
         assert!(u.iter().all(Control::is_finite));
     }
 
+    /// A seeded stream of uniform numbers in [−1, 1).
     fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        }
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+        move || rng.random_range(-1.0..1.0)
     }
 
     fn jerk_energy(u: &[Control], last_accel: f64) -> f64 {

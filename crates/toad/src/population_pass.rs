@@ -341,13 +341,9 @@ mod tests {
     /// sizes that leave partial lane groups.
     #[test]
     fn every_instruction_set_equals_the_scalar_computation() {
-        let mut state = 99_u64;
-        let mut next = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        };
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(99);
+        let mut next = move || rng.random_range(-1.0..1.0);
         let objectives = [
             Objective::default(),
             Objective {

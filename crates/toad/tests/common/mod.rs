@@ -1,6 +1,7 @@
 //! Shared builders for the optimiser's tests.
 #![allow(dead_code)]
 
+use rand::{Rng, SeedableRng};
 use toad::{
     BatchFnScorer, Control, Horizon, KinematicModel, Pose, RewardError, Scorer, Trajectory,
     TrajectoryBatch,
@@ -9,15 +10,8 @@ use toad::{
 /// Proposals rolled out from `base` controls plus per-proposal offsets, with optional pose noise.
 pub fn fan(v0: f64, count: usize, spread: f64, noise: f64, seed: u64) -> Vec<Trajectory> {
     let model = KinematicModel::new(Horizon::NAVSIM);
-    let mut state = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    let mut next = move || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    };
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    let mut next = move || rng.random_range(-1.0..1.0);
     (0..count)
         .map(|_| {
             let a = spread * next();
