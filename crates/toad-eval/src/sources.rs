@@ -101,12 +101,7 @@ impl Scorer for EnsembleScene {
         batch: TrajectoryBatch<'_>,
         scores: &mut [f64],
     ) -> Result<(), RewardError> {
-        if scores.len() != batch.len() {
-            return Err(RewardError::ScoresLength {
-                expected: batch.len(),
-                got: scores.len(),
-            });
-        }
+        batch.check_scores(scores)?;
         for (rows, part) in batch.groups(TRAINED_SET_SIZE) {
             self.ensemble.score(features, part, &mut scores[rows])?;
         }

@@ -215,12 +215,7 @@ impl Scorer for SyntheticReward {
         batch: TrajectoryBatch<'_>,
         scores: &mut [f64],
     ) -> Result<(), RewardError> {
-        if scores.len() != batch.len() {
-            return Err(RewardError::ScoresLength {
-                expected: batch.len(),
-                got: scores.len(),
-            });
-        }
+        batch.check_scores(scores)?;
         let scene = &features.scene;
         let mut truths = features.truths.borrow_mut();
         for (s, t) in scores.iter_mut().zip(batch.iter()) {

@@ -11,6 +11,19 @@ pub struct TrajectoryBatch<'a> {
 }
 
 impl<'a> TrajectoryBatch<'a> {
+    /// Checks that `scores` has one slot per trajectory of this batch (what every
+    /// [`Scorer::score`] must check before writing).
+    pub fn check_scores(&self, scores: &[f64]) -> Result<(), RewardError> {
+        if scores.len() == self.len() {
+            Ok(())
+        } else {
+            Err(RewardError::ScoresLength {
+                expected: self.len(),
+                got: scores.len(),
+            })
+        }
+    }
+
     /// A batch over `poses`, which must hold a whole number of trajectories of `steps` poses.
     pub fn new(poses: &'a [Pose], steps: usize) -> Result<Self, RewardError> {
         if steps == 0 || !poses.len().is_multiple_of(steps) {

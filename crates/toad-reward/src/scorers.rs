@@ -2,17 +2,6 @@ use toad_kin::Pose;
 
 use crate::{RewardError, Scorer, TrajectoryBatch};
 
-fn check_len(batch: &TrajectoryBatch<'_>, scores: &[f64]) -> Result<(), RewardError> {
-    if batch.len() == scores.len() {
-        Ok(())
-    } else {
-        Err(RewardError::ScoresLength {
-            expected: batch.len(),
-            got: scores.len(),
-        })
-    }
-}
-
 /// A scorer that rates every trajectory 0: measures the search's own cost, and turns TOAD into
 /// pure regularised smoothing.
 #[derive(Debug, Clone, Copy, Default)]
@@ -32,7 +21,7 @@ impl Scorer for ZeroScorer {
         batch: TrajectoryBatch<'_>,
         scores: &mut [f64],
     ) -> Result<(), RewardError> {
-        check_len(&batch, scores)?;
+        batch.check_scores(scores)?;
         scores.fill(0.0);
         Ok(())
     }
@@ -71,7 +60,7 @@ where
         batch: TrajectoryBatch<'_>,
         scores: &mut [f64],
     ) -> Result<(), RewardError> {
-        check_len(&batch, scores)?;
+        batch.check_scores(scores)?;
         for (s, traj) in scores.iter_mut().zip(batch.iter()) {
             *s = (self.rate)(traj);
         }
@@ -114,7 +103,7 @@ where
         batch: TrajectoryBatch<'_>,
         scores: &mut [f64],
     ) -> Result<(), RewardError> {
-        check_len(&batch, scores)?;
+        batch.check_scores(scores)?;
         (self.rate)(batch, scores)
     }
 

@@ -199,12 +199,7 @@ impl Scorer for OracleScorer {
         batch: TrajectoryBatch<'_>,
         scores: &mut [f64],
     ) -> Result<(), RewardError> {
-        if scores.len() != batch.len() {
-            return Err(RewardError::ScoresLength {
-                expected: batch.len(),
-                got: scores.len(),
-            });
-        }
+        batch.check_scores(scores)?;
         for (s, t) in scores.iter_mut().zip(batch.iter()) {
             *s = self.score_one(features, t);
         }
