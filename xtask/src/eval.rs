@@ -6,9 +6,9 @@
 //! section saying how far a rerun on other kernels moved its figures.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 
 /// Runs `toad-eval <args>` in release mode with libtorch on the library path.
 fn toad_eval(root: &Path, args: &[String], capped: bool) -> Result<()> {
@@ -58,8 +58,23 @@ fn report(
     Ok(())
 }
 
-/// The paper's tables with the learned scorers → docs/results/ablation.md.
-pub fn ablate(root: &Path, scenes: usize, isa_check: bool) -> Result<()> {
+/// The paper's tables with the learned scorers → docs/results/ablation.{md,csv,jsonl}; with
+/// `shard` (`i/n`, checked by toad-eval), that shard's records →
+/// target/ablate/ablation.shard-i-of-n.{csv,jsonl}.
+pub fn ablate(root: &Path, scenes: usize, isa_check: bool, shard: Option<&str>) -> Result<()> {
+    if let Some(shard) = shard {
+        return toad_eval(
+            root,
+            &[
+                "ablate".into(),
+                "--scenes".into(),
+                scenes.to_string(),
+                "--shard".into(),
+                shard.into(),
+            ],
+            false,
+        );
+    }
     report(
         root,
         "ablate",
@@ -68,6 +83,25 @@ pub fn ablate(root: &Path, scenes: usize, isa_check: bool) -> Result<()> {
         "docs/results/ablation.md",
         isa_check,
     )
+}
+
+/// Shards' records → docs/results/ablation.{md,csv,jsonl}.
+pub fn ablate_merge(root: &Path, files: &[PathBuf]) -> Result<()> {
+    let mut args = vec!["ablate-merge".to_string()];
+    for f in files {
+        // toad-eval runs in the workspace root: name the files absolutely.
+        let path = std::path::absolute(f)
+            .with_context(|| format!("resolving the shard file {}", f.display()))?;
+        if !path.is_file() {
+            bail!(
+                "{} is not a file: pass the .jsonl (or .csv) files `cargo xtask ablate --shard \
+                 i/n` wrote (under target/ablate/ by default)",
+                path.display()
+            );
+        }
+        args.push(path.display().to_string());
+    }
+    toad_eval(root, &args, false)
 }
 
 /// Ranking quality and calibration of both learned scorers and the reward-quality curve →
@@ -130,11 +164,14 @@ pub fn inverse(root: &Path, scenes: usize) -> Result<()> {
     )
 }
 
-/// The numbers in a table cell ("+3.2 ± 1.1 ▲" → 3.2, 1.1; "12 %" → 12).
+/// The numbers in a table cell ("+3.2 ± 1.1 ▲" → 3.2, 1.1; "12 %" → 12; "[-0.4, +2.1] *" →
+/// -0.4, 2.1).
 fn numbers(cell: &str) -> Vec<f64> {
-    cell.split(|c: char| c.is_whitespace() || matches!(c, '±' | '(' | ')' | '%' | '×'))
-        .filter_map(|w| w.trim_start_matches('+').parse::<f64>().ok())
-        .collect()
+    cell.split(|c: char| {
+        c.is_whitespace() || matches!(c, '±' | '(' | ')' | '%' | '×' | '[' | ']' | ',')
+    })
+    .filter_map(|w| w.trim_start_matches('+').parse::<f64>().ok())
+    .collect()
 }
 
 /// Whether a column holds a timing (which a rerun moves for other reasons than arithmetic).
@@ -229,6 +266,8 @@ mod tests {
         assert_eq!(numbers("12 %"), vec![12.0]);
         assert_eq!(numbers("9.6 (34 %)"), vec![9.6, 34.0]);
         assert!(numbers("vanilla").is_empty());
+        assert_eq!(numbers(" [-0.4, +2.1] * "), vec![-0.4, 2.1]);
+        assert!(numbers("—").is_empty());
     }
 
     #[test]

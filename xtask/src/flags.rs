@@ -1,6 +1,8 @@
 //! The command line of `cargo xtask`: every subcommand and flag, with what it writes and how
 //! long it takes (the `--help` text).
 
+use std::path::PathBuf;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -18,16 +20,27 @@ pub enum Cmd {
     /// on a fresh 2-core machine.
     Test,
     /// Runs the paper's tables on the synthetic benchmark with the learned scorers and writes
-    /// docs/results/ablation.md (libtorch is installed under target/ on first use); about 26
-    /// minutes at 140 test scenes per split on 2 cores (twice that with --isa-check).
+    /// docs/results/ablation.md with its per-scene records, docs/results/ablation.csv and
+    /// ablation.jsonl (one line per table, row and scene; the page is computed from them);
+    /// libtorch is installed under target/ on first use. About 26 minutes at 140 test scenes per
+    /// split on 2 cores (twice that with --isa-check). With --shard i/n it runs only scene k with
+    /// k mod n = i and writes only that shard's records, target/ablate/ablation.shard-i-of-n.csv
+    /// and .jsonl (about 26/n minutes); `cargo xtask ablate merge <files…>` then writes the page.
+    #[command(args_conflicts_with_subcommands = true)]
     Ablate {
+        #[command(subcommand)]
+        action: Option<AblateAction>,
         /// Test scenes per split.
         #[arg(long, default_value_t = 140)]
         scenes: usize,
         /// Run it again with libtorch's kernels capped at AVX2 and append how far the figures
         /// moved (doubles the time).
-        #[arg(long)]
+        #[arg(long, conflicts_with = "shard")]
         isa_check: bool,
+        /// Run only shard i of n (0-based: scene k with k mod n = i; e.g. a SLURM array's
+        /// $SLURM_ARRAY_TASK_ID/8) and write its records under target/ablate/, no Markdown.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
     },
     /// Measures ranking quality and calibration of the learned scorers and places them on the
     /// reward-quality curve (synthetic rewards of known error: ρ on own-search samples against
@@ -136,5 +149,19 @@ pub enum Cmd {
         /// Regenerate into target/fixtures-check and compare with the committed files instead.
         #[arg(long)]
         check: bool,
+    },
+}
+
+/// `cargo xtask ablate merge`.
+#[derive(Subcommand)]
+pub enum AblateAction {
+    /// Merges the records of `cargo xtask ablate --shard i/n` runs (every shard's .jsonl or .csv
+    /// once; overlaps and missing scenes are refused) and writes docs/results/ablation.md with
+    /// the merged docs/results/ablation.csv and ablation.jsonl, equal to a one-machine run's but
+    /// for the wall times and the closing line. Seconds, plus building toad-eval.
+    Merge {
+        /// The shard files (e.g. target/ablate/ablation.shard-*-of-8.jsonl).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
     },
 }

@@ -23,7 +23,16 @@ fn main() -> Result<()> {
     match cli.command {
         Cmd::Test => run_tests(&root),
         Cmd::Fuzz { target, time } => fuzz::fuzz(&root, &target, time),
-        Cmd::Ablate { scenes, isa_check } => eval::ablate(&root, scenes, isa_check),
+        Cmd::Ablate {
+            action: Some(flags::AblateAction::Merge { files }),
+            ..
+        } => eval::ablate_merge(&root, &files),
+        Cmd::Ablate {
+            action: None,
+            scenes,
+            isa_check,
+            shard,
+        } => eval::ablate(&root, scenes, isa_check, shard.as_deref()),
         Cmd::Scorers {
             scenes,
             isa_check,

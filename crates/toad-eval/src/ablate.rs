@@ -10,8 +10,16 @@
 //!
 //! Scenes are the test subsets (the scorers trained on the train subsets of both splits, their
 //! recipe chosen on the val subsets).
+//!
+//! A run yields one [`SceneRecord`] per (table, row, scene) ([`ablate_records`]); the page is
+//! computed from those records alone ([`markdown`]), with the paired statistics of
+//! [`stats`]. A run can be split into shards of the scenes ([`Shard`]: scene k in shard
+//! k mod n), whose records [`merge`] combines into the whole run's.
 
-use std::fmt::Write as _;
+mod records;
+mod render;
+mod stats;
+
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
@@ -30,7 +38,13 @@ use toad_sim::{
 };
 
 use crate::learned::{Learned, PooledRanker, ScorerPool, WEIGHTS_V1, WEIGHTS_V2};
-use crate::reference::{ORACLE_NOISE, SUB_METRIC_NAMES, noisy_oracle};
+use crate::reference::noisy_oracle;
+
+pub use records::{
+    SceneRecord, Shard, ShardError, finite, merge, read_records, write_csv, write_jsonl,
+};
+pub use render::markdown;
+pub use stats::{BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, bootstrap_interval};
 
 /// Proposals of the on-the-fly planner (as in its scorer's training set).
 pub const IMITATION_PROPOSALS: usize = 16;
@@ -265,16 +279,79 @@ pub fn metric_name(metric: MetricKind) -> &'static str {
     }
 }
 
+/// The planners the tables run on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PlannerKind {
+    /// iPad / DrivoR-like, its proposals ranked by the generalising scorer.
+    Imitation,
+    /// Hydra-MDP / GTRS-like, the standard vocabulary ranked by the fixed-vocabulary scorer.
+    Vocabulary,
+    /// One trajectory, no ranking.
+    Single,
+}
+
+/// One table of the page: a title, a split, a planner and its rows.
+struct TableSpec {
+    title: &'static str,
+    split: Split,
+    planner: PlannerKind,
+    variants: Vec<Variant>,
+}
+
+const GAIN: &str = "What drives the gain (Tab. 2)";
+
+/// Every table of `cargo xtask ablate`, in the page's order: three gain tables per split, and
+/// the component and M/K/E tables on the navhard-like split.
+fn full_plan() -> Vec<TableSpec> {
+    let mut plan = Vec::new();
+    for split in [Split::Navhard, Split::Navtest] {
+        let spec = |title, planner, variants| TableSpec {
+            title,
+            split,
+            planner,
+            variants,
+        };
+        plan.push(spec(
+            GAIN,
+            PlannerKind::Imitation,
+            gain_rows(&ToadConfig::default(), true),
+        ));
+        plan.push(spec(
+            GAIN,
+            PlannerKind::Vocabulary,
+            gain_rows(&ToadConfig::fixed_vocabulary(), true),
+        ));
+        plan.push(spec(
+            GAIN,
+            PlannerKind::Single,
+            gain_rows(&ToadConfig::default(), false),
+        ));
+        if split == Split::Navhard {
+            plan.push(spec(
+                "Component ablation (Tab. 3)",
+                PlannerKind::Imitation,
+                component_rows(),
+            ));
+            plan.push(spec(
+                "M, K and E (Fig. 3)",
+                PlannerKind::Imitation,
+                grid_rows(),
+            ));
+        }
+    }
+    plan
+}
+
 /// Scenes of a split with one planner's proposals for each.
 struct Frames {
-    split: Split,
     metric: MetricKind,
     planner: String,
     scenes: Vec<SceneEval>,
     proposals: Vec<Proposals>,
 }
 
-/// Plans every scene in parallel.
+/// Plans every scene in parallel (each scene's proposals depend on that scene alone: the
+/// planners' noise is seeded per scene, the rankers' scorers are stateless).
 fn plan_all<P, F>(split: Split, scenes: &[SceneEval], make: F) -> Result<Frames>
 where
     P: Planner,
@@ -288,36 +365,11 @@ where
         .collect::<Result<Vec<_>, _>>()
         .with_context(|| format!("planner {name} failed"))?;
     Ok(Frames {
-        split,
         metric,
         planner: name,
         scenes: scenes.to_vec(),
         proposals,
     })
-}
-
-#[derive(Clone)]
-struct RowResult {
-    /// The true metric of every frame, in frame order (for paired differences).
-    per_frame: Vec<f64>,
-    mean: f64,
-    stderr: f64,
-    changed: f64,
-    millis: f64,
-    /// Means of the sub-metrics in [`SUB_METRIC_NAMES`] order.
-    sub: [f64; 5],
-}
-
-/// Mean and standard error of the per-frame differences `a − b` (same frames, same order).
-fn paired_difference(a: &[f64], b: &[f64]) -> (f64, f64) {
-    let n = a.len().min(b.len());
-    if n == 0 {
-        return (f64::NAN, f64::NAN);
-    }
-    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-    let mean = d.iter().sum::<f64>() / n as f64;
-    let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n as f64 - 1.0).max(1.0);
-    (mean, (var / n as f64).sqrt())
 }
 
 fn sub_metrics(metric: MetricKind, m: &Metrics) -> [f64; 5] {
@@ -327,9 +379,33 @@ fn sub_metrics(metric: MetricKind, m: &Metrics) -> [f64; 5] {
     }
 }
 
-/// One frame's result: the aggregate, its sub-metrics, whether τ_base was replaced, and the
-/// optimiser's wall time in ms.
-type FrameResult = (f64, [f64; 5], bool, f64);
+/// One frame's result: the true aggregate and its sub-metrics of the returned trajectory,
+/// what the reward said, what won, and the optimiser's wall time in ms.
+struct FrameResult {
+    score: f64,
+    sub: [f64; 5],
+    mean_score: Option<f64>,
+    base_score: Option<f64>,
+    choice: &'static str,
+    proposal: Option<usize>,
+    changed: bool,
+    millis: f64,
+}
+
+impl FrameResult {
+    fn of(metric: MetricKind, m: &Metrics) -> Self {
+        Self {
+            score: metric.of(m),
+            sub: sub_metrics(metric, m),
+            mean_score: None,
+            base_score: None,
+            choice: "vanilla",
+            proposal: None,
+            changed: false,
+            millis: 0.0,
+        }
+    }
+}
 
 /// Runs `method` with `scorer` on one frame and scores the chosen trajectory.
 fn run_frame<S: Scorer<Observation = SceneEval>>(
@@ -351,30 +427,39 @@ fn run_frame<S: Scorer<Observation = SceneEval>>(
         }
         Method::Smoothing(config) => toad::smooth(config, &problem)?,
         Method::Rescoring => toad::rescore(scorer, &features, &problem)?,
-        Method::Vanilla => unreachable!("vanilla rows are scored without a method"),
+        Method::Vanilla => anyhow::bail!("vanilla rows are scored without a method"),
     };
     let millis = start.elapsed().as_secs_f64() * 1e3;
     if let Some(e) = &outcome.scorer_error {
         anyhow::bail!("the scorer failed during the search: {e}");
     }
     let m = scene.score(&outcome.trajectory)?;
-    Ok((
-        metric.of(&m),
-        sub_metrics(metric, &m),
-        outcome.choice != Choice::Base,
+    let (choice, proposal) = match outcome.choice {
+        Choice::Base => ("base", None),
+        Choice::Mean => ("mean", None),
+        Choice::Smoothed => ("smoothed", None),
+        Choice::Proposal(i) => ("proposal", Some(i)),
+    };
+    Ok(FrameResult {
+        mean_score: finite(outcome.mean_score),
+        base_score: finite(outcome.base_score),
+        choice,
+        proposal,
+        changed: outcome.choice != Choice::Base,
         millis,
-    ))
+        ..FrameResult::of(metric, &m)
+    })
 }
 
-/// Runs one variant over all frames (in parallel) and scores the result with the true metric;
-/// `bar` advances by one per frame.
+/// Runs one variant over all frames (in parallel; each frame's result depends on that frame
+/// alone) and scores the result with the true metric; `bar` advances by one per frame.
 fn evaluate(
     pool: &ScorerPool,
     frames: &Frames,
     variant: &Variant,
     bar: &ProgressBar,
-) -> Result<RowResult> {
-    let per_frame = frames
+) -> Result<Vec<FrameResult>> {
+    frames
         .scenes
         .par_iter()
         .zip(&frames.proposals)
@@ -383,12 +468,7 @@ fn evaluate(
             let config = &variant.method;
             if let Method::Vanilla = config {
                 let m = scene.score(proposals.base_trajectory())?;
-                return Ok((
-                    frames.metric.of(&m),
-                    sub_metrics(frames.metric, &m),
-                    false,
-                    0.0,
-                ));
+                return Ok(FrameResult::of(frames.metric, &m));
             }
             match variant.reward {
                 Reward::NoisyOracle => {
@@ -406,24 +486,7 @@ fn evaluate(
                 }
             }
         })
-        .collect::<Result<Vec<_>>>()?;
-    let n = per_frame.len() as f64;
-    let mean = per_frame.iter().map(|r| r.0).sum::<f64>() / n;
-    let var = per_frame.iter().map(|r| (r.0 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-    let mut sub = [0.0; 5];
-    for r in &per_frame {
-        for (acc, v) in sub.iter_mut().zip(r.1) {
-            *acc += v / n;
-        }
-    }
-    Ok(RowResult {
-        per_frame: per_frame.iter().map(|r| r.0).collect(),
-        mean,
-        stderr: (var / n).sqrt(),
-        changed: per_frame.iter().filter(|r| r.2).count() as f64 / n,
-        millis: per_frame.iter().map(|r| r.3).sum::<f64>() / n,
-        sub,
-    })
+        .collect()
 }
 
 /// Advances a progress bar by one when dropped (a frame counts whether it succeeded or not).
@@ -474,193 +537,174 @@ impl Progress {
     }
 }
 
-fn table(
-    out: &mut String,
-    pool: &ScorerPool,
-    progress: &Progress,
-    title: &str,
-    frames: &Frames,
-    variants: &[Variant],
-) -> Result<()> {
-    let metric = metric_name(frames.metric);
-    writeln!(out, "### {title}\n")?;
-    writeln!(
-        out,
-        "Planner: {}, split: {:?}-like (test subset), {} scenes.\n",
-        frames.planner,
-        frames.split,
-        frames.scenes.len()
-    )?;
-    writeln!(
-        out,
-        "| variant | {metric} (×100) | ± s.e. | Δ vs vanilla (paired) | vs vanilla | {} | frames changed | ms / frame |",
-        SUB_METRIC_NAMES.join(" | ")
-    )?;
-    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|")?;
-    let mut vanilla: Option<RowResult> = None;
-    let bar = progress.table(title, &frames.planner, variants.len() * frames.scenes.len());
-    for v in variants {
-        let r = evaluate(pool, frames, v, &bar)?;
-        let base = vanilla.get_or_insert_with(|| r.clone());
-        let rel = if base.mean > 0.0 {
-            100.0 * (r.mean - base.mean) / base.mean
-        } else {
-            f64::NAN
-        };
-        let (diff, diff_se) = paired_difference(&r.per_frame, &base.per_frame);
-        // "▲"/"▼": the paired difference is more than one standard error from 0.
-        let mark = if diff_se > 0.0 && diff > diff_se {
-            " ▲"
-        } else if diff_se > 0.0 && diff < -diff_se {
-            " ▼"
-        } else {
-            ""
-        };
-        let sub: Vec<String> = r.sub.iter().map(|v| format!("{:.1}", 100.0 * v)).collect();
-        writeln!(
-            out,
-            "| {} | {:.1} | {:.1} | {:+.1} ± {:.1}{mark} | {:+.1} % | {} | {:.0} % | {:.1} |",
-            v.name,
-            100.0 * r.mean,
-            100.0 * r.stderr,
-            100.0 * diff,
-            100.0 * diff_se,
-            rel,
-            sub.join(" | "),
-            100.0 * r.changed,
-            r.millis
-        )?;
-        progress.row(format!(
-            "  {title} / {} / {}: {:.2}",
-            frames.planner,
-            v.name,
-            100.0 * r.mean
-        ));
-    }
-    bar.finish_and_clear();
-    writeln!(out)?;
-    Ok(())
+/// One split's scenes and the planners' frames on them, each planned on first use.
+struct SplitRun<'a> {
+    split: Split,
+    pool: Arc<ScorerPool>,
+    scenes: Vec<SceneEval>,
+    vocabulary: &'a mut Option<Arc<Vocabulary>>,
+    planned: Vec<(PlannerKind, Frames)>,
 }
 
-/// Runs every table on `scenes` test scenes per split; returns the Markdown report.
-pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<String> {
-    let start = Instant::now();
-    let mut out = String::new();
-    writeln!(out, "# Ablations on the synthetic benchmark\n")?;
-    writeln!(
-        out,
-        "Generated by `cargo xtask ablate --scenes {scenes}`; do not edit by hand.\n\n\
-         Rewards are the two learned scorers of `fixtures/learned/` (see docs/scorers.md), loaded \
-         through toad-scorer-torch: the **generalising** scorer (trained on the imitation \
-         planner's proposals, free perturbations and hard negatives around them, then on the \
-         samples its own search visits, round by round, like DrivoR's recipe with search in the \
-         loop) and the **fixed-vocabulary** scorer (trained on vocabulary trajectories only, \
-         like GTRS's); each is an ensemble whose score is its members' mean, and the \
-         \"one member\" row searches with the generalising ensemble's first member alone. The \
-         imitation planner ranks its {IMITATION_PROPOSALS} proposals with the generalising \
-         scorer, the vocabulary planner ranks its 4 096 entries with the fixed-vocabulary one; as \
-         in the paper, one scorer (the generalising one) is TOAD's reward for every planner. \
-         Scorer weights: NAVSIM v1 (1, 1, 0, 5, 5, 2) on the navtest-like split, DrivoR's v2 \
-         (10, 13, 6, 14, 15, 2) on the navhard-like one. The oracle reference reward is the true \
-         metric plus seeded noise of σ = {ORACLE_NOISE}. TOAD runs with the paper's defaults \
-         (K = 5, M = 64, E = 8, β = 0.5, λa = 0.5, λc = 0.05) and K = 100 for the \
-         fixed-vocabulary planner, and with toad's default BM⁻¹, chosen by measurement on \
-         validation scenes (docs/results/inverse.md): least squares with a jerk penalty \
-         (toad::Inverse::Smoothed, ρ = 1) for the paper's setting, the exact inverse for the \
-         fixed-vocabulary one; the \"exact BM⁻¹\" / \"smoothed BM⁻¹\" row swaps it. \
-         Scenes are the fixed test subsets; means of the true metric ×100 with their standard \
-         error, and the paired difference from vanilla over the same frames with its standard \
-         error (▲ / ▼: more than one standard error above / below 0); \"ms / frame\" is the \
-         optimiser's wall time with the scorer (one intra-op thread, two frames at a time), \
-         the cost of the reward included.\n"
-    )?;
-    let vocabulary = Arc::new(Vocabulary::standard()?);
-    // Rows of every table, for the overall bar: three gain tables per split, and the component
-    // and M/K/E tables on the navhard-like split.
-    let gain_tables = 2
-        * (2 * gain_rows(&ToadConfig::default(), true).len()
-            + gain_rows(&ToadConfig::default(), false).len());
-    let progress = Progress::new(gain_tables + component_rows().len() + grid_rows().len());
-    for split in [Split::Navhard, Split::Navtest] {
-        let (metric, weights) = metric_of(split);
-        let pool = ScorerPool::new(root, weights, PLANNER_SEED);
+impl<'a> SplitRun<'a> {
+    /// The scenes of `shard` among the first `scenes` of the split's test subset.
+    fn new(
+        root: &Path,
+        split: Split,
+        scenes: usize,
+        shard: Shard,
+        vocabulary: &'a mut Option<Arc<Vocabulary>>,
+    ) -> Result<Self> {
+        let (_, weights) = metric_of(split);
+        let benchmark = Benchmark::subset(split, Subset::Test, scenes);
+        let scenes = shard
+            .scenes(scenes)
+            .into_par_iter()
+            .map(|k| -> Result<SceneEval> { Ok(SceneEval::new(benchmark.scene(k)?)?) })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            split,
+            pool: ScorerPool::new(root, weights, PLANNER_SEED),
+            scenes,
+            vocabulary,
+            planned: Vec::new(),
+        })
+    }
+
+    fn frames(&mut self, kind: PlannerKind) -> Result<&Frames> {
+        if let Some(i) = self.planned.iter().position(|(k, _)| *k == kind) {
+            return Ok(&self.planned[i].1);
+        }
         let ranker = |which| {
             Box::new(PooledRanker {
-                pool: Arc::clone(&pool),
+                pool: Arc::clone(&self.pool),
                 which,
             })
         };
-        let scenes = Benchmark::subset(split, Subset::Test, scenes)
-            .generate_all()?
-            .into_iter()
-            .map(SceneEval::new)
-            .collect::<Result<Vec<_>, _>>()?;
         let flaws = ImitationFlaws::default();
-        let imitation = plan_all(split, &scenes, || ImitationPlanner {
-            proposals: IMITATION_PROPOSALS,
-            flaws,
-            ranker: ranker(Learned::Generalising),
-            seed: PLANNER_SEED,
-        })?;
-        let vocab = plan_all(split, &scenes, || VocabularyPlanner {
-            vocabulary: Arc::clone(&vocabulary),
-            ranker: ranker(Learned::Vocabulary),
-        })?;
-        let single = plan_all(split, &scenes, || SingleTrajectoryPlanner {
-            flaws,
-            seed: PLANNER_SEED,
-        })?;
-        let pool = pool.as_ref();
-        writeln!(out, "## {}: {:?}-like split\n", metric_name(metric), split)?;
-        let gain = "What drives the gain (Tab. 2)";
-        table(
-            &mut out,
-            pool,
-            &progress,
-            gain,
-            &imitation,
-            &gain_rows(&ToadConfig::default(), true),
-        )?;
-        table(
-            &mut out,
-            pool,
-            &progress,
-            gain,
-            &vocab,
-            &gain_rows(&ToadConfig::fixed_vocabulary(), true),
-        )?;
-        table(
-            &mut out,
-            pool,
-            &progress,
-            gain,
-            &single,
-            &gain_rows(&ToadConfig::default(), false),
-        )?;
-        if split == Split::Navhard {
-            table(
-                &mut out,
-                pool,
-                &progress,
-                "Component ablation (Tab. 3)",
-                &imitation,
-                &component_rows(),
-            )?;
-            table(
-                &mut out,
-                pool,
-                &progress,
-                "M, K and E (Fig. 3)",
-                &imitation,
-                &grid_rows(),
-            )?;
+        let (split, scenes) = (self.split, &self.scenes);
+        let frames = match kind {
+            PlannerKind::Imitation => plan_all(split, scenes, || ImitationPlanner {
+                proposals: IMITATION_PROPOSALS,
+                flaws,
+                ranker: ranker(Learned::Generalising),
+                seed: PLANNER_SEED,
+            })?,
+            PlannerKind::Vocabulary => {
+                let vocabulary = match self.vocabulary {
+                    Some(v) => Arc::clone(v),
+                    None => Arc::clone(self.vocabulary.insert(Arc::new(Vocabulary::standard()?))),
+                };
+                plan_all(split, scenes, || VocabularyPlanner {
+                    vocabulary: Arc::clone(&vocabulary),
+                    ranker: ranker(Learned::Vocabulary),
+                })?
+            }
+            PlannerKind::Single => plan_all(split, scenes, || SingleTrajectoryPlanner {
+                flaws,
+                seed: PLANNER_SEED,
+            })?,
+        };
+        self.planned.push((kind, frames));
+        Ok(&self.planned.last().expect("pushed above").1)
+    }
+}
+
+/// Runs `plan` on the scenes of `shard` among the first `scenes` test scenes of each split and
+/// returns one record per (table, row, scene), in that order. A scene's records are the same
+/// whichever other scenes run with it, so the shards' records merged are the whole run's.
+fn run_plan(
+    root: &Path,
+    plan: &[TableSpec],
+    scenes: usize,
+    shard: Shard,
+) -> Result<Vec<SceneRecord>> {
+    let progress = Progress::new(plan.iter().map(|t| t.variants.len()).sum());
+    let mut vocabulary = None;
+    let mut records = Vec::new();
+    let mut current: Option<SplitRun<'_>> = None;
+    for (table_no, spec) in plan.iter().enumerate() {
+        if current.as_ref().is_none_or(|run| run.split != spec.split) {
+            // One split at a time (the tables of a split are next to each other in the plan).
+            drop(current.take());
+            current = Some(SplitRun::new(
+                root,
+                spec.split,
+                scenes,
+                shard,
+                &mut vocabulary,
+            )?);
         }
+        let run = current.as_mut().expect("set above");
+        let pool = Arc::clone(&run.pool);
+        let frames = run.frames(spec.planner)?;
+        let bar = progress.table(
+            spec.title,
+            &frames.planner,
+            spec.variants.len() * frames.scenes.len(),
+        );
+        for (row_no, variant) in spec.variants.iter().enumerate() {
+            let results = evaluate(&pool, frames, variant, &bar)?;
+            let mean = results.iter().map(|r| r.score).sum::<f64>() / results.len().max(1) as f64;
+            for (scene, r) in frames.scenes.iter().zip(results) {
+                records.push(SceneRecord {
+                    table_no,
+                    table: spec.title.to_string(),
+                    split: format!("{:?}", spec.split),
+                    metric: metric_name(frames.metric).to_string(),
+                    planner: frames.planner.clone(),
+                    row_no,
+                    variant: variant.name.clone(),
+                    scene_index: scene.id.index,
+                    scene_seed: scene.id.seed,
+                    family: format!("{:?}", scene.family),
+                    score: r.score,
+                    nc: r.sub[0],
+                    dac: r.sub[1],
+                    ttc: r.sub[2],
+                    ep: r.sub[3],
+                    c: r.sub[4],
+                    mean_score: r.mean_score,
+                    base_score: r.base_score,
+                    choice: r.choice.to_string(),
+                    proposal: r.proposal,
+                    changed: r.changed,
+                    millis: r.millis,
+                });
+            }
+            progress.row(format!(
+                "  {} / {} / {}: {:.2}",
+                spec.title,
+                frames.planner,
+                variant.name,
+                100.0 * mean
+            ));
+        }
+        bar.finish_and_clear();
     }
     progress.overall.finish_and_clear();
-    writeln!(
-        out,
+    Ok(records)
+}
+
+/// Runs every table of the page on the scenes of `shard` among `scenes` test scenes per split;
+/// returns the per-scene records (table, row, scene order). [`markdown`] turns them into the
+/// page; [`merge`] combines the records of several shards first.
+pub fn ablate_records(root: &Path, scenes: usize, shard: Shard) -> Result<Vec<SceneRecord>> {
+    run_plan(root, &full_plan(), scenes, shard)
+}
+
+/// Runs every table on `scenes` test scenes per split; returns the records and the Markdown
+/// page made from them.
+pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<(Vec<SceneRecord>, String)> {
+    let start = Instant::now();
+    let records = ablate_records(root, scenes, Shard::WHOLE)?;
+    let footer = format!(
         "Machine: {machine}. Wall time of the whole run: {:.0} s.",
         start.elapsed().as_secs_f64()
-    )?;
-    Ok(out)
+    );
+    let page = markdown(&records, &footer)?;
+    Ok((records, page))
 }
+
+#[cfg(test)]
+mod tests;

@@ -18,7 +18,11 @@ mod search_data;
 pub mod sources;
 pub mod synthetic;
 
-pub use ablate::{IMITATION_PROPOSALS, PLANNER_SEED, Reward, ablate, metric_name, metric_of};
+pub use ablate::{
+    BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, IMITATION_PROPOSALS, PLANNER_SEED, Reward, SceneRecord,
+    Shard, ShardError, ablate, ablate_records, bootstrap_interval, markdown as ablation_markdown,
+    merge, metric_name, metric_of, read_records, write_csv, write_jsonl,
+};
 pub use learned::{
     Learned, LearnedRanker, PooledRanker, Recording, SceneScorer, ScorerPool, TRAINED_SET_SIZE,
     WEIGHTS_V1, WEIGHTS_V2,

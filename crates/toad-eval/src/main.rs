@@ -1,5 +1,5 @@
-//! `toad-eval ablate|scorers|reward-quality|inverse|search-data`: writes
-//! docs/results/ablation.md, docs/scorers.md (with the reward-quality section),
+//! `toad-eval ablate|ablate-merge|scorers|reward-quality|inverse|search-data`: writes
+//! docs/results/ablation.{md,csv,jsonl} (or a shard's records), docs/scorers.md (with the reward-quality section),
 //! docs/results/reward_quality.md, docs/results/inverse.md, or search-in-the-loop training data.
 
 use std::path::{Path, PathBuf};
@@ -19,7 +19,8 @@ struct Cli {
     /// The machine, as the reports name it.
     #[arg(long, default_value = "unknown machine")]
     machine: String,
-    /// Write the report here instead of its place under docs/ (ablate, scorers).
+    /// Write the report here instead of its place under docs/ (ablate, ablate-merge, scorers;
+    /// ablate's records go to the same stem's .csv and .jsonl).
     #[arg(long)]
     out: Option<PathBuf>,
     #[command(subcommand)]
@@ -28,11 +29,25 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// The paper's tables; writes docs/results/ablation.md.
+    /// The paper's tables; writes docs/results/ablation.md and its per-scene records
+    /// docs/results/ablation.csv and ablation.jsonl (with --out, that file and the same stem's
+    /// .csv and .jsonl). With --shard i/n, only scene k with k mod n = i, and only the records:
+    /// target/ablate/ablation.shard-i-of-n.{csv,jsonl} (with --out, its stem), no Markdown.
     Ablate {
         /// Test scenes per split.
         #[arg(long, default_value_t = 140)]
         scenes: usize,
+        /// Run only shard i of n (0-based) of the scenes and write its records.
+        #[arg(long)]
+        shard: Option<toad_eval::Shard>,
+    },
+    /// Merges the records of `ablate --shard` runs (.jsonl or .csv files; every shard once) and
+    /// writes docs/results/ablation.md with the merged ablation.csv and ablation.jsonl (with
+    /// --out, that file and its stem's), as one run on all scenes would.
+    AblateMerge {
+        /// The shard files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
     },
     /// Ranking quality and calibration of both scorers, then the reward-quality curve with
     /// them placed on it; writes docs/scorers.md, docs/results/reward_quality.{md,svg,png}.
@@ -139,10 +154,51 @@ fn main() -> Result<()> {
                 report,
             });
         }
-        Cmd::Ablate { scenes } => (
-            toad_eval::ablate(&cli.root, scenes, &cli.machine)?,
-            cli.root.join("docs/results/ablation.md"),
-        ),
+        Cmd::Ablate {
+            scenes,
+            shard: Some(shard),
+        } => {
+            let records = toad_eval::ablate_records(&cli.root, scenes, shard)?;
+            let base = cli
+                .out
+                .unwrap_or_else(|| cli.root.join("target/ablate/ablation.md"));
+            let stem = base.file_stem().unwrap_or_default().to_string_lossy();
+            let path = |ext: &str| base.with_file_name(format!("{stem}.{}.{ext}", shard.tag()));
+            toad_eval::write_csv(&path("csv"), &records)?;
+            return toad_eval::write_jsonl(&path("jsonl"), &records);
+        }
+        Cmd::Ablate {
+            scenes,
+            shard: None,
+        } => {
+            let (records, page) = toad_eval::ablate(&cli.root, scenes, &cli.machine)?;
+            let path = cli
+                .out
+                .clone()
+                .unwrap_or_else(|| cli.root.join("docs/results/ablation.md"));
+            write_records(&path, &records)?;
+            (page, path)
+        }
+        Cmd::AblateMerge { files } => {
+            let mut records = Vec::new();
+            for f in &files {
+                records.extend(toad_eval::read_records(f)?);
+            }
+            let records = toad_eval::merge(records)?;
+            let footer = format!(
+                "Merged from {} shard files (`cargo xtask ablate merge`) on {}; the wall time per \
+                 frame is in the ms / frame column and the per-scene records.",
+                files.len(),
+                cli.machine
+            );
+            let page = toad_eval::ablation_markdown(&records, &footer)?;
+            let path = cli
+                .out
+                .clone()
+                .unwrap_or_else(|| cli.root.join("docs/results/ablation.md"));
+            write_records(&path, &records)?;
+            (page, path)
+        }
         Cmd::Scorers {
             scenes,
             quality_scenes,
@@ -240,6 +296,12 @@ fn main() -> Result<()> {
     write(&path, &text)?;
     print!("{text}");
     Ok(())
+}
+
+/// The per-scene records next to the page `md`: the same stem's .csv and .jsonl.
+fn write_records(md: &Path, records: &[toad_eval::SceneRecord]) -> Result<()> {
+    toad_eval::write_csv(&md.with_extension("csv"), records)?;
+    toad_eval::write_jsonl(&md.with_extension("jsonl"), records)
 }
 
 fn write(path: &Path, text: &str) -> Result<()> {
