@@ -656,6 +656,7 @@ fn run_plan(
                     row_no,
                     variant: variant.name.clone(),
                     scene_index: scene.id.index,
+                    scenes: scenes as u64,
                     scene_seed: scene.id.seed,
                     family: format!("{:?}", scene.family),
                     score: r.score,

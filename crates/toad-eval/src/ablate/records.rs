@@ -28,6 +28,8 @@ pub struct SceneRecord {
     pub variant: String,
     /// The scene's index in the split's test subset.
     pub scene_index: u64,
+    /// The run's scenes per split (`--scenes`; a shard holds some of them).
+    pub scenes: u64,
     /// The seed the scene was generated from.
     pub scene_seed: u64,
     /// The scene's family (`FreeRoad`, `LeadBraking`, …).
@@ -269,11 +271,18 @@ fn check_complete(records: &[SceneRecord]) -> Result<()> {
         splits.entry(&r.split).or_default().insert(r.scene_index);
     }
     for (split, scenes) in &splits {
-        let n = scenes.len() as u64;
-        if let Some(missing) = (0..n).find(|k| !scenes.contains(k)) {
+        let last = scenes.last().copied().unwrap_or_default();
+        let expected = records
+            .iter()
+            .filter(|r| r.split == *split)
+            .map(|r| r.scenes)
+            .max()
+            .unwrap_or_default();
+        if let Some(missing) = (0..expected.max(last + 1)).find(|k| !scenes.contains(k)) {
             bail!(
-                "the {split} scenes are not 0..{n}: scene {missing} is missing (is a shard's \
-                 file left out?)"
+                "the {split} scenes are not 0..{expected} (the run's --scenes): scene {missing} \
+                 is missing (is a shard's file left out, or were the shards run with different \
+                 --scenes?)"
             );
         }
     }
@@ -313,6 +322,7 @@ mod tests {
                 format!("v{row_no}")
             },
             scene_index: scene,
+            scenes: 4,
             scene_seed: u64::MAX - scene,
             family: "CutIn".into(),
             score: 0.1 * scene as f64 + 0.01 * row_no as f64 + 1.0 / 3.0,
@@ -439,5 +449,17 @@ mod tests {
                 .contains("lacks scene 3")
         );
         assert!(merge(Vec::new()).is_err());
+        // The last shard missing leaves no gap below the largest index; the run's count tells.
+        let tail: Vec<SceneRecord> = whole
+            .iter()
+            .filter(|r| r.scene_index != 3)
+            .cloned()
+            .collect();
+        assert!(
+            merge(tail)
+                .unwrap_err()
+                .to_string()
+                .contains("scene 3 is missing")
+        );
     }
 }

@@ -52,7 +52,7 @@ fn paired(row: &RowSummary<'_>, vanilla: &RowSummary<'_>) -> Vec<f64> {
 }
 
 /// The page's opening: what ran and how to read the tables.
-fn preamble(out: &mut String, scenes: usize) -> Result<()> {
+fn preamble(out: &mut String, scenes: u64) -> Result<()> {
     writeln!(out, "# Ablations on the synthetic benchmark\n")?;
     writeln!(
         out,
@@ -92,7 +92,7 @@ fn preamble(out: &mut String, scenes: usize) -> Result<()> {
 }
 
 /// The whole page from a run's records (in any order) and its closing line (machine, wall
-/// time). The scene count is the largest scene set of any split.
+/// time).
 pub fn markdown(records: &[SceneRecord], footer: &str) -> Result<String> {
     if records.is_empty() {
         bail!("no records: nothing to tabulate");
@@ -106,11 +106,7 @@ pub fn markdown(records: &[SceneRecord], footer: &str) -> Result<String> {
             .or_default()
             .push(r);
     }
-    let scenes = tables
-        .values()
-        .flat_map(|rows| rows.values().map(Vec::len))
-        .max()
-        .unwrap_or(0);
+    let scenes = records.iter().map(|r| r.scenes).max().unwrap_or(0);
     let mut out = String::new();
     preamble(&mut out, scenes)?;
     let mut split = "";

@@ -124,6 +124,7 @@ fn synthetic(row_no: usize, scene: u64, score: f64) -> SceneRecord {
         row_no,
         variant: ["vanilla", "better", "same"][row_no].into(),
         scene_index: scene,
+        scenes: 20,
         scene_seed: scene,
         family: "CutIn".into(),
         score,
