@@ -16,6 +16,7 @@
 //! [`stats`]. A run can be split into shards of the scenes ([`Shard`]: scene k in shard
 //! k mod n), whose records [`merge`] combines into the whole run's.
 
+mod figures;
 mod records;
 mod render;
 mod stats;
@@ -40,6 +41,7 @@ use toad_sim::{
 use crate::learned::{Learned, PooledRanker, ScorerPool, WEIGHTS_V1, WEIGHTS_V2};
 use crate::reference::noisy_oracle;
 
+pub use figures::{AblationFigures, SWEEP_TABLE, ablation_figures};
 pub use records::{
     SceneRecord, Shard, ShardError, finite, merge, read_records, write_csv, write_jsonl,
 };
@@ -332,11 +334,7 @@ fn full_plan() -> Vec<TableSpec> {
                 PlannerKind::Imitation,
                 component_rows(),
             ));
-            plan.push(spec(
-                "M, K and E (Fig. 3)",
-                PlannerKind::Imitation,
-                grid_rows(),
-            ));
+            plan.push(spec(SWEEP_TABLE, PlannerKind::Imitation, grid_rows()));
         }
     }
     plan
@@ -694,16 +692,26 @@ pub fn ablate_records(root: &Path, scenes: usize, shard: Shard) -> Result<Vec<Sc
     run_plan(root, &full_plan(), scenes, shard)
 }
 
-/// Runs every table on `scenes` test scenes per split; returns the records and the Markdown
-/// page made from them.
-pub fn ablate(root: &Path, scenes: usize, machine: &str) -> Result<(Vec<SceneRecord>, String)> {
+/// Runs every table on `scenes` test scenes per split, writes the M/K/E figures into `dir`
+/// (the page's directory, [`ablation_figures`]); returns the records and the Markdown page
+/// made from them (linking the figures written).
+pub fn ablate(
+    root: &Path,
+    scenes: usize,
+    machine: &str,
+    dir: &Path,
+) -> Result<(Vec<SceneRecord>, String)> {
     let start = Instant::now();
     let records = ablate_records(root, scenes, Shard::WHOLE)?;
     let footer = format!(
         "Machine: {machine}. Wall time of the whole run: {:.0} s.",
         start.elapsed().as_secs_f64()
     );
-    let page = markdown(&records, &footer)?;
+    let figures = ablation_figures(&records, dir)?;
+    for w in figures.warnings() {
+        eprintln!("warning: {w}");
+    }
+    let page = markdown(&records, &footer, &figures)?;
     Ok((records, page))
 }
 

@@ -19,9 +19,10 @@ pub mod sources;
 pub mod synthetic;
 
 pub use ablate::{
-    BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, IMITATION_PROPOSALS, PLANNER_SEED, Reward, SceneRecord,
-    Shard, ShardError, ablate, ablate_records, bootstrap_interval, markdown as ablation_markdown,
-    merge, metric_name, metric_of, read_records, write_csv, write_jsonl,
+    AblationFigures, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, IMITATION_PROPOSALS, PLANNER_SEED,
+    Reward, SceneRecord, Shard, ShardError, ablate, ablate_records, ablation_figures,
+    bootstrap_interval, markdown as ablation_markdown, merge, metric_name, metric_of, read_records,
+    write_csv, write_jsonl,
 };
 pub use learned::{
     Learned, LearnedRanker, PooledRanker, Recording, SceneScorer, ScorerPool, TRAINED_SET_SIZE,

@@ -171,11 +171,12 @@ fn main() -> Result<()> {
             scenes,
             shard: None,
         } => {
-            let (records, page) = toad_eval::ablate(&cli.root, scenes, &cli.machine)?;
             let path = cli
                 .out
                 .clone()
                 .unwrap_or_else(|| cli.root.join("docs/results/ablation.md"));
+            let (records, page) =
+                toad_eval::ablate(&cli.root, scenes, &cli.machine, &page_dir(&path))?;
             write_records(&path, &records)?;
             (page, path)
         }
@@ -191,11 +192,15 @@ fn main() -> Result<()> {
                 files.len(),
                 cli.machine
             );
-            let page = toad_eval::ablation_markdown(&records, &footer)?;
             let path = cli
                 .out
                 .clone()
                 .unwrap_or_else(|| cli.root.join("docs/results/ablation.md"));
+            let figures = toad_eval::ablation_figures(&records, &page_dir(&path))?;
+            for w in figures.warnings() {
+                eprintln!("warning: {w}");
+            }
+            let page = toad_eval::ablation_markdown(&records, &footer, &figures)?;
             write_records(&path, &records)?;
             (page, path)
         }
@@ -296,6 +301,14 @@ fn main() -> Result<()> {
     write(&path, &text)?;
     print!("{text}");
     Ok(())
+}
+
+/// The directory of the page `md` (its figures go there; `.` for a bare file name).
+fn page_dir(md: &Path) -> PathBuf {
+    match md.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
 }
 
 /// The per-scene records next to the page `md`: the same stem's .csv and .jsonl.

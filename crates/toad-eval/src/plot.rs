@@ -1,4 +1,4 @@
-//! The reward-quality figure with plotters: an SVG always, a PNG when DejaVu Sans can be loaded.
+//! The reward-quality figure (and the helpers the ablation's figures share) with plotters: an SVG always, a PNG when DejaVu Sans can be loaded.
 //!
 //! Text is placed without measuring it (titles, the legend and the point labels are plain text
 //! elements; tick labels fall back to no measurement), so the SVG needs no font file: its viewer
@@ -19,7 +19,7 @@ use toad_sim::Split;
 use crate::synthetic::ErrorKind;
 
 /// The font family the figure's text uses (registered from the font file for the PNG).
-const FAMILY: &str = "sans-serif";
+pub(crate) const FAMILY: &str = "sans-serif";
 /// Figure size in pixels.
 const SIZE: (u32, u32) = (1500, 620);
 /// Width of the legend column.
@@ -126,13 +126,37 @@ fn load_font(path: &Path) -> Result<(), String> {
     Ok(())
 }
 
+/// Something drawn onto a plotters area of a fixed size (a figure of this crate).
+pub trait Drawing {
+    /// The picture's size in pixels.
+    fn size(&self) -> (u32, u32);
+    /// Draws it onto `root` (either backend).
+    fn draw_on<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>;
+}
+
+impl Drawing for Figure {
+    fn size(&self) -> (u32, u32) {
+        SIZE
+    }
+
+    fn draw_on<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        draw(self, root)
+    }
+}
+
 /// Writes `<stem>.svg` and, when `font` loads, `<stem>.png`. A missing or unreadable font is
 /// a warning in the result, not an error.
 pub fn write(figure: &Figure, stem: &Path, font: &Path) -> Result<PlotFiles> {
+    write_drawing(figure, stem, font)
+}
+
+/// [`write`] for any [`Drawing`]: the SVG always, the PNG when `font` loads.
+pub fn write_drawing<D: Drawing>(picture: &D, stem: &Path, font: &Path) -> Result<PlotFiles> {
+    let size = picture.size();
     let svg = stem.with_extension("svg");
     {
-        let root = SVGBackend::new(&svg, SIZE).into_drawing_area();
-        draw(figure, &root)?;
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        picture.draw_on(&root)?;
         root.present()
             .map_err(|e| anyhow!("writing {}: {e}", svg.display()))?;
     }
@@ -140,8 +164,8 @@ pub fn write(figure: &Figure, stem: &Path, font: &Path) -> Result<PlotFiles> {
         Ok(()) => {
             let png = stem.with_extension("png");
             {
-                let root = BitMapBackend::new(&png, SIZE).into_drawing_area();
-                draw(figure, &root)?;
+                let root = BitMapBackend::new(&png, size).into_drawing_area();
+                picture.draw_on(&root)?;
                 root.present()
                     .map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
             }
@@ -153,7 +177,7 @@ pub fn write(figure: &Figure, stem: &Path, font: &Path) -> Result<PlotFiles> {
 }
 
 /// A drawing error as anyhow (plotters' error types are generic over the backend).
-fn drawing<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+pub(crate) fn drawing<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("drawing the figure: {e:?}")
 }
 
@@ -177,9 +201,14 @@ fn ranges(figure: &Figure) -> ((f64, f64), (f64, f64)) {
     ((x0 - dx, x1 + dx), (y0 - dy, y1 + dy))
 }
 
+/// Black text of `size` pixels in the figures' family.
+pub(crate) fn text_style(size: u32) -> TextStyle<'static> {
+    TextStyle::from((FAMILY, size).into_font()).color(&BLACK)
+}
+
 fn draw<DB: DrawingBackend>(figure: &Figure, root: &DrawingArea<DB, Shift>) -> Result<()> {
     root.fill(&WHITE).map_err(drawing)?;
-    let text = |size: u32| TextStyle::from((FAMILY, size).into_font()).color(&BLACK);
+    let text = text_style;
     root.draw(&Text::new(figure.title.clone(), (20, 12), text(22)))
         .map_err(drawing)?;
     let body = root.margin(44, 10, 10, 10);

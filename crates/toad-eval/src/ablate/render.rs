@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use anyhow::{Result, bail};
 
 use super::IMITATION_PROPOSALS;
+use super::figures::{AblationFigures, SWEEP_TABLE};
 use super::records::SceneRecord;
 use super::stats::{BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, bootstrap95, excludes_zero, mean_stderr};
 use crate::reference::{ORACLE_NOISE, SUB_METRIC_NAMES};
@@ -92,8 +93,13 @@ fn preamble(out: &mut String, scenes: u64) -> Result<()> {
 }
 
 /// The whole page from a run's records (in any order) and its closing line (machine, wall
-/// time).
-pub fn markdown(records: &[SceneRecord], footer: &str) -> Result<String> {
+/// time), with links to the `figures` written (under the M, K and E table; none when none
+/// was written).
+pub fn markdown(
+    records: &[SceneRecord],
+    footer: &str,
+    figures: &AblationFigures,
+) -> Result<String> {
     if records.is_empty() {
         bail!("no records: nothing to tabulate");
     }
@@ -118,6 +124,9 @@ pub fn markdown(records: &[SceneRecord], footer: &str) -> Result<String> {
             writeln!(out, "## {}: {}-like split\n", first.metric, first.split)?;
         }
         table(&mut out, first, rows)?;
+        if first.table == SWEEP_TABLE {
+            out.push_str(&figures.markdown());
+        }
     }
     writeln!(out, "{footer}")?;
     Ok(out)
