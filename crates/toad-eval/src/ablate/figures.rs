@@ -155,17 +155,30 @@ impl SweepData {
     }
 }
 
-/// The x range of positive values on a log axis, padded by a tenth of a decade-ish factor.
+/// The x range (log₂ of the positive values), padded.
 fn log_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values.filter(|v| v.is_finite() && *v > 0.0) {
-        lo = lo.min(v);
-        hi = hi.max(v);
+        lo = lo.min(v.log2());
+        hi = hi.max(v.log2());
     }
     if !(lo.is_finite() && hi.is_finite()) {
-        return (1.0, 10.0);
+        return (0.0, 4.0);
     }
-    (lo / 1.4, hi * 1.4)
+    (lo - 0.5, hi + 0.5)
+}
+
+/// A tick at log₂ position `x`: its value at whole powers of two, nothing between.
+fn power_of_two(x: &f64) -> String {
+    if (x - x.round()).abs() > 1e-6 {
+        return String::new();
+    }
+    let v = x.round().exp2();
+    if v >= 1.0 {
+        format!("{v:.0}")
+    } else {
+        format!("{v}")
+    }
 }
 
 /// The files [`ablation_figures`] wrote (none where there was nothing to draw).
@@ -239,7 +252,7 @@ pub(crate) fn figures_with_font(
 
 /// The dashed vanilla line and its label across a chart's x range.
 fn vanilla_line<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<LogCoord<f64>, RangedCoordf64>>,
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
     vanilla: Option<&RowPoint>,
     (x0, x1): (f64, f64),
 ) -> Result<()> {
@@ -256,7 +269,7 @@ fn vanilla_line<DB: DrawingBackend>(
     chart
         .draw_series([Text::new(
             format!("vanilla {:.1}", v.score.0),
-            (x0 * 1.05, v.score.0),
+            (x0 + 0.05, v.score.0),
             text_style(13)
                 .color(&grey)
                 .pos(Pos::new(HPos::Left, VPos::Bottom)),
@@ -267,11 +280,12 @@ fn vanilla_line<DB: DrawingBackend>(
 
 /// A point with its vertical bar (and horizontal one when `x_se` is given), as a circle.
 fn point<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<LogCoord<f64>, RangedCoordf64>>,
-    (x, x_se): (f64, Option<f64>),
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    (value, x_se): (f64, Option<f64>),
     (y, y_se): (f64, f64),
     c: RGBColor,
 ) -> Result<()> {
+    let x = value.log2();
     chart
         .draw_series([ErrorBar::new_vertical(
             x,
@@ -284,13 +298,13 @@ fn point<DB: DrawingBackend>(
         .map_err(drawing)?;
     if let Some(se) = x_se.filter(|se| *se > 0.0) {
         // Clipped at a positive left end (the axis is logarithmic).
-        let lo = (x - se).max(x * 0.01);
+        let lo = (value - se).max(value * 0.01).log2();
         chart
             .draw_series([ErrorBar::new_horizontal(
                 y,
                 lo,
                 x,
-                x + se,
+                (value + se).log2(),
                 c.stroke_width(1),
                 8,
             )])
@@ -335,7 +349,7 @@ impl Drawing for Sweeps<'_> {
                 .x_label_area_size(48)
                 .y_label_area_size(64)
                 .margin_right(14)
-                .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+                .build_cartesian_2d(x0..x1, y0..y1)
                 .map_err(drawing)?;
             chart
                 .configure_mesh()
@@ -343,9 +357,10 @@ impl Drawing for Sweeps<'_> {
                 .y_desc("metric ×100")
                 .label_style(text_style(13))
                 .axis_desc_style(text_style(14))
-                .x_label_formatter(&|x| format!("{x:.0}"))
+                .x_labels(((x1 - x0).ceil() as usize + 1).max(2))
+                .x_label_formatter(&power_of_two)
                 .y_label_formatter(&|y| format!("{y:.1}"))
-                .light_line_style(RGBColor(235, 235, 235))
+                .light_line_style(WHITE)
                 .draw()
                 .map_err(drawing)?;
             vanilla_line(&mut chart, data.vanilla.as_ref(), (x0, x1))?;
@@ -354,7 +369,7 @@ impl Drawing for Sweeps<'_> {
             points.sort_by(|a, b| a.0.total_cmp(&b.0));
             chart
                 .draw_series(LineSeries::new(
-                    points.iter().map(|(x, p)| (*x, p.score.0)),
+                    points.iter().map(|(x, p)| (x.log2(), p.score.0)),
                     c.stroke_width(2),
                 ))
                 .map_err(drawing)?;
@@ -390,7 +405,7 @@ impl Drawing for Cost<'_> {
             .x_label_area_size(48)
             .y_label_area_size(64)
             .margin_right(20)
-            .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+            .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(drawing)?;
         chart
             .configure_mesh()
@@ -398,9 +413,10 @@ impl Drawing for Cost<'_> {
             .y_desc("metric ×100")
             .label_style(text_style(13))
             .axis_desc_style(text_style(14))
-            .x_label_formatter(&|x| format!("{x}"))
+            .x_labels(((x1 - x0).ceil() as usize + 1).max(2))
+            .x_label_formatter(&power_of_two)
             .y_label_formatter(&|y| format!("{y:.1}"))
-            .light_line_style(RGBColor(235, 235, 235))
+            .light_line_style(WHITE)
             .draw()
             .map_err(drawing)?;
         vanilla_line(&mut chart, data.vanilla.as_ref(), (x0, x1))?;
@@ -410,7 +426,7 @@ impl Drawing for Cost<'_> {
             chart
                 .draw_series([Text::new(
                     p.variant.clone(),
-                    (p.millis.0 * 1.04, p.score.0),
+                    (p.millis.0.log2() + 0.04, p.score.0),
                     text_style(12)
                         .color(&c)
                         .pos(Pos::new(HPos::Left, VPos::Bottom)),
