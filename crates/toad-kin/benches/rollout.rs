@@ -22,7 +22,7 @@ fn bench(c: &mut Criterion) {
             )
         })
     });
-    c.bench_function("bm_rollout_unchecked_8x0.5s", |b| {
+    c.bench_function("bm_rollout_trusted_8x0.5s", |b| {
         b.iter(|| {
             model.rollout_trusted(
                 black_box(&controls),
