@@ -150,7 +150,7 @@ pub fn write(figure: &Figure, stem: &Path, font: &Path) -> Result<PlotFiles> {
     write_drawing(figure, stem, font)
 }
 
-/// [`write`] for any [`Drawing`]: the SVG always, the PNG when `font` loads.
+/// [`write()`] for any [`Drawing`]: the SVG always, the PNG when `font` loads.
 pub fn write_drawing<D: Drawing>(picture: &D, stem: &Path, font: &Path) -> Result<PlotFiles> {
     let size = picture.size();
     let svg = stem.with_extension("svg");
