@@ -33,6 +33,30 @@ fn polygon_strategy() -> impl Strategy<Value = (Vec<Vec2>, f64)> {
     })
 }
 
+/// Whether `p` lies on the border of the boundary band (distance GEOM_EPS from an edge) up to
+/// rounding. Both tests count points within GEOM_EPS of an edge as inside, but they walk the
+/// edges in opposite directions, and the computed distance of the same point to a–b and to b–a
+/// differs by rounding: about |coordinate|·ε per operation, which at 1e5 m is ~2 % of GEOM_EPS
+/// (1e-9 m). Found in CI: 0.998e-9 one way, 1.0008e-9 the other. Such points are skipped; the
+/// slack is 16 roundings of the largest coordinate involved.
+fn on_the_band_border(ring: &[Vec2], p: Vec2) -> bool {
+    use toad_sim::geometry::{GEOM_EPS, point_segment_distance};
+    let n = ring.len();
+    (0..n).any(|i| {
+        let (a, b) = (ring[i], ring[(i + 1) % n]);
+        let scale = [p.x, p.y, a.x, a.y, b.x, b.y]
+            .iter()
+            .fold(1.0f64, |m, c| m.max(c.abs()));
+        let slack = 16.0 * scale * f64::EPSILON;
+        [
+            point_segment_distance(p, a, b),
+            point_segment_distance(p, b, a),
+        ]
+        .iter()
+        .any(|d| (d - GEOM_EPS).abs() <= slack)
+    })
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(512))]
 
@@ -80,6 +104,9 @@ proptest! {
             points.push(a + Vec2::new(off, -0.7 * off));
         }
         for p in points {
+            if on_the_band_border(&v, p) {
+                continue;
+            }
             prop_assert_eq!(poly.contains(p), point_in_ring(&v, p), "point {:?} of {:?}", p, v);
         }
     }
