@@ -61,19 +61,29 @@ fn report(
 /// The paper's tables with the learned scorers → docs/results/ablation.{md,csv,jsonl}; with
 /// `shard` (`i/n`, checked by toad-eval), that shard's records →
 /// target/ablate/ablation.shard-i-of-n.{csv,jsonl}.
-pub fn ablate(root: &Path, scenes: usize, isa_check: bool, shard: Option<&str>) -> Result<()> {
-    if let Some(shard) = shard {
-        return toad_eval(
-            root,
-            &[
-                "ablate".into(),
-                "--scenes".into(),
-                scenes.to_string(),
-                "--shard".into(),
-                shard.into(),
-            ],
-            false,
-        );
+pub fn ablate(
+    root: &Path,
+    scenes: usize,
+    isa_check: bool,
+    shard: Option<&str>,
+    subset: &str,
+    planners: &[String],
+) -> Result<()> {
+    if shard.is_some() || subset != "test" || !planners.is_empty() {
+        let mut args = vec![
+            "ablate".to_string(),
+            "--scenes".into(),
+            scenes.to_string(),
+            "--subset".into(),
+            subset.into(),
+        ];
+        if let Some(shard) = shard {
+            args.extend(["--shard".into(), shard.into()]);
+        }
+        for p in planners {
+            args.extend(["--planner".into(), p.clone()]);
+        }
+        return toad_eval(root, &args, false);
     }
     report(
         root,

@@ -30,7 +30,7 @@ pub enum Cmd {
     Ablate {
         #[command(subcommand)]
         action: Option<AblateAction>,
-        /// Test scenes per split.
+        /// Scenes per split (the first of the subset).
         #[arg(long, default_value_t = 140)]
         scenes: usize,
         /// Run it again with libtorch's kernels capped at AVX2 and append how far the figures
@@ -41,6 +41,15 @@ pub enum Cmd {
         /// $SLURM_ARRAY_TASK_ID/8) and write its records under target/ablate/, no Markdown.
         #[arg(long, value_name = "I/N")]
         shard: Option<String>,
+        /// Scenes from this subset: `val` to choose settings on (the page is for `test`);
+        /// records and their tables under target/ablate/, not the page.
+        #[arg(long, default_value = "test", value_parser = ["val", "test"], conflicts_with = "isa_check")]
+        subset: String,
+        /// Only this planner's tables (repeatable: imitation, vocabulary, single); records and
+        /// their tables under target/ablate/, not the page. The vocabulary planner's two tables
+        /// take about 10 minutes per 100 scenes on 2 cores.
+        #[arg(long, value_parser = ["imitation", "vocabulary", "single"], conflicts_with = "isa_check")]
+        planner: Vec<String>,
     },
     /// Measures ranking quality and calibration of the learned scorers and places them on the
     /// reward-quality curve (synthetic rewards of known error: ρ on own-search samples against

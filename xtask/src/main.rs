@@ -32,7 +32,16 @@ fn main() -> Result<()> {
             scenes,
             isa_check,
             shard,
-        } => eval::ablate(&root, scenes, isa_check, shard.as_deref()),
+            subset,
+            planner,
+        } => eval::ablate(
+            &root,
+            scenes,
+            isa_check,
+            shard.as_deref(),
+            &subset,
+            &planner,
+        ),
         Cmd::Scorers {
             scenes,
             isa_check,

@@ -7,9 +7,11 @@
 //! - **generalising** (DrivoR's recipe, plus search in the loop): per scene the imitation
 //!   planner's 16 proposals, control- and position-space perturbations around them, samples
 //!   drawn as a TOAD population around one of them, hard negatives (drifting off the road,
-//!   braking to a crawl) and the expert; then rounds of search in the loop — TOAD with the
-//!   current scorer as its reward on training scenes, every sample it scored labelled with the
-//!   true sub-metrics and added, the members fine-tuned on the union;
+//!   braking to a crawl), the expert and a few vocabulary entries; then rounds of search in
+//!   the loop — TOAD with the current scorer as its reward on training scenes, from the
+//!   proposals of every planner it serves, every sample it scored labelled with the true
+//!   sub-metrics and added (on vocabulary scenes with the entries it rates best, what
+//!   re-scoring with it would pick), the members fine-tuned on the union;
 //! - **fixed-vocabulary** (GTRS / Hydra-MDP's recipe): 64 entries of the standard vocabulary
 //!   per scene, nothing else, and no search.
 //!
@@ -36,6 +38,8 @@ const TRAIN_PLANNER_SEED: u64 = 0x7EA1;
 const PERCEPTION_SEED: u64 = 0x5EE;
 /// Trajectories per scene in every set.
 const PER_SCENE: usize = 64;
+/// Vocabulary entries (a seeded random draw) per scene in the generalising scorer's round-0 set.
+const GENERALISING_VOCABULARY_ROWS: usize = 8;
 
 /// The recipe: sizes, rounds and budgets (what `--help` and the manifest report).
 #[derive(Debug, Clone)]
@@ -77,16 +81,24 @@ pub fn dataset(kind: &str, split: Split, subset: Subset, n_scenes: usize) -> Dat
         }
     } else {
         DatasetConfig {
-            from_vocabulary: 0,
+            // A few vocabulary entries per scene: the generalising scorer is every planner's
+            // reward, a fixed-vocabulary planner's too, so it must judge such trajectories.
+            from_vocabulary: GENERALISING_VOCABULARY_ROWS,
             bases: PerturbationBases::Imitation {
                 proposals: IMITATION_PROPOSALS,
                 flaws: ImitationFlaws::default(),
                 seed: TRAIN_PLANNER_SEED,
             },
-            control_perturbations: 10,
+            control_perturbations: 8,
             search_samples: 16,
             hard_negatives: 8,
-            position_perturbations: PER_SCENE - IMITATION_PROPOSALS - 10 - 16 - 8 - 1,
+            position_perturbations: PER_SCENE
+                - GENERALISING_VOCABULARY_ROWS
+                - IMITATION_PROPOSALS
+                - 8
+                - 16
+                - 8
+                - 1,
             include_expert: true,
             ..common
         }

@@ -292,6 +292,59 @@ enum PlannerKind {
     Single,
 }
 
+/// Which part of the run to do: the scenes' subset and the planners' tables. The page's run
+/// is [`Selection::PAGE`] (every table, test scenes); settings are chosen on `Val` scenes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Selection {
+    /// Where the scenes come from.
+    pub subset: Subset,
+    /// Tables on the imitation planner (the gain tables, the component table, the M/K/E grid).
+    pub imitation: bool,
+    /// The fixed-vocabulary planner's gain tables.
+    pub vocabulary: bool,
+    /// The single-trajectory planner's gain tables.
+    pub single: bool,
+}
+
+impl Selection {
+    /// The whole page on the test subsets.
+    pub const PAGE: Self = Self {
+        subset: Subset::Test,
+        imitation: true,
+        vocabulary: true,
+        single: true,
+    };
+
+    /// Only these planners' tables (`imitation`, `vocabulary`, `single`), on `subset`.
+    pub fn planners(subset: Subset, names: &[String]) -> Result<Self> {
+        let mut selection = Self {
+            subset,
+            imitation: names.is_empty(),
+            vocabulary: names.is_empty(),
+            single: names.is_empty(),
+        };
+        for name in names {
+            match name.as_str() {
+                "imitation" => selection.imitation = true,
+                "vocabulary" => selection.vocabulary = true,
+                "single" => selection.single = true,
+                other => anyhow::bail!(
+                    "unknown planner {other:?}: expected imitation, vocabulary or single"
+                ),
+            }
+        }
+        Ok(selection)
+    }
+
+    fn has(&self, planner: PlannerKind) -> bool {
+        match planner {
+            PlannerKind::Imitation => self.imitation,
+            PlannerKind::Vocabulary => self.vocabulary,
+            PlannerKind::Single => self.single,
+        }
+    }
+}
+
 /// One table of the page: a title, a split, a planner and its rows.
 struct TableSpec {
     title: &'static str,
@@ -545,16 +598,17 @@ struct SplitRun<'a> {
 }
 
 impl<'a> SplitRun<'a> {
-    /// The scenes of `shard` among the first `scenes` of the split's test subset.
+    /// The scenes of `shard` among the first `scenes` of the split's `subset`.
     fn new(
         root: &Path,
         split: Split,
+        subset: Subset,
         scenes: usize,
         shard: Shard,
         vocabulary: &'a mut Option<Arc<Vocabulary>>,
     ) -> Result<Self> {
         let (_, weights) = metric_of(split);
-        let benchmark = Benchmark::subset(split, Subset::Test, scenes);
+        let benchmark = Benchmark::subset(split, subset, scenes);
         let scenes = shard
             .scenes(scenes)
             .into_par_iter()
@@ -613,9 +667,10 @@ impl<'a> SplitRun<'a> {
 /// whichever other scenes run with it, so the shards' records merged are the whole run's.
 fn run_plan(
     root: &Path,
-    plan: &[TableSpec],
+    plan: &[&TableSpec],
     scenes: usize,
     shard: Shard,
+    subset: Subset,
 ) -> Result<Vec<SceneRecord>> {
     let progress = Progress::new(plan.iter().map(|t| t.variants.len()).sum());
     let mut vocabulary = None;
@@ -628,6 +683,7 @@ fn run_plan(
             current = Some(SplitRun::new(
                 root,
                 spec.split,
+                subset,
                 scenes,
                 shard,
                 &mut vocabulary,
@@ -653,6 +709,7 @@ fn run_plan(
                     planner: frames.planner.clone(),
                     row_no,
                     variant: variant.name.clone(),
+                    subset: format!("{subset:?}"),
                     scene_index: scene.id.index,
                     scenes: scenes as u64,
                     scene_seed: scene.id.seed,
@@ -685,11 +742,32 @@ fn run_plan(
     Ok(records)
 }
 
-/// Runs every table of the page on the scenes of `shard` among `scenes` test scenes per split;
-/// returns the per-scene records (table, row, scene order). [`markdown`] turns them into the
-/// page; [`merge`] combines the records of several shards first.
-pub fn ablate_records(root: &Path, scenes: usize, shard: Shard) -> Result<Vec<SceneRecord>> {
-    run_plan(root, &full_plan(), scenes, shard)
+/// Runs the selected tables of the page on the scenes of `shard` among the first `scenes` of
+/// each split's subset; returns the per-scene records (table, row, scene order; a table keeps
+/// its number in the whole page). [`markdown`] turns them into the page; [`merge`] combines
+/// the records of several shards first.
+pub fn ablate_records(
+    root: &Path,
+    scenes: usize,
+    shard: Shard,
+    selection: Selection,
+) -> Result<Vec<SceneRecord>> {
+    let plan: Vec<(usize, TableSpec)> = full_plan()
+        .into_iter()
+        .enumerate()
+        .filter(|(_, t)| selection.has(t.planner))
+        .collect();
+    let mut records = run_plan(
+        root,
+        &plan.iter().map(|(_, t)| t).collect::<Vec<_>>(),
+        scenes,
+        shard,
+        selection.subset,
+    )?;
+    for r in &mut records {
+        r.table_no = plan[r.table_no].0;
+    }
+    Ok(records)
 }
 
 /// Runs every table on `scenes` test scenes per split, writes the M/K/E figures into `dir`
@@ -702,7 +780,7 @@ pub fn ablate(
     dir: &Path,
 ) -> Result<(Vec<SceneRecord>, String)> {
     let start = Instant::now();
-    let records = ablate_records(root, scenes, Shard::WHOLE)?;
+    let records = ablate_records(root, scenes, Shard::WHOLE, Selection::PAGE)?;
     let footer = format!(
         "Machine: {machine}. Wall time of the whole run: {:.0} s.",
         start.elapsed().as_secs_f64()

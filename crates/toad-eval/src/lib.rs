@@ -20,7 +20,7 @@ pub mod synthetic;
 
 pub use ablate::{
     AblationFigures, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, IMITATION_PROPOSALS, PLANNER_SEED,
-    Reward, SceneRecord, Shard, ShardError, ablate, ablate_records, ablation_figures,
+    Reward, SceneRecord, Selection, Shard, ShardError, ablate, ablate_records, ablation_figures,
     bootstrap_interval, markdown as ablation_markdown, merge, metric_name, metric_of, read_records,
     write_csv, write_jsonl,
 };

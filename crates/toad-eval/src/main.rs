@@ -40,6 +40,13 @@ enum Cmd {
         /// Run only shard i of n (0-based) of the scenes and write its records.
         #[arg(long)]
         shard: Option<toad_eval::Shard>,
+        /// The scenes' subset: `test` for the page, `val` to choose settings on (records only,
+        /// as with --shard).
+        #[arg(long, default_value = "test", value_parser = ["val", "test"])]
+        subset: String,
+        /// Only this planner's tables (repeatable; records only, as with --shard).
+        #[arg(long, value_parser = ["imitation", "vocabulary", "single"])]
+        planner: Vec<String>,
     },
     /// Merges the records of `ablate --shard` runs (.jsonl or .csv files; every shard once) and
     /// writes docs/results/ablation.md with the merged ablation.csv and ablation.jsonl (with
@@ -156,21 +163,49 @@ fn main() -> Result<()> {
         }
         Cmd::Ablate {
             scenes,
-            shard: Some(shard),
-        } => {
-            let records = toad_eval::ablate_records(&cli.root, scenes, shard)?;
+            shard,
+            subset,
+            planner,
+        } if shard.is_some() || subset != "test" || !planner.is_empty() => {
+            let subset = if subset == "val" {
+                toad_sim::Subset::Val
+            } else {
+                toad_sim::Subset::Test
+            };
+            let selection = toad_eval::Selection::planners(subset, &planner)?;
+            let shard = shard.unwrap_or(toad_eval::Shard::WHOLE);
+            let records = toad_eval::ablate_records(&cli.root, scenes, shard, selection)?;
             let base = cli
                 .out
                 .unwrap_or_else(|| cli.root.join("target/ablate/ablation.md"));
             let stem = base.file_stem().unwrap_or_default().to_string_lossy();
-            let path = |ext: &str| base.with_file_name(format!("{stem}.{}.{ext}", shard.tag()));
+            let mut tag = shard.tag();
+            if subset == toad_sim::Subset::Val {
+                tag = format!("val.{tag}");
+            }
+            if !planner.is_empty() {
+                tag = format!("{}.{tag}", planner.join("-"));
+            }
+            let path = |ext: &str| base.with_file_name(format!("{stem}.{tag}.{ext}"));
             toad_eval::write_csv(&path("csv"), &records)?;
-            return toad_eval::write_jsonl(&path("jsonl"), &records);
+            toad_eval::write_jsonl(&path("jsonl"), &records)?;
+            if shard == toad_eval::Shard::WHOLE {
+                // All scenes of a selection: its tables, for reading (not the page).
+                let footer = format!(
+                    "Selected tables only (`--subset`, `--planner`), on {}.",
+                    cli.machine
+                );
+                let page = toad_eval::ablation_markdown(
+                    &records,
+                    &footer,
+                    &toad_eval::AblationFigures::default(),
+                )?;
+                std::fs::write(path("md"), page)
+                    .with_context(|| format!("writing {}", path("md").display()))?;
+            }
+            return Ok(());
         }
-        Cmd::Ablate {
-            scenes,
-            shard: None,
-        } => {
+        Cmd::Ablate { scenes, .. } => {
             let path = cli
                 .out
                 .clone()

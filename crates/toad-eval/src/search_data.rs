@@ -33,10 +33,15 @@ use crate::quality::{SceneQuality, evaluate_set, summarise};
 pub const ROWS_PER_SCENE: usize = 64;
 /// Of those, the samples the scorer rated highest.
 const TOP_ROWS: usize = 23;
+/// On vocabulary scenes, also the vocabulary entries the scorer rates best: the trajectories
+/// re-scoring the vocabulary with it would pick, and where a fixed-vocabulary planner's search
+/// starts (its optimistic errors there cost the most).
+const VOCABULARY_TOP_ROWS: usize = 8;
 /// Row sources in the written file (toad-sim's export uses 0–7).
 const SOURCE_TOP: i64 = 8;
 const SOURCE_RANDOM: i64 = 9;
 const SOURCE_RESULT: i64 = 10;
+const SOURCE_VOCABULARY_TOP: i64 = 11;
 
 /// What one `search-data` run does.
 #[derive(Debug, Clone)]
@@ -70,11 +75,18 @@ fn planner_of(index: usize) -> &'static str {
     }
 }
 
-/// One scene's search: the proposals, every trajectory scored, with its score, and the result.
+/// One scene's search: every trajectory scored, with its score, and the result.
 struct Searched {
     samples: Vec<Trajectory>,
     scores: Vec<f64>,
     result: Trajectory,
+}
+
+/// Where a scene's search starts, and the planner-side rows kept besides its samples.
+struct Start {
+    proposals: Proposals,
+    /// The vocabulary entries the scorer rates best (vocabulary scenes only), best first.
+    vocabulary_top: Vec<Trajectory>,
 }
 
 fn search(
@@ -114,9 +126,10 @@ fn proposals_for(
     scene: &SceneEval,
     vocabulary: &Vocabulary,
     planner_seed: u64,
-) -> Result<Proposals> {
+) -> Result<Start> {
     let flaws = ImitationFlaws::default();
-    Ok(match planner_of(index) {
+    let mut vocabulary_top = Vec::new();
+    let proposals = match planner_of(index) {
         "imitation" => {
             // The imitation planner's proposals, ranked by the scorer being trained (as the
             // ablation's planner ranks with the generalising scorer).
@@ -147,6 +160,10 @@ fn proposals_for(
             scorer.score(&features, TrajectoryBatch::new(&poses, 8)?, &mut scores)?;
             let mut order: Vec<usize> = (0..scores.len()).collect();
             order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
+            vocabulary_top = order[..VOCABULARY_TOP_ROWS]
+                .iter()
+                .map(|&i| vocabulary.trajectories()[i].clone())
+                .collect();
             Proposals {
                 trajectories: order[..ROWS_PER_SCENE]
                     .iter()
@@ -155,11 +172,20 @@ fn proposals_for(
                 base: 0,
             }
         }
+    };
+    Ok(Start {
+        proposals,
+        vocabulary_top,
     })
 }
 
-/// The rows kept of one search: its result, the top-rated samples, a uniform draw of the rest.
-fn pick_rows(searched: &Searched, seed: u64) -> Vec<(i64, Trajectory)> {
+/// The rows kept of one search: its result, the vocabulary entries rated best (if any), the
+/// top-rated samples, a uniform draw of the rest.
+fn pick_rows(
+    searched: &Searched,
+    vocabulary_top: &[Trajectory],
+    seed: u64,
+) -> Vec<(i64, Trajectory)> {
     let mut order: Vec<usize> = (0..searched.samples.len()).collect();
     // Highest score first; non-finite scores last.
     order.sort_by(|&a, &b| {
@@ -170,6 +196,11 @@ fn pick_rows(searched: &Searched, seed: u64) -> Vec<(i64, Trajectory)> {
         }
     });
     let mut rows = vec![(SOURCE_RESULT, searched.result.clone())];
+    rows.extend(
+        vocabulary_top
+            .iter()
+            .map(|t| (SOURCE_VOCABULARY_TOP, t.clone())),
+    );
     let top = TOP_ROWS.min(order.len());
     rows.extend(
         order[..top]
@@ -211,10 +242,10 @@ fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Re
             || SceneScorer::load(&cfg.module, None, weights, cfg.perception_seed),
             |scorer, (i, scene)| -> Result<(SceneRows, Option<SceneQuality>)> {
                 let scorer = scorer.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
-                let proposals = proposals_for(i, scorer, scene, vocabulary, cfg.planner_seed)?;
+                let start = proposals_for(i, scorer, scene, vocabulary, cfg.planner_seed)?;
                 let iterations = if planner_of(i) == "vocabulary" { 10 } else { 5 };
-                let searched = search(scorer, scene, &proposals, iterations)?;
-                let rows = pick_rows(&searched, scene.id.seed ^ 0x5EA4);
+                let searched = search(scorer, scene, &start.proposals, iterations)?;
+                let rows = pick_rows(&searched, &start.vocabulary_top, scene.id.seed ^ 0x5EA4);
                 let labelled = SceneRows::label(scene, cfg.perception_seed, &rows)?;
                 let eval = if evaluate {
                     let poses: Vec<Pose> = searched
@@ -252,10 +283,12 @@ pub fn search_data(cfg: &SearchData) -> Result<()> {
             meta.insert(
                 "rows".into(),
                 format!(
-                    "per scene: the search's result (source {SOURCE_RESULT}), the {TOP_ROWS} \
-                     samples the scorer rated highest (source {SOURCE_TOP}), a uniform draw of \
-                     the rest (source {SOURCE_RANDOM}); planners by scene index mod 4: \
-                     imitation, imitation, single, vocabulary top-64"
+                    "per scene: the search's result (source {SOURCE_RESULT}), on vocabulary \
+                     scenes the {VOCABULARY_TOP_ROWS} vocabulary entries the scorer rates best \
+                     (source {SOURCE_VOCABULARY_TOP}), the {TOP_ROWS} samples the scorer rated \
+                     highest (source {SOURCE_TOP}), a uniform draw of the rest (source \
+                     {SOURCE_RANDOM}); planners by scene index mod 4: imitation, imitation, \
+                     single, vocabulary top-64"
                 )
                 .into(),
             );

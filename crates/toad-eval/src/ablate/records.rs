@@ -26,7 +26,9 @@ pub struct SceneRecord {
     pub row_no: usize,
     /// The row's name.
     pub variant: String,
-    /// The scene's index in the split's test subset.
+    /// The subset the scenes come from (`Test`, or `Val` where settings are being chosen).
+    pub subset: String,
+    /// The scene's index in the split's subset.
     pub scene_index: u64,
     /// The run's scenes per split (`--scenes`; a shard holds some of them).
     pub scenes: u64,
@@ -244,6 +246,13 @@ pub fn merge(mut records: Vec<SceneRecord>) -> Result<Vec<SceneRecord>> {
     if records.is_empty() {
         bail!("no records to merge: pass the .jsonl or .csv files the shards wrote");
     }
+    if let Some(other) = records.iter().find(|r| r.subset != records[0].subset) {
+        bail!(
+            "the records mix the {} and {} subsets: merge the shards of one run",
+            records[0].subset,
+            other.subset
+        );
+    }
     records.sort_by_key(SceneRecord::key);
     for pair in records.windows(2) {
         if pair[0].key() == pair[1].key() {
@@ -324,6 +333,7 @@ mod tests {
             scene_index: scene,
             scenes: 4,
             scene_seed: u64::MAX - scene,
+            subset: "Test".into(),
             family: "CutIn".into(),
             score: 0.1 * scene as f64 + 0.01 * row_no as f64 + 1.0 / 3.0,
             nc: 1.0,

@@ -149,9 +149,10 @@ fn table(
     writeln!(out, "### {}\n", first.table)?;
     writeln!(
         out,
-        "Planner: {}, split: {}-like (test subset), {} scenes.\n",
+        "Planner: {}, split: {}-like ({} subset), {} scenes.\n",
         first.planner,
         first.split,
+        first.subset.to_lowercase(),
         vanilla.per_scene.len()
     )?;
     writeln!(

@@ -129,6 +129,7 @@ fn synthetic(row_no: usize, scene: u64, score: f64) -> SceneRecord {
         scene_index: scene,
         scenes: 20,
         scene_seed: scene,
+        subset: "Test".into(),
         family: "CutIn".into(),
         score,
         nc: 1.0,
