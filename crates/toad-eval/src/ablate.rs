@@ -16,6 +16,7 @@
 //! [`stats`]. A run can be split into shards of the scenes ([`Shard`]: scene k in shard
 //! k mod n), whose records [`merge`] combines into the whole run's.
 
+mod evolution;
 mod figures;
 mod records;
 mod render;
@@ -41,6 +42,7 @@ use toad_sim::{
 use crate::learned::{Learned, PooledRanker, ScorerPool, WEIGHTS_V1, WEIGHTS_V2};
 use crate::reference::noisy_oracle;
 
+pub use evolution::{cem_evolution, pick_scenes};
 pub use figures::{AblationFigures, SWEEP_TABLE, ablation_figures};
 pub use records::{
     SceneRecord, Shard, ShardError, finite, merge, read_records, write_csv, write_jsonl,
@@ -102,6 +104,8 @@ fn vanilla() -> Variant {
 }
 
 const GENERALISING: Reward = Reward::Learned(Learned::Generalising);
+/// The name of a gain table's TOAD row (the paper's setting, the generalising scorer).
+pub(crate) const TOAD_ROW: &str = "**+ TOAD (search w/ generalising scorer)**";
 const VOCABULARY: Reward = Reward::Learned(Learned::Vocabulary);
 
 /// Tab. 2's rows for a planner whose TOAD setting is `toad`.
@@ -144,11 +148,7 @@ fn gain_rows(toad: &ToadConfig, with_rescoring: bool) -> Vec<Variant> {
             toad.clone(),
             VOCABULARY,
         ),
-        row(
-            "**+ TOAD (search w/ generalising scorer)**",
-            toad.clone(),
-            GENERALISING,
-        ),
+        row(TOAD_ROW, toad.clone(), GENERALISING),
         row(
             "+ TOAD, one member of the ensemble (N = 1)",
             toad.clone(),
@@ -391,6 +391,19 @@ fn full_plan() -> Vec<TableSpec> {
         }
     }
     plan
+}
+
+/// The tables' imitation planner: its proposals ranked by the generalising scorer of `pool`.
+fn imitation_planner(pool: &Arc<ScorerPool>) -> ImitationPlanner {
+    ImitationPlanner {
+        proposals: IMITATION_PROPOSALS,
+        flaws: ImitationFlaws::default(),
+        ranker: Box::new(PooledRanker {
+            pool: Arc::clone(pool),
+            which: Learned::Generalising,
+        }),
+        seed: PLANNER_SEED,
+    }
 }
 
 /// Scenes of a split with one planner's proposals for each.
@@ -636,12 +649,7 @@ impl<'a> SplitRun<'a> {
         let flaws = ImitationFlaws::default();
         let (split, scenes) = (self.split, &self.scenes);
         let frames = match kind {
-            PlannerKind::Imitation => plan_all(split, scenes, || ImitationPlanner {
-                proposals: IMITATION_PROPOSALS,
-                flaws,
-                ranker: ranker(Learned::Generalising),
-                seed: PLANNER_SEED,
-            })?,
+            PlannerKind::Imitation => plan_all(split, scenes, || imitation_planner(&self.pool))?,
             PlannerKind::Vocabulary => {
                 let vocabulary = match self.vocabulary {
                     Some(v) => Arc::clone(v),
@@ -785,7 +793,8 @@ pub fn ablate(
         "Machine: {machine}. Wall time of the whole run: {:.0} s.",
         start.elapsed().as_secs_f64()
     );
-    let figures = ablation_figures(&records, dir)?;
+    let mut figures = ablation_figures(&records, dir)?;
+    (figures.evolution, figures.notes) = cem_evolution(root, &records, dir)?;
     for w in figures.warnings() {
         eprintln!("warning: {w}");
     }

@@ -21,8 +21,8 @@ pub mod synthetic;
 pub use ablate::{
     AblationFigures, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, IMITATION_PROPOSALS, PLANNER_SEED,
     Reward, SceneRecord, Selection, Shard, ShardError, ablate, ablate_records, ablation_figures,
-    bootstrap_interval, markdown as ablation_markdown, merge, metric_name, metric_of, read_records,
-    write_csv, write_jsonl,
+    bootstrap_interval, cem_evolution, markdown as ablation_markdown, merge, metric_name,
+    metric_of, pick_scenes, read_records, write_csv, write_jsonl,
 };
 pub use learned::{
     Learned, LearnedRanker, PooledRanker, Recording, SceneScorer, ScorerPool, TRAINED_SET_SIZE,

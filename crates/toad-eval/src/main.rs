@@ -231,7 +231,9 @@ fn main() -> Result<()> {
                 .out
                 .clone()
                 .unwrap_or_else(|| cli.root.join("docs/results/ablation.md"));
-            let figures = toad_eval::ablation_figures(&records, &page_dir(&path))?;
+            let mut figures = toad_eval::ablation_figures(&records, &page_dir(&path))?;
+            (figures.evolution, figures.notes) =
+                toad_eval::cem_evolution(&cli.root, &records, &page_dir(&path))?;
             for w in figures.warnings() {
                 eprintln!("warning: {w}");
             }

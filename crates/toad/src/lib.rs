@@ -43,6 +43,7 @@ mod population_pass;
 mod problem;
 mod search;
 mod space;
+mod trace;
 
 pub use baseline::{rescore, smooth};
 
@@ -61,6 +62,7 @@ pub use error::ToadError;
 pub use lockstep::{FrameRequest, Optimizer};
 pub use outcome::{Choice, Outcome};
 pub use problem::Problem;
+pub use trace::{IterationTrace, SearchTrace};
 
 pub use toad_cem::IterationStats;
 pub use toad_kin::{

@@ -12,7 +12,7 @@ use toad_reward::{RewardError, Scorer, TrajectoryBatch};
 
 use crate::deadline::{Budget, Clock, CostMemory, Stop, SystemClock};
 use crate::search::FrameSearch;
-use crate::{Outcome, Problem, ToadConfig, ToadError};
+use crate::{IterationTrace, Outcome, Problem, SearchTrace, ToadConfig, ToadError};
 
 /// One frame of a multi-frame call: its scorer features, its problem and its sampler seed.
 #[derive(Debug)]
@@ -82,6 +82,29 @@ impl Optimizer {
             .expect("one result per frame")
     }
 
+    /// [`Self::optimize`], also returning what each iteration did (its samples, their scores
+    /// and J, the elites, where μ moved): the same outcome, bit for bit, as the untraced call.
+    /// Copies every sample, so it allocates per iteration: for pictures and debugging, not for
+    /// the planning loop.
+    pub fn optimize_traced<S: Scorer>(
+        &mut self,
+        scorer: &mut S,
+        features: &S::Features,
+        problem: &Problem<'_>,
+    ) -> Result<(Outcome, SearchTrace), ToadError> {
+        let request = [FrameRequest {
+            features,
+            problem: *problem,
+            seed: self.config.seed,
+        }];
+        let mut trace = SearchTrace::default();
+        let outcome = self
+            .run(scorer, &request, Some(&mut trace))
+            .pop()
+            .expect("one result per frame")?;
+        Ok((outcome, trace))
+    }
+
     /// Optimises B frames in lockstep, one scorer call per iteration for all B×M samples.
     /// Each frame succeeds or fails on its own; all frames must share n_p.
     pub fn optimize_frames<S: Scorer>(
@@ -89,6 +112,17 @@ impl Optimizer {
         scorer: &mut S,
         requests: &[FrameRequest<'_, S::Features>],
     ) -> Vec<Result<Outcome, ToadError>> {
+        self.run(scorer, requests, None)
+    }
+
+    /// The lockstep loop; `trace` (single-frame calls only) records frame 0's iterations.
+    fn run<S: Scorer>(
+        &mut self,
+        scorer: &mut S,
+        requests: &[FrameRequest<'_, S::Features>],
+        mut trace: Option<&mut SearchTrace>,
+    ) -> Vec<Result<Outcome, ToadError>> {
+        debug_assert!(trace.is_none() || requests.len() == 1);
         let clock = Arc::clone(&self.clock);
         let start = clock.now();
         let config = &self.config;
@@ -151,6 +185,9 @@ impl Optimizer {
         );
         let mut scorer_error = None;
         let mut stop = Stop::Completed;
+        if let Some(trace) = trace.as_deref_mut() {
+            trace.initial_mean = Some(self.frames[live[0]].mean_trajectory(config));
+        }
         // Steps 2–4, K times (under a deadline, only while an iteration and step 5 fit).
         for _k in 0..config.iterations {
             let began = clock.now();
@@ -172,6 +209,21 @@ impl Optimizer {
                 if let Err(e) = self.frames[b].refit(config, scores) {
                     errors[b] = Some(e);
                 }
+            }
+            if let Some(trace) = trace.as_deref_mut() {
+                let frame = &mut self.frames[live[0]];
+                let (values, elites) = frame.last_ranking();
+                let (values, elites) = (values.to_vec(), elites.to_vec());
+                trace.iterations.push(IterationTrace {
+                    samples: self.batch_poses[..m * n]
+                        .chunks_exact(n)
+                        .map(|p| toad_kin::Trajectory::new(p.to_vec()))
+                        .collect(),
+                    scores: self.batch_scores[..m].to_vec(),
+                    values,
+                    elites,
+                    mean: frame.mean_trajectory(config),
+                });
             }
             budget.record_iteration(clock.now().saturating_sub(began));
         }

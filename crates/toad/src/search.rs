@@ -180,6 +180,29 @@ impl FrameSearch {
         Ok(())
     }
 
+    /// BM(clamp(μ)) of the current mean (for a trace; the buffers it uses are rewritten by
+    /// [`Self::candidates`]).
+    pub fn mean_trajectory(&mut self, config: &ToadConfig) -> Trajectory {
+        let dynamics = self.dynamics.as_ref().expect("initialised");
+        let mean = self.cem.as_ref().expect("initialised").mean();
+        let mut poses = vec![Pose::default(); self.mean_controls.len()];
+        space::of(config.space).decode_mean(
+            config,
+            dynamics,
+            mean,
+            &mut poses,
+            &mut self.mean_controls,
+            &mut self.mean_speeds,
+        );
+        Trajectory::new(poses)
+    }
+
+    /// The last refit's J per sample and its elites, best first (for a trace).
+    pub fn last_ranking(&self) -> (&[f64], &[usize]) {
+        let cem = self.cem.as_ref().expect("initialised");
+        (&self.values, cem.elite_indices())
+    }
+
     /// Step 5's candidates, written into `poses`: row 0 τ_mean = BM(clamp(μ_K), v0), row 1 τ_base.
     pub fn candidates(&mut self, config: &ToadConfig, problem: &Problem<'_>, poses: &mut [Pose]) {
         let dynamics = self.dynamics.as_ref().expect("initialised");

@@ -1,5 +1,6 @@
 //! Laws over many random cases: never worse than the base (whatever the scorer does), B frames in
-//! lockstep equal B single calls bit for bit, and bad input is a typed error.
+//! lockstep equal B single calls bit for bit, a traced call equals the plain one and its trace
+//! is the search's own record, and bad input is a typed error.
 mod common;
 
 use common::{fan, same_bits};
@@ -133,6 +134,47 @@ proptest! {
         } else {
             prop_assert!(out.mean_value.is_finite());
             prop_assert!(out.trajectory.poses().iter().all(Pose::is_finite));
+        }
+    }
+
+    #[test]
+    fn a_traced_search_equals_the_plain_one_and_records_each_iteration(
+        config in config_strategy(),
+        scorer in hostile_strategy(),
+        v0 in 0.0f64..25.0,
+        count in 1usize..8,
+        seed in 0u64..10_000,
+    ) {
+        let proposals = fan(v0, count, 1.0, 0.05, seed);
+        let problem = Problem::new(&proposals, 0, v0);
+        let plain = Optimizer::new(config.clone()).unwrap()
+            .optimize(&mut scorer.clone(), &(), &problem).unwrap();
+        let (traced, trace) = Optimizer::new(config.clone()).unwrap()
+            .optimize_traced(&mut scorer.clone(), &(), &problem).unwrap();
+        prop_assert!(same_bits(plain.trajectory.poses(), traced.trajectory.poses()));
+        prop_assert_eq!(plain.choice, traced.choice);
+        prop_assert_eq!(plain.mean_value.to_bits(), traced.mean_value.to_bits());
+        prop_assert_eq!(trace.iterations.len(), plain.iterations.len());
+        prop_assert_eq!(trace.iterations.len(), config.iterations);
+        prop_assert!(trace.initial_mean.is_some());
+        for (it, stats) in trace.iterations.iter().zip(&plain.iterations) {
+            prop_assert_eq!(it.samples.len(), config.samples);
+            prop_assert_eq!(it.elites.len(), config.elites);
+            // The scores are the scorer's for those very samples.
+            for (t, &s) in it.samples.iter().zip(&it.scores) {
+                prop_assert_eq!(scorer.rate(t.poses()).to_bits(), s.to_bits());
+            }
+            // The elites are the top E by J, the best first: the search's own best row.
+            prop_assert_eq!(it.elites[0], stats.best_index);
+            prop_assert_eq!(it.values[it.elites[0]].to_bits(), stats.best_value.to_bits());
+            let weakest = it.values[it.elites[config.elites - 1]];
+            let above = it.values.iter().filter(|&&v| v.is_finite() && weakest.is_finite() && v > weakest).count();
+            prop_assert!(above < config.elites, "{above} samples beat the weakest elite");
+        }
+        // The last iteration's mean is the τ_mean the selection scored.
+        if traced.choice == Choice::Mean {
+            let last = &trace.iterations.last().unwrap().mean;
+            prop_assert!(same_bits(last.poses(), traced.trajectory.poses()));
         }
     }
 

@@ -188,40 +188,63 @@ pub struct AblationFigures {
     pub sweeps: Option<PlotFiles>,
     /// `ablation_cost.{svg,png}`.
     pub cost: Option<PlotFiles>,
+    /// `cem_evolution.{svg,png}` (drawn by searching again, [`super::cem_evolution`]).
+    pub evolution: Option<PlotFiles>,
+    /// What drawing the figures noticed (a rerun that did not reproduce its record).
+    pub notes: Vec<String>,
 }
 
 impl AblationFigures {
     /// The Markdown image links (relative to the page, which is in the figures' directory),
     /// one paragraph per written figure; empty when none was written.
     pub fn markdown(&self) -> String {
-        let name = |p: &Path| {
-            p.file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default()
-        };
-        let mut out = String::new();
-        for (files, alt) in [
+        links([
             (&self.sweeps, "metric against M, K and E"),
             (&self.cost, "metric against ms / frame"),
-        ] {
-            let Some(files) = files else { continue };
-            let svg = name(&files.svg);
-            match &files.png {
-                Some(png) => out.push_str(&format!("![{alt}]({}) ([SVG]({svg}))\n\n", name(png))),
-                None => out.push_str(&format!("![{alt}]({svg})\n\n")),
-            }
-        }
-        out
+        ])
     }
 
-    /// Why a PNG is missing, per figure written without one.
+    /// The CEM-evolution figure's link with a line on what it shows; empty when not drawn.
+    pub fn evolution_markdown(&self) -> String {
+        if self.evolution.is_none() {
+            return String::new();
+        }
+        format!(
+            "TOAD's search on three scenes of this table (the two largest gains and the largest \
+             loss), searched again with the table's planner, reward and seed: the proposals, \
+             then per iteration the samples, the elites and where the mean moved, and τ*.\n\n{}",
+            links([(&self.evolution, "the CEM's evolution on three scenes")])
+        )
+    }
+
+    /// Why a PNG is missing, per figure written without one, and the figures' notes.
     pub fn warnings(&self) -> Vec<&str> {
-        [&self.sweeps, &self.cost]
+        [&self.sweeps, &self.cost, &self.evolution]
             .into_iter()
             .flatten()
             .filter_map(|f| f.warning.as_deref())
+            .chain(self.notes.iter().map(String::as_str))
             .collect()
     }
+}
+
+/// Markdown image links (relative to the page), one paragraph per written figure.
+fn links<const N: usize>(figures: [(&Option<PlotFiles>, &str); N]) -> String {
+    let name = |p: &Path| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    let mut out = String::new();
+    for (files, alt) in figures {
+        let Some(files) = files else { continue };
+        let svg = name(&files.svg);
+        match &files.png {
+            Some(png) => out.push_str(&format!("![{alt}]({}) ([SVG]({svg}))\n\n", name(png))),
+            None => out.push_str(&format!("![{alt}]({svg})\n\n")),
+        }
+    }
+    out
 }
 
 /// Writes the M/K/E figures of `records` into `dir` (the page's directory): the sweeps figure

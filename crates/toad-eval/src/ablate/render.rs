@@ -127,6 +127,9 @@ pub fn markdown(
         if first.table == SWEEP_TABLE {
             out.push_str(&figures.markdown());
         }
+        if super::evolution::is_drawn_from(first) {
+            out.push_str(&figures.evolution_markdown());
+        }
     }
     writeln!(out, "{footer}")?;
     Ok(out)

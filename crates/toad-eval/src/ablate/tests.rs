@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use super::*;
+use crate::plot::PlotFiles;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -54,15 +55,17 @@ fn untimed(mut records: Vec<SceneRecord>) -> Vec<SceneRecord> {
 fn two_shards_merged_equal_the_whole_run() {
     let scenes = 3;
     let plan = small_plan();
-    let whole = untimed(run_plan(&root(), &plan, scenes, Shard::WHOLE).unwrap());
+    let plan: Vec<&TableSpec> = plan.iter().collect();
+    let run = |shard| run_plan(&root(), &plan, scenes, shard, Subset::Test);
+    let whole = untimed(run(Shard::WHOLE).unwrap());
     // Shard 0 (scenes 0 and 2) on the default pool, shard 1 (scene 1) on one thread: neither
     // the other scenes nor the parallelism may change a scene's records.
-    let first = run_plan(&root(), &plan, scenes, Shard::new(0, 2).unwrap()).unwrap();
+    let first = run(Shard::new(0, 2).unwrap()).unwrap();
     let second = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
         .unwrap()
-        .install(|| run_plan(&root(), &plan, scenes, Shard::new(1, 2).unwrap()))
+        .install(|| run(Shard::new(1, 2).unwrap()))
         .unwrap();
     assert!(first.iter().all(|r| r.scene_index != 1));
     assert!(second.iter().all(|r| r.scene_index == 1));
@@ -276,4 +279,45 @@ fn the_sweep_figures_are_drawn_from_the_records_and_linked_only_when_written() {
     );
     assert!(!empty.exists());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_cem_evolution_figure_is_linked_under_the_table_it_was_drawn_from() {
+    // Two gain tables on the imitation planner, one per split: the figure's scenes come from
+    // the navhard-like one, so its link goes there and nowhere else.
+    let mut records = Vec::new();
+    for (table_no, split) in [(0, "Navhard"), (1, "Navtest")] {
+        for k in 0..3 {
+            for (row_no, variant) in [(0, "vanilla"), (1, TOAD_ROW)] {
+                records.push(SceneRecord {
+                    table_no,
+                    table: GAIN.into(),
+                    split: split.into(),
+                    planner: "imitation".into(),
+                    row_no,
+                    variant: variant.into(),
+                    ..synthetic(0, k, 0.5 + 0.1 * row_no as f64)
+                });
+            }
+        }
+    }
+    let png = PathBuf::from("somewhere/cem_evolution.png");
+    let figures = AblationFigures {
+        evolution: Some(PlotFiles {
+            svg: png.with_extension("svg"),
+            png: Some(png),
+            warning: None,
+        }),
+        ..AblationFigures::default()
+    };
+    let page = markdown(&records, "end", &figures).unwrap();
+    let link =
+        "![the CEM's evolution on three scenes](cem_evolution.png) ([SVG](cem_evolution.svg))";
+    assert_eq!(page.matches(link).count(), 1, "{page}");
+    let navhard = page.find("## EPDMS: Navhard-like split").unwrap();
+    let navtest = page.find("## EPDMS: Navtest-like split").unwrap();
+    let at = page.find(link).unwrap();
+    assert!(navhard < at && at < navtest, "{page}");
+    let bare = markdown(&records, "end", &AblationFigures::default()).unwrap();
+    assert!(!bare.contains("cem_evolution"));
 }
