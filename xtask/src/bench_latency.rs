@@ -216,23 +216,28 @@ pub fn libraries_only(root: &Path, quick: bool) -> Result<()> {
     run_choice_benches(root, quick)?;
     let path = root.join("docs/performance.md");
     let doc = fs::read_to_string(&path).with_context(|| format!("no {}", path.display()))?;
-    let section = choices_section(root)?;
-    let doc = match doc.find(CHOICES_HEADING) {
+    let doc = replace_section(&doc, CHOICES_HEADING, &choices_section(root)?);
+    fs::write(&path, doc)?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+/// `doc` with the section under `heading` (up to the next `## `) replaced by `section`, or with
+/// `section` appended when there is no such heading.
+pub fn replace_section(doc: &str, heading: &str, section: &str) -> String {
+    match doc.find(heading) {
         Some(start) => {
-            let rest = &doc[start + CHOICES_HEADING.len()..];
+            let rest = &doc[start + heading.len()..];
             let end = rest
                 .find("\n## ")
-                .map_or(doc.len(), |i| start + CHOICES_HEADING.len() + i + 1);
+                .map_or(doc.len(), |i| start + heading.len() + i + 1);
             format!("{}{section}{}", &doc[..start], &doc[end..])
         }
         None => format!(
             "{}\n{section}",
             doc.trim_end_matches('\n').to_owned() + "\n"
         ),
-    };
-    fs::write(&path, doc)?;
-    println!("wrote {}", path.display());
-    Ok(())
+    }
 }
 
 fn run_choice_benches(root: &Path, quick: bool) -> Result<()> {
@@ -549,8 +554,10 @@ fn report(root: &Path) -> Result<()> {
          B frames optimised together, K = 5, M = 64, 16 proposals each: every iteration makes one\n\
          `forward_frames` call for all B × 64 samples. The bf16 head (fixtures/scorers/make_bf16.py)\n\
          runs its network in bfloat16 and aggregates the scores in float32.\n\n{frames}\n\
-         {choices}",
+         {choices}\
+         {ablation}",
         choices = choices_section(root)?,
+        ablation = crate::ablation_cost::section(root)?,
     );
     let path = root.join("docs/performance.md");
     fs::write(&path, doc)?;

@@ -92,7 +92,9 @@ pub fn ablate(
         &[],
         "docs/results/ablation.md",
         isa_check,
-    )
+    )?;
+    // The run's cost, from the page and records just written.
+    crate::ablation_cost::refresh(root)
 }
 
 /// Shards' records → docs/results/ablation.{md,csv,jsonl}.
@@ -111,7 +113,8 @@ pub fn ablate_merge(root: &Path, files: &[PathBuf]) -> Result<()> {
         }
         args.push(path.display().to_string());
     }
-    toad_eval(root, &args, false)
+    toad_eval(root, &args, false)?;
+    crate::ablation_cost::refresh(root)
 }
 
 /// Ranking quality and calibration of both learned scorers and the reward-quality curve →

@@ -1,5 +1,6 @@
 //! Project automation for toad-rs: `cargo xtask <command>` (see `cargo xtask --help`).
 
+mod ablation_cost;
 mod bench_latency;
 mod eval;
 mod fixtures;
