@@ -685,13 +685,13 @@ mod tests {
         let mut scorer = FnScorer::new(move |p: &[Pose]| {
             -(p[7].x - goal.x).powi(2) - (p[7].y - goal.y - 1.0).powi(2)
         });
-        let features = scorer.encode(&()).unwrap();
+        scorer.encode(&()).unwrap();
         let ego = &scene.ego;
         let problem = Problem::new(&proposals, 0, ego.speed.max(0.0));
         let config = ToadConfig::default();
         let (outcome, trace) = Optimizer::new(config.clone())
             .unwrap()
-            .optimize_traced(&mut scorer, &features, &problem)
+            .optimize_traced(&mut scorer, &(), &problem)
             .unwrap();
         let searched = Searched {
             caption: "a caption to find".into(),
