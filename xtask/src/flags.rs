@@ -24,7 +24,7 @@ pub enum Cmd {
     /// ablation.jsonl (one line per table, row and scene; the page is computed from them), its
     /// figures next to it (ablation_sweeps, ablation_cost, cem_evolution; .svg and .png) and the
     /// run's cost section of docs/performance.md; libtorch is installed under target/ on first
-    /// use. About 30–35 minutes at 140 test scenes per
+    /// use. About 25–35 minutes at 140 test scenes per
     /// split on 2 cores (twice that with --isa-check). With --shard i/n it runs only scene k with
     /// k mod n = i and writes only that shard's records, target/ablate/ablation.shard-i-of-n.csv
     /// and .jsonl (about 1/n of that); `cargo xtask ablate merge <files…>` then writes the page.
