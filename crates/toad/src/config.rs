@@ -143,10 +143,11 @@ impl ToadConfig {
     pub fn fixed_vocabulary() -> Self {
         Self {
             iterations: 100,
-            // Measured (docs/results/inverse.md): with the learned scorer as reward, smoothed
-            // vocabulary controls lowered the true metric on the navhard-like split by more than two
-            // standard errors while they raised it on the navtest-like one; the vocabulary keeps
-            // the exact inverse.
+            // Chosen when the generalising scorer of the time, as reward, lost more than two
+            // standard errors on the navhard-like split with smoothed vocabulary controls. The
+            // rerun with the current scorer (docs/results/inverse.md) no longer shows that loss:
+            // smoothed ρ = 0.3 is ahead of exact in all four cells. The switch waits for an
+            // ablation rerun.
             inverse: Inverse::Exact,
             ..Self::default()
         }
