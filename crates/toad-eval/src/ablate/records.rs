@@ -407,7 +407,11 @@ mod tests {
             assert_eq!(read_records(&path).unwrap(), records, "{ext}");
         }
         let csv = std::fs::read_to_string(dir.join("r.csv")).unwrap();
-        assert!(csv.starts_with("table_no,table,split,metric,planner,row_no,variant,scene_index"));
+        assert!(
+            csv.starts_with(
+                "table_no,table,split,metric,planner,row_no,variant,subset,scene_index"
+            )
+        );
         // None is an empty cell in CSV and null in JSON.
         assert!(
             csv.lines().nth(1).unwrap().contains(",,vanilla,,false,"),
