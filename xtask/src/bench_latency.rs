@@ -358,7 +358,82 @@ fn run_benches(root: &Path, quick: bool) -> Result<()> {
         "--",
     ]);
     run(&mut cmd)?;
+    // The PyTorch peer, in the venv whose torch matches libtorch (installed on first use).
+    let python = crate::fixtures::venv(root)?;
+    let python = fs::canonicalize(&python).unwrap_or(python);
+    let mut cmd = cargo(root);
+    lt.apply(&mut cmd)
+        .args(["bench", "-p", "toad-scorer-torch", "--bench", "peer"])
+        .env("TOAD_PEER_PYTHON", &python)
+        .env("TOAD_PEER_SUMMARY", root.join(PEER_SUMMARY));
+    if quick {
+        cmd.env("TOAD_PEER_BUDGET_S", "2");
+    }
+    run(&mut cmd)?;
     Ok(())
+}
+
+/// Where the peer bench (toad-scorer-torch's benches/peer.rs) leaves its medians.
+const PEER_SUMMARY: &str = "target/criterion/peer.json";
+
+/// The heads of the peer bench, by the name it reports.
+const PEER_HEADS: &[(&str, &str)] = &[
+    ("none", "no scorer (returns 0): the search work alone"),
+    ("small", "small head, float32"),
+    ("drivor", "DrivoR-size head, float32"),
+    ("drivor_bf16", "DrivoR-size head, bfloat16 network"),
+];
+
+/// The side-by-side section from the peer bench's summary (its JSON, as benches/peer.rs writes
+/// it): per head, K and B, both medians, the speed-up, and the rounds they come from.
+fn peer_section(summary: &serde_json::Value) -> Result<String> {
+    let cells = summary["cells"]
+        .as_array()
+        .context("peer summary without cells")?;
+    let mut s = String::from("## Side by side with a PyTorch loop (the reference's semantics)\n\n");
+    writeln!(
+        s,
+        "The same search written as the public TOAD code writes it (PyTorch {threads} threads, batched \
+         tensors; toad-scorer-torch's benches/reference_loop.py), driving the same TorchScript file as \
+         `Optimizer::optimize_frames` on the same frames and {proposals} proposals each, M = {samples}, \
+         E = 8. One Rust call and one PyTorch call alternate, round after round, so both see the same \
+         load; each side times its own call, and the medians are compared. Both make the same scorer \
+         calls: K of B × 64 samples (one `forward_frames` call when the head has it) and one of \
+         (τ_mean, τ_base) per frame.\n",
+        threads = summary["threads"],
+        proposals = summary["proposals"],
+        samples = summary["samples"],
+    )?;
+    writeln!(
+        s,
+        "| head | K | B | Rust per call | PyTorch per call | PyTorch / Rust | rounds |"
+    )?;
+    writeln!(s, "|---|---|---|---|---|---|---|")?;
+    for cell in cells {
+        let head = cell["head"].as_str().context("peer cell without head")?;
+        let what = PEER_HEADS
+            .iter()
+            .find(|(name, _)| *name == head)
+            .map_or(head, |(_, what)| what);
+        let get = |k: &str| {
+            cell[k]
+                .as_f64()
+                .with_context(|| format!("peer cell without {k}"))
+        };
+        let (rust, torch) = (get("rust_s")?, get("pytorch_s")?);
+        writeln!(
+            s,
+            "| {what} | {} | {} | {} | {} | {:.2}× | {} |",
+            get("iterations")?,
+            get("frames")?,
+            human(rust * 1e9),
+            human(torch * 1e9),
+            torch / rust,
+            get("rounds")?
+        )?;
+    }
+    s.push('\n');
+    Ok(s)
 }
 
 /// `count` processes that spin until killed: the load of the deadline bench's second run.
@@ -521,6 +596,13 @@ fn report(root: &Path) -> Result<()> {
             )?;
         }
     }
+    let peer_path = root.join(PEER_SUMMARY);
+    let peer: serde_json::Value = serde_json::from_str(
+        &fs::read_to_string(&peer_path)
+            .with_context(|| format!("no {} (run the peer bench)", peer_path.display()))?,
+    )
+    .with_context(|| format!("malformed {}", peer_path.display()))?;
+    let peer = peer_section(&peer)?;
     let deadline_quiet = deadline_table(root, DEADLINE_RUNS[0].1)?;
     let deadline_loaded = deadline_table(root, DEADLINE_RUNS[1].1)?;
     let doc = format!(
@@ -530,10 +612,8 @@ fn report(root: &Path) -> Result<()> {
          These machines are shared and noisy: read the ratios of figures taken in one run, not\n\
          absolute values across runs.\n\n\
          ## The search without a scorer\n\n{table}\n\
-         For scale: a PyTorch loop with the public reference's semantics (sample 64, clamp, roll out,\n\
-         comfort and anchor costs, top 8, refit; zero-cost scorer, batch 1, n_p = 8) takes 2.1 ms at\n\
-         K = 5 and 40 ms at K = 100 on these 2-core machines (measured separately on an Intel Xeon with AMX,\n\
-         2026-12-14, with PyTorch 2.15 and 2 threads; not re-run by this command).\n\n\
+         For scale, the same search in PyTorch with a scorer that returns 0 is the first rows of\n\
+         \"Side by side with a PyTorch loop\" below (measured in this run).\n\n\
          ## The deadline (ToadConfig::deadline)\n\n\
          `optimize` with K = 100 (so the budget always binds), M = 64, 8 proposals and a scorer that\n\
          busy-waits a fixed time per call, its cost configured as `iteration_estimate`; every call's\n\
@@ -554,6 +634,7 @@ fn report(root: &Path) -> Result<()> {
          B frames optimised together, K = 5, M = 64, 16 proposals each: every iteration makes one\n\
          `forward_frames` call for all B × 64 samples. The bf16 head (fixtures/scorers/make_bf16.py)\n\
          runs its network in bfloat16 and aggregates the scores in float32.\n\n{frames}\n\
+         {peer}\
          {choices}\
          {ablation}",
         choices = choices_section(root)?,
@@ -641,7 +722,7 @@ fn isa_kind(flags: &[&str]) -> &'static str {
 
 #[cfg(test)]
 mod tests {
-    use super::isa_kind;
+    use super::{isa_kind, peer_section};
 
     #[test]
     fn the_cpu_kind_comes_from_the_flags() {
@@ -655,5 +736,32 @@ mod tests {
         );
         assert_eq!(isa_kind(&["avx2", "avx512f"]), "AVX-512, no BF16, no AMX");
         assert_eq!(isa_kind(&["avx2"]), "no AVX-512");
+    }
+
+    #[test]
+    fn the_peer_section_reports_each_cell_with_its_speed_up() {
+        let summary = serde_json::json!({
+            "threads": 2, "samples": 64, "proposals": 16,
+            "cells": [
+                {"head": "none", "iterations": 5, "frames": 1, "rust_s": 2e-5,
+                 "pytorch_s": 2.1e-3, "rounds": 30},
+                {"head": "drivor_bf16", "iterations": 100, "frames": 16, "rust_s": 2.0,
+                 "pytorch_s": 1.5, "rounds": 5},
+            ],
+        });
+        let s = peer_section(&summary).unwrap();
+        assert!(s.starts_with("## Side by side with a PyTorch loop"));
+        assert!(s.contains("PyTorch 2 threads"));
+        assert!(s.contains(
+            "| no scorer (returns 0): the search work alone | 5 | 1 | 20.00 µs | 2.100 ms | 105.00× | 30 |"
+        ));
+        assert!(s.contains(
+            "| DrivoR-size head, bfloat16 network | 100 | 16 | 2.00 s | 1.50 s | 0.75× | 5 |"
+        ));
+        let broken = serde_json::json!({"cells": [{"head": "small"}]});
+        assert!(
+            peer_section(&broken).is_err(),
+            "a cell without its figures is an error"
+        );
     }
 }

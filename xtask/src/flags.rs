@@ -88,9 +88,10 @@ pub enum Cmd {
         scenes: usize,
     },
     /// Runs the latency benchmarks (criterion: the search, the deadline grid quiet and under load,
-    /// toad-sim's scoring, the TorchScript heads, the lockstep frames) and regenerates
-    /// docs/performance.md from target/criterion; about 18 minutes on 2 cores (the machine
-    /// should be otherwise idle).
+    /// toad-sim's scoring, the TorchScript heads, the lockstep frames; then the search side by
+    /// side with a PyTorch loop of the reference's semantics on the same heads, in
+    /// target/torch-venv, installed on first use) and regenerates docs/performance.md from
+    /// target/criterion; about half an hour on 2 cores (the machine should be otherwise idle).
     BenchLatency {
         /// Shorter measurement (noisier figures).
         #[arg(long)]
@@ -134,6 +135,13 @@ pub enum Cmd {
         /// Fine-tuning steps per member per round.
         #[arg(long, default_value_t = 1000)]
         round_steps: usize,
+        /// Weight of a pairwise ranking term (gap-weighted logistic loss on the aggregate's order
+        /// within each scene's 64 rows) next to the six BCEs, in every round; 0 trains on the
+        /// BCEs alone. On validation scenes, weight 1 in the search round left the own-search ρ
+        /// level (0.478 against 0.475 on navtest, 0.420 against 0.415 on navhard) and raised
+        /// the navhard top-1 regret (6.6 against 5.6), so it is off by default.
+        #[arg(long, default_value_t = 0.0)]
+        rank_weight: f64,
         /// Retrain one scorer only (`generalising` or `vocabulary`); the other one's files and
         /// manifest entry stay.
         #[arg(long, value_parser = ["generalising", "vocabulary"])]

@@ -77,6 +77,7 @@ fn main() -> Result<()> {
             rounds,
             search_scenes,
             round_steps,
+            rank_weight,
             only,
         } => scorers::train(
             &root,
@@ -88,6 +89,7 @@ fn main() -> Result<()> {
                 rounds,
                 search_scenes,
                 round_steps,
+                rank_weight,
                 only,
             },
         ),

@@ -58,6 +58,8 @@ pub struct Recipe {
     pub search_scenes: usize,
     /// Fine-tuning steps per round.
     pub round_steps: usize,
+    /// Weight of the pairwise ranking term next to the BCEs (0: none).
+    pub rank_weight: f64,
     /// Retrain one scorer only.
     pub only: Option<String>,
 }
@@ -225,6 +227,8 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
                 &round.to_string(),
                 "--members",
                 &members,
+                "--rank-weight",
+                &recipe.rank_weight.to_string(),
             ]));
             let steps = if round == 0 {
                 recipe.steps

@@ -7,8 +7,9 @@
 //! labelled with the true sub-metrics and added to the scorer's training set. Per scene the file
 //! keeps the search's result, the samples the scorer rated highest (the ones an optimistic error
 //! attracts the search to) and a uniform draw of the rest. On validation scenes the same run
-//! reports how well the scorer judged its own search's samples: Spearman's ρ, top-1 regret and
-//! the Brier score of each sub-score head (the figures a recipe is chosen by).
+//! reports how well the scorer judged its own search's samples (Spearman's ρ, top-1 regret and
+//! the Brier score of each sub-score head) and what the search did to the true metric (TOAD's
+//! paired gain over τ_base, by planner): the figures a recipe is chosen by.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -224,8 +225,16 @@ fn pick_rows(
     rows
 }
 
-/// Per split: the rows, and each scene's evaluation of the scorer on its own search's samples.
-type SplitResult = (Vec<SceneRows>, Vec<SceneQuality>);
+/// What TOAD's search with the scorer did to one scene's true metric: the planner its search
+/// started from, and the result's metric minus τ_base's.
+struct SceneGain {
+    planner: &'static str,
+    gain: f64,
+}
+
+/// Per split: the rows, and each scene's evaluation of the scorer on its own search's samples
+/// with the search's gain.
+type SplitResult = (Vec<SceneRows>, Vec<(SceneQuality, SceneGain)>);
 
 fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Result<SplitResult> {
     let (metric, weights) = metric_of(split);
@@ -240,7 +249,7 @@ fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Re
         .enumerate()
         .map_init(
             || SceneScorer::load(&cfg.module, None, weights, cfg.perception_seed),
-            |scorer, (i, scene)| -> Result<(SceneRows, Option<SceneQuality>)> {
+            |scorer, (i, scene)| -> Result<(SceneRows, Option<(SceneQuality, SceneGain)>)> {
                 let scorer = scorer.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
                 let start = proposals_for(i, scorer, scene, vocabulary, cfg.planner_seed)?;
                 let iterations = if planner_of(i) == "vocabulary" { 10 } else { 5 };
@@ -253,7 +262,17 @@ fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Re
                         .iter()
                         .flat_map(|t| t.poses().iter().copied())
                         .collect();
-                    Some(evaluate_set(scorer, scene, &poses, metric)?)
+                    let quality = evaluate_set(scorer, scene, &poses, metric)?;
+                    let base = &start.proposals.trajectories[start.proposals.base];
+                    let gain =
+                        metric.of(&scene.score(&searched.result)?) - metric.of(&scene.score(base)?);
+                    Some((
+                        quality,
+                        SceneGain {
+                            planner: planner_of(i),
+                            gain,
+                        },
+                    ))
                 } else {
                     None
                 };
@@ -297,8 +316,12 @@ pub fn search_data(cfg: &SearchData) -> Result<()> {
             eprintln!("search-data: {n} rows → {}", path.display());
         }
         if cfg.report.is_some() {
-            let cell = summarise(&evals);
-            report.insert(format!("{split:?}"), cell.to_json());
+            let (qualities, gains): (Vec<_>, Vec<_>) = evals.into_iter().unzip();
+            let mut cell = summarise(&qualities).to_json();
+            if let serde_json::Value::Object(fields) = &mut cell {
+                fields.insert("toad_gain".into(), gain_summary(&gains));
+            }
+            report.insert(format!("{split:?}"), cell);
         }
     }
     if let Some(path) = &cfg.report {
@@ -307,6 +330,34 @@ pub fn search_data(cfg: &SearchData) -> Result<()> {
         eprintln!("search-data: report → {}", path.display());
     }
     Ok(())
+}
+
+/// TOAD's paired gain (result − τ_base, true metric ×100) by the planner the search started
+/// from, and over all scenes: mean, standard error and scene count. This is what a recipe is
+/// for; ρ on the search's own samples also depends on where the search went.
+fn gain_summary(gains: &[SceneGain]) -> serde_json::Value {
+    let stats = |values: Vec<f64>| {
+        let n = values.len();
+        let mean = values.iter().sum::<f64>() / n.max(1) as f64;
+        let se = if n > 1 {
+            let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+            (var / n as f64).sqrt()
+        } else {
+            f64::NAN
+        };
+        serde_json::json!({"mean": 100.0 * mean, "se": 100.0 * se, "scenes": n})
+    };
+    let mut out = serde_json::Map::new();
+    out.insert("all".into(), stats(gains.iter().map(|g| g.gain).collect()));
+    for planner in ["imitation", "single", "vocabulary"] {
+        let values: Vec<f64> = gains
+            .iter()
+            .filter(|g| g.planner == planner)
+            .map(|g| g.gain)
+            .collect();
+        out.insert(planner.into(), stats(values));
+    }
+    serde_json::Value::Object(out)
 }
 
 /// `<stem>.<split>.safetensors`.
@@ -318,4 +369,33 @@ pub fn split_path(stem: &Path, split: Split) -> PathBuf {
         format!("{split:?}").to_lowercase()
     );
     stem.with_file_name(name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{SceneGain, gain_summary};
+
+    #[test]
+    fn the_gain_summary_is_the_paired_mean_with_its_standard_error_per_planner() {
+        let gains = [
+            ("imitation", 0.02),
+            ("imitation", 0.04),
+            ("single", -0.01),
+            ("vocabulary", 0.0),
+            ("imitation", 0.06),
+        ]
+        .map(|(planner, gain)| SceneGain { planner, gain });
+        let s = gain_summary(&gains);
+        let close = |v: &serde_json::Value, x: f64| (v.as_f64().unwrap() - x).abs() < 1e-9;
+        // Imitation: 2, 4, 6 points: mean 4, s.d. 2, s.e. 2/√3.
+        assert!(close(&s["imitation"]["mean"], 4.0));
+        assert!(close(&s["imitation"]["se"], 2.0 / 3f64.sqrt()));
+        assert_eq!(s["imitation"]["scenes"], 3);
+        // All five: mean 2.2 points.
+        assert!(close(&s["all"]["mean"], 2.2));
+        assert_eq!(s["all"]["scenes"], 5);
+        // One scene has no standard error (JSON has no NaN: null).
+        assert!(close(&s["single"]["mean"], -1.0));
+        assert!(s["single"]["se"].is_null());
+    }
 }

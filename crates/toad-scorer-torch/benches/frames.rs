@@ -12,75 +12,22 @@
 
 #![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
 
-use std::collections::HashMap;
-use std::path::PathBuf;
+mod support;
+
 use std::time::{Duration, Instant};
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group};
-use toad::{
-    Control, FrameRequest, Horizon, KinematicModel, Optimizer, Problem, Scorer, ToadConfig,
-    Trajectory,
-};
-use toad_scorer_torch::tch::Tensor;
-use toad_scorer_torch::{TorchFeatures, TorchScorer};
+use toad::{FrameRequest, Optimizer, Problem, ToadConfig, Trajectory};
+use toad_scorer_torch::TorchFeatures;
+
+use support::{load, proposals, speed};
 
 /// Frames per call.
 const FRAMES: [usize; 4] = [1, 4, 16, 64];
 
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures/scorers")
-        .join(name)
-}
-
-/// The head and its golden observation encoded once per frame.
-fn load(head: &str, frames: usize) -> (TorchScorer, Vec<TorchFeatures>) {
-    let golden: HashMap<String, Tensor> =
-        Tensor::read_safetensors(fixture(&format!("{head}.golden.safetensors")))
-            .expect("golden file")
-            .into_iter()
-            .collect();
-    let observation: Vec<Tensor> = (0..)
-        .map_while(|i| {
-            golden
-                .get(&format!("observation.{i}"))
-                .map(Tensor::shallow_clone)
-        })
-        .collect();
-    let mut scorer = TorchScorer::options()
-        .intra_op_threads(2)
-        .load(fixture(&format!("{head}.pt")))
-        .expect("fixture loads");
-    let features = (0..frames)
-        .map(|_| scorer.encode(&observation).expect("encodes"))
-        .collect();
-    (scorer, features)
-}
-
-/// 16 proposals of a planner at `speed`: a fan of accelerations and yaw rates.
-fn proposals(speed: f64, frame: usize) -> Vec<Trajectory> {
-    let model = KinematicModel::new(Horizon::NAVSIM);
-    (0..16)
-        .map(|i| {
-            let accel = -1.5 + 0.2 * i as f64 + 0.01 * frame as f64;
-            let yaw_rate = 0.02 * (i as f64 - 8.0);
-            let controls = vec![Control::new(accel, yaw_rate); 8];
-            Trajectory::new(
-                model
-                    .rollout(&controls, speed)
-                    .expect("finite")
-                    .into_parts()
-                    .0,
-            )
-        })
-        .collect()
-}
-
 fn bench(c: &mut Criterion) {
     let max_frames = FRAMES[FRAMES.len() - 1];
-    let plans: Vec<Vec<Trajectory>> = (0..max_frames)
-        .map(|b| proposals(5.0 + 0.1 * b as f64, b))
-        .collect();
+    let plans: Vec<Vec<Trajectory>> = (0..max_frames).map(|b| proposals(speed(b), b)).collect();
     for head in ["small", "drivor", "drivor_bf16"] {
         let (mut scorer, features) = load(head, max_frames);
         let mut group = c.benchmark_group(format!("frames_{head}"));
@@ -89,7 +36,7 @@ fn bench(c: &mut Criterion) {
             let requests: Vec<FrameRequest<'_, TorchFeatures>> = (0..frames)
                 .map(|b| FrameRequest {
                     features: &features[b],
-                    problem: Problem::new(&plans[b], 0, 5.0 + 0.1 * b as f64),
+                    problem: Problem::new(&plans[b], 0, speed(b)),
                     seed: b as u64,
                 })
                 .collect();
@@ -114,16 +61,14 @@ fn bench(c: &mut Criterion) {
 /// B = 1 and B = 16 optimised alternately, `rounds` times each; prints medians and the ratio.
 fn interleaved(rounds: usize, heads: &[&str]) {
     let pair = [1usize, 16];
-    let plans: Vec<Vec<Trajectory>> = (0..16)
-        .map(|b| proposals(5.0 + 0.1 * b as f64, b))
-        .collect();
+    let plans: Vec<Vec<Trajectory>> = (0..16).map(|b| proposals(speed(b), b)).collect();
     for head in heads {
         let (mut scorer, features) = load(head, 16);
         let requests = |frames: usize| -> Vec<FrameRequest<'_, TorchFeatures>> {
             (0..frames)
                 .map(|b| FrameRequest {
                     features: &features[b],
-                    problem: Problem::new(&plans[b], 0, 5.0 + 0.1 * b as f64),
+                    problem: Problem::new(&plans[b], 0, speed(b)),
                     seed: b as u64,
                 })
                 .collect()

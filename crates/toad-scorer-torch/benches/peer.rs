@@ -1,0 +1,276 @@
+//! The Rust optimiser side by side with a PyTorch loop that has the public reference's
+//! semantics (benches/reference_loop.py), on the same TorchScript head, frames and proposals.
+//!
+//! For each head and each (K, B) cell, one Rust `optimize_frames` call and one call of the
+//! PyTorch loop alternate, round after round, so that both see the same load from whatever
+//! else runs on the machine; each side times its own call (the PyTorch one inside its process,
+//! without the pipe). Medians and their ratio go to the JSON file `TOAD_PEER_SUMMARY` names.
+//!
+//! Run through `cargo xtask bench-latency`, which provides the Python (target/torch-venv, with
+//! the PyTorch that matches libtorch) and libtorch: `TOAD_PEER_PYTHON=<python>` is required.
+//! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_bf16`; `none` is a scorer that returns 0,
+//! the search work alone) picks the heads and
+//! `TOAD_PEER_BUDGET_S` (default 20) the seconds per cell, spent on 3 to 30 rounds after one warm-up round.
+
+#![allow(missing_docs)]
+
+mod support;
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::time::Instant;
+
+use serde_json::{Value, json};
+use toad::{FrameRequest, Optimizer, Problem, Scorer, ToadConfig, Trajectory, ZeroScorer};
+use toad_scorer_torch::tch::{Kind, Tensor};
+
+use support::{load, observation, proposal_controls, proposals, speed};
+
+/// The frame counts and iteration counts of the grid.
+const FRAMES: [usize; 2] = [1, 16];
+const ITERATIONS: [usize; 2] = [5, 100];
+/// Rounds before timing starts (the first calls load kernels and grow buffers).
+const WARM_UP: usize = 1;
+/// At least this many timed rounds: the DrivoR-size head at K = 100 and B = 16 takes about half a
+/// minute per call and side, so a cell's budget buys only a few.
+const MIN_ROUNDS: usize = 3;
+const MAX_ROUNDS: usize = 30;
+/// Intra-op threads on both sides.
+const THREADS: usize = 2;
+/// The head name of a scorer that returns 0: the search work alone.
+const ZERO_HEAD: &str = "none";
+
+/// The PyTorch loop as a child process speaking one JSON line per command.
+struct Peer {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+}
+
+impl Peer {
+    fn spawn(python: &str) -> Peer {
+        let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("benches/reference_loop.py");
+        let mut child = Command::new(python)
+            .arg(&script)
+            .arg(THREADS.to_string())
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {python} {}: {e}", script.display()));
+        let stdin = child.stdin.take().expect("piped");
+        let stdout = BufReader::new(child.stdout.take().expect("piped"));
+        Peer {
+            child,
+            stdin,
+            stdout,
+        }
+    }
+
+    fn ask(&mut self, message: &Value) -> String {
+        writeln!(self.stdin, "{message}").expect("the PyTorch loop reads its stdin");
+        self.stdin.flush().expect("flush");
+        let mut line = String::new();
+        self.stdout.read_line(&mut line).expect("reply");
+        assert!(
+            !line.is_empty(),
+            "the PyTorch loop exited (its error is above)"
+        );
+        line.trim().to_string()
+    }
+
+    /// One search of the first `frames` frames; its own time in seconds.
+    fn run(&mut self, iterations: usize, frames: usize) -> f64 {
+        let reply = self.ask(&json!({"cmd": "run", "k": iterations, "frames": frames}));
+        reply
+            .parse::<f64>()
+            .unwrap_or_else(|_| panic!("the PyTorch loop answered {reply:?}"))
+            * 1e-9
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "{}", json!({"cmd": "quit"}));
+        let _ = self.child.wait();
+    }
+}
+
+fn tensor_json(t: &Tensor) -> Value {
+    let t = t.to_kind(Kind::Float).contiguous();
+    let values = Vec::<f32>::try_from(t.flatten(0, -1)).expect("float tensor");
+    json!([t.size(), values])
+}
+
+fn trajectory_json(t: &Trajectory) -> Value {
+    Value::Array(
+        t.poses()
+            .iter()
+            .map(|p| json!([p.x, p.y, p.heading]))
+            .collect(),
+    )
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Every (K, B) cell of one head: Rust and the PyTorch loop alternating.
+fn measure<S: Scorer>(
+    head: &str,
+    scorer: &mut S,
+    features: &[S::Features],
+    plans: &[Vec<Trajectory>],
+    peer: &mut Peer,
+    budget: f64,
+    cells: &mut Vec<Value>,
+) {
+    for &iterations in &ITERATIONS {
+        for &b in &FRAMES {
+            let requests: Vec<FrameRequest<'_, S::Features>> = (0..b)
+                .map(|f| FrameRequest {
+                    features: &features[f],
+                    problem: Problem::new(&plans[f], 0, speed(f)),
+                    seed: f as u64,
+                })
+                .collect();
+            let config = ToadConfig {
+                iterations,
+                ..ToadConfig::default()
+            };
+            let mut optimizer = Optimizer::new(config).expect("valid config");
+            let mut rust_call = || {
+                let start = Instant::now();
+                let results = optimizer.optimize_frames(&mut *scorer, &requests);
+                let t = start.elapsed().as_secs_f64();
+                assert!(
+                    results
+                        .iter()
+                        .all(|r| r.as_ref().is_ok_and(|o| o.scorer_error.is_none()))
+                );
+                t
+            };
+            let (mut rust, mut torch) = (Vec::new(), Vec::new());
+            for _ in 0..WARM_UP {
+                rust.push(rust_call());
+                torch.push(peer.run(iterations, b));
+            }
+            let per_round = rust.iter().chain(&torch).sum::<f64>() / WARM_UP as f64;
+            let rounds = ((budget / per_round) as usize).clamp(MIN_ROUNDS, MAX_ROUNDS);
+            rust.clear();
+            torch.clear();
+            for _ in 0..rounds {
+                rust.push(rust_call());
+                torch.push(peer.run(iterations, b));
+            }
+            let (r, t) = (median(rust), median(torch));
+            eprintln!(
+                "peer: {head} K = {iterations} B = {b}: Rust {:.3} ms, PyTorch {:.3} ms, \
+                 PyTorch / Rust {:.2} ({rounds} rounds)",
+                r * 1e3,
+                t * 1e3,
+                t / r
+            );
+            cells.push(json!({
+                "head": head, "iterations": iterations, "frames": b,
+                "rust_s": r, "pytorch_s": t, "rounds": rounds,
+            }));
+        }
+    }
+}
+
+/// Starts the PyTorch loop on `head` (`none`: a scorer that returns 0) with the frames' proposals.
+fn start_peer(python: &str, head: &str, plans: &[Vec<Trajectory>]) -> Peer {
+    let mut peer = Peer::spawn(python);
+    let frames: Vec<Value> = plans
+        .iter()
+        .enumerate()
+        .map(|(b, p)| {
+            let controls: Vec<Value> = proposal_controls(b)
+                .iter()
+                .map(|u| u.iter().map(|c| json!([c.accel, c.yaw_rate])).collect())
+                .collect();
+            json!({
+                "speed": speed(b),
+                "proposals": p.iter().map(trajectory_json).collect::<Vec<_>>(),
+                "controls": controls,
+            })
+        })
+        .collect();
+    let (module, observation) = if head == ZERO_HEAD {
+        (Value::Null, Vec::new())
+    } else {
+        let module = support::fixture(&format!("{head}.pt"))
+            .display()
+            .to_string();
+        (
+            json!(module),
+            observation(head).iter().map(tensor_json).collect(),
+        )
+    };
+    let reply = peer.ask(&json!({
+        "cmd": "load", "module": module, "observation": observation, "frames": frames,
+    }));
+    let round_trip: f64 = reply
+        .strip_prefix("ok ")
+        .and_then(|e| e.parse().ok())
+        .unwrap_or_else(|| panic!("the PyTorch loop could not load {head}: {reply:?}"));
+    // Float32 rollouts of 4 s at ≤ 7 m/s: rounding stays far below a millimetre.
+    assert!(
+        round_trip < 1e-3,
+        "the PyTorch loop's kinematics differ from toad-kin's BM: its rollout puts the proposals' \
+         controls up to {round_trip} m away from them"
+    );
+    peer
+}
+
+fn main() {
+    let python = std::env::var("TOAD_PEER_PYTHON").unwrap_or_else(|_| {
+        eprintln!(
+            "peer: set TOAD_PEER_PYTHON to a Python with torch 2.15 (`cargo xtask bench-latency` \
+             runs this bench with target/torch-venv)"
+        );
+        std::process::exit(2)
+    });
+    let heads = std::env::var("TOAD_PEER_HEADS")
+        .unwrap_or_else(|_| format!("{ZERO_HEAD},small,drivor,drivor_bf16"));
+    let budget: f64 = std::env::var("TOAD_PEER_BUDGET_S")
+        .map(|s| s.parse().expect("TOAD_PEER_BUDGET_S: seconds"))
+        .unwrap_or(20.0);
+    let max_frames = FRAMES[FRAMES.len() - 1];
+    let plans: Vec<Vec<Trajectory>> = (0..max_frames).map(|b| proposals(speed(b), b)).collect();
+    let mut cells = Vec::new();
+    for head in heads.split(',') {
+        let mut peer = start_peer(&python, head, &plans);
+        if head == ZERO_HEAD {
+            let features = vec![(); max_frames];
+            measure(
+                head,
+                &mut ZeroScorer,
+                &features,
+                &plans,
+                &mut peer,
+                budget,
+                &mut cells,
+            );
+        } else {
+            let (mut scorer, features) = load(head, max_frames);
+            measure(
+                head,
+                &mut scorer,
+                &features,
+                &plans,
+                &mut peer,
+                budget,
+                &mut cells,
+            );
+        }
+    }
+    let summary = json!({"threads": THREADS, "samples": 64, "proposals": 16, "cells": cells});
+    match std::env::var("TOAD_PEER_SUMMARY") {
+        Ok(path) => std::fs::write(&path, format!("{summary:#}\n"))
+            .unwrap_or_else(|e| panic!("writing {path}: {e}")),
+        Err(_) => println!("{summary:#}"),
+    }
+}
