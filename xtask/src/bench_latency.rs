@@ -376,13 +376,25 @@ fn run_benches(root: &Path, quick: bool) -> Result<()> {
 /// Where the peer bench (toad-scorer-torch's benches/peer.rs) leaves its medians.
 const PEER_SUMMARY: &str = "target/criterion/peer.json";
 
-/// The heads of the peer bench, by the name it reports.
-const PEER_HEADS: &[(&str, &str)] = &[
-    ("none", "no scorer (returns 0): the search work alone"),
-    ("small", "small head, float32"),
-    ("drivor", "DrivoR-size head, float32"),
-    ("drivor_bf16", "DrivoR-size head, bfloat16 network"),
+/// The heads of the peer bench, by the name it reports, and the precision of their network.
+const PEER_HEADS: &[(&str, &str, &str)] = &[
+    ("none", "no scorer (returns 0): the search work alone", "—"),
+    ("small", "small head, float32", "float32"),
+    ("drivor", "DrivoR-size head, float32", "float32"),
+    (
+        "drivor_bf16",
+        "DrivoR-size head, bfloat16 network",
+        "bfloat16",
+    ),
 ];
+
+/// The peer head's description and network precision.
+fn peer_head(name: &str) -> (&str, &str) {
+    PEER_HEADS
+        .iter()
+        .find(|(n, _, _)| *n == name)
+        .map_or((name, "float32"), |(_, what, dtype)| (*what, *dtype))
+}
 
 /// The side-by-side section from the peer bench's summary (its JSON, as benches/peer.rs writes
 /// it): per head, K and B, both medians, the speed-up, and the rounds they come from.
@@ -411,10 +423,7 @@ fn peer_section(summary: &serde_json::Value) -> Result<String> {
     writeln!(s, "|---|---|---|---|---|---|---|")?;
     for cell in cells {
         let head = cell["head"].as_str().context("peer cell without head")?;
-        let what = PEER_HEADS
-            .iter()
-            .find(|(name, _)| *name == head)
-            .map_or(head, |(_, what)| what);
+        let (what, _) = peer_head(head);
         let get = |k: &str| {
             cell[k]
                 .as_f64()
@@ -430,6 +439,93 @@ fn peer_section(summary: &serde_json::Value) -> Result<String> {
             human(torch * 1e9),
             torch / rust,
             get("rounds")?
+        )?;
+    }
+    s.push('\n');
+    s.push_str(&time_and_roofline(summary)?);
+    Ok(s)
+}
+
+/// A number field of a peer-summary object.
+fn field(v: &serde_json::Value, k: &str) -> Result<f64> {
+    v[k].as_f64()
+        .with_context(|| format!("peer summary entry without {k}"))
+}
+
+/// Where a search call's time goes (inside its scorer calls, against the whole call) and each
+/// head call, timed alone and back to back, as a fraction of the machine's matmul rate in its
+/// precision at B × 64 rows.
+fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
+    let empty = Vec::new();
+    let calls = summary["calls"].as_array().unwrap_or(&empty);
+    let cells = summary["cells"].as_array().unwrap_or(&empty);
+    let roofline = summary["roofline"].as_array().unwrap_or(&empty);
+    if calls.is_empty() || roofline.is_empty() {
+        return Ok(String::new());
+    }
+    let mut s = String::from(
+        "### Where the time goes\n\n\
+         Each Rust search call above, split into the time inside its scorer calls (`TorchScorer`: \
+         the tensor conversion, the module call, reading the scores back; K calls on B × 64 samples \
+         and one on B × 2) and the rest (the search's own work: sampling, rollouts, costs, elites, \
+         refit, selection). Target: call ≤ 1.01 × its scorer calls.\n\n\
+         | head | K | B | search call | in scorer calls | rest | call / scorer calls |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for cell in cells {
+        let head = cell["head"].as_str().unwrap_or_default();
+        if head == "none" {
+            continue;
+        }
+        let (whole, inside) = (field(cell, "rust_s")?, field(cell, "rust_in_scorer_s")?);
+        writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {:.3} |",
+            peer_head(head).0,
+            field(cell, "iterations")?,
+            field(cell, "frames")?,
+            human(whole * 1e9),
+            human(inside * 1e9),
+            human((whole - inside) * 1e9),
+            whole / inside
+        )?;
+    }
+    s.push_str(
+        "\n### Each head call against the machine's roofline\n\n\
+         Each call timed alone, back to back (so warmer than inside a search that alternates with \
+         the PyTorch loop). The roofline is this machine's matmul rate in the head's precision, [B × 64, 256] @ [256, 1024] \
+         (a DrivoR-size head's MLP shape) on the same threads; the FLOPs of a call are PyTorch's own \
+         count (torch.utils.flop_counter, 2 per multiply-add) of the same file on the same shapes.\n\n\
+         | head | B | GFLOP per call | call | achieved | roofline | fraction of roofline |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for c in calls {
+        if field(c, "trajectories")? != 64.0 {
+            continue;
+        }
+        let head = c["head"].as_str().unwrap_or_default();
+        let (what, dtype) = peer_head(head);
+        let frames = field(c, "frames")?;
+        let rows = 64.0 * frames;
+        let peak = roofline
+            .iter()
+            .find(|r| r["dtype"] == dtype && r["rows"].as_f64() == Some(rows))
+            .map(|r| field(r, "gflops"))
+            .transpose()?;
+        let (flops, t) = (field(c, "flops")?, field(c, "forward_s")?);
+        let achieved = flops / t * 1e-9;
+        let (peak_text, fraction) = match peak {
+            Some(p) => (
+                format!("{p:.0} GFLOP/s ({dtype})"),
+                format!("{:.0} %", 100.0 * achieved / p),
+            ),
+            None => ("—".into(), "—".into()),
+        };
+        writeln!(
+            s,
+            "| {what} | {frames} | {:.3} | {} | {achieved:.0} GFLOP/s | {peak_text} | {fraction} |",
+            flops * 1e-9,
+            human(t * 1e9),
         )?;
     }
     s.push('\n');
@@ -758,6 +854,35 @@ mod tests {
         assert!(s.contains(
             "| DrivoR-size head, bfloat16 network | 100 | 16 | 2.00 s | 1.50 s | 0.75× | 5 |"
         ));
+        assert!(
+            !s.contains("Where the time goes"),
+            "without timed calls there is no breakdown"
+        );
+        let mut full = summary.clone();
+        full["cells"] = serde_json::json!([
+            {"head": "small", "iterations": 5, "frames": 16, "rust_s": 0.0106,
+             "rust_in_scorer_s": 0.0105, "pytorch_s": 0.02, "rounds": 10},
+        ]);
+        full["calls"] = serde_json::json!([
+            {"head": "small", "frames": 16, "trajectories": 64, "forward_s": 0.002, "flops": 1e9},
+            {"head": "small", "frames": 16, "trajectories": 2, "forward_s": 0.0005, "flops": 4e7},
+        ]);
+        full["roofline"] = serde_json::json!([
+            {"dtype": "float32", "rows": 1024, "gflops": 1000.0},
+        ]);
+        let s = peer_section(&full).unwrap();
+        // 10.5 ms of the 10.6 ms call inside the scorer.
+        assert!(
+            s.contains(
+                "| small head, float32 | 5 | 16 | 10.600 ms | 10.500 ms | 100.00 µs | 1.010 |"
+            ),
+            "{s}"
+        );
+        // 1 GFLOP in 2 ms is 500 GFLOP/s, half the float32 rate at 1 024 rows.
+        assert!(
+            s.contains("| small head, float32 | 16 | 1.000 | 2.000 ms | 500 GFLOP/s | 1000 GFLOP/s (float32) | 50 % |"),
+            "{s}"
+        );
         let broken = serde_json::json!({"cells": [{"head": "small"}]});
         assert!(
             peer_section(&broken).is_err(),

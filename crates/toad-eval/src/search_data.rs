@@ -226,10 +226,11 @@ fn pick_rows(
 }
 
 /// What TOAD's search with the scorer did to one scene's true metric: the planner its search
-/// started from, and the result's metric minus τ_base's.
+/// started from, τ_base's metric and the result's.
 struct SceneGain {
     planner: &'static str,
-    gain: f64,
+    base: f64,
+    result: f64,
 }
 
 /// Per split: the rows, and each scene's evaluation of the scorer on its own search's samples
@@ -264,15 +265,12 @@ fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Re
                         .collect();
                     let quality = evaluate_set(scorer, scene, &poses, metric)?;
                     let base = &start.proposals.trajectories[start.proposals.base];
-                    let gain =
-                        metric.of(&scene.score(&searched.result)?) - metric.of(&scene.score(base)?);
-                    Some((
-                        quality,
-                        SceneGain {
-                            planner: planner_of(i),
-                            gain,
-                        },
-                    ))
+                    let gain = SceneGain {
+                        planner: planner_of(i),
+                        base: metric.of(&scene.score(base)?),
+                        result: metric.of(&scene.score(&searched.result)?),
+                    };
+                    Some((quality, gain))
                 } else {
                     None
                 };
@@ -333,29 +331,38 @@ pub fn search_data(cfg: &SearchData) -> Result<()> {
 }
 
 /// TOAD's paired gain (result − τ_base, true metric ×100) by the planner the search started
-/// from, and over all scenes: mean, standard error and scene count. This is what a recipe is
-/// for; ρ on the search's own samples also depends on where the search went.
+/// from, and over all scenes: mean, standard error and scene count, with the mean metric of τ_base
+/// and of the result. This is what a recipe is for; ρ on the search's own samples also depends
+/// on where the search went. Compare scorers by the result (τ_base is the scorer's own pick).
 fn gain_summary(gains: &[SceneGain]) -> serde_json::Value {
-    let stats = |values: Vec<f64>| {
-        let n = values.len();
-        let mean = values.iter().sum::<f64>() / n.max(1) as f64;
+    let stats = |rows: Vec<&SceneGain>| {
+        let n = rows.len();
+        let mean_of = |f: &dyn Fn(&SceneGain) -> f64| {
+            rows.iter().map(|g| f(g)).sum::<f64>() / n.max(1) as f64
+        };
+        let mean = mean_of(&|g| g.result - g.base);
         let se = if n > 1 {
-            let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+            let var = rows
+                .iter()
+                .map(|g| (g.result - g.base - mean).powi(2))
+                .sum::<f64>()
+                / (n - 1) as f64;
             (var / n as f64).sqrt()
         } else {
             f64::NAN
         };
-        serde_json::json!({"mean": 100.0 * mean, "se": 100.0 * se, "scenes": n})
+        serde_json::json!({
+            "mean": 100.0 * mean, "se": 100.0 * se, "scenes": n,
+            "base": 100.0 * mean_of(&|g| g.base), "result": 100.0 * mean_of(&|g| g.result),
+        })
     };
     let mut out = serde_json::Map::new();
-    out.insert("all".into(), stats(gains.iter().map(|g| g.gain).collect()));
+    out.insert("all".into(), stats(gains.iter().collect()));
     for planner in ["imitation", "single", "vocabulary"] {
-        let values: Vec<f64> = gains
-            .iter()
-            .filter(|g| g.planner == planner)
-            .map(|g| g.gain)
-            .collect();
-        out.insert(planner.into(), stats(values));
+        out.insert(
+            planner.into(),
+            stats(gains.iter().filter(|g| g.planner == planner).collect()),
+        );
     }
     serde_json::Value::Object(out)
 }
@@ -384,7 +391,11 @@ mod tests {
             ("vocabulary", 0.0),
             ("imitation", 0.06),
         ]
-        .map(|(planner, gain)| SceneGain { planner, gain });
+        .map(|(planner, gain)| SceneGain {
+            planner,
+            base: 0.5,
+            result: 0.5 + gain,
+        });
         let s = gain_summary(&gains);
         let close = |v: &serde_json::Value, x: f64| (v.as_f64().unwrap() - x).abs() < 1e-9;
         // Imitation: 2, 4, 6 points: mean 4, s.d. 2, s.e. 2/√3.
@@ -397,5 +408,7 @@ mod tests {
         // One scene has no standard error (JSON has no NaN: null).
         assert!(close(&s["single"]["mean"], -1.0));
         assert!(s["single"]["se"].is_null());
+        assert!(close(&s["all"]["base"], 50.0));
+        assert!(close(&s["all"]["result"], 52.2));
     }
 }

@@ -10,6 +10,8 @@
 //! the PyTorch that matches libtorch) and libtorch: `TOAD_PEER_PYTHON=<python>` is required.
 //! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_bf16`; `none` is a scorer that returns 0,
 //! the search work alone) picks the heads and
+//! Then, per head, its calls timed alone (no search around them) with PyTorch's FLOP count of each,
+//! and the machine's float32 and bfloat16 matmul rates at the head's shapes (its roofline).
 //! `TOAD_PEER_BUDGET_S` (default 20) the seconds per cell, spent on 3 to 30 rounds after one warm-up round.
 
 #![allow(missing_docs)]
@@ -19,10 +21,13 @@ mod support;
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
-use toad::{FrameRequest, Optimizer, Problem, Scorer, ToadConfig, Trajectory, ZeroScorer};
+use toad::{
+    FrameRequest, Optimizer, Pose, Problem, RewardError, Scorer, ToadConfig, Trajectory,
+    TrajectoryBatch, ZeroScorer,
+};
 use toad_scorer_torch::tch::{Kind, Tensor};
 
 use support::{load, observation, proposal_controls, proposals, speed};
@@ -116,6 +121,46 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// A scorer that adds the time spent in its calls to `spent`: what a search call's time inside
+/// the scorer is, as opposed to its own work.
+struct Timed<S> {
+    inner: S,
+    spent: Duration,
+}
+
+impl<S: Scorer> Scorer for Timed<S> {
+    type Observation = S::Observation;
+    type Features = S::Features;
+
+    fn encode(&mut self, observation: &Self::Observation) -> Result<Self::Features, RewardError> {
+        self.inner.encode(observation)
+    }
+
+    fn score(
+        &mut self,
+        features: &Self::Features,
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        let start = Instant::now();
+        let result = self.inner.score(features, batch, scores);
+        self.spent += start.elapsed();
+        result
+    }
+
+    fn score_frames(
+        &mut self,
+        features: &[&Self::Features],
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        let start = Instant::now();
+        let result = self.inner.score_frames(features, batch, scores);
+        self.spent += start.elapsed();
+        result
+    }
+}
+
 /// Every (K, B) cell of one head: Rust and the PyTorch loop alternating.
 fn measure<S: Scorer>(
     head: &str,
@@ -140,31 +185,39 @@ fn measure<S: Scorer>(
                 ..ToadConfig::default()
             };
             let mut optimizer = Optimizer::new(config).expect("valid config");
-            let mut rust_call = || {
+            let mut timed = Timed {
+                inner: &mut *scorer,
+                spent: Duration::ZERO,
+            };
+            let mut in_scorer = Vec::new();
+            let mut rust_call = |in_scorer: &mut Vec<f64>| {
+                timed.spent = Duration::ZERO;
                 let start = Instant::now();
-                let results = optimizer.optimize_frames(&mut *scorer, &requests);
+                let results = optimizer.optimize_frames(&mut timed, &requests);
                 let t = start.elapsed().as_secs_f64();
                 assert!(
                     results
                         .iter()
                         .all(|r| r.as_ref().is_ok_and(|o| o.scorer_error.is_none()))
                 );
+                in_scorer.push(timed.spent.as_secs_f64());
                 t
             };
             let (mut rust, mut torch) = (Vec::new(), Vec::new());
             for _ in 0..WARM_UP {
-                rust.push(rust_call());
+                rust.push(rust_call(&mut in_scorer));
                 torch.push(peer.run(iterations, b));
             }
             let per_round = rust.iter().chain(&torch).sum::<f64>() / WARM_UP as f64;
             let rounds = ((budget / per_round) as usize).clamp(MIN_ROUNDS, MAX_ROUNDS);
             rust.clear();
             torch.clear();
+            in_scorer.clear();
             for _ in 0..rounds {
-                rust.push(rust_call());
+                rust.push(rust_call(&mut in_scorer));
                 torch.push(peer.run(iterations, b));
             }
-            let (r, t) = (median(rust), median(torch));
+            let (r, t, inside) = (median(rust), median(torch), median(in_scorer));
             eprintln!(
                 "peer: {head} K = {iterations} B = {b}: Rust {:.3} ms, PyTorch {:.3} ms, \
                  PyTorch / Rust {:.2} ({rounds} rounds)",
@@ -174,14 +227,15 @@ fn measure<S: Scorer>(
             );
             cells.push(json!({
                 "head": head, "iterations": iterations, "frames": b,
-                "rust_s": r, "pytorch_s": t, "rounds": rounds,
+                "rust_s": r, "rust_in_scorer_s": inside, "pytorch_s": t, "rounds": rounds,
             }));
         }
     }
 }
 
-/// Starts the PyTorch loop on `head` (`none`: a scorer that returns 0) with the frames' proposals.
-fn start_peer(python: &str, head: &str, plans: &[Vec<Trajectory>]) -> Peer {
+/// Starts the PyTorch loop on `head` (`none`: a scorer that returns 0) with the frames' proposals;
+/// also returns PyTorch's FLOP count of one head call for each of [`FLOP_SHAPES`].
+fn start_peer(python: &str, head: &str, plans: &[Vec<Trajectory>]) -> (Peer, Vec<f64>) {
     let mut peer = Peer::spawn(python);
     let frames: Vec<Value> = plans
         .iter()
@@ -212,17 +266,79 @@ fn start_peer(python: &str, head: &str, plans: &[Vec<Trajectory>]) -> Peer {
     let reply = peer.ask(&json!({
         "cmd": "load", "module": module, "observation": observation, "frames": frames,
     }));
-    let round_trip: f64 = reply
+    let numbers: Vec<f64> = reply
         .strip_prefix("ok ")
-        .and_then(|e| e.parse().ok())
-        .unwrap_or_else(|| panic!("the PyTorch loop could not load {head}: {reply:?}"));
+        .map(|rest| rest.split(' ').filter_map(|x| x.parse().ok()).collect())
+        .unwrap_or_default();
+    assert_eq!(
+        numbers.len(),
+        1 + FLOP_SHAPES.len(),
+        "the PyTorch loop could not load {head}: {reply:?}"
+    );
+    let round_trip = numbers[0];
     // Float32 rollouts of 4 s at ≤ 7 m/s: rounding stays far below a millimetre.
     assert!(
         round_trip < 1e-3,
         "the PyTorch loop's kinematics differ from toad-kin's BM: its rollout puts the proposals' \
          controls up to {round_trip} m away from them"
     );
-    peer
+    (peer, numbers[1..].to_vec())
+}
+
+/// The (frames, trajectories per frame) of the head calls whose FLOPs the peer counts: the
+/// search's calls on M samples and its final call on (τ_mean, τ_base), at B = 1 and 16.
+const FLOP_SHAPES: [(usize, usize); 4] = [(1, 64), (16, 64), (1, 2), (16, 2)];
+
+/// Median time of one head call on `frames` × `n` trajectories, alone (no search around it).
+fn forward_alone<S: Scorer>(
+    scorer: &mut S,
+    features: &[S::Features],
+    plans: &[Vec<Trajectory>],
+    frames: usize,
+    n: usize,
+    budget: f64,
+) -> f64 {
+    let poses: Vec<Pose> = (0..frames)
+        .flat_map(|f| {
+            (0..n).flat_map(move |i| plans[f][i % plans[f].len()].poses().iter().copied())
+        })
+        .collect();
+    let refs: Vec<&S::Features> = features[..frames].iter().collect();
+    let mut scores = vec![0.0; frames * n];
+    let mut call = || {
+        let batch = TrajectoryBatch::new(&poses, 8).expect("8 poses each");
+        let start = Instant::now();
+        scorer
+            .score_frames(&refs, batch, &mut scores)
+            .expect("the head scores");
+        start.elapsed().as_secs_f64()
+    };
+    let first = call();
+    let rounds = ((budget / first.max(1e-6)) as usize).clamp(MIN_ROUNDS, 200);
+    median((0..rounds).map(|_| call()).collect())
+}
+
+/// The machine's matmul rate (GFLOP/s) for [rows, 256] @ [256, 1024] in `kind` on the bench's
+/// threads: the shapes of a DrivoR-size head's MLP over B × 64 trajectories.
+fn matmul_rate(kind: Kind, rows: i64) -> f64 {
+    let options = (kind, toad_scorer_torch::tch::Device::Cpu);
+    let a = Tensor::randn([rows, 256], options);
+    let b = Tensor::randn([256, 1024], options);
+    let flops = 2.0 * rows as f64 * 256.0 * 1024.0;
+    for _ in 0..5 {
+        let _ = a.matmul(&b);
+    }
+    let repeats = ((0.2e9 / flops) as usize).max(3);
+    let times: Vec<f64> = (0..15)
+        .map(|_| {
+            let start = Instant::now();
+            for _ in 0..repeats {
+                let _ = a.matmul(&b);
+            }
+            start.elapsed().as_secs_f64() / repeats as f64
+        })
+        .collect();
+    flops / median(times) * 1e-9
 }
 
 fn main() {
@@ -241,33 +357,53 @@ fn main() {
     let max_frames = FRAMES[FRAMES.len() - 1];
     let plans: Vec<Vec<Trajectory>> = (0..max_frames).map(|b| proposals(speed(b), b)).collect();
     let mut cells = Vec::new();
+    let mut calls = Vec::new();
     for head in heads.split(',') {
-        let mut peer = start_peer(&python, head, &plans);
+        let (mut peer, flops) = start_peer(&python, head, &plans);
         if head == ZERO_HEAD {
             let features = vec![(); max_frames];
+            let scorer = &mut ZeroScorer;
             measure(
-                head,
-                &mut ZeroScorer,
-                &features,
-                &plans,
-                &mut peer,
-                budget,
-                &mut cells,
+                head, scorer, &features, &plans, &mut peer, budget, &mut cells,
             );
-        } else {
-            let (mut scorer, features) = load(head, max_frames);
-            measure(
-                head,
-                &mut scorer,
-                &features,
-                &plans,
-                &mut peer,
-                budget,
-                &mut cells,
+            continue;
+        }
+        let (mut scorer, features) = load(head, max_frames);
+        measure(
+            head,
+            &mut scorer,
+            &features,
+            &plans,
+            &mut peer,
+            budget,
+            &mut cells,
+        );
+        drop(peer);
+        for (&(frames, n), flops) in FLOP_SHAPES.iter().zip(flops) {
+            let t = forward_alone(&mut scorer, &features, &plans, frames, n, budget / 4.0);
+            eprintln!(
+                "peer: {head} alone on {frames} × {n}: {:.3} ms, {:.1} GFLOP/s",
+                t * 1e3,
+                flops / t * 1e-9
             );
+            calls.push(json!({
+                "head": head, "frames": frames, "trajectories": n, "forward_s": t, "flops": flops,
+            }));
         }
     }
-    let summary = json!({"threads": THREADS, "samples": 64, "proposals": 16, "cells": cells});
+    toad_scorer_torch::tch::set_num_threads(THREADS as i32);
+    let mut roofline = Vec::new();
+    for (kind, name) in [(Kind::Float, "float32"), (Kind::BFloat16, "bfloat16")] {
+        for rows in [64, 1024] {
+            let rate = matmul_rate(kind, rows);
+            eprintln!("peer: {name} matmul [{rows}, 256] @ [256, 1024]: {rate:.0} GFLOP/s");
+            roofline.push(json!({"dtype": name, "rows": rows, "gflops": rate}));
+        }
+    }
+    let summary = json!({
+        "threads": THREADS, "samples": 64, "proposals": 16, "cells": cells, "calls": calls,
+        "roofline": roofline,
+    });
     match std::env::var("TOAD_PEER_SUMMARY") {
         Ok(path) => std::fs::write(&path, format!("{summary:#}\n"))
             .unwrap_or_else(|e| panic!("writing {path}: {e}")),

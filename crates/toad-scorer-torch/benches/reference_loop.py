@@ -15,7 +15,9 @@ Protocol (one JSON object per line on stdin, one line back on stdout):
   {"cmd": "load", "module": path or null (a scorer that returns 0), "observation": [[shape, flat values], ...],
    "frames": [{"speed": v0, "proposals": [[x, y, θ] × 8] × n_p,
                   "controls": [[a, ω] × 8] × n_p}, ...]}
-      -> "ok <largest |rollout(controls) − proposals|>"
+      -> "ok <largest |rollout(controls) − proposals|> <FLOPs of one head call> × 4"
+     (the FLOPs, by torch.utils.flop_counter, of one call on B × N trajectories for (B, N) =
+      (1, 64), (16, 64), (1, 2), (16, 2); 0 for the zero scorer)
   {"cmd": "run", "k": K, "frames": B}  -> nanoseconds of one search of the first B frames
   {"cmd": "quit"}
 The time is taken inside this process (perf_counter_ns around the search only), as the Rust side
@@ -96,11 +98,22 @@ def comfort_cost(u: Tensor, v_end: Tensor, past: Tensor) -> Tensor:
     return cost.sum(-1)
 
 
+def linear_flops(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
+    """x·wᵀ (+ bias, activation): 2 FLOPs per multiply-add of [.., in] @ [out, in]ᵀ."""
+    rows = 1
+    for d in x_shape[:-1]:
+        rows *= d
+    return 2 * rows * w_shape[0] * w_shape[1]
+
+
 class ZeroHead:
     """A scorer that returns 0 (the search work alone), like toad's `ZeroScorer`."""
 
     def score(self, poses: Tensor) -> Tensor:
         return torch.zeros(poses.shape[0], poses.shape[1])
+
+    def flops(self, frames: int, n: int) -> int:
+        return 0
 
 
 class Head:
@@ -126,6 +139,19 @@ class Head:
             return self.module.forward_frames(self.features(self.stacked[b]), poses.float())
         one = self.features(self.single)
         return torch.stack([self.module.forward(one, poses[i].float()) for i in range(b)])
+
+    def flops(self, frames: int, n: int) -> int:
+        """PyTorch's own count of one scoring call's floating-point operations (2 per
+        multiply-add) on `frames` × `n` trajectories."""
+        from torch.utils.flop_counter import FlopCounterMode
+        poses = torch.zeros(frames, n, 8, 3)
+        poses[..., 0] = torch.linspace(0.5, 20.0, 8)
+        # oneDNN's fused linear (the bf16 head's products) is not in PyTorch's table.
+        op = torch.ops.mkldnn._linear_pointwise
+        fused = {op: linear_flops, op.default: linear_flops}
+        with torch.no_grad(), FlopCounterMode(display=False, custom_mapping=fused) as counter:
+            self.score(poses)
+        return int(counter.get_total_flops())
 
 
 def search(head, proposals: Tensor, v0: Tensor, past: Tensor, k: int,
@@ -187,7 +213,8 @@ def main() -> None:
             # is compared.
             controls = torch.tensor([f["controls"] for f in frames], dtype=torch.float32)
             again, _ = rollout(controls, v0)
-            reply = f"ok {float((again - proposals).abs().max()):.6g}"
+            flops = [head.flops(b, n) for b, n in ((1, 64), (16, 64), (1, 2), (16, 2))]
+            reply = f"ok {float((again - proposals).abs().max()):.6g} " + " ".join(map(str, flops))
         elif msg["cmd"] == "run":
             b = int(msg["frames"])
             with torch.no_grad():
