@@ -359,8 +359,9 @@ fn run_benches(root: &Path, quick: bool) -> Result<()> {
     ]);
     run(&mut cmd)?;
     // The PyTorch peer, in the venv whose torch matches libtorch (installed on first use).
+    // Absolute but not canonicalised: the venv's python is a symlink whose target is the
+    // interpreter without the venv's packages.
     let python = crate::fixtures::venv(root)?;
-    let python = fs::canonicalize(&python).unwrap_or(python);
     let mut cmd = cargo(root);
     lt.apply(&mut cmd)
         .args(["bench", "-p", "toad-scorer-torch", "--bench", "peer"])
