@@ -46,6 +46,13 @@ const BENCHES: &[Bench] = &[
     Bench {
         package: "toad",
         bench: "optimize",
+        id: "optimize_zero_scorer_exact_inverse/K/5",
+        what: "the same, K = 5, with the exact BM⁻¹ for the proposals (the default is smoothed, ρ = 1)",
+        target_ns: Some(20_000.0),
+    },
+    Bench {
+        package: "toad",
+        bench: "optimize",
         id: "optimize_zero_scorer/K/100",
         what: "optimize, zero-cost scorer, K = 100, M = 64, E = 8, 64 proposals",
         target_ns: Some(400_000.0),

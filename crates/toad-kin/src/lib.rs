@@ -29,4 +29,5 @@ pub use comfort::{ComfortLimits, ComfortStep};
 pub use error::KinError;
 pub use lanes::{LANES, RolloutLanes};
 pub use model::{KinematicModel, Rollout, check_speed};
+pub use smoothed::SmoothedInverse;
 pub use types::{Control, Horizon, Pose, Trajectory, wrap_angle};

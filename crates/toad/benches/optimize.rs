@@ -1,9 +1,11 @@
 //! One `optimize` call with a zero-cost scorer: the search's own cost (paper defaults M = 64,
-//! E = 8; K = 5 and K = 100), against 64 proposals on NAVSIM's 8 × 0.5 s grid.
+//! E = 8; K = 5 and K = 100), against 64 proposals on NAVSIM's 8 × 0.5 s grid; and K = 5 with
+//! the exact BM⁻¹ instead of the default smoothed one.
 #![allow(missing_docs)] // criterion_group! generates undocumented functions
 use criterion::{BenchmarkId, Criterion, black_box, criterion_group, criterion_main};
 use toad::{
-    Control, Horizon, KinematicModel, Optimizer, Problem, ToadConfig, Trajectory, ZeroScorer,
+    Control, Horizon, Inverse, KinematicModel, Optimizer, Problem, ToadConfig, Trajectory,
+    ZeroScorer,
 };
 
 /// A fan of 64 plausible proposals at 8 m/s: accelerations and yaw rates on a grid.
@@ -37,6 +39,22 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    group.finish();
+    // The same K = 5 call with the exact BM⁻¹ for the proposals: what the default smoothed one
+    // costs on top (64 least-squares inversions at the init).
+    let mut group = c.benchmark_group("optimize_zero_scorer_exact_inverse");
+    let mut toad = Optimizer::new(ToadConfig {
+        inverse: Inverse::Exact,
+        ..ToadConfig::default()
+    })
+    .unwrap();
+    let mut scorer = ZeroScorer;
+    group.bench_with_input(BenchmarkId::new("K", 5), &5, |b, _| {
+        b.iter(|| {
+            toad.optimize(&mut scorer, &(), black_box(&problem))
+                .unwrap()
+        })
+    });
     group.finish();
 }
 

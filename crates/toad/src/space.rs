@@ -4,7 +4,7 @@
 //! regularisers C_anchor and C_comf are there.
 
 use toad_cem::Layout;
-use toad_kin::{Control, Horizon, KinematicModel, Pose};
+use toad_kin::{Control, Horizon, KinematicModel, Pose, SmoothedInverse};
 use toad_reward::mean_squared_deviation;
 
 use crate::population_pass::{self as population, Isa};
@@ -69,6 +69,8 @@ pub(crate) struct Scratch {
     pub speeds: Vec<f64>,
     /// One search-space point (d values).
     pub point: Vec<f64>,
+    /// The smoothed BM⁻¹ with its normal matrix factorised once per (horizon, ρ).
+    pub smoothed: SmoothedInverse,
 }
 
 /// The regularisers: the anchor they measure against, and their values for one population.
@@ -206,9 +208,18 @@ impl Space for ControlSpace {
                 dynamics.speed,
                 &mut scratch.controls[..count * n],
             );
-        } else {
+        } else if let Inverse::Smoothed { jerk_weight } = config.inverse {
+            // H depends on the horizon and ρ only: factorised once (and kept across calls).
+            scratch.smoothed.prepare(&dynamics.model, jerk_weight)?;
+            let last_accel = dynamics.last_control.accel;
             for (t, controls) in problem.proposals.iter().zip(scratch.controls.chunks_mut(n)) {
-                dynamics.invert(config.inverse, t.poses(), controls)?;
+                scratch.smoothed.invert_into(
+                    &dynamics.model,
+                    t.poses(),
+                    dynamics.speed,
+                    last_accel,
+                    controls,
+                )?;
             }
         }
         for controls in scratch.controls[..count * n].chunks_exact(n) {
