@@ -218,7 +218,7 @@ fn check_inputs(
 /// the jerk row v_k − 2·v_{k−1} + v_{k−2} ≈ 0 (weight ρ), as (index, coefficient) pairs over the
 /// unknowns v_1..v_n (`usize::MAX` marks an unused slot), with the known v_0 = `v0` and
 /// v_{−1} = `v_before` moved into the targets.
-fn rows(k: usize, v0: f64, v_before: f64) -> ([(usize, f64); 2], f64, [(usize, f64); 3], f64) {
+fn rows(k: usize, v0: f64, v_before: f64) -> StepRows {
     let mut fidelity = [(k, 0.5), (usize::MAX, 0.0)];
     let mut known = 0.0;
     if k == 0 {
@@ -240,7 +240,20 @@ fn rows(k: usize, v0: f64, v_before: f64) -> ([(usize, f64); 2], f64, [(usize, f
             jerk[2] = (k - 2, 1.0);
         }
     }
-    (fidelity, fidelity_known, jerk, known)
+    StepRows {
+        fidelity,
+        fidelity_known,
+        jerk,
+        jerk_known: known,
+    }
+}
+
+/// Step k's two rows of the quadratic and the known parts of their targets (see [`rows`]).
+struct StepRows {
+    fidelity: [(usize, f64); 2],
+    fidelity_known: f64,
+    jerk: [(usize, f64); 3],
+    jerk_known: f64,
 }
 
 /// H of the quadratic, accumulated row by row in the same order as its right-hand side.
@@ -248,9 +261,9 @@ fn normal_matrix_into(normal: &mut [f64], n: usize, jerk_weight: f64) {
     normal.fill(0.0);
     for k in 0..n {
         // The known speeds only move the targets, not H.
-        let (fidelity, _, jerk, _) = rows(k, 0.0, 0.0);
-        accumulate_normal(normal, n, &fidelity, 1.0);
-        accumulate_normal(normal, n, &jerk, jerk_weight);
+        let r = rows(k, 0.0, 0.0);
+        accumulate_normal(normal, n, &r.fidelity, 1.0);
+        accumulate_normal(normal, n, &r.jerk, jerk_weight);
     }
 }
 
@@ -276,9 +289,9 @@ fn solve_speeds(
     rhs.fill(0.0);
     let v_before = v0 - last_accel * dt;
     for (k, &mid) in mids.iter().enumerate() {
-        let (fidelity, fidelity_known, jerk, jerk_known) = rows(k, v0, v_before);
-        accumulate_rhs(rhs, &fidelity, mid - fidelity_known, 1.0);
-        accumulate_rhs(rhs, &jerk, -jerk_known, jerk_weight);
+        let r = rows(k, v0, v_before);
+        accumulate_rhs(rhs, &r.fidelity, mid - r.fidelity_known, 1.0);
+        accumulate_rhs(rhs, &r.jerk, -r.jerk_known, jerk_weight);
     }
     cholesky_substitute(factor, rhs, n);
     let inv_dt = 1.0 / dt;
@@ -320,8 +333,20 @@ fn accumulate_rhs(rhs: &mut [f64], row: &[(usize, f64)], target: f64, weight: f6
     }
 }
 
-/// Solves H x = g in place (x overwrites g) for symmetric positive definite H by Cholesky;
-/// false when a pivot is not positive (or NaN), with `g` then unspecified.
+/// Solves H x = g in place (x overwrites g): [`cholesky_factor`] then [`cholesky_substitute`];
+/// false when the factorisation fails, with `g` untouched. What the tests compare with the
+/// earlier solver.
+#[cfg(test)]
+fn cholesky_solve(h: &mut [f64], g: &mut [f64], n: usize) -> bool {
+    if !cholesky_factor(h, n) {
+        return false;
+    }
+    cholesky_substitute(h, g, n);
+    true
+}
+
+/// The Cholesky factor L of symmetric positive definite H in place (its lower triangle;
+/// H = L·Lᵀ); false when a pivot is not positive (or NaN).
 ///
 /// Near-singular rule: none is needed. H = AᵀA + ρ·RᵀR, where A (the fidelity rows) and R (the
 /// jerk rows, with v_0 and v_{−1} known) are both lower triangular with nonzero diagonals, so H
@@ -332,16 +357,6 @@ fn accumulate_rhs(rhs: &mut [f64], row: &[(usize, f64)], target: f64, weight: f6
 /// pivot at `f64::MIN_POSITIVE`, which never triggered), so the results are bit-identical; it is
 /// kept hand-written because it beats nalgebra's fixed-size Cholesky at this size
 /// (benches/spd_solve.rs).
-fn cholesky_solve(h: &mut [f64], g: &mut [f64], n: usize) -> bool {
-    if !cholesky_factor(h, n) {
-        return false;
-    }
-    cholesky_substitute(h, g, n);
-    true
-}
-
-/// The Cholesky factor L of H in place (its lower triangle; H = L·Lᵀ); false when a pivot is not
-/// positive (or NaN). See [`cholesky_solve`] for why no near-singular rule is needed.
 fn cholesky_factor(h: &mut [f64], n: usize) -> bool {
     for j in 0..n {
         let mut d = h[j * n + j];

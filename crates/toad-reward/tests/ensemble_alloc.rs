@@ -3,26 +3,38 @@
 #![allow(unsafe_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use toad_kin::Pose;
 use toad_reward::{Ensemble, FnScorer, Members, Scorer, TrajectoryBatch};
 
 struct CountingAllocator;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+// Per thread, so that the test harness's own allocations while the test runs are not counted.
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count_one() {
+    // `try_with` so that allocations during thread teardown do not panic.
+    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+}
+
+fn allocations_so_far() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
 
 // SAFETY: every call forwards to the system allocator with the caller's arguments unchanged.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_one();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_one();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -46,7 +58,7 @@ fn scoring_allocates_nothing_once_warmed_up() {
     // Warm-up: the largest call sizes the buffers.
     reward.score_frames(&refs, all, &mut scores).unwrap();
 
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = allocations_so_far();
     for _ in 0..10 {
         reward.score_frames(&refs, all, &mut scores).unwrap();
         reward
@@ -56,7 +68,7 @@ fn scoring_allocates_nothing_once_warmed_up() {
             .score(&frames[1], all.slice(0, 2), &mut scores[..2])
             .unwrap();
     }
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = allocations_so_far();
     assert_eq!(
         after - before,
         0,

@@ -6,26 +6,40 @@
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use common::{fan, goal_reward};
 use toad::{FnScorer, Optimizer, Problem, SearchSpace, ToadConfig};
 
 struct CountingAllocator;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+// Per thread: the test harness's own thread prints and allocates while a test runs, and a
+// process-wide count picked that up now and then (4 extra allocations in about 1 run of 6).
+// A const-initialised Cell has no destructor, so reading it never allocates.
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count_one() {
+    // `try_with` so that allocations during thread teardown do not panic.
+    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+}
+
+fn allocations_so_far() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
 
 // SAFETY: every call forwards to the system allocator with the caller's arguments unchanged.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_one();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_one();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -39,9 +53,9 @@ fn allocations_of(config: &ToadConfig) -> usize {
     let mut scorer = FnScorer::new(goal_reward(35.0, 2.0));
     let mut toad = Optimizer::new(config.clone()).unwrap();
     toad.optimize(&mut scorer, &(), &problem).unwrap(); // first call sizes the buffers
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = allocations_so_far();
     let out = toad.optimize(&mut scorer, &(), &problem).unwrap();
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = allocations_so_far();
     drop(out);
     after - before
 }
