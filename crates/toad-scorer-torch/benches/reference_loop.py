@@ -12,9 +12,10 @@ M samples per frame and one of (τ_mean, τ_base), batched over the B frames thr
 `forward_frames` when it has one.
 
 Protocol (one JSON object per line on stdin, one line back on stdout):
-  {"cmd": "load", "module": path or null (a scorer that returns 0), "observation": [[shape, flat values], ...],
+  {"cmd": "load", "module": path or null (a scorer that returns 0),
+   "observation": [[shape, flat values], ...],
    "frames": [{"speed": v0, "proposals": [[x, y, θ] × 8] × n_p,
-                  "controls": [[a, ω] × 8] × n_p}, ...]}
+               "controls": [[a, ω] × 8] × n_p}, ...]}
       -> "ok <largest |rollout(controls) − proposals|> <FLOPs of one head call> × 4"
      (the FLOPs, by torch.utils.flop_counter, of one call on B × N trajectories for (B, N) =
       (1, 64), (16, 64), (1, 2), (16, 2); 0 for the zero scorer)
