@@ -365,7 +365,12 @@ fn run_benches(root: &Path, quick: bool) -> Result<()> {
         "--",
     ]);
     run(&mut cmd)?;
-    // The PyTorch peer, in the venv whose torch matches libtorch (installed on first use).
+    run_peer_bench(root, quick)
+}
+
+/// The PyTorch peer bench, in the venv whose torch matches libtorch (installed on first use).
+fn run_peer_bench(root: &Path, quick: bool) -> Result<()> {
+    let lt = crate::libtorch::ensure(root)?;
     // Absolute but not canonicalised: the venv's python is a symlink whose target is the
     // interpreter without the venv's packages.
     let python = crate::fixtures::venv(root)?;
@@ -377,8 +382,37 @@ fn run_benches(root: &Path, quick: bool) -> Result<()> {
     if quick {
         cmd.env("TOAD_PEER_BUDGET_S", "2");
     }
-    run(&mut cmd)?;
+    run(&mut cmd)
+}
+
+/// Heading of the side-by-side section, which `--peer-only` replaces in place.
+const PEER_HEADING: &str = "## Side by side with a PyTorch loop (the reference's semantics)";
+
+/// Runs only the PyTorch peer bench and rewrites only its section of docs/performance.md (with
+/// its subsections), leaving the rest as the last full run wrote it.
+pub fn peer_only(root: &Path, quick: bool) -> Result<()> {
+    run_peer_bench(root, quick)?;
+    let path = root.join("docs/performance.md");
+    let doc = fs::read_to_string(&path).with_context(|| format!("no {}", path.display()))?;
+    let summary = read_peer_summary(root)?;
+    let section = peer_section(&summary)?;
+    if !doc.contains(PEER_HEADING) {
+        anyhow::bail!(
+            "{} has no section {PEER_HEADING:?}: run `cargo xtask bench-latency` once",
+            path.display()
+        );
+    }
+    fs::write(&path, replace_section(&doc, PEER_HEADING, &section))?;
+    println!("wrote {}", path.display());
     Ok(())
+}
+
+/// The peer bench's summary (target/criterion/peer.json).
+fn read_peer_summary(root: &Path) -> Result<serde_json::Value> {
+    let path = root.join(PEER_SUMMARY);
+    let text = fs::read_to_string(&path)
+        .with_context(|| format!("no {} (run the peer bench)", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("malformed {}", path.display()))
 }
 
 /// Where the peer bench (toad-scorer-torch's benches/peer.rs) leaves its medians.
@@ -410,7 +444,7 @@ fn peer_section(summary: &serde_json::Value) -> Result<String> {
     let cells = summary["cells"]
         .as_array()
         .context("peer summary without cells")?;
-    let mut s = String::from("## Side by side with a PyTorch loop (the reference's semantics)\n\n");
+    let mut s = format!("{PEER_HEADING}\n\n");
     writeln!(
         s,
         "The same search written as the public TOAD code writes it (PyTorch {threads} threads, batched \
@@ -700,13 +734,7 @@ fn report(root: &Path) -> Result<()> {
             )?;
         }
     }
-    let peer_path = root.join(PEER_SUMMARY);
-    let peer: serde_json::Value = serde_json::from_str(
-        &fs::read_to_string(&peer_path)
-            .with_context(|| format!("no {} (run the peer bench)", peer_path.display()))?,
-    )
-    .with_context(|| format!("malformed {}", peer_path.display()))?;
-    let peer = peer_section(&peer)?;
+    let peer = peer_section(&read_peer_summary(root)?)?;
     let deadline_quiet = deadline_table(root, DEADLINE_RUNS[0].1)?;
     let deadline_loaded = deadline_table(root, DEADLINE_RUNS[1].1)?;
     let doc = format!(
@@ -890,6 +918,15 @@ mod tests {
         assert!(
             s.contains("| small head, float32 | 16 | 1.000 | 2.000 ms | 500 GFLOP/s | 1000 GFLOP/s (float32) | 50 % |"),
             "{s}"
+        );
+        // `--peer-only` swaps the section with its subsections and keeps what follows.
+        let doc = format!("# P\n\n## A\n\nx\n\n{s}## Library choices\n\ny\n");
+        let again = peer_section(&summary).unwrap();
+        let out = super::replace_section(&doc, super::PEER_HEADING, &again);
+        assert!(!out.contains("Where the time goes"), "{out}");
+        assert!(
+            out.contains("## A\n\nx\n\n## Side by side")
+                && out.ends_with("## Library choices\n\ny\n")
         );
         let broken = serde_json::json!({"cells": [{"head": "small"}]});
         assert!(

@@ -103,6 +103,11 @@ pub enum Cmd {
         /// rewrite only their section of docs/performance.md.
         #[arg(long, conflicts_with = "report_only")]
         libraries_only: bool,
+        /// Run only the side-by-side bench against the PyTorch loop (about 4 minutes on 2 cores;
+        /// installs target/torch-venv on first use) and rewrite only its section of
+        /// docs/performance.md, e.g. to measure the other CPU kind.
+        #[arg(long, conflicts_with_all = ["report_only", "libraries_only"])]
+        peer_only: bool,
     },
     /// Exports toad-sim training sets and trains the generalising and the fixed-vocabulary
     /// scorers (fixtures/learned/) with PyTorch in target/torch-venv: round 0 on the exported

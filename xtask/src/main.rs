@@ -62,8 +62,11 @@ fn main() -> Result<()> {
             quick,
             report_only,
             libraries_only,
+            peer_only,
         } => {
-            if libraries_only {
+            if peer_only {
+                bench_latency::peer_only(&root, quick)
+            } else if libraries_only {
                 bench_latency::libraries_only(&root, quick)
             } else {
                 bench_latency::bench_latency(&root, quick, report_only)
