@@ -466,11 +466,7 @@ fn peer_section(summary: &serde_json::Value) -> Result<String> {
     for cell in cells {
         let head = cell["head"].as_str().context("peer cell without head")?;
         let (what, _) = peer_head(head);
-        let get = |k: &str| {
-            cell[k]
-                .as_f64()
-                .with_context(|| format!("peer cell without {k}"))
-        };
+        let get = |k: &str| field(cell, k);
         let (rust, torch) = (get("rust_s")?, get("pytorch_s")?);
         writeln!(
             s,

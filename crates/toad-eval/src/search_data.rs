@@ -29,6 +29,7 @@ use toad_sim::{
 use crate::ablate::{IMITATION_PROPOSALS, metric_of};
 use crate::learned::{Recording, SceneScorer};
 use crate::quality::{SceneQuality, evaluate_set, summarise};
+use crate::reward_quality::mean_se;
 
 /// Rows per scene in the written file (the training script's set size).
 pub const ROWS_PER_SCENE: usize = 64;
@@ -337,23 +338,20 @@ pub fn search_data(cfg: &SearchData) -> Result<()> {
 fn gain_summary(gains: &[SceneGain]) -> serde_json::Value {
     let stats = |rows: Vec<&SceneGain>| {
         let n = rows.len();
-        let mean_of = |f: &dyn Fn(&SceneGain) -> f64| {
-            rows.iter().map(|g| f(g)).sum::<f64>() / n.max(1) as f64
+        // An empty set reports means of 0, and one scene no standard error.
+        let mean = |values: Vec<f64>| {
+            if n == 0 {
+                (0.0, f64::NAN)
+            } else {
+                mean_se(&values)
+            }
         };
-        let mean = mean_of(&|g| g.result - g.base);
-        let se = if n > 1 {
-            let var = rows
-                .iter()
-                .map(|g| (g.result - g.base - mean).powi(2))
-                .sum::<f64>()
-                / (n - 1) as f64;
-            (var / n as f64).sqrt()
-        } else {
-            f64::NAN
-        };
+        let (gain, se) = mean(rows.iter().map(|g| g.result - g.base).collect());
+        let se = if n > 1 { se } else { f64::NAN };
         serde_json::json!({
-            "mean": 100.0 * mean, "se": 100.0 * se, "scenes": n,
-            "base": 100.0 * mean_of(&|g| g.base), "result": 100.0 * mean_of(&|g| g.result),
+            "mean": 100.0 * gain, "se": 100.0 * se, "scenes": n,
+            "base": 100.0 * mean(rows.iter().map(|g| g.base).collect()).0,
+            "result": 100.0 * mean(rows.iter().map(|g| g.result).collect()).0,
         })
     };
     let mut out = serde_json::Map::new();

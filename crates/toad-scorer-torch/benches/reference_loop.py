@@ -28,7 +28,7 @@ times its own call.
 import json
 import sys
 import time
-from typing import List, Tuple
+from typing import Dict, List, Tuple
 
 import torch
 from torch import Tensor
@@ -120,16 +120,16 @@ class ZeroHead:
 class Head:
     """A TorchScript head behind the scorer contract, scoring [B, N, 8, 3] in one call."""
 
-    def __init__(self, path: str, observation: List[Tensor], frames: int):
+    def __init__(self, path: str, observation: List[Tensor]):
         self.module = torch.jit.load(path).eval()
         self.batched = hasattr(self.module, "forward_frames")
         with torch.no_grad():
             f = self.module.encode(*observation)
         self.single = f if isinstance(f, tuple) else (f,)
         self.is_tuple = isinstance(f, tuple)
-        # Every frame sees the same observation (as the Rust side's frames do).
-        self.stacked = [tuple(t.unsqueeze(0).expand(b, *t.shape).contiguous() for t in self.single)
-                        for b in range(frames + 1)]
+        # Every frame sees the same observation (as the Rust side's frames do); the features of
+        # B frames are stacked once per B used.
+        self.stacked: Dict[int, Tuple[Tensor, ...]] = {}
 
     def features(self, stacked: Tuple[Tensor, ...]):
         return stacked if self.is_tuple else stacked[0]
@@ -137,6 +137,9 @@ class Head:
     def score(self, poses: Tensor) -> Tensor:
         b = poses.shape[0]
         if self.batched:
+            if b not in self.stacked:
+                self.stacked[b] = tuple(t.unsqueeze(0).expand(b, *t.shape).contiguous()
+                                        for t in self.single)
             return self.module.forward_frames(self.features(self.stacked[b]), poses.float())
         one = self.features(self.single)
         return torch.stack([self.module.forward(one, poses[i].float()) for i in range(b)])
@@ -204,7 +207,7 @@ def main() -> None:
                            for shape, values in msg["observation"]]
             frames = msg["frames"]
             head = (ZeroHead() if msg["module"] is None
-                    else Head(msg["module"], observation, len(frames)))
+                    else Head(msg["module"], observation))
             proposals = torch.tensor([f["proposals"] for f in frames], dtype=torch.float32)
             v0 = torch.tensor([f["speed"] for f in frames], dtype=torch.float32)
             past = torch.zeros(len(frames), 2)

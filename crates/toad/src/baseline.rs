@@ -1,7 +1,7 @@
 //! The two baselines of the paper's Tab. 2, as plain functions: "smoothing" projects τ_base onto
 //! what BM can drive, "re-scoring" picks the proposal the scorer likes best. Neither searches.
 
-use toad_kin::{Control, KinematicModel};
+use toad_kin::{Control, KinematicModel, SmoothedInverse};
 use toad_reward::{Scorer, TrajectoryBatch, ranks_above};
 
 use crate::outcome::finite_or_nan;
@@ -17,7 +17,13 @@ pub fn smooth(config: &ToadConfig, problem: &Problem<'_>) -> Result<Outcome, Toa
     let n = horizon.steps();
     let dynamics = Dynamics::of(problem, horizon);
     let mut base_controls = vec![Control::default(); n];
-    dynamics.invert(config.inverse, problem.base().poses(), &mut base_controls)?;
+    let mut smoothed = SmoothedInverse::new();
+    dynamics.invert(
+        config.inverse,
+        &mut smoothed,
+        problem.base().poses(),
+        &mut base_controls,
+    )?;
     let controls: Vec<Control> = base_controls
         .iter()
         .map(|&u| clamp_control(config, u))

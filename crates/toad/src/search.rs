@@ -65,6 +65,7 @@ impl FrameSearch {
         self.base_controls.resize(n, Control::default());
         dynamics.invert(
             config.inverse,
+            &mut self.scratch.smoothed,
             problem.base().poses(),
             &mut self.base_controls,
         )?;

@@ -28,22 +28,28 @@ impl Dynamics {
         }
     }
 
-    /// BM⁻¹(τ, v0) with the configured inverse, into `controls`.
+    /// BM⁻¹(τ, v0) with the configured inverse, into `controls`. The smoothed one's normal
+    /// matrix depends on the horizon and ρ only: `smoothed` factorises it on first use and keeps
+    /// it across trajectories and calls.
     pub fn invert(
         &self,
         inverse: Inverse,
+        smoothed: &mut SmoothedInverse,
         poses: &[Pose],
         controls: &mut [Control],
     ) -> Result<(), ToadError> {
         match inverse {
             Inverse::Exact => self.model.invert_trusted(poses, self.speed, controls),
-            Inverse::Smoothed { jerk_weight } => self.model.invert_smoothed_into(
-                poses,
-                self.speed,
-                self.last_control.accel,
-                jerk_weight,
-                controls,
-            )?,
+            Inverse::Smoothed { jerk_weight } => {
+                smoothed.prepare(&self.model, jerk_weight)?;
+                smoothed.invert_into(
+                    &self.model,
+                    poses,
+                    self.speed,
+                    self.last_control.accel,
+                    controls,
+                )?
+            }
         }
         Ok(())
     }
@@ -208,18 +214,9 @@ impl Space for ControlSpace {
                 dynamics.speed,
                 &mut scratch.controls[..count * n],
             );
-        } else if let Inverse::Smoothed { jerk_weight } = config.inverse {
-            // H depends on the horizon and ρ only: factorised once (and kept across calls).
-            scratch.smoothed.prepare(&dynamics.model, jerk_weight)?;
-            let last_accel = dynamics.last_control.accel;
+        } else {
             for (t, controls) in problem.proposals.iter().zip(scratch.controls.chunks_mut(n)) {
-                scratch.smoothed.invert_into(
-                    &dynamics.model,
-                    t.poses(),
-                    dynamics.speed,
-                    last_accel,
-                    controls,
-                )?;
+                dynamics.invert(config.inverse, &mut scratch.smoothed, t.poses(), controls)?;
             }
         }
         for controls in scratch.controls[..count * n].chunks_exact(n) {

@@ -1,7 +1,9 @@
 //! The smoothed inverse as it was before its normal matrix was factorised once per (n, ρ)
 //! (toad-kin 0.1, `smoothed.rs`: H, its right-hand side and the Cholesky solve built together for
-//! every trajectory), kept verbatim as the reference the factorised path is tested against.
-//! Included with `#[path]` by the crate's unit tests.
+//! every trajectory), kept verbatim as the reference the factorised path is tested against,
+//! except that its Cholesky solve is `cholesky_reference.rs`'s (bit-identical to the one it had
+//! for every weight that does not overflow H, which the solver's own test checks). Included with
+//! `#[path]` by the crate's unit tests, beside `cholesky_reference`.
 
 use crate::{Control, KinError, KinematicModel, Pose, model::check_speed, wrap_angle};
 
@@ -102,11 +104,7 @@ pub fn invert_smoothed_into(
         }
         accumulate(normal, rhs, n, &row, -known, jerk_weight);
     }
-    // H depends only on ρ and n (see `cholesky_solve`), so a failed factorisation is the
-    // weight's fault: it only happens when ρ is so large that H overflows.
-    if !cholesky_solve(normal, rhs, n) {
-        return Err(KinError::InvalidJerkWeight { value: jerk_weight });
-    }
+    super::cholesky_reference::cholesky_solve(normal, rhs, n);
     let inv_dt = 1.0 / dt;
     let mut v_prev = v0;
     for (c, &v) in controls.iter_mut().zip(rhs.iter()) {
@@ -146,52 +144,4 @@ fn accumulate(
             normal[i * n + j] += weight * a * b;
         }
     }
-}
-
-/// Solves H x = g in place (x overwrites g) for symmetric positive definite H by Cholesky;
-/// false when a pivot is not positive (or NaN), with `g` then unspecified.
-///
-/// Near-singular rule: none is needed. H = AᵀA + ρ·RᵀR, where A (the fidelity rows) and R (the
-/// jerk rows, with v_0 and v_{−1} known) are both lower triangular with nonzero diagonals, so H
-/// is positive definite for every ρ ≥ 0 with a condition number bounded independently of ρ
-/// (below 10⁴ at n = 8, tested against nalgebra's SVD). Its pivots therefore stay far from zero;
-/// only an overflowing ρ (≳ 10³⁰⁶, H = ∞) makes one fail, and the caller reports that as a bad
-/// weight. The arithmetic is the earlier solver's operation for operation (that one floored the
-/// pivot at `f64::MIN_POSITIVE`, which never triggered), so the results are bit-identical; it is
-/// kept hand-written because it beats nalgebra's fixed-size Cholesky at this size
-/// (benches/spd_solve.rs).
-fn cholesky_solve(h: &mut [f64], g: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let mut d = h[j * n + j];
-        for k in 0..j {
-            d -= h[j * n + k] * h[j * n + k];
-        }
-        if d.is_nan() || d <= 0.0 {
-            return false;
-        }
-        let d = d.sqrt();
-        h[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = h[i * n + j];
-            for k in 0..j {
-                s -= h[i * n + k] * h[j * n + k];
-            }
-            h[i * n + j] = s / d;
-        }
-    }
-    for i in 0..n {
-        let mut s = g[i];
-        for k in 0..i {
-            s -= h[i * n + k] * g[k];
-        }
-        g[i] = s / h[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = g[i];
-        for k in i + 1..n {
-            s -= h[k * n + i] * g[k];
-        }
-        g[i] = s / h[i * n + i];
-    }
-    true
 }
