@@ -92,6 +92,14 @@ fn inverse_label(jerk_weight: f64) -> String {
     }
 }
 
+/// How the page names one of toad's inverses, e.g. "smoothed ρ = 0.3".
+fn inverse_name(inverse: Inverse) -> String {
+    match inverse {
+        Inverse::Exact => "the exact inverse".into(),
+        Inverse::Smoothed { jerk_weight } => format!("smoothed ρ = {jerk_weight}"),
+    }
+}
+
 /// C_comf of BM⁻¹(τ) under `inverse` (TOAD's objective weights and limits): how jerky the
 /// controls a proposal maps to are. The speeds are those the controls roll out to.
 pub fn base_comfort(
@@ -452,8 +460,8 @@ impl InverseReport {
              TOAD maps the proposals to controls with BM⁻¹ before it searches: `Inverse::Exact` \
              reproduces every trajectory BM can drive, `Inverse::Smoothed {{ jerk_weight: ρ }}` \
              fits the speeds by least squares with a jerk penalty of weight ρ. Read from these \
-             tables, toad's defaults are `Inverse::DEFAULT` = smoothed ρ = 1 in \
-             `ToadConfig::default()` and the exact inverse in `ToadConfig::fixed_vocabulary()`. \
+             tables, toad's defaults are {} in `ToadConfig::default()` and {} in \
+             `ToadConfig::fixed_vocabulary()`. \
              On {} {:?} scenes per split, for the imitation planner ({IMITATION_PROPOSALS} \
              proposals, τ_base picked by the {}), the single-trajectory planner and the \
              vocabulary planner (4 096 entries, τ_base picked by the {}), TOAD runs with each \
@@ -464,6 +472,8 @@ impl InverseReport {
              ± its standard error (▲/▼: more than one s.e. from 0), the share of frames where TOAD \
              replaced τ_base, and the optimiser's wall time per frame with the reward (one \
              thread per frame, two frames at a time).\n",
+            inverse_name(ToadConfig::default().inverse),
+            inverse_name(ToadConfig::fixed_vocabulary().inverse),
             c.scenes,
             c.subset,
             self.rankers.0,
@@ -666,6 +676,19 @@ pub fn noisy_oracle(name: &str) -> RewardSource {
 mod tests {
     use super::*;
     use toad::Pose;
+
+    #[test]
+    fn the_page_names_the_defaults_toad_actually_uses() {
+        assert_eq!(inverse_name(Inverse::Exact), "the exact inverse");
+        assert_eq!(
+            inverse_name(Inverse::Smoothed { jerk_weight: 0.3 }),
+            "smoothed ρ = 0.3"
+        );
+        assert_eq!(
+            inverse_name(ToadConfig::fixed_vocabulary().inverse),
+            "smoothed ρ = 0.3"
+        );
+    }
 
     #[test]
     fn a_trajectory_bm_can_drive_has_the_same_comfort_under_both_inverses_at_rho_zero() {

@@ -196,6 +196,8 @@ pub(crate) struct ScoringCache {
     reactive: Vec<ReactivePath>,
     history: Vec<ComfortInput>,
     initial: EgoSimState,
+    /// The scene's ego vehicle, for the bicycle model.
+    vehicle: VehicleParams,
 }
 
 /// Unnormalised sub-metrics of one simulated trajectory.
@@ -321,7 +323,8 @@ impl ScoringCache {
             tracks,
             reactive,
             history,
-            initial: initial_state(e.speed, e.accel, e.steering_angle, &VehicleParams::PACIFICA),
+            initial: initial_state(e.speed, e.accel, e.steering_angle, &scene.vehicle),
+            vehicle: scene.vehicle,
         }
     }
 
@@ -354,7 +357,7 @@ impl ScoringCache {
             let value = if p.x.abs() > p.y.abs() { p.x } else { p.y };
             return Err(SimError::TrajectoryOutOfRange { index: i, value });
         }
-        let sim = simulate(&self.initial, poses, TRAJ_DT, &VehicleParams::PACIFICA);
+        let sim = simulate(&self.initial, poses, TRAJ_DT, &self.vehicle);
         if sim
             .states
             .iter()
@@ -377,6 +380,7 @@ impl ScoringCache {
         if !self.reactive.is_empty() {
             let mut states = Vec::new();
             resimulate(
+                &scene.vehicle,
                 &scene.agents,
                 &self.reactive,
                 &sim.states,
@@ -406,7 +410,7 @@ struct EgoStep {
 }
 
 fn ego_steps(scene: &Scene, sim: &Simulation) -> Vec<EgoStep> {
-    let veh = VehicleParams::PACIFICA;
+    let veh = scene.vehicle;
     let d = veh.rear_axle_to_center();
     let lanes = &scene.map.lanes;
     let areas = &scene.map.areas;
@@ -490,7 +494,14 @@ fn evaluate_with(
             states,
             tracks: reactive_tracks,
         } = buffers;
-        resimulate(&scene.agents, &cache.reactive, &sim.states, scratch, states);
+        resimulate(
+            &scene.vehicle,
+            &scene.agents,
+            &cache.reactive,
+            &sim.states,
+            scratch,
+            states,
+        );
         reactive_tracks.resize_with(cache.reactive.len(), Track::default);
         for ((p, st), tr) in cache
             .reactive
@@ -592,7 +603,7 @@ fn evaluate_with(
         }
     }
 
-    let d = VehicleParams::PACIFICA.rear_axle_to_center();
+    let d = scene.vehicle.rear_axle_to_center();
     let sim_inputs = comfort_inputs(&sim.states);
     let c = if is_comfortable(&sim_inputs, d) {
         1.0

@@ -75,6 +75,8 @@ pub struct Obstacle {
 ///
 /// * `s0`, `v0`: arc length and speed at t = 0; `lat0`: the follower's lateral offset at t = 0,
 ///   blended smoothly (over `blend_s` seconds) to the path.
+/// * `vehicle`: the follower's dimensions (its front bumper keeps the gap; its width decides
+///   which obstacles are in its way).
 /// * `obstacles(k)`: what the follower believes is around at step k (0..40).
 /// * `react_after`: steps during which the follower ignores obstacles it has not reacted to yet
 ///   (a reaction delay; 0 for none) and keeps its initial acceleration `a0`.
@@ -87,10 +89,11 @@ pub fn idm_rollout(
     lat0: f64,
     blend_s: f64,
     idm: &IdmParams,
+    vehicle: &VehicleParams,
     react_after: usize,
     mut obstacles: impl FnMut(usize) -> Vec<Obstacle>,
 ) -> Trajectory {
-    let veh = VehicleParams::PACIFICA;
+    let veh = *vehicle;
     let dt = 0.1;
     let (mut s, mut v) = (s0, v0.max(0.0));
     let mut poses = Vec::with_capacity(TRAJ_POSES);
@@ -253,7 +256,18 @@ mod tests {
     #[test]
     fn free_road_converges_to_the_target_speed() {
         let idm = IdmParams::pdm(10.0);
-        let t = idm_rollout(&road(), 50.0, 10.0, 0.0, 0.0, 0.0, &idm, 0, |_| vec![]);
+        let t = idm_rollout(
+            &road(),
+            50.0,
+            10.0,
+            0.0,
+            0.0,
+            0.0,
+            &idm,
+            &VehicleParams::PACIFICA,
+            0,
+            |_| vec![],
+        );
         let p = t.poses();
         assert_eq!(p.len(), 8);
         assert!((p[7].x - 40.0).abs() < 1e-9, "{}", p[7].x);
@@ -270,7 +284,18 @@ mod tests {
             half_length: 2.0,
             half_width: 1.0,
         };
-        let t = idm_rollout(&road(), 50.0, 8.0, 0.0, 0.0, 0.0, &idm, 0, |_| vec![wall]);
+        let t = idm_rollout(
+            &road(),
+            50.0,
+            8.0,
+            0.0,
+            0.0,
+            0.0,
+            &idm,
+            &VehicleParams::PACIFICA,
+            0,
+            |_| vec![wall],
+        );
         let end = t.poses()[7].x;
         // Front bumper = x + 4.049 must stay behind the obstacle's rear (23 m).
         assert!(end + 4.049 < 23.0, "ends at {end}");
@@ -280,7 +305,18 @@ mod tests {
             center: Vec2::new(25.0, 3.5),
             ..wall
         };
-        let t = idm_rollout(&road(), 50.0, 8.0, 0.0, 0.0, 0.0, &idm, 0, |_| vec![side]);
+        let t = idm_rollout(
+            &road(),
+            50.0,
+            8.0,
+            0.0,
+            0.0,
+            0.0,
+            &idm,
+            &VehicleParams::PACIFICA,
+            0,
+            |_| vec![side],
+        );
         assert!(t.poses()[7].x > 35.0);
     }
 }

@@ -517,6 +517,7 @@ fn imitation_proposal(
         pr.lateral,
         1.0,
         &IdmParams::pdm(target),
+        &scene.vehicle,
         flaws.reaction_steps,
         |k| forecast(agents, k),
     )

@@ -156,15 +156,15 @@ fn ego_body(sim: &[EgoSimState], k: usize, veh: &VehicleParams) -> Body {
 }
 
 /// Re-simulates the reactive agents of `agents` against the simulated ego `sim`: writes the
-/// [`AGENT_STEPS`] states of reactive agent `paths[r]` into `out[r]`.
+/// [`AGENT_STEPS`] states of reactive agent `paths[r]` into `out[r]`; `vehicle` is the ego's.
 pub(crate) fn resimulate(
+    vehicle: &VehicleParams,
     agents: &[Agent],
     paths: &[ReactivePath],
     sim: &[EgoSimState],
     scratch: &mut ReactiveScratch,
     out: &mut Vec<Vec<AgentState>>,
 ) {
-    let veh = VehicleParams::PACIFICA;
     let dt = SCENE_DT;
     out.resize_with(paths.len(), Vec::new);
     out.truncate(paths.len());
@@ -185,7 +185,7 @@ pub(crate) fn resimulate(
         // Everything at step k: the ego, then every agent (reactive ones at their simulated
         // state), indexed like `agents` after the ego.
         scratch.bodies.clear();
-        scratch.bodies.push(ego_body(sim, k, &veh));
+        scratch.bodies.push(ego_body(sim, k, vehicle));
         for (i, a) in agents.iter().enumerate() {
             let s = match reactive_slot(i) {
                 Some(r) => out[r][k],

@@ -59,6 +59,7 @@ fn rollout_on_truth(
         pr.lateral,
         2.0,
         idm,
+        &scene.vehicle,
         0,
         |k| true_obstacles(scene, k),
     )

@@ -7,7 +7,6 @@ use toad_kin::Trajectory;
 use crate::geometry::{OrientedBox, Vec2};
 use crate::scene::{AgentClass, AreaKind, LaneKind, Reaction};
 use crate::scene_eval::SceneEval;
-use crate::sim::VehicleParams;
 
 /// Draws `scene` as an SVG (x forward to the right, y up): drivable areas and their outline
 /// (dark grey: what the observation's boundary tokens hold), lanes (route lanes tinted), agents at t = 0 with their 4 s futures dotted (IDM-reactive agents outlined in
@@ -119,7 +118,7 @@ pub fn render_svg(scene: &SceneEval, trajectories: &[Trajectory]) -> String {
             poly(&box_at(0).corners())
         );
     }
-    let veh = VehicleParams::PACIFICA;
+    let veh = scene.vehicle;
     let ego = OrientedBox::new(
         Vec2::new(veh.rear_axle_to_center(), 0.0),
         0.0,

@@ -10,6 +10,7 @@ use crate::SimError;
 use crate::geometry::{
     MAX_COORD, MAX_HEADING, MAX_RATE, MAX_SPEED, OrientedBox, Polygon, Polyline, Vec2,
 };
+use crate::sim::VehicleParams;
 
 /// NAVSIM's trajectory grid: 8 poses, 0.5 s apart (the expert, every planned and scored
 /// trajectory).
@@ -409,6 +410,10 @@ pub struct Scene {
     pub family: Family,
     /// Ego state and history.
     pub ego: EgoState,
+    /// The ego vehicle's dimensions: its box in NC, DAC, TTC and the other per-step checks, its
+    /// wheel base in the bicycle model, its length in the reactive agents' gaps (default and
+    /// in the generator's scenes: [`VehicleParams::PACIFICA`]).
+    pub vehicle: VehicleParams,
     /// Map.
     pub map: Map,
     /// Other agents with their futures.
@@ -427,10 +432,10 @@ const MAX_SCENE_BYTES: usize = 64 << 20;
 /// The first bytes of [`Scene::to_bytes`]' output.
 const SCENE_MAGIC: [u8; 4] = *b"TSCN";
 
-/// The version of [`Scene::to_bytes`]' format: 3 added [`Agent::past`], 2 added
-/// [`Agent::reaction`] and the header. 2 (read with empty pasts) and 1 (headerless, replayed
-/// agents without pasts) are still read.
-pub const SCENE_FORMAT_VERSION: u32 = 3;
+/// The version of [`Scene::to_bytes`]' format: 4 added [`Scene::vehicle`], 3 added
+/// [`Agent::past`], 2 added [`Agent::reaction`] and the header. 3 (read as the Pacifica),
+/// 2 (also with empty pasts) and 1 (headerless, also with replayed agents) are still read.
+pub const SCENE_FORMAT_VERSION: u32 = 4;
 
 /// Decodes one `T` that must use every byte.
 fn decode_exact<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, SimError> {
@@ -446,8 +451,9 @@ fn decode_exact<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, SimEr
     Ok(value)
 }
 
-/// The layout of formats 1 and 2 (bincode is positional: format 2's agents had no `past`,
-/// format 1's neither `past` nor `reaction`); `A` is the agent of the format.
+/// The layout of formats 1 to 3, without [`Scene::vehicle`] (bincode is positional: format 2's
+/// agents had no `past`, format 1's neither `past` nor `reaction`); `A` is the agent of the
+/// format.
 #[derive(Deserialize)]
 struct LegacyScene<A> {
     id: SceneId,
@@ -515,6 +521,7 @@ impl<A: Into<Agent>> From<LegacyScene<A>> for Scene {
             id: l.id,
             family: l.family,
             ego: l.ego,
+            vehicle: VehicleParams::PACIFICA,
             map: l.map,
             agents: l.agents.into_iter().map(Into::into).collect(),
             route: l.route,
@@ -525,7 +532,8 @@ impl<A: Into<Agent>> From<LegacyScene<A>> for Scene {
 }
 
 impl Scene {
-    /// A scene from its parts, validated (see [`Scene::validate`]).
+    /// A scene from its parts, validated (see [`Scene::validate`]), with the Pacifica as its
+    /// ego vehicle (set [`Scene::vehicle`] for another and validate again).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         id: SceneId,
@@ -541,6 +549,7 @@ impl Scene {
             id,
             family,
             ego,
+            vehicle: VehicleParams::PACIFICA,
             map,
             agents,
             route,
@@ -573,6 +582,9 @@ impl Scene {
             return bad(format!(
                 "ego acceleration, yaw rate or steering angle is not finite or beyond {MAX_RATE}                  (m/s², rad/s) / {MAX_HEADING} rad"
             ));
+        }
+        if let Err(m) = self.vehicle.validate() {
+            return bad(m);
         }
         if e.history.len() != HISTORY_STEPS {
             return bad(format!(
@@ -676,7 +688,40 @@ impl Scene {
         {
             return bad(format!("perception noise must be in 0 ..= {MAX_RATE}"));
         }
+        let (ahead, needed) = (self.route_ahead(), self.route_needed());
+        if ahead < needed {
+            return bad(format!(
+                "the route runs {ahead:.1} m ahead of the ego, less than the {needed:.1} m a \
+                 comfortable trajectory can cover in {:.0} s: EP projects on the route and would \
+                 give every faster trajectory the same progress; extend the route's centreline",
+                TRAJ_POSES as f64 * TRAJ_DT
+            ));
+        }
         Ok(())
+    }
+
+    /// How far the route runs ahead of the ego's centre at t = 0 (m).
+    pub fn route_ahead(&self) -> f64 {
+        let centre = Vec2::new(self.vehicle.rear_axle_to_center(), 0.0);
+        self.route.length() - self.route.project(centre).s
+    }
+
+    /// The route length ahead a scene must have (m): what a trajectory can cover in the
+    /// horizon (4 s) starting at the higher of the ego's speed and the fastest on-route lane's
+    /// limit and accelerating at nuPlan's comfort limit (2.40 m/s²) throughout. EP is a
+    /// projection on the route clamped to its ends, so a shorter route would saturate it
+    /// silently.
+    pub fn route_needed(&self) -> f64 {
+        const COMFORT_ACCEL: f64 = 2.40;
+        let horizon = TRAJ_POSES as f64 * TRAJ_DT;
+        let top = self
+            .map
+            .lanes
+            .iter()
+            .filter(|l| l.on_route)
+            .map(|l| l.speed_limit)
+            .fold(self.ego.speed, f64::max);
+        top * horizon + 0.5 * COMFORT_ACCEL * horizon * horizon
     }
 
     /// Encodes the scene: the 4 bytes `TSCN`, the format version ([`SCENE_FORMAT_VERSION`],
@@ -692,8 +737,9 @@ impl Scene {
 
     /// Decodes and validates a scene; corrupt, truncated or unknown-version input is a
     /// [`SimError::Decode`] or [`SimError::InvalidScene`], never a panic (allocations are capped
-    /// at 64 MiB). Format 2 (before agent pasts) reads with empty [`Agent::past`]s; data without
-    /// the `TSCN` header is read as format 1 (before reactive agents): its agents are replayed.
+    /// at 64 MiB). Format 3 (before [`Scene::vehicle`]) reads with the Pacifica; format 2
+    /// (before agent pasts) also with empty [`Agent::past`]s; data without the `TSCN` header is
+    /// read as format 1 (before reactive agents): its agents are also replayed.
     pub fn from_bytes(bytes: &[u8]) -> Result<Scene, SimError> {
         let scene = match bytes.strip_prefix(&SCENE_MAGIC) {
             Some(rest) => {
@@ -702,11 +748,12 @@ impl Scene {
                 })?;
                 match u32::from_le_bytes(*version) {
                     SCENE_FORMAT_VERSION => decode_exact::<Scene>(body)?,
+                    3 => decode_exact::<LegacyScene<Agent>>(body)?.into(),
                     2 => decode_exact::<LegacyScene<AgentV2>>(body)?.into(),
                     version => {
                         return Err(SimError::Decode(format!(
                             "scene format version {version} is not supported (this build reads \
-                             1, 2 and {SCENE_FORMAT_VERSION})"
+                             1 to {SCENE_FORMAT_VERSION})"
                         )));
                     }
                 }
@@ -816,9 +863,8 @@ mod tests {
         assert_eq!(v2.map, s.map);
         let bytes = s.to_bytes().unwrap();
         assert_eq!(bytes[4..8], SCENE_FORMAT_VERSION.to_le_bytes());
-        assert_eq!(SCENE_FORMAT_VERSION, 3);
-        let v3 = Scene::from_bytes(&bytes).unwrap();
-        assert_eq!(v3, s, "format 3 round-trips, pasts included");
+        let now = Scene::from_bytes(&bytes).unwrap();
+        assert_eq!(now, s, "the current format round-trips, pasts included");
         // Unknown versions and truncated format-2 streams are typed errors.
         let mut v9 = bytes.clone();
         v9[4..8].copy_from_slice(&9u32.to_le_bytes());
@@ -839,6 +885,53 @@ mod tests {
         assert!(matches!(
             Scene::from_bytes(&nan.to_bytes().unwrap()),
             Err(SimError::InvalidScene(_))
+        ));
+    }
+
+    #[test]
+    fn format_3_reads_as_the_pacifica_and_format_4_keeps_the_vehicle() {
+        let mut s = crate::Benchmark::new(Split::Navhard, 1, 9)
+            .scene(0)
+            .unwrap();
+        assert_eq!(s.vehicle, VehicleParams::PACIFICA, "the generator's ego");
+        s.vehicle = VehicleParams {
+            wheel_base: 3.6,
+            front_length: 4.8,
+            rear_length: 1.3,
+            width: 2.1,
+        };
+        s.validate().unwrap();
+        // Format 3 is format 4 without the vehicle (bincode encodes a struct and the tuple of
+        // its fields alike).
+        let v3 = (
+            s.id,
+            s.family,
+            &s.ego,
+            &s.map,
+            &s.agents,
+            &s.route,
+            &s.expert,
+            s.perception_noise,
+        );
+        let mut bytes = b"TSCN".to_vec();
+        bytes.extend_from_slice(&3u32.to_le_bytes());
+        bytes.extend(bincode::serde::encode_to_vec(v3, bincode::config::standard()).unwrap());
+        let old = Scene::from_bytes(&bytes).unwrap();
+        assert_eq!(old.vehicle, VehicleParams::PACIFICA);
+        assert_eq!(old.agents, s.agents);
+        let now = s.to_bytes().unwrap();
+        assert_eq!(now[4..8], 4u32.to_le_bytes());
+        assert_eq!(SCENE_FORMAT_VERSION, 4);
+        assert_eq!(
+            Scene::from_bytes(&now).unwrap(),
+            s,
+            "format 4 keeps the vehicle"
+        );
+        // A vehicle whose front axle is outside its body is refused on reading too.
+        s.vehicle.wheel_base = 5.0;
+        assert!(matches!(
+            Scene::from_bytes(&s.to_bytes().unwrap()),
+            Err(SimError::InvalidScene(m)) if m.contains("wheel_base")
         ));
     }
 }

@@ -14,7 +14,7 @@ use crate::geometry::Vec2;
 use crate::observation::{MAP_RANGE, Observation, PerceptionNoise};
 use crate::reference::Reference;
 use crate::scene::{AgentState, Scene};
-use crate::sim::{Simulation, VehicleParams};
+use crate::sim::Simulation;
 
 /// A scene under evaluation: the scene (read-only, so its caches cannot go stale) and its
 /// per-scene caches (agent boxes, the reference planner's run, the expert's evaluation, the
@@ -127,7 +127,7 @@ impl SceneEval {
         let e = self.evaluate(poses)?;
         Ok(comfort_checks(
             &comfort_inputs(&e.sim.states),
-            VehicleParams::PACIFICA.rear_axle_to_center(),
+            self.inner.scene.vehicle.rear_axle_to_center(),
         ))
     }
 

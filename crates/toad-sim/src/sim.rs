@@ -23,8 +23,11 @@ pub const SIM_STATES: usize = 41;
 /// Simulation step (s).
 pub const SIM_DT: f64 = 0.1;
 
-/// Ego vehicle parameters (nuPlan's Chrysler Pacifica).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The ego vehicle's dimensions (rear-axle referenced, as nuPlan's `VehicleParameters`). A
+/// [`crate::Scene`] carries its own ([`crate::Scene::vehicle`]); the generator's scenes and
+/// older scene files use nuPlan's Chrysler Pacifica, [`VehicleParams::PACIFICA`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct VehicleParams {
     /// Rear axle to front axle (m).
     pub wheel_base: f64,
@@ -45,6 +48,37 @@ impl VehicleParams {
         width: 2.297,
     };
 
+    /// The longest dimension accepted (m): a long articulated truck is about 25 m.
+    pub const MAX_DIMENSION: f64 = 30.0;
+
+    /// Checks that the dimensions describe a vehicle: every one finite, positive and at most
+    /// [`VehicleParams::MAX_DIMENSION`], and the front axle inside the body (wheel base below
+    /// the rear-axle-to-front-bumper length). The error says which rule failed.
+    pub fn validate(&self) -> Result<(), String> {
+        let dims = [
+            ("wheel_base", self.wheel_base),
+            ("front_length", self.front_length),
+            ("rear_length", self.rear_length),
+            ("width", self.width),
+        ];
+        for (name, value) in dims {
+            if !(value.is_finite() && value > 0.0 && value <= Self::MAX_DIMENSION) {
+                return Err(format!(
+                    "vehicle {name} = {value} m must be finite and in (0, {}] m",
+                    Self::MAX_DIMENSION
+                ));
+            }
+        }
+        if self.wheel_base >= self.front_length {
+            return Err(format!(
+                "vehicle wheel_base = {} m must be shorter than front_length = {} m (the front \
+                 axle lies inside the body)",
+                self.wheel_base, self.front_length
+            ));
+        }
+        Ok(())
+    }
+
     /// Overall length (m).
     pub fn length(&self) -> f64 {
         self.front_length + self.rear_length
@@ -53,6 +87,12 @@ impl VehicleParams {
     /// Rear axle to the geometric centre (m): 1.461 for the Pacifica.
     pub fn rear_axle_to_center(&self) -> f64 {
         0.5 * self.length() - self.rear_length
+    }
+}
+
+impl Default for VehicleParams {
+    fn default() -> Self {
+        Self::PACIFICA
     }
 }
 

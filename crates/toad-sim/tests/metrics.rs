@@ -11,6 +11,7 @@ use toad_sim::{
         AGENT_STEPS, Agent, AgentClass, AgentState, Area, AreaKind, Lane, LaneKind, Map, Reaction,
         SceneId,
     },
+    sim::VehicleParams,
 };
 
 mod common;
@@ -109,6 +110,13 @@ fn scene_with(v: f64, agents: Vec<Agent>, expert: Trajectory, history_accel: f64
 
 fn scene(v: f64, agents: Vec<Agent>) -> SceneEval {
     scene_with(v, agents, plan(v, 0.0, |_| 0.0), 0.0)
+}
+
+/// [`scene`] with another ego vehicle.
+fn scene_driven_by(v: f64, agents: Vec<Agent>, vehicle: VehicleParams) -> SceneEval {
+    let mut scene = scene(v, agents).scene().clone();
+    scene.vehicle = vehicle;
+    SceneEval::new(scene).unwrap()
 }
 
 #[test]
@@ -264,6 +272,81 @@ fn stopping_just_short_of_an_obstacle_fails_ttc_without_collision() {
     );
     let m = s.score(&plan(8.0, -4.0, |_| 0.0)).unwrap();
     assert_eq!((m.nc, m.ttc), (1.0, 1.0), "{m:?}");
+}
+
+#[test]
+fn the_scenes_own_vehicle_is_the_box_that_is_scored() {
+    // The stop of the test above ends with the Pacifica's front bumper at ≈ 14.84 m, clear of
+    // a cone whose rear is at 17.0 m; a van with 2.5 m more in front of its rear axle hits it.
+    let cone = || vec![cruising(1, AgentClass::Static, 17.3, 0.0, 0.0, 0.0)];
+    let stop = plan(8.0, -4.0, |_| 0.0);
+    let pacifica = scene_driven_by(8.0, cone(), VehicleParams::PACIFICA);
+    assert_eq!(pacifica.score(&stop).unwrap().nc, 1.0);
+    assert_eq!(scene(8.0, cone()).score(&stop).unwrap().nc, 1.0);
+    let van = VehicleParams {
+        front_length: VehicleParams::PACIFICA.front_length + 2.5,
+        ..VehicleParams::PACIFICA
+    };
+    let m = scene_driven_by(8.0, cone(), van).score(&stop).unwrap();
+    assert_eq!(m.nc, 0.5, "{m:?}");
+    // Width: 0.4 m right of the lane centre keeps the Pacifica's corners (±1.15 m) on the road
+    // (edge y = −1.75), not those of a 3.2 m wide vehicle.
+    let drift = plan(8.0, 0.0, |t| -0.4 * (t / 1.5).min(1.0));
+    assert_eq!(scene(8.0, vec![]).score(&drift).unwrap().dac, 1.0);
+    let wide = VehicleParams {
+        width: 3.2,
+        ..VehicleParams::PACIFICA
+    };
+    let m = scene_driven_by(8.0, vec![], wide).score(&drift).unwrap();
+    assert_eq!(m.dac, 0.0, "{m:?}");
+}
+
+#[test]
+fn a_scene_with_an_impossible_vehicle_or_a_short_route_is_refused() {
+    let base = scene(8.0, vec![]).scene().clone();
+    for (vehicle, says) in [
+        (
+            VehicleParams {
+                width: f64::NAN,
+                ..VehicleParams::PACIFICA
+            },
+            "width",
+        ),
+        (
+            VehicleParams {
+                rear_length: 0.0,
+                ..VehicleParams::PACIFICA
+            },
+            "rear_length",
+        ),
+        (
+            VehicleParams {
+                wheel_base: 4.5,
+                ..VehicleParams::PACIFICA
+            },
+            "front axle",
+        ),
+    ] {
+        let mut s = base.clone();
+        s.vehicle = vehicle;
+        match SceneEval::new(s) {
+            Err(SimError::InvalidScene(m)) => assert!(m.contains(says), "{m}"),
+            other => panic!("{vehicle:?} accepted: {:?}", other.map(|_| ())),
+        }
+    }
+    // At 8 m/s (limit 10 m/s) a comfortable 4 s can cover 10·4 + ½·2.4·16 = 59.2 m; a route
+    // ending 50 m ahead is refused with what to do, one ending 70 m ahead is accepted.
+    assert!((base.route_needed() - 59.2).abs() < 1e-9);
+    let mut short = base.clone();
+    short.route = Polyline::new(vec![Vec2::new(-100.0, 0.0), Vec2::new(51.461, 0.0)]).unwrap();
+    assert!((short.route_ahead() - 50.0).abs() < 1e-3);
+    match SceneEval::new(short) {
+        Err(SimError::InvalidScene(m)) => assert!(m.contains("extend the route"), "{m}"),
+        other => panic!("a 50 m route accepted: {:?}", other.map(|_| ())),
+    }
+    let mut enough = base;
+    enough.route = Polyline::new(vec![Vec2::new(-100.0, 0.0), Vec2::new(71.461, 0.0)]).unwrap();
+    assert!(SceneEval::new(enough).is_ok());
 }
 
 #[test]

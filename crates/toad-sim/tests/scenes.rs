@@ -11,6 +11,7 @@ use toad_sim::{
     geometry::Vec2,
     observation::{MAX_AGENTS, OBSERVATION_LAYOUT_VERSION, token_types},
     planners::SingleTrajectoryPlanner,
+    scene::SCENE_FORMAT_VERSION,
 };
 
 /// The evaluation of a scene that must be valid.
@@ -250,7 +251,7 @@ fn export_writes_a_readable_safetensors_file() {
         meta["generator"]
             .as_str()
             .unwrap()
-            .contains("scene format 3")
+            .contains(&format!("scene format {SCENE_FORMAT_VERSION}"))
     );
     let m = cfg.per_scene() as u64;
     assert_eq!(header["targets"]["shape"], serde_json::json!([3, m, 13]));
@@ -487,8 +488,14 @@ fn out_of_range_speeds_and_positions_are_refused_not_hung() {
             .iter()
             .all(|t| t.is_finite())
     );
-    // The accepted top speed still scores.
+    // The accepted top speed still scores, on a route long enough for it.
     let mut fast = scene.clone();
     fast.ego.speed = toad_sim::geometry::MAX_SPEED;
+    assert!(matches!(fast.validate(), Err(SimError::InvalidScene(m)) if m.contains("route")));
+    let mut points = fast.route.points().to_vec();
+    let (end, before) = (points[points.len() - 1], points[points.len() - 2]);
+    let extend = fast.route_needed() - fast.route_ahead() + 1.0;
+    points.push(end + (end - before) * (extend / (end - before).norm()));
+    fast.route = toad_sim::geometry::Polyline::new(points).unwrap();
     assert!(eval(fast).score(&trajectory).is_ok());
 }

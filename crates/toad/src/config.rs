@@ -70,6 +70,12 @@ impl Inverse {
     /// imitation proposals are noisy, and their exact controls are jerky, which inflates
     /// C_comf(u_base) and centres the trust region on an oscillating control sequence.
     pub const DEFAULT: Inverse = Inverse::Smoothed { jerk_weight: 1.0 };
+    /// The BM⁻¹ of [`ToadConfig::fixed_vocabulary`]: smoothed with ρ = 0.3. Vocabulary entries
+    /// are centroids whose implied speed rarely matches v0, so their exact controls are the
+    /// jerkiest of all (docs/results/inverse.md: mean C_comf(u_base) 3·10⁴ to 8·10⁴). On
+    /// validation scenes of both splits ρ = 0.3 was the one weight ahead of the exact inverse
+    /// in all four cells (noisy oracle and generalising scorer as reward, K = 100).
+    pub const VOCABULARY: Inverse = Inverse::Smoothed { jerk_weight: 0.3 };
 }
 
 /// Every setting of the optimiser. Defaults are the paper's (§4.1).
@@ -139,16 +145,11 @@ impl ToadConfig {
     /// The most samples M per iteration accepted (the paper's largest setting is 128).
     pub const MAX_SAMPLES: usize = 1 << 16;
 
-    /// The paper's setting for fixed-vocabulary planners: K = 100, with the exact BM⁻¹.
+    /// The paper's setting for fixed-vocabulary planners: K = 100, with [`Inverse::VOCABULARY`].
     pub fn fixed_vocabulary() -> Self {
         Self {
             iterations: 100,
-            // Chosen when the generalising scorer of the time, as reward, lost more than two
-            // standard errors on the navhard-like split with smoothed vocabulary controls. The
-            // rerun with the current scorer (docs/results/inverse.md) no longer shows that loss:
-            // smoothed ρ = 0.3 is ahead of exact in all four cells. The switch waits for an
-            // ablation rerun.
-            inverse: Inverse::Exact,
+            inverse: Inverse::VOCABULARY,
             ..Self::default()
         }
     }

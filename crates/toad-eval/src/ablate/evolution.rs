@@ -20,7 +20,6 @@ use plotters::prelude::*;
 use toad::{Choice, Control, Optimizer, Problem, Scorer, SearchTrace, ToadConfig, Trajectory};
 use toad_sim::geometry::{OrientedBox, Vec2};
 use toad_sim::scene::AgentClass;
-use toad_sim::sim::VehicleParams;
 use toad_sim::{Benchmark, Planner, SceneEval, Split, Subset};
 
 use super::records::SceneRecord;
@@ -500,7 +499,7 @@ fn draw_panel<DB: DrawingBackend>(
             .draw_series(polygon(&corners(&at(0)), colour.filled()))
             .map_err(drawing)?;
     }
-    let vehicle = VehicleParams::PACIFICA;
+    let vehicle = s.scene.vehicle;
     let ego = OrientedBox::new(
         Vec2::new(vehicle.rear_axle_to_center(), 0.0),
         0.0,

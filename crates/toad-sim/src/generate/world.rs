@@ -347,6 +347,7 @@ impl World {
                 history,
                 command: self.layout.command,
             },
+            vehicle: VehicleParams::PACIFICA,
             map,
             agents,
             route,
