@@ -567,7 +567,85 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
         )?;
     }
     s.push('\n');
+    s.push_str(&moonshot_floor(calls, cells, roofline)?);
     Ok(s)
+}
+
+/// The K = 5, B = 1 search against its floors, per head: a K = 5 search makes K calls on 64
+/// samples and one on 2 (τ_mean and τ_base). Two floors: the FLOPs of those calls at the
+/// roofline's rate, and the same calls timed alone (what the search could reach with no
+/// overhead of its own); the 2-sample call is the cost a call has whatever its rows.
+fn moonshot_floor(
+    calls: &[serde_json::Value],
+    cells: &[serde_json::Value],
+    roofline: &[serde_json::Value],
+) -> Result<String> {
+    const K: f64 = 5.0;
+    let call = |head: &str, rows: f64| {
+        calls.iter().find(|c| {
+            c["head"] == head
+                && c["frames"].as_f64() == Some(1.0)
+                && c["trajectories"].as_f64() == Some(rows)
+        })
+    };
+    let mut rows = String::new();
+    for c in calls {
+        let head = c["head"].as_str().unwrap_or_default();
+        if !head.starts_with("drivor")
+            || c["frames"].as_f64() != Some(1.0)
+            || c["trajectories"].as_f64() != Some(64.0)
+        {
+            continue;
+        }
+        let (Some(big), Some(small)) = (call(head, 64.0), call(head, 2.0)) else {
+            continue;
+        };
+        let (what, dtype) = peer_head(head);
+        let Some(peak) = roofline
+            .iter()
+            .find(|r| r["dtype"] == dtype && r["rows"].as_f64() == Some(64.0))
+        else {
+            continue;
+        };
+        let peak = field(peak, "gflops")? * 1e9;
+        let flops = K * field(big, "flops")? + field(small, "flops")?;
+        let alone = K * field(big, "forward_s")? + field(small, "forward_s")?;
+        let fixed = field(small, "forward_s")?;
+        let search = cells
+            .iter()
+            .find(|x| {
+                x["head"] == head
+                    && x["frames"].as_f64() == Some(1.0)
+                    && x["iterations"].as_f64() == Some(K)
+            })
+            .map(|x| field(x, "rust_s"))
+            .transpose()?;
+        writeln!(
+            rows,
+            "| {what} | {} | {} | {} | {} | {:.0} % |",
+            search.map_or("—".into(), |t| human(t * 1e9)),
+            human(alone * 1e9),
+            human(flops / peak * 1e9),
+            human((K + 1.0) * fixed * 1e9),
+            100.0 * (flops / peak) / 10e-3,
+        )?;
+    }
+    if rows.is_empty() {
+        return Ok(String::new());
+    }
+    Ok(format!(
+        "### The K = 5, B = 1 search against its floors (the ≤ 10 ms target)\n\n\
+         A K = 5 search on one frame makes 5 scorer calls on 64 samples and one on 2. \
+         **Calls alone**: those six calls timed alone (the table above; what the search would take \
+         with no work of its own). **FLOPs at the roofline**: their FLOPs at this machine's matmul \
+         rate at 64 rows, the bound no implementation of this network beats here. **Per-call \
+         cost × 6**: six times the 2-sample call, the part of every call that does not shrink \
+         with the rows (weights streamed from memory, one oneDNN call per layer, the \
+         interpreter). The last column: the roofline bound as a share of 10 ms, the efficiency \
+         every call would need for 10 ms to be possible.\n\n\
+         | head | search (K = 5, B = 1) | calls alone | FLOPs at the roofline | per-call cost × 6 | roofline bound / 10 ms |\n\
+         |---|---|---|---|---|---|\n{rows}\n"
+    ))
 }
 
 /// `count` processes that spin until killed: the load of the deadline bench's second run.
@@ -923,6 +1001,30 @@ mod tests {
         assert!(
             out.contains("## A\n\nx\n\n## Side by side")
                 && out.ends_with("## Library choices\n\ny\n")
+        );
+        assert!(
+            !s.contains("against its floors"),
+            "no DrivoR-size head, no floor table"
+        );
+        // The floors of a K = 5, B = 1 search: 5 calls of 64 rows (4 ms, 0.8 GFLOP each) and one
+        // of 2 (1.5 ms, 0.05 GFLOP): 21.5 ms alone, 4.05 GFLOP at 200 GFLOP/s = 20.25 ms, 6 ×
+        // 1.5 ms = 9 ms, and 20.25 ms is 202 % of 10 ms.
+        let mut drivor = summary.clone();
+        drivor["cells"] = serde_json::json!([
+            {"head": "drivor", "iterations": 5, "frames": 1, "rust_s": 0.0216,
+             "rust_in_scorer_s": 0.0215, "pytorch_s": 0.03, "rounds": 10},
+        ]);
+        drivor["calls"] = serde_json::json!([
+            {"head": "drivor", "frames": 1, "trajectories": 64, "forward_s": 0.004, "flops": 8e8},
+            {"head": "drivor", "frames": 1, "trajectories": 2, "forward_s": 0.0015, "flops": 5e7},
+        ]);
+        drivor["roofline"] = serde_json::json!([
+            {"dtype": "float32", "rows": 64, "gflops": 200.0},
+        ]);
+        let s = peer_section(&drivor).unwrap();
+        assert!(
+            s.contains("| DrivoR-size head, float32 | 21.600 ms | 21.500 ms | 20.250 ms | 9.000 ms | 202 % |"),
+            "{s}"
         );
         let broken = serde_json::json!({"cells": [{"head": "small"}]});
         assert!(
