@@ -12,6 +12,10 @@
 //! module may declare the observation layout it reads (`observation_layout`), and
 //! [`LoadOptions::expect_observation_layout`] refuses one made for other observations.
 //!
+//! Where a head is exported several ways (float32, a bf16 network, …), [`select_fastest`] picks
+//! at load the one that is fastest on this machine among those whose ranking agrees with the
+//! reference export (Spearman ρ ≥ 0.99 by default), and reports each one's time and agreement.
+//!
 //! Building needs libtorch: `cargo xtask libtorch` installs it under `target/` and prints the
 //! `LIBTORCH` and `LD_LIBRARY_PATH` to use; `cargo xtask test` does it by itself. This crate's
 //! build script bakes the libtorch library folder into its own test, bench and example binaries
@@ -46,11 +50,13 @@
 
 mod error;
 mod scorer;
+mod select;
 
 pub use error::TorchScorerError;
 pub use scorer::{
     LoadOptions, MAX_MEMBERS, MAX_POSES, ScoreStats, TorchFeatures, TorchScorer,
     set_intra_op_threads,
 };
+pub use select::{SelectOptions, Selection, Variant, VariantReport, select_fastest};
 /// The tch version this crate is built on, for making observation tensors.
 pub use tch;

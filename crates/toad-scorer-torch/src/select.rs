@@ -1,0 +1,249 @@
+//! Choosing, at load, the fastest of several exports of one head whose ranking agrees with the
+//! reference export on this machine (a float32 head against its bf16 or otherwise rewritten
+//! variants: which one is fastest depends on the CPU, see docs/performance.md).
+
+use std::time::{Duration, Instant};
+
+use tch::Tensor;
+use toad_reward::TrajectoryBatch;
+
+use crate::error::TorchScorerError as Error;
+use crate::scorer::TorchScorer;
+
+/// One export of the head, by a name for the report.
+pub struct Variant {
+    /// How the report names it ("float32", "bf16", …).
+    pub name: String,
+    /// The loaded module.
+    pub scorer: TorchScorer,
+}
+
+impl Variant {
+    /// A variant named `name`.
+    pub fn new(name: impl Into<String>, scorer: TorchScorer) -> Self {
+        Self {
+            name: name.into(),
+            scorer,
+        }
+    }
+}
+
+/// How [`select_fastest`] measures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SelectOptions {
+    min_agreement: f64,
+    rounds: usize,
+}
+
+impl Default for SelectOptions {
+    fn default() -> Self {
+        Self {
+            min_agreement: 0.99,
+            rounds: 15,
+        }
+    }
+}
+
+impl SelectOptions {
+    /// The least Spearman ρ with the reference's scores a variant needs to be chosen (0.99).
+    pub fn min_agreement(mut self, rho: f64) -> Self {
+        self.min_agreement = rho;
+        self
+    }
+
+    /// Timed calls per variant, interleaved round by round (15); the median counts.
+    pub fn rounds(mut self, rounds: usize) -> Self {
+        self.rounds = rounds;
+        self
+    }
+}
+
+/// What [`select_fastest`] measured of one variant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VariantReport {
+    /// The variant's name.
+    pub name: String,
+    /// Median time of one scoring call on the given trajectories.
+    pub call: Duration,
+    /// Spearman's ρ between its scores and the reference's on the given trajectories (1 for the
+    /// reference; NaN when a score is not finite where the reference's is).
+    pub agreement: f64,
+    /// Whether it could be chosen: agreement ≥ the minimum (the reference always can).
+    pub accepted: bool,
+}
+
+/// The chosen variant and what was measured of every one.
+pub struct Selection {
+    /// The fastest accepted variant, ready to score.
+    pub scorer: TorchScorer,
+    /// Its index in the variants given.
+    pub chosen: usize,
+    /// One report per variant, in the order given.
+    pub reports: Vec<VariantReport>,
+}
+
+/// Scores `trajectories` (one frame, its observation `observation`) with every variant, keeps
+/// those whose ranking agrees with the first variant's (the reference, e.g. the float32 export)
+/// to at least `options`' minimum Spearman ρ, times each variant's scoring call on the same
+/// trajectories (interleaved, so that a noisy machine slows them alike) and returns the fastest
+/// kept one. Use an observation and trajectories like the search's: a recorded frame and a
+/// planner's proposals with CEM-like perturbations, M = the search's samples per iteration.
+///
+/// Errors: no variant, fewer than 8 trajectories, a minimum outside [−1, 1] or zero rounds
+/// ([`Error::Setting`]); whatever a variant's `encode` or scoring call returns.
+///
+/// ```
+/// use toad_kin::Pose;
+/// use toad_reward::TrajectoryBatch;
+/// use toad_scorer_torch::{SelectOptions, TorchScorer, Variant, select_fastest, tch::Tensor};
+///
+/// let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scorers");
+/// // Two exports of one head (here the same file twice; in practice drivor.pt and
+/// // drivor_bf16.pt); the first is the reference the others must rank like.
+/// let variants = vec![
+///     Variant::new("float32", TorchScorer::load(format!("{dir}/small.pt"))?),
+///     Variant::new("copy", TorchScorer::load(format!("{dir}/small.pt"))?),
+/// ];
+/// let observation = [Tensor::randn([16, 32], tch::kind::FLOAT_CPU), Tensor::randn([11], tch::kind::FLOAT_CPU)];
+/// let poses: Vec<Pose> = (0..16 * 8)
+///     .map(|i| Pose::new(0.5 * (i % 8 + 1) as f64 * (1.0 + (i / 8) as f64 / 8.0), 0.1 * (i / 8) as f64, 0.0))
+///     .collect();
+/// let batch = TrajectoryBatch::new(&poses, 8)?;
+/// let selection = select_fastest(variants, &observation, batch, &SelectOptions::default())?;
+/// for r in &selection.reports {
+///     println!("{}: {:?} per call, Spearman {:.4} against the reference", r.name, r.call, r.agreement);
+/// }
+/// assert!(selection.reports[selection.chosen].accepted);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn select_fastest(
+    variants: Vec<Variant>,
+    observation: &[Tensor],
+    trajectories: TrajectoryBatch<'_>,
+    options: &SelectOptions,
+) -> Result<Selection, Error> {
+    if variants.is_empty() {
+        return Err(Error::Setting(
+            "select_fastest needs at least one variant (the reference comes first)".into(),
+        ));
+    }
+    if trajectories.len() < 8 {
+        return Err(Error::Setting(format!(
+            "select_fastest needs at least 8 trajectories to measure ranking agreement, got {}",
+            trajectories.len()
+        )));
+    }
+    if !(-1.0..=1.0).contains(&options.min_agreement) {
+        return Err(Error::Setting(format!(
+            "the minimum agreement is a Spearman ρ in [−1, 1], got {}",
+            options.min_agreement
+        )));
+    }
+    if options.rounds == 0 {
+        return Err(Error::Setting(
+            "select_fastest needs at least one timed round".into(),
+        ));
+    }
+    let mut variants = variants;
+    let mut features = Vec::with_capacity(variants.len());
+    for v in &mut variants {
+        features.push(v.scorer.encode_observation(observation)?);
+    }
+    let n = trajectories.len();
+    let mut scores = vec![vec![0.0; n]; variants.len()];
+    for ((v, f), s) in variants.iter_mut().zip(&features).zip(&mut scores) {
+        v.scorer.score_batch(f, trajectories, s)?;
+    }
+    let mut times = vec![Vec::with_capacity(options.rounds); variants.len()];
+    let mut buffer = vec![0.0; n];
+    for _ in 0..options.rounds {
+        for ((v, f), t) in variants.iter_mut().zip(&features).zip(&mut times) {
+            let start = Instant::now();
+            v.scorer.score_batch(f, trajectories, &mut buffer)?;
+            t.push(start.elapsed());
+        }
+    }
+    let reports: Vec<VariantReport> = variants
+        .iter()
+        .zip(&scores)
+        .zip(&mut times)
+        .enumerate()
+        .map(|(i, ((v, s), t))| {
+            t.sort_unstable();
+            let agreement = if i == 0 { 1.0 } else { spearman(&scores[0], s) };
+            VariantReport {
+                name: v.name.clone(),
+                call: t[t.len() / 2],
+                agreement,
+                accepted: i == 0 || agreement >= options.min_agreement,
+            }
+        })
+        .collect();
+    let chosen = (0..reports.len())
+        .filter(|&i| reports[i].accepted)
+        .min_by_key(|&i| reports[i].call)
+        .unwrap_or(0);
+    let scorer = variants.swap_remove(chosen).scorer;
+    Ok(Selection {
+        scorer,
+        chosen,
+        reports,
+    })
+}
+
+/// Spearman's ρ of two score vectors (ties get their mean rank); NaN when `b` has a
+/// non-finite score where `a` has a finite one, or either is constant.
+fn spearman(a: &[f64], b: &[f64]) -> f64 {
+    if a.iter().zip(b).any(|(x, y)| x.is_finite() != y.is_finite()) {
+        return f64::NAN;
+    }
+    let (ra, rb) = (ranks(a), ranks(b));
+    let mean = (a.len() as f64 - 1.0) / 2.0;
+    let (mut num, mut da, mut db) = (0.0, 0.0, 0.0);
+    for (x, y) in ra.iter().zip(&rb) {
+        num += (x - mean) * (y - mean);
+        da += (x - mean).powi(2);
+        db += (y - mean).powi(2);
+    }
+    num / (da * db).sqrt()
+}
+
+/// Ranks from 0, ties sharing their mean rank; non-finite values rank as `total_cmp` orders
+/// them (both vectors have them in the same places, see [`spearman`]).
+fn ranks(v: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..v.len()).collect();
+    order.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
+    let mut out = vec![0.0; v.len()];
+    let mut start = 0;
+    while start < order.len() {
+        let mut end = start + 1;
+        while end < order.len() && v[order[end]].total_cmp(&v[order[start]]).is_eq() {
+            end += 1;
+        }
+        let rank = (start + end - 1) as f64 / 2.0;
+        for &i in &order[start..end] {
+            out[i] = rank;
+        }
+        start = end;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spearman_is_one_for_the_same_order_minus_one_reversed_and_ties_share_ranks() {
+        let a = [0.1, 0.5, 0.2, 0.9, 0.3];
+        let scaled: Vec<f64> = a.iter().map(|x| 3.0 * x - 7.0).collect();
+        assert!((spearman(&a, &scaled) - 1.0).abs() < 1e-12);
+        let reversed: Vec<f64> = a.iter().map(|x| -x).collect();
+        assert!((spearman(&a, &reversed) + 1.0).abs() < 1e-12);
+        assert_eq!(ranks(&[2.0, 1.0, 2.0, 0.0]), vec![2.5, 1.0, 2.5, 0.0]);
+        // One swapped pair of five: 1 − 6·2 / (5·24) = 0.9.
+        let swapped = [0.1, 0.3, 0.2, 0.9, 0.5];
+        assert!((spearman(&a, &swapped) - 0.9).abs() < 1e-12);
+        assert!(spearman(&a, &[0.1, f64::NAN, 0.2, 0.9, 0.3]).is_nan());
+    }
+}
