@@ -481,6 +481,43 @@ fn peer_section(summary: &serde_json::Value) -> Result<String> {
     }
     s.push('\n');
     s.push_str(&time_and_roofline(summary)?);
+    s.push_str(&selection_section(summary)?);
+    Ok(s)
+}
+
+/// What `select_fastest` chose on this machine between the DrivoR-size exports.
+fn selection_section(summary: &serde_json::Value) -> Result<String> {
+    let Some(reports) = summary["selection"].as_array().filter(|r| !r.is_empty()) else {
+        return Ok(String::new());
+    };
+    let mut s = String::from(
+        "### The export `select_fastest` picks on this machine\n\n\
+         `toad_scorer_torch::select_fastest` (docs/scorer-contract.md) on one frame of 64 \
+         distinct trajectories, the float32 export as the reference: each export's median \
+         scoring call (21 interleaved rounds) and Spearman's ρ of its scores against float32's; \
+         an export is a candidate at ρ ≥ 0.99.\n\n\
+         | export | call (64 trajectories) | Spearman ρ vs float32 | candidate | chosen |\n\
+         |---|---|---|---|---|\n",
+    );
+    for r in reports {
+        let yes = |k: &str| {
+            if r[k].as_bool() == Some(true) {
+                "yes"
+            } else {
+                "no"
+            }
+        };
+        writeln!(
+            s,
+            "| {} | {} | {:.4} | {} | {} |",
+            r["name"].as_str().unwrap_or_default(),
+            human(field(r, "call_s")? * 1e9),
+            field(r, "agreement")?,
+            yes("accepted"),
+            yes("chosen"),
+        )?;
+    }
+    s.push('\n');
     Ok(s)
 }
 
@@ -1025,6 +1062,23 @@ mod tests {
         assert!(
             s.contains("| DrivoR-size head, float32 | 21.600 ms | 21.500 ms | 20.250 ms | 9.000 ms | 202 % |"),
             "{s}"
+        );
+        let mut chosen = drivor.clone();
+        chosen["selection"] = serde_json::json!([
+            {"name": "float32", "call_s": 0.006, "agreement": 1.0, "accepted": true, "chosen": false},
+            {"name": "bf16 network", "call_s": 0.003, "agreement": 0.9998, "accepted": true,
+             "chosen": true},
+        ]);
+        let s = peer_section(&chosen).unwrap();
+        assert!(
+            s.contains("| bf16 network | 3.000 ms | 0.9998 | yes | yes |")
+                && s.contains("| float32 | 6.000 ms | 1.0000 | yes | no |"),
+            "{s}"
+        );
+        assert!(
+            !peer_section(&drivor)
+                .unwrap()
+                .contains("picks on this machine")
         );
         let broken = serde_json::json!({"cells": [{"head": "small"}]});
         assert!(

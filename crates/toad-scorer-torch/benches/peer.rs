@@ -30,7 +30,7 @@ use toad::{
 };
 use toad_scorer_torch::tch::{Kind, Tensor};
 
-use support::{load, observation, proposal_controls, proposals, speed};
+use support::{fixture, load, observation, proposal_controls, proposals, speed};
 
 /// The frame counts and iteration counts of the grid.
 const FRAMES: [usize; 2] = [1, 16];
@@ -400,13 +400,76 @@ fn main() {
             roofline.push(json!({"dtype": name, "rows": rows, "gflops": rate}));
         }
     }
+    let selection = select_export(&heads);
     let summary = json!({
         "threads": THREADS, "samples": 64, "proposals": 16, "cells": cells, "calls": calls,
-        "roofline": roofline,
+        "roofline": roofline, "selection": selection,
     });
     match std::env::var("TOAD_PEER_SUMMARY") {
         Ok(path) => std::fs::write(&path, format!("{summary:#}\n"))
             .unwrap_or_else(|e| panic!("writing {path}: {e}")),
         Err(_) => println!("{summary:#}"),
     }
+}
+
+/// What `select_fastest` picks on this machine between the DrivoR-size float32 export and its
+/// bf16 one, on one frame of 64 distinct trajectories (the 16 proposals at four accelerations):
+/// each export's median call and Spearman ρ against float32, and the choice. Empty when the
+/// bench runs without both heads; the bf16 one alone when it does not load here.
+fn select_export(heads: &str) -> Value {
+    let wanted: Vec<&str> = heads.split(',').collect();
+    if !(wanted.contains(&"drivor") && wanted.contains(&"drivor_bf16")) {
+        return json!([]);
+    }
+    let model = toad::KinematicModel::new(toad::Horizon::NAVSIM);
+    let poses: Vec<Pose> = (0..4)
+        .flat_map(|k| {
+            proposal_controls(0).into_iter().map(move |controls| {
+                let shifted: Vec<_> = controls
+                    .iter()
+                    .map(|c| toad::Control::new(c.accel + 0.3 * k as f64, c.yaw_rate))
+                    .collect();
+                (shifted, speed(0))
+            })
+        })
+        .flat_map(|(controls, v0)| model.rollout(&controls, v0).expect("finite").into_parts().0)
+        .collect();
+    let batch = TrajectoryBatch::new(&poses, 8).expect("8 poses each");
+    let mut variants = Vec::new();
+    for (name, file) in [("float32", "drivor.pt"), ("bf16 network", "drivor_bf16.pt")] {
+        match toad_scorer_torch::TorchScorer::options()
+            .intra_op_threads(THREADS)
+            .load(fixture(file))
+        {
+            Ok(scorer) => variants.push(toad_scorer_torch::Variant::new(name, scorer)),
+            Err(e) => eprintln!("peer: {file} does not load here ({e}); not a candidate"),
+        }
+    }
+    let options = toad_scorer_torch::SelectOptions::default().rounds(21);
+    let selection =
+        toad_scorer_torch::select_fastest(variants, &observation("drivor"), batch, &options)
+            .expect("select_fastest runs");
+    let reports: Vec<Value> = selection
+        .reports
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            eprintln!(
+                "peer: select_fastest: {} {:.3} ms, Spearman {:.4}{}",
+                r.name,
+                r.call.as_secs_f64() * 1e3,
+                r.agreement,
+                if i == selection.chosen {
+                    " (chosen)"
+                } else {
+                    ""
+                }
+            );
+            json!({
+                "name": r.name, "call_s": r.call.as_secs_f64(), "agreement": r.agreement,
+                "accepted": r.accepted, "chosen": i == selection.chosen,
+            })
+        })
+        .collect();
+    json!(reports)
 }
