@@ -78,6 +78,40 @@ impl Inverse {
     pub const VOCABULARY: Inverse = Inverse::Smoothed { jerk_weight: 0.3 };
 }
 
+/// Whether and how the previous frame's solution enters this frame's search (a frame-to-frame
+/// warm start, an option no reference has). It needs [`crate::Problem::with_previous`]; without
+/// a previous solution, or under [`Init::Normal`], it changes nothing. Whatever the mode, the
+/// trust region stays anchored to the planner's current pick (C_anchor measures from u_base) and
+/// the result is still never worse than τ_base.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WarmStart {
+    /// The previous solution is ignored: the paper's search (the default).
+    #[default]
+    Off,
+    /// It joins the proposals in σ0's spread: σ0 = max(β·std(U ∪ {u_prev}), ε).
+    Proposal,
+    /// It is μ0 (instead of u_base).
+    Mean,
+    /// Both: μ0 = u_prev, and u_prev in σ0's spread.
+    Both,
+}
+
+impl WarmStart {
+    fn in_spread(self) -> bool {
+        matches!(self, WarmStart::Proposal | WarmStart::Both)
+    }
+
+    fn as_mean(self) -> bool {
+        matches!(self, WarmStart::Mean | WarmStart::Both)
+    }
+
+    /// (joins σ0's spread, is μ0).
+    pub(crate) fn roles(self) -> (bool, bool) {
+        (self.in_spread(), self.as_mean())
+    }
+}
+
 /// Every setting of the optimiser. Defaults are the paper's (§4.1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -105,6 +139,9 @@ pub struct ToadConfig {
     pub space: SearchSpace,
     /// How proposals (and τ_base) become controls.
     pub inverse: Inverse,
+    /// Whether the previous frame's solution ([`crate::Problem::with_previous`]) enters the
+    /// search (off: the paper's).
+    pub warm_start: WarmStart,
     /// Seed of the sampler; one seed gives bit-identical results.
     pub seed: u64,
     /// The budget of the whole call (search and final selection). An iteration starts only when
@@ -132,6 +169,7 @@ impl Default for ToadConfig {
             init: Init::TrustRegion,
             space: SearchSpace::Controls,
             inverse: Inverse::DEFAULT,
+            warm_start: WarmStart::Off,
             seed: 0,
             deadline: None,
             iteration_estimate: None,

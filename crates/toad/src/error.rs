@@ -45,6 +45,12 @@ pub enum ToadError {
         /// The bad value.
         value: f64,
     },
+    /// The previous frame's solution given for the warm start does not fit this frame.
+    #[error("the previous frame's solution (the warm start) {reason}")]
+    BadWarmStart {
+        /// What is wrong and what to do.
+        reason: String,
+    },
     /// A value is finite but outside the range the optimiser accepts (see [`crate::Problem`]'s
     /// constants); within the ranges every output is finite.
     #[error(

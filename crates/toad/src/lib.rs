@@ -56,7 +56,7 @@ pub mod bench_internals {
         Isa, Pass as PopulationPass, evaluate as evaluate_population,
     };
 }
-pub use config::{Init, Inverse, SearchSpace, ToadConfig};
+pub use config::{Init, Inverse, SearchSpace, ToadConfig, WarmStart};
 pub use deadline::{Clock, Stop, SystemClock};
 pub use error::ToadError;
 pub use lockstep::{FrameRequest, Optimizer};

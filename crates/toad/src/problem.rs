@@ -1,4 +1,4 @@
-use toad_kin::{Control, Horizon, Trajectory};
+use toad_kin::{Control, Horizon, Pose, Trajectory};
 
 use crate::ToadError;
 
@@ -15,6 +15,9 @@ pub struct Problem<'a> {
     pub last_control: Control,
     /// The proposals' time step in seconds (NAVSIM: 0.5).
     pub dt: f64,
+    /// The previous frame's solution in this frame's ego frame and time grid (see
+    /// [`Problem::shift_previous`]), for [`crate::WarmStart`]; `None` for none.
+    pub previous: Option<&'a Trajectory>,
 }
 
 impl<'a> Problem<'a> {
@@ -39,7 +42,71 @@ impl<'a> Problem<'a> {
             speed,
             last_control: Control::default(),
             dt: Horizon::NAVSIM.dt(),
+            previous: None,
         }
+    }
+
+    /// Sets the previous frame's solution, already in this frame's ego frame and time grid
+    /// ([`Problem::shift_previous`] makes it from the previous frame's result). It enters the
+    /// search as [`crate::ToadConfig::warm_start`] says.
+    pub fn with_previous(mut self, previous: &'a Trajectory) -> Self {
+        self.previous = Some(previous);
+        self
+    }
+
+    /// The previous frame's solution as this frame sees it: `previous` (poses at t = dt … n·dt in
+    /// the previous frame's ego frame) seen from `ego`, the ego's pose now in that frame, and
+    /// `steps` steps later (the frames are `steps`·dt apart): its first `steps` poses are
+    /// dropped, the rest moved into the current ego frame, and the last `steps` poses continue
+    /// its final step (the same displacement in the last pose's frame, the same heading change).
+    ///
+    /// Errors: `steps` of 0 or not below the trajectory's length, or a non-finite `ego`.
+    pub fn shift_previous(
+        previous: &Trajectory,
+        ego: Pose,
+        steps: usize,
+    ) -> Result<Trajectory, ToadError> {
+        let n = previous.len();
+        if steps == 0 || steps >= n {
+            return Err(ToadError::BadWarmStart {
+                reason: format!(
+                    "a shift of {steps} steps: the frames must be 1 ..= {} steps apart",
+                    n.saturating_sub(1)
+                ),
+            });
+        }
+        if !ego.is_finite() {
+            return Err(ToadError::BadWarmStart {
+                reason: "the ego pose the shift starts from is not finite".into(),
+            });
+        }
+        let (sin, cos) = ego.heading.sin_cos();
+        let local = |p: &Pose| {
+            let (dx, dy) = (p.x - ego.x, p.y - ego.y);
+            Pose::new(
+                cos * dx + sin * dy,
+                -sin * dx + cos * dy,
+                p.heading - ego.heading,
+            )
+        };
+        let mut poses: Vec<Pose> = previous.poses()[steps..].iter().map(local).collect();
+        // The final step, in the frame of the pose it starts from, repeated.
+        let (a, b) = (previous.poses()[n - 2], previous.poses()[n - 1]);
+        let (s, c) = a.heading.sin_cos();
+        let (dx, dy) = (b.x - a.x, b.y - a.y);
+        let (forward, left) = (c * dx + s * dy, -s * dx + c * dy);
+        let turn = b.heading - a.heading;
+        let mut last = *previous.poses().last().expect("n >= 2");
+        for _ in 0..steps {
+            let (s, c) = last.heading.sin_cos();
+            last = Pose::new(
+                last.x + c * forward - s * left,
+                last.y + s * forward + c * left,
+                last.heading + turn,
+            );
+            poses.push(local(&last));
+        }
+        Ok(Trajectory::new(poses))
     }
 
     /// Sets the last executed control.
@@ -109,6 +176,31 @@ impl<'a> Problem<'a> {
                 if p.heading.abs() > Self::MAX_HEADING {
                     return out_of_range("pose heading", p.heading, "|heading| <= 1e4 rad");
                 }
+            }
+        }
+        if let Some(previous) = self.previous {
+            if previous.len() != first.len() {
+                return Err(ToadError::BadWarmStart {
+                    reason: format!(
+                        "has {} poses, the proposals {}: shift it onto this frame's grid \
+                         (Problem::shift_previous)",
+                        previous.len(),
+                        first.len()
+                    ),
+                });
+            }
+            let in_range = |p: &Pose| {
+                p.is_finite()
+                    && p.x.abs().max(p.y.abs()) <= Self::MAX_COORDINATE
+                    && p.heading.abs() <= Self::MAX_HEADING
+            };
+            if let Some(k) = previous.poses().iter().position(|p| !in_range(p)) {
+                return Err(ToadError::BadWarmStart {
+                    reason: format!(
+                        "pose {k} is not finite or out of the accepted range \
+                         (|x|, |y| <= 1e5 m, |heading| <= 1e4 rad)"
+                    ),
+                });
             }
         }
         toad_kin::check_speed(self.speed)?;

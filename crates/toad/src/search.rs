@@ -1,7 +1,8 @@
 //! TOAD's search for one frame (paper §3.2), top to bottom, in the paper's names:
 //!
 //! 1. **init**: U = {BM⁻¹(τ⁽ⁱ⁾, v0)}, u_base = BM⁻¹(τ_base, v0); μ0 = u_base,
-//!    σ0 = max(β·std(U), ε)
+//!    σ0 = max(β·std(U), ε) (with a warm start, u_prev = BM⁻¹(τ_prev, v0) may join U and/or be
+//!    μ0; the anchor stays u_base)
 //! 2. **sample**: M samples u ~ N(μ, diag σ²), clamped; τ = BM(u, v0); C_anchor(u), C_comf(u)
 //! 3. (the caller scores every τ: S(τ), one scorer call for all frames of the iteration)
 //! 4. **refit**: J(u) = S(τ) − λa·C_anchor(u) − λc·C_comf(u); keep the top E; refit μ, σ
@@ -20,7 +21,7 @@ use toad_reward::ranks_above;
 
 use crate::outcome::finite_or_nan;
 use crate::space::{self, Dynamics, Regularisers, Scratch, inverse_speeds};
-use crate::{Choice, Init, Outcome, Problem, Stop, ToadConfig, ToadError};
+use crate::{Choice, Init, Outcome, Problem, Stop, ToadConfig, ToadError, WarmStart};
 
 /// One frame's search state; its buffers are reused across calls.
 #[derive(Debug, Default)]
@@ -33,6 +34,11 @@ pub(crate) struct FrameSearch {
     /// μ0 and σ0 while they are being computed (Welford's running mean and sum of squares).
     init_mean: Vec<f64>,
     init_std: Vec<f64>,
+    /// u_prev = BM⁻¹(τ_prev, v0) of a warm start, and it as a point of the search space (with
+    /// a floor the encoding writes and nothing reads).
+    warm_controls: Vec<Control>,
+    warm_point: Vec<f64>,
+    warm_floor: Vec<f64>,
     /// The Gaussian N(μ, diag σ²) and its sampler.
     cem: Option<Cem>,
     /// The anchor, and C_anchor and C_comf of the current population; J of it.
@@ -96,6 +102,33 @@ impl FrameSearch {
             &mut self.floor,
         );
 
+        // The warm start's u_prev, as a point of the space.
+        let warm = problem
+            .previous
+            .filter(|_| config.warm_start != WarmStart::Off);
+        if let Some(previous) = warm {
+            self.warm_controls.resize(n, Control::default());
+            dynamics.invert(
+                config.inverse,
+                &mut self.scratch.smoothed,
+                previous.poses(),
+                &mut self.warm_controls,
+            )?;
+            self.warm_point.resize(d, 0.0);
+            self.warm_floor.resize(d, 0.0);
+            space.anchor_and_floor(
+                config,
+                &self.warm_controls,
+                previous.poses(),
+                &mut self.warm_point,
+                &mut self.warm_floor,
+            );
+        }
+        let (warm_in_spread, warm_as_mean) = match warm {
+            Some(_) => config.warm_start.roles(),
+            None => (false, false),
+        };
+
         match config.init {
             Init::TrustRegion => {
                 // σ0 = max(β·std(U), ε), std over the N proposals (ddof 0) by Welford's update;
@@ -104,19 +137,29 @@ impl FrameSearch {
                 self.init_std.fill(0.0);
                 let (means, squares) = (&mut self.init_mean, &mut self.init_std);
                 let mut count = 0.0;
-                space.each_proposal(config, &dynamics, problem, &mut self.scratch, &mut |x| {
+                let mut welford = |x: &[f64]| {
                     count += 1.0;
                     for ((mean, square), &x) in means.iter_mut().zip(squares.iter_mut()).zip(x) {
                         let delta = x - *mean;
                         *mean += delta / count;
                         *square += delta * (x - *mean);
                     }
-                })?;
+                };
+                space.each_proposal(config, &dynamics, problem, &mut self.scratch, &mut welford)?;
+                if warm_in_spread {
+                    welford(&self.warm_point);
+                }
                 for (std, &floor) in self.init_std.iter_mut().zip(&self.floor) {
                     let spread = (*std / count).max(0.0).sqrt();
                     *std = (config.init_std_scale * spread).max(floor);
                 }
-                self.init_mean.copy_from_slice(&self.costs.anchor);
+                // μ0 = u_base, or u_prev under a warm start that sets the mean.
+                let mean = if warm_as_mean {
+                    &self.warm_point
+                } else {
+                    &self.costs.anchor
+                };
+                self.init_mean.copy_from_slice(mean);
             }
             Init::Normal { std } => {
                 self.init_mean.fill(0.0);

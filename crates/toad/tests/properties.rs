@@ -7,7 +7,7 @@ use common::{fan, same_bits};
 use proptest::prelude::*;
 use toad::{
     Choice, FrameRequest, Init, Inverse, Optimizer, Pose, Problem, RewardError, Scorer,
-    SearchSpace, ToadConfig, Trajectory, TrajectoryBatch,
+    SearchSpace, ToadConfig, Trajectory, TrajectoryBatch, WarmStart,
 };
 
 /// A deterministic but hostile scorer: a random smooth function of the poses, except that a
@@ -67,9 +67,10 @@ fn config_strategy() -> impl Strategy<Value = ToadConfig> {
         0usize..2,
         0.1f64..=1.0,
         0.0f64..3.0,
+        0usize..4,
     )
         .prop_flat_map(
-            |(iterations, samples, seed, space, init, smoothing, jerk_weight)| {
+            |(iterations, samples, seed, space, init, smoothing, jerk_weight, warm)| {
                 (1..=samples).prop_map(move |elites| ToadConfig {
                     iterations,
                     samples,
@@ -91,6 +92,12 @@ fn config_strategy() -> impl Strategy<Value = ToadConfig> {
                     } else {
                         Inverse::Smoothed { jerk_weight }
                     },
+                    warm_start: [
+                        WarmStart::Off,
+                        WarmStart::Proposal,
+                        WarmStart::Mean,
+                        WarmStart::Both,
+                    ][warm],
                     ..ToadConfig::default()
                 })
             },
@@ -119,8 +126,11 @@ proptest! {
     ) {
         let proposals = fan(v0, count, 1.5, noise, seed);
         let base = base_pick % count;
+        // A previous frame's solution for the warm start (ignored when it is off).
+        let previous = fan(v0, 1, 2.0, noise, seed ^ 0x5eed).remove(0);
         let mut toad = Optimizer::new(config).unwrap();
-        let out = toad.optimize(&mut scorer, &(), &Problem::new(&proposals, base, v0)).unwrap();
+        let problem = Problem::new(&proposals, base, v0).with_previous(&previous);
+        let out = toad.optimize(&mut scorer, &(), &problem).unwrap();
         let chosen = match out.choice {
             Choice::Mean => out.mean_value,
             Choice::Base => out.base_value,
