@@ -494,10 +494,11 @@ fn selection_section(summary: &serde_json::Value) -> Result<String> {
         "### The export `select_fastest` picks on this machine\n\n\
          `toad_scorer_torch::select_fastest` (docs/scorer-contract.md) on one frame of 64 \
          distinct trajectories, the float32 export as the reference: each export's median \
-         scoring call (21 interleaved rounds) and Spearman's ρ of its scores against float32's; \
-         an export is a candidate at ρ ≥ 0.99.\n\n\
-         | export | call (64 trajectories) | Spearman ρ vs float32 | candidate | chosen |\n\
-         |---|---|---|---|---|\n",
+         scoring call (21 interleaved rounds) on B copies of the frame per call (B × 64 \
+         trajectories, as B frames in lockstep) and Spearman's ρ of its scores against \
+         float32's; an export is a candidate at ρ ≥ 0.99.\n\n\
+         | B | export | call | Spearman ρ vs float32 | candidate | chosen |\n\
+         |---|---|---|---|---|---|\n",
     );
     for r in reports {
         let yes = |k: &str| {
@@ -509,7 +510,8 @@ fn selection_section(summary: &serde_json::Value) -> Result<String> {
         };
         writeln!(
             s,
-            "| {} | {} | {:.4} | {} | {} |",
+            "| {} | {} | {} | {:.4} | {} | {} |",
+            field(r, "frames")?,
             r["name"].as_str().unwrap_or_default(),
             human(field(r, "call_s")? * 1e9),
             field(r, "agreement")?,
@@ -1065,14 +1067,15 @@ mod tests {
         );
         let mut chosen = drivor.clone();
         chosen["selection"] = serde_json::json!([
-            {"name": "float32", "call_s": 0.006, "agreement": 1.0, "accepted": true, "chosen": false},
-            {"name": "bf16 network", "call_s": 0.003, "agreement": 0.9998, "accepted": true,
-             "chosen": true},
+            {"frames": 1, "name": "float32", "call_s": 0.006, "agreement": 1.0,
+             "accepted": true, "chosen": false},
+            {"frames": 16, "name": "bf16 network", "call_s": 0.003, "agreement": 0.9998,
+             "accepted": true, "chosen": true},
         ]);
         let s = peer_section(&chosen).unwrap();
         assert!(
-            s.contains("| bf16 network | 3.000 ms | 0.9998 | yes | yes |")
-                && s.contains("| float32 | 6.000 ms | 1.0000 | yes | no |"),
+            s.contains("| 16 | bf16 network | 3.000 ms | 0.9998 | yes | yes |")
+                && s.contains("| 1 | float32 | 6.000 ms | 1.0000 | yes | no |"),
             "{s}"
         );
         assert!(

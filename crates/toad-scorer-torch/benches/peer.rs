@@ -413,9 +413,10 @@ fn main() {
 }
 
 /// What `select_fastest` picks on this machine between the DrivoR-size float32 export and its
-/// bf16 one, on one frame of 64 distinct trajectories (the 16 proposals at four accelerations):
-/// each export's median call and Spearman ρ against float32, and the choice. Empty when the
-/// bench runs without both heads; the bf16 one alone when it does not load here.
+/// bf16 one, on one frame of 64 distinct trajectories (the 16 proposals at four accelerations),
+/// timed at B = 1 and B = 16 frames per call: each export's median call and Spearman ρ against
+/// float32, and the choice. Empty when the bench runs without both heads; the bf16 one is left
+/// out where it does not load.
 fn select_export(heads: &str) -> Value {
     let wanted: Vec<&str> = heads.split(',').collect();
     if !(wanted.contains(&"drivor") && wanted.contains(&"drivor_bf16")) {
@@ -425,37 +426,42 @@ fn select_export(heads: &str) -> Value {
     let poses: Vec<Pose> = (0..4)
         .flat_map(|k| {
             proposal_controls(0).into_iter().map(move |controls| {
-                let shifted: Vec<_> = controls
+                controls
                     .iter()
                     .map(|c| toad::Control::new(c.accel + 0.3 * k as f64, c.yaw_rate))
-                    .collect();
-                (shifted, speed(0))
+                    .collect::<Vec<_>>()
             })
         })
-        .flat_map(|(controls, v0)| model.rollout(&controls, v0).expect("finite").into_parts().0)
+        .flat_map(|controls| {
+            model
+                .rollout(&controls, speed(0))
+                .expect("finite")
+                .into_parts()
+                .0
+        })
         .collect();
     let batch = TrajectoryBatch::new(&poses, 8).expect("8 poses each");
-    let mut variants = Vec::new();
-    for (name, file) in [("float32", "drivor.pt"), ("bf16 network", "drivor_bf16.pt")] {
-        match toad_scorer_torch::TorchScorer::options()
-            .intra_op_threads(THREADS)
-            .load(fixture(file))
-        {
-            Ok(scorer) => variants.push(toad_scorer_torch::Variant::new(name, scorer)),
-            Err(e) => eprintln!("peer: {file} does not load here ({e}); not a candidate"),
+    let mut out = Vec::new();
+    for frames in FRAMES {
+        let mut variants = Vec::new();
+        for (name, file) in [("float32", "drivor.pt"), ("bf16 network", "drivor_bf16.pt")] {
+            match toad_scorer_torch::TorchScorer::options()
+                .intra_op_threads(THREADS)
+                .load(fixture(file))
+            {
+                Ok(scorer) => variants.push(toad_scorer_torch::Variant::new(name, scorer)),
+                Err(e) => eprintln!("peer: {file} does not load here ({e}); not a candidate"),
+            }
         }
-    }
-    let options = toad_scorer_torch::SelectOptions::default().rounds(21);
-    let selection =
-        toad_scorer_torch::select_fastest(variants, &observation("drivor"), batch, &options)
-            .expect("select_fastest runs");
-    let reports: Vec<Value> = selection
-        .reports
-        .iter()
-        .enumerate()
-        .map(|(i, r)| {
+        let options = toad_scorer_torch::SelectOptions::default()
+            .rounds(21)
+            .frames(frames);
+        let selection =
+            toad_scorer_torch::select_fastest(variants, &observation("drivor"), batch, &options)
+                .expect("select_fastest runs");
+        for (i, r) in selection.reports.iter().enumerate() {
             eprintln!(
-                "peer: select_fastest: {} {:.3} ms, Spearman {:.4}{}",
+                "peer: select_fastest at B = {frames}: {} {:.3} ms, Spearman {:.4}{}",
                 r.name,
                 r.call.as_secs_f64() * 1e3,
                 r.agreement,
@@ -465,11 +471,11 @@ fn select_export(heads: &str) -> Value {
                     ""
                 }
             );
-            json!({
-                "name": r.name, "call_s": r.call.as_secs_f64(), "agreement": r.agreement,
-                "accepted": r.accepted, "chosen": i == selection.chosen,
-            })
-        })
-        .collect();
-    json!(reports)
+            out.push(json!({
+                "frames": frames, "name": r.name, "call_s": r.call.as_secs_f64(),
+                "agreement": r.agreement, "accepted": r.accepted, "chosen": i == selection.chosen,
+            }));
+        }
+    }
+    json!(out)
 }

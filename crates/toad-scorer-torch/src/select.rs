@@ -8,7 +8,7 @@ use tch::Tensor;
 use toad_reward::TrajectoryBatch;
 
 use crate::error::TorchScorerError as Error;
-use crate::scorer::TorchScorer;
+use crate::scorer::{TorchFeatures, TorchScorer};
 
 /// One export of the head, by a name for the report.
 pub struct Variant {
@@ -33,6 +33,7 @@ impl Variant {
 pub struct SelectOptions {
     min_agreement: f64,
     rounds: usize,
+    frames: usize,
 }
 
 impl Default for SelectOptions {
@@ -40,6 +41,7 @@ impl Default for SelectOptions {
         Self {
             min_agreement: 0.99,
             rounds: 15,
+            frames: 1,
         }
     }
 }
@@ -56,6 +58,14 @@ impl SelectOptions {
         self.rounds = rounds;
         self
     }
+
+    /// Frames per timed call (1): with B > 1 each call scores B copies of the frame in one
+    /// multi-frame call (`Scorer::score_frames`), as `Optimizer::optimize_frames` does with B
+    /// frames in lockstep. Agreement is measured on the single frame either way.
+    pub fn frames(mut self, frames: usize) -> Self {
+        self.frames = frames;
+        self
+    }
 }
 
 /// What [`select_fastest`] measured of one variant.
@@ -63,7 +73,8 @@ impl SelectOptions {
 pub struct VariantReport {
     /// The variant's name.
     pub name: String,
-    /// Median time of one scoring call on the given trajectories.
+    /// Median time of one scoring call on the given trajectories (on B copies of the frame
+    /// with [`SelectOptions::frames`]).
     pub call: Duration,
     /// Spearman's ρ between its scores and the reference's on the given trajectories (1 for the
     /// reference; NaN when a score is not finite where the reference's is).
@@ -144,6 +155,11 @@ pub fn select_fastest(
             "select_fastest needs at least one timed round".into(),
         ));
     }
+    if options.frames == 0 {
+        return Err(Error::Setting(
+            "select_fastest needs at least one frame per timed call".into(),
+        ));
+    }
     let mut variants = variants;
     let mut features = Vec::with_capacity(variants.len());
     for v in &mut variants {
@@ -154,12 +170,41 @@ pub fn select_fastest(
     for ((v, f), s) in variants.iter_mut().zip(&features).zip(&mut scores) {
         v.scorer.score_batch(f, trajectories, s)?;
     }
+    // B frames per timed call: the frame's trajectories B times, each copy with its own
+    // features (as B frames in lockstep have).
+    let frames = options.frames;
+    let steps = trajectories.steps();
+    let repeated: Vec<_> = (0..frames)
+        .flat_map(|_| trajectories.poses().iter().copied())
+        .collect();
+    let repeated = TrajectoryBatch::new(&repeated, steps).map_err(|e| {
+        Error::Setting(format!(
+            "the trajectories cannot be repeated over {frames} frames: {e}"
+        ))
+    })?;
+    let mut frame_features = Vec::with_capacity(variants.len());
+    for v in &mut variants {
+        let copies = (1..frames)
+            .map(|_| v.scorer.encode_observation(observation))
+            .collect::<Result<Vec<_>, _>>()?;
+        frame_features.push(copies);
+    }
     let mut times = vec![Vec::with_capacity(options.rounds); variants.len()];
-    let mut buffer = vec![0.0; n];
+    let mut buffer = vec![0.0; n * frames];
     for _ in 0..options.rounds {
-        for ((v, f), t) in variants.iter_mut().zip(&features).zip(&mut times) {
+        for (((v, f), copies), t) in variants
+            .iter_mut()
+            .zip(&features)
+            .zip(&frame_features)
+            .zip(&mut times)
+        {
+            let refs: Vec<&TorchFeatures> = std::iter::once(f).chain(copies).collect();
             let start = Instant::now();
-            v.scorer.score_batch(f, trajectories, &mut buffer)?;
+            if frames == 1 {
+                v.scorer.score_batch(f, trajectories, &mut buffer)?;
+            } else {
+                v.scorer.score_frames_batch(&refs, repeated, &mut buffer)?;
+            }
             t.push(start.elapsed());
         }
     }

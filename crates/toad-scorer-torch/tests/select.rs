@@ -122,6 +122,36 @@ fn bad_requests_are_typed_errors() {
         select_fastest(one(), &obs, batch, &SelectOptions::default().rounds(0)),
         "timed round",
     );
+    setting(
+        select_fastest(one(), &obs, batch, &SelectOptions::default().frames(0)),
+        "one frame",
+    );
+    // B frames per timed call: the same choice rules, the call now scores B × M rows.
+    let two = vec![
+        Variant::new("reference", load("small.pt")),
+        Variant::new("same file", load("small.pt")),
+    ];
+    let one_frame = select_fastest(one(), &obs, batch, &SelectOptions::default().rounds(3))
+        .unwrap()
+        .reports[0]
+        .call;
+    let s = select_fastest(
+        two,
+        &obs,
+        batch,
+        &SelectOptions::default().rounds(3).frames(16),
+    )
+    .unwrap();
+    assert!(
+        s.reports
+            .iter()
+            .all(|r| r.accepted && (r.agreement - 1.0).abs() < 1e-12)
+    );
+    check_choice(s.chosen, &s.reports);
+    eprintln!(
+        "select: 1 frame {one_frame:?}, 16 frames {:?}",
+        s.reports[0].call
+    );
     // A wrong observation is the module's own error, not a panic.
     assert!(matches!(
         select_fastest(one(), &obs[..1], batch, &SelectOptions::default()),
