@@ -135,40 +135,6 @@ fn predictions(
     })
 }
 
-/// Ranks with ties given their average rank.
-fn ranks(values: &[f64]) -> Vec<f64> {
-    let mut order: Vec<usize> = (0..values.len()).collect();
-    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
-    let mut out = vec![0.0; values.len()];
-    let mut i = 0;
-    while i < order.len() {
-        let mut j = i;
-        while j + 1 < order.len() && values[order[j + 1]] == values[order[i]] {
-            j += 1;
-        }
-        let rank = 0.5 * (i + j) as f64;
-        for &k in &order[i..=j] {
-            out[k] = rank;
-        }
-        i = j + 1;
-    }
-    out
-}
-
-/// Spearman's ρ (None if either side is constant).
-pub(crate) fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
-    let (ra, rb) = (ranks(a), ranks(b));
-    let n = a.len() as f64;
-    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
-    let (mut cov, mut va, mut vb) = (0.0, 0.0, 0.0);
-    for (x, y) in ra.iter().zip(&rb) {
-        cov += (x - ma) * (y - mb);
-        va += (x - ma).powi(2);
-        vb += (y - mb).powi(2);
-    }
-    (va > 0.0 && vb > 0.0).then(|| cov / (va * vb).sqrt())
-}
-
 pub(crate) fn evaluate_set(
     scorer: &mut SceneScorer,
     scene: &SceneEval,
@@ -202,7 +168,7 @@ pub(crate) fn evaluate_set(
         .map_or(0, |(i, _)| i);
     let best = truth.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     Ok(SceneQuality {
-        spearman: spearman(&scores, &truth),
+        spearman: toad_reward::spearman(&scores, &truth),
         regret: best - truth[pick],
         calibration: predicted.into_iter().zip(pdms).collect(),
         trajectories: scores.len(),
@@ -606,26 +572,7 @@ fn training_section(root: &Path, out: &mut String) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::{SceneQuality, ranks, spearman, summarise};
-
-    #[test]
-    fn ties_share_their_average_rank() {
-        assert_eq!(ranks(&[3.0, 1.0, 3.0, 2.0]), vec![2.5, 0.0, 2.5, 1.0]);
-        assert_eq!(ranks(&[5.0; 3]), vec![1.0; 3]);
-    }
-
-    #[test]
-    fn spearman_is_one_for_any_increasing_map_and_minus_one_reversed() {
-        let a = [0.1, 0.5, -2.0, 7.0, 3.0];
-        let b: Vec<f64> = a.iter().map(|x: &f64| x.exp() * 10.0).collect();
-        let c: Vec<f64> = a.iter().map(|x| -x).collect();
-        assert!((spearman(&a, &b).unwrap() - 1.0).abs() < 1e-12);
-        assert!((spearman(&a, &c).unwrap() + 1.0).abs() < 1e-12);
-        assert_eq!(spearman(&a, &[1.0; 5]), None, "constant truth has no ρ");
-        // One swapped pair of five: 1 − 6·Σd²/(n(n²−1)) = 1 − 6·2/120 = 0.9.
-        let swapped = [1.0, 2.0, 3.0, 5.0, 4.0];
-        assert!((spearman(&[1.0, 2.0, 3.0, 4.0, 5.0], &swapped).unwrap() - 0.9).abs() < 1e-12);
-    }
+    use super::{SceneQuality, summarise};
 
     #[test]
     fn calibration_error_is_zero_when_predictions_are_right_on_average_per_bin() {

@@ -43,12 +43,14 @@
 //! # Ok::<(), toad_reward::RewardError>(())
 //! ```
 
+mod agreement;
 mod ensemble;
 mod error;
 mod objective;
 mod scorer;
 mod scorers;
 
+pub use agreement::{ranks, spearman};
 pub use ensemble::{Ensemble, MemberScorer, Members, member_frame_split};
 pub use error::RewardError;
 pub use objective::{

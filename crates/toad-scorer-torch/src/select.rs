@@ -215,7 +215,11 @@ pub fn select_fastest(
         .enumerate()
         .map(|(i, ((v, s), t))| {
             t.sort_unstable();
-            let agreement = if i == 0 { 1.0 } else { spearman(&scores[0], s) };
+            let agreement = if i == 0 {
+                1.0
+            } else {
+                agreement(&scores[0], s)
+            };
             VariantReport {
                 name: v.name.clone(),
                 call: t[t.len() / 2],
@@ -236,42 +240,18 @@ pub fn select_fastest(
     })
 }
 
-/// Spearman's ρ of two score vectors (ties get their mean rank); NaN when `b` has a
-/// non-finite score where `a` has a finite one, or either is constant.
-fn spearman(a: &[f64], b: &[f64]) -> f64 {
-    if a.iter().zip(b).any(|(x, y)| x.is_finite() != y.is_finite()) {
+/// Spearman's ρ of a variant's scores against the reference's: NaN when the variant has a
+/// non-finite score where the reference has a finite one (or the other way), or either is
+/// constant.
+fn agreement(reference: &[f64], variant: &[f64]) -> f64 {
+    if reference
+        .iter()
+        .zip(variant)
+        .any(|(x, y)| x.is_finite() != y.is_finite())
+    {
         return f64::NAN;
     }
-    let (ra, rb) = (ranks(a), ranks(b));
-    let mean = (a.len() as f64 - 1.0) / 2.0;
-    let (mut num, mut da, mut db) = (0.0, 0.0, 0.0);
-    for (x, y) in ra.iter().zip(&rb) {
-        num += (x - mean) * (y - mean);
-        da += (x - mean).powi(2);
-        db += (y - mean).powi(2);
-    }
-    num / (da * db).sqrt()
-}
-
-/// Ranks from 0, ties sharing their mean rank; non-finite values rank as `total_cmp` orders
-/// them (both vectors have them in the same places, see [`spearman`]).
-fn ranks(v: &[f64]) -> Vec<f64> {
-    let mut order: Vec<usize> = (0..v.len()).collect();
-    order.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
-    let mut out = vec![0.0; v.len()];
-    let mut start = 0;
-    while start < order.len() {
-        let mut end = start + 1;
-        while end < order.len() && v[order[end]].total_cmp(&v[order[start]]).is_eq() {
-            end += 1;
-        }
-        let rank = (start + end - 1) as f64 / 2.0;
-        for &i in &order[start..end] {
-            out[i] = rank;
-        }
-        start = end;
-    }
-    out
+    toad_reward::spearman(reference, variant).unwrap_or(f64::NAN)
 }
 
 #[cfg(test)]
@@ -279,16 +259,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn spearman_is_one_for_the_same_order_minus_one_reversed_and_ties_share_ranks() {
+    fn a_mismatched_non_finite_score_or_a_constant_variant_has_no_agreement() {
         let a = [0.1, 0.5, 0.2, 0.9, 0.3];
-        let scaled: Vec<f64> = a.iter().map(|x| 3.0 * x - 7.0).collect();
-        assert!((spearman(&a, &scaled) - 1.0).abs() < 1e-12);
-        let reversed: Vec<f64> = a.iter().map(|x| -x).collect();
-        assert!((spearman(&a, &reversed) + 1.0).abs() < 1e-12);
-        assert_eq!(ranks(&[2.0, 1.0, 2.0, 0.0]), vec![2.5, 1.0, 2.5, 0.0]);
-        // One swapped pair of five: 1 − 6·2 / (5·24) = 0.9.
-        let swapped = [0.1, 0.3, 0.2, 0.9, 0.5];
-        assert!((spearman(&a, &swapped) - 0.9).abs() < 1e-12);
-        assert!(spearman(&a, &[0.1, f64::NAN, 0.2, 0.9, 0.3]).is_nan());
+        assert!((agreement(&a, &a) - 1.0).abs() < 1e-12);
+        assert!(agreement(&a, &[0.1, f64::NAN, 0.2, 0.9, 0.3]).is_nan());
+        assert!(agreement(&a, &[1.0; 5]).is_nan());
+        let both = [0.1, f64::NEG_INFINITY, 0.2, 0.9, 0.3];
+        assert!(
+            agreement(&both, &both).is_finite(),
+            "the same pattern ranks alike"
+        );
     }
 }

@@ -15,8 +15,8 @@ use toad_sim::{
 use super::{DynSceneScorer, PlannerKind, QualityConfig, RewardClass, RewardSource};
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_of};
 use crate::learned::Recording;
-use crate::quality::spearman;
 use crate::synthetic::SyntheticFeatures;
+use toad_reward::spearman;
 
 /// One scene's search with one reward from one planner's proposals.
 #[derive(Debug, Clone, Copy, PartialEq)]
