@@ -8,6 +8,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 
+use crate::peer_report::peer_section;
 use crate::{cargo, run};
 
 /// A benchmark, where criterion leaves its estimate, and the target it must meet.
@@ -386,7 +387,8 @@ fn run_peer_bench(root: &Path, quick: bool) -> Result<()> {
 }
 
 /// Heading of the side-by-side section, which `--peer-only` replaces in place.
-const PEER_HEADING: &str = "## Side by side with a PyTorch loop (the reference's semantics)";
+pub(crate) const PEER_HEADING: &str =
+    "## Side by side with a PyTorch loop (the reference's semantics)";
 
 /// Runs only the PyTorch peer bench and rewrites only its section of docs/performance.md (with
 /// its subsections), leaving the rest as the last full run wrote it.
@@ -417,275 +419,6 @@ fn read_peer_summary(root: &Path) -> Result<serde_json::Value> {
 
 /// Where the peer bench (toad-scorer-torch's benches/peer.rs) leaves its medians.
 const PEER_SUMMARY: &str = "target/criterion/peer.json";
-
-/// The heads of the peer bench, by the name it reports, and the precision of their network.
-const PEER_HEADS: &[(&str, &str, &str)] = &[
-    ("none", "no scorer (returns 0): the search work alone", "—"),
-    ("small", "small head, float32", "float32"),
-    ("drivor", "DrivoR-size head, float32", "float32"),
-    (
-        "drivor_bf16",
-        "DrivoR-size head, bfloat16 network",
-        "bfloat16",
-    ),
-];
-
-/// The peer head's description and network precision.
-fn peer_head(name: &str) -> (&str, &str) {
-    PEER_HEADS
-        .iter()
-        .find(|(n, _, _)| *n == name)
-        .map_or((name, "float32"), |(_, what, dtype)| (*what, *dtype))
-}
-
-/// The side-by-side section from the peer bench's summary (its JSON, as benches/peer.rs writes
-/// it): per head, K and B, both medians, the speed-up, and the rounds they come from.
-fn peer_section(summary: &serde_json::Value) -> Result<String> {
-    let cells = summary["cells"]
-        .as_array()
-        .context("peer summary without cells")?;
-    let mut s = format!("{PEER_HEADING}\n\n");
-    writeln!(
-        s,
-        "The same search written as the public TOAD code writes it (PyTorch {threads} threads, batched \
-         tensors; toad-scorer-torch's benches/reference_loop.py), driving the same TorchScript file as \
-         `Optimizer::optimize_frames` on the same frames and {proposals} proposals each, M = {samples}, \
-         E = 8. One Rust call and one PyTorch call alternate, round after round, so both see the same \
-         load; each side times its own call, and the medians are compared. Both make the same scorer \
-         calls: K of B × 64 samples (one `forward_frames` call when the head has it) and one of \
-         (τ_mean, τ_base) per frame.\n",
-        threads = summary["threads"],
-        proposals = summary["proposals"],
-        samples = summary["samples"],
-    )?;
-    writeln!(
-        s,
-        "| head | K | B | Rust per call | PyTorch per call | PyTorch / Rust | rounds |"
-    )?;
-    writeln!(s, "|---|---|---|---|---|---|---|")?;
-    for cell in cells {
-        let head = cell["head"].as_str().context("peer cell without head")?;
-        let (what, _) = peer_head(head);
-        let get = |k: &str| field(cell, k);
-        let (rust, torch) = (get("rust_s")?, get("pytorch_s")?);
-        writeln!(
-            s,
-            "| {what} | {} | {} | {} | {} | {:.2}× | {} |",
-            get("iterations")?,
-            get("frames")?,
-            human(rust * 1e9),
-            human(torch * 1e9),
-            torch / rust,
-            get("rounds")?
-        )?;
-    }
-    s.push('\n');
-    s.push_str(&time_and_roofline(summary)?);
-    s.push_str(&selection_section(summary)?);
-    Ok(s)
-}
-
-/// What `select_fastest` chose on this machine between the DrivoR-size exports.
-fn selection_section(summary: &serde_json::Value) -> Result<String> {
-    let Some(reports) = summary["selection"].as_array().filter(|r| !r.is_empty()) else {
-        return Ok(String::new());
-    };
-    let mut s = String::from(
-        "### The export `select_fastest` picks on this machine\n\n\
-         `toad_scorer_torch::select_fastest` (docs/scorer-contract.md) on one frame of 64 \
-         distinct trajectories, the float32 export as the reference: each export's median \
-         scoring call (21 interleaved rounds) on B copies of the frame per call (B × 64 \
-         trajectories, as B frames in lockstep) and Spearman's ρ of its scores against \
-         float32's; an export is a candidate at ρ ≥ 0.99.\n\n\
-         | B | export | call | Spearman ρ vs float32 | candidate | chosen |\n\
-         |---|---|---|---|---|---|\n",
-    );
-    for r in reports {
-        let yes = |k: &str| {
-            if r[k].as_bool() == Some(true) {
-                "yes"
-            } else {
-                "no"
-            }
-        };
-        writeln!(
-            s,
-            "| {} | {} | {} | {:.4} | {} | {} |",
-            field(r, "frames")?,
-            r["name"].as_str().unwrap_or_default(),
-            human(field(r, "call_s")? * 1e9),
-            field(r, "agreement")?,
-            yes("accepted"),
-            yes("chosen"),
-        )?;
-    }
-    s.push('\n');
-    Ok(s)
-}
-
-/// A number field of a peer-summary object.
-fn field(v: &serde_json::Value, k: &str) -> Result<f64> {
-    v[k].as_f64()
-        .with_context(|| format!("peer summary entry without {k}"))
-}
-
-/// Where a search call's time goes (inside its scorer calls, against the whole call) and each
-/// head call, timed alone and back to back, as a fraction of the machine's matmul rate in its
-/// precision at B × 64 rows.
-fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
-    let empty = Vec::new();
-    let calls = summary["calls"].as_array().unwrap_or(&empty);
-    let cells = summary["cells"].as_array().unwrap_or(&empty);
-    let roofline = summary["roofline"].as_array().unwrap_or(&empty);
-    if calls.is_empty() || roofline.is_empty() {
-        return Ok(String::new());
-    }
-    let mut s = String::from(
-        "### Where the time goes\n\n\
-         Each Rust search call above, split into the time inside its scorer calls (`TorchScorer`: \
-         the tensor conversion, the module call, reading the scores back; K calls on B × 64 samples \
-         and one on B × 2) and the rest (the search's own work: sampling, rollouts, costs, elites, \
-         refit, selection). Target: call ≤ 1.01 × its scorer calls.\n\n\
-         | head | K | B | search call | in scorer calls | rest | call / scorer calls |\n\
-         |---|---|---|---|---|---|---|\n",
-    );
-    for cell in cells {
-        let head = cell["head"].as_str().unwrap_or_default();
-        if head == "none" {
-            continue;
-        }
-        let (whole, inside) = (field(cell, "rust_s")?, field(cell, "rust_in_scorer_s")?);
-        writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | {} | {:.3} |",
-            peer_head(head).0,
-            field(cell, "iterations")?,
-            field(cell, "frames")?,
-            human(whole * 1e9),
-            human(inside * 1e9),
-            human((whole - inside) * 1e9),
-            whole / inside
-        )?;
-    }
-    s.push_str(
-        "\n### Each head call against the machine's roofline\n\n\
-         Each call timed alone, back to back (so warmer than inside a search that alternates with \
-         the PyTorch loop). The roofline is this machine's matmul rate in the head's precision, [B × 64, 256] @ [256, 1024] \
-         (a DrivoR-size head's MLP shape) on the same threads; the FLOPs of a call are PyTorch's own \
-         count (torch.utils.flop_counter, 2 per multiply-add) of the same file on the same shapes.\n\n\
-         | head | B | GFLOP per call | call | achieved | roofline | fraction of roofline |\n\
-         |---|---|---|---|---|---|---|\n",
-    );
-    for c in calls {
-        if field(c, "trajectories")? != 64.0 {
-            continue;
-        }
-        let head = c["head"].as_str().unwrap_or_default();
-        let (what, dtype) = peer_head(head);
-        let frames = field(c, "frames")?;
-        let rows = 64.0 * frames;
-        let peak = roofline
-            .iter()
-            .find(|r| r["dtype"] == dtype && r["rows"].as_f64() == Some(rows))
-            .map(|r| field(r, "gflops"))
-            .transpose()?;
-        let (flops, t) = (field(c, "flops")?, field(c, "forward_s")?);
-        let achieved = flops / t * 1e-9;
-        let (peak_text, fraction) = match peak {
-            Some(p) => (
-                format!("{p:.0} GFLOP/s ({dtype})"),
-                format!("{:.0} %", 100.0 * achieved / p),
-            ),
-            None => ("—".into(), "—".into()),
-        };
-        writeln!(
-            s,
-            "| {what} | {frames} | {:.3} | {} | {achieved:.0} GFLOP/s | {peak_text} | {fraction} |",
-            flops * 1e-9,
-            human(t * 1e9),
-        )?;
-    }
-    s.push('\n');
-    s.push_str(&moonshot_floor(calls, cells, roofline)?);
-    Ok(s)
-}
-
-/// The K = 5, B = 1 search against its floors, per head: a K = 5 search makes K calls on 64
-/// samples and one on 2 (τ_mean and τ_base). Two floors: the FLOPs of those calls at the
-/// roofline's rate, and the same calls timed alone (what the search could reach with no
-/// overhead of its own); the 2-sample call is the cost a call has whatever its rows.
-fn moonshot_floor(
-    calls: &[serde_json::Value],
-    cells: &[serde_json::Value],
-    roofline: &[serde_json::Value],
-) -> Result<String> {
-    const K: f64 = 5.0;
-    let call = |head: &str, rows: f64| {
-        calls.iter().find(|c| {
-            c["head"] == head
-                && c["frames"].as_f64() == Some(1.0)
-                && c["trajectories"].as_f64() == Some(rows)
-        })
-    };
-    let mut rows = String::new();
-    for c in calls {
-        let head = c["head"].as_str().unwrap_or_default();
-        if !head.starts_with("drivor")
-            || c["frames"].as_f64() != Some(1.0)
-            || c["trajectories"].as_f64() != Some(64.0)
-        {
-            continue;
-        }
-        let (Some(big), Some(small)) = (call(head, 64.0), call(head, 2.0)) else {
-            continue;
-        };
-        let (what, dtype) = peer_head(head);
-        let Some(peak) = roofline
-            .iter()
-            .find(|r| r["dtype"] == dtype && r["rows"].as_f64() == Some(64.0))
-        else {
-            continue;
-        };
-        let peak = field(peak, "gflops")? * 1e9;
-        let flops = K * field(big, "flops")? + field(small, "flops")?;
-        let alone = K * field(big, "forward_s")? + field(small, "forward_s")?;
-        let fixed = field(small, "forward_s")?;
-        let search = cells
-            .iter()
-            .find(|x| {
-                x["head"] == head
-                    && x["frames"].as_f64() == Some(1.0)
-                    && x["iterations"].as_f64() == Some(K)
-            })
-            .map(|x| field(x, "rust_s"))
-            .transpose()?;
-        writeln!(
-            rows,
-            "| {what} | {} | {} | {} | {} | {:.0} % |",
-            search.map_or("—".into(), |t| human(t * 1e9)),
-            human(alone * 1e9),
-            human(flops / peak * 1e9),
-            human((K + 1.0) * fixed * 1e9),
-            100.0 * (flops / peak) / 10e-3,
-        )?;
-    }
-    if rows.is_empty() {
-        return Ok(String::new());
-    }
-    Ok(format!(
-        "### The K = 5, B = 1 search against its floors (the ≤ 10 ms target)\n\n\
-         A K = 5 search on one frame makes 5 scorer calls on 64 samples and one on 2. \
-         **Calls alone**: those six calls timed alone (the table above; what the search would take \
-         with no work of its own). **FLOPs at the roofline**: their FLOPs at this machine's matmul \
-         rate at 64 rows, the bound no implementation of this network beats here. **Per-call \
-         cost × 6**: six times the 2-sample call, the part of every call that does not shrink \
-         with the rows (weights streamed from memory, one oneDNN call per layer, the \
-         interpreter). The last column: the roofline bound as a share of 10 ms, the efficiency \
-         every call would need for 10 ms to be possible.\n\n\
-         | head | search (K = 5, B = 1) | calls alone | FLOPs at the roofline | per-call cost × 6 | roofline bound / 10 ms |\n\
-         |---|---|---|---|---|---|\n{rows}\n"
-    ))
-}
 
 /// `count` processes that spin until killed: the load of the deadline bench's second run.
 fn spawn_burners(count: usize) -> Result<Vec<std::process::Child>> {
@@ -912,7 +645,7 @@ fn read_estimate(root: &Path, id: &str) -> Result<Estimate> {
     })
 }
 
-fn human(ns: f64) -> String {
+pub(crate) fn human(ns: f64) -> String {
     if ns < 1e3 {
         format!("{ns:.1} ns")
     } else if ns < 1e6 {
@@ -967,7 +700,7 @@ fn isa_kind(flags: &[&str]) -> &'static str {
 
 #[cfg(test)]
 mod tests {
-    use super::{isa_kind, peer_section};
+    use super::isa_kind;
 
     #[test]
     fn the_cpu_kind_comes_from_the_flags() {
@@ -981,112 +714,5 @@ mod tests {
         );
         assert_eq!(isa_kind(&["avx2", "avx512f"]), "AVX-512, no BF16, no AMX");
         assert_eq!(isa_kind(&["avx2"]), "no AVX-512");
-    }
-
-    #[test]
-    fn the_peer_section_reports_each_cell_with_its_speed_up() {
-        let summary = serde_json::json!({
-            "threads": 2, "samples": 64, "proposals": 16,
-            "cells": [
-                {"head": "none", "iterations": 5, "frames": 1, "rust_s": 2e-5,
-                 "pytorch_s": 2.1e-3, "rounds": 30},
-                {"head": "drivor_bf16", "iterations": 100, "frames": 16, "rust_s": 2.0,
-                 "pytorch_s": 1.5, "rounds": 5},
-            ],
-        });
-        let s = peer_section(&summary).unwrap();
-        assert!(s.starts_with("## Side by side with a PyTorch loop"));
-        assert!(s.contains("PyTorch 2 threads"));
-        assert!(s.contains(
-            "| no scorer (returns 0): the search work alone | 5 | 1 | 20.00 µs | 2.100 ms | 105.00× | 30 |"
-        ));
-        assert!(s.contains(
-            "| DrivoR-size head, bfloat16 network | 100 | 16 | 2.00 s | 1.50 s | 0.75× | 5 |"
-        ));
-        assert!(
-            !s.contains("Where the time goes"),
-            "without timed calls there is no breakdown"
-        );
-        let mut full = summary.clone();
-        full["cells"] = serde_json::json!([
-            {"head": "small", "iterations": 5, "frames": 16, "rust_s": 0.0106,
-             "rust_in_scorer_s": 0.0105, "pytorch_s": 0.02, "rounds": 10},
-        ]);
-        full["calls"] = serde_json::json!([
-            {"head": "small", "frames": 16, "trajectories": 64, "forward_s": 0.002, "flops": 1e9},
-            {"head": "small", "frames": 16, "trajectories": 2, "forward_s": 0.0005, "flops": 4e7},
-        ]);
-        full["roofline"] = serde_json::json!([
-            {"dtype": "float32", "rows": 1024, "gflops": 1000.0},
-        ]);
-        let s = peer_section(&full).unwrap();
-        // 10.5 ms of the 10.6 ms call inside the scorer.
-        assert!(
-            s.contains(
-                "| small head, float32 | 5 | 16 | 10.600 ms | 10.500 ms | 100.00 µs | 1.010 |"
-            ),
-            "{s}"
-        );
-        // 1 GFLOP in 2 ms is 500 GFLOP/s, half the float32 rate at 1 024 rows.
-        assert!(
-            s.contains("| small head, float32 | 16 | 1.000 | 2.000 ms | 500 GFLOP/s | 1000 GFLOP/s (float32) | 50 % |"),
-            "{s}"
-        );
-        // `--peer-only` swaps the section with its subsections and keeps what follows.
-        let doc = format!("# P\n\n## A\n\nx\n\n{s}## Library choices\n\ny\n");
-        let again = peer_section(&summary).unwrap();
-        let out = super::replace_section(&doc, super::PEER_HEADING, &again);
-        assert!(!out.contains("Where the time goes"), "{out}");
-        assert!(
-            out.contains("## A\n\nx\n\n## Side by side")
-                && out.ends_with("## Library choices\n\ny\n")
-        );
-        assert!(
-            !s.contains("against its floors"),
-            "no DrivoR-size head, no floor table"
-        );
-        // The floors of a K = 5, B = 1 search: 5 calls of 64 rows (4 ms, 0.8 GFLOP each) and one
-        // of 2 (1.5 ms, 0.05 GFLOP): 21.5 ms alone, 4.05 GFLOP at 200 GFLOP/s = 20.25 ms, 6 ×
-        // 1.5 ms = 9 ms, and 20.25 ms is 202 % of 10 ms.
-        let mut drivor = summary.clone();
-        drivor["cells"] = serde_json::json!([
-            {"head": "drivor", "iterations": 5, "frames": 1, "rust_s": 0.0216,
-             "rust_in_scorer_s": 0.0215, "pytorch_s": 0.03, "rounds": 10},
-        ]);
-        drivor["calls"] = serde_json::json!([
-            {"head": "drivor", "frames": 1, "trajectories": 64, "forward_s": 0.004, "flops": 8e8},
-            {"head": "drivor", "frames": 1, "trajectories": 2, "forward_s": 0.0015, "flops": 5e7},
-        ]);
-        drivor["roofline"] = serde_json::json!([
-            {"dtype": "float32", "rows": 64, "gflops": 200.0},
-        ]);
-        let s = peer_section(&drivor).unwrap();
-        assert!(
-            s.contains("| DrivoR-size head, float32 | 21.600 ms | 21.500 ms | 20.250 ms | 9.000 ms | 202 % |"),
-            "{s}"
-        );
-        let mut chosen = drivor.clone();
-        chosen["selection"] = serde_json::json!([
-            {"frames": 1, "name": "float32", "call_s": 0.006, "agreement": 1.0,
-             "accepted": true, "chosen": false},
-            {"frames": 16, "name": "bf16 network", "call_s": 0.003, "agreement": 0.9998,
-             "accepted": true, "chosen": true},
-        ]);
-        let s = peer_section(&chosen).unwrap();
-        assert!(
-            s.contains("| 16 | bf16 network | 3.000 ms | 0.9998 | yes | yes |")
-                && s.contains("| 1 | float32 | 6.000 ms | 1.0000 | yes | no |"),
-            "{s}"
-        );
-        assert!(
-            !peer_section(&drivor)
-                .unwrap()
-                .contains("picks on this machine")
-        );
-        let broken = serde_json::json!({"cells": [{"head": "small"}]});
-        assert!(
-            peer_section(&broken).is_err(),
-            "a cell without its figures is an error"
-        );
     }
 }

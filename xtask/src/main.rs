@@ -8,6 +8,7 @@ mod flags;
 mod fuzz;
 mod isa;
 mod libtorch;
+mod peer_report;
 mod scorers;
 
 use std::path::{Path, PathBuf};
