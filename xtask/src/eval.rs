@@ -177,6 +177,21 @@ pub fn inverse(root: &Path, scenes: usize) -> Result<()> {
     )
 }
 
+/// Two-stage EPDMS with EC and the warm start → docs/results/two_stage.md.
+pub fn two_stage(root: &Path, scenes: usize) -> Result<()> {
+    toad_eval(
+        root,
+        &[
+            "two-stage".into(),
+            "--scenes".into(),
+            scenes.to_string(),
+            "--command-line".into(),
+            format!("cargo xtask two-stage --scenes {scenes}"),
+        ],
+        false,
+    )
+}
+
 /// The numbers in a table cell ("+3.2 ± 1.1 ▲" → 3.2, 1.1; "12 %" → 12; "[-0.4, +2.1] *" →
 /// -0.4, 2.1).
 fn numbers(cell: &str) -> Vec<f64> {

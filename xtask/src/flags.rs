@@ -87,6 +87,14 @@ pub enum Cmd {
         #[arg(long, default_value_t = 100)]
         scenes: usize,
     },
+    /// Two-stage EPDMS with EC on validation scene pairs of the navhard-like split: vanilla,
+    /// TOAD and TOAD with each frame-to-frame warm start (`ToadConfig::warm_start`), with the
+    /// noisy oracle and the generalising scorer as rewards; writes docs/results/two_stage.md.
+    TwoStage {
+        /// Validation scene pairs.
+        #[arg(long, default_value_t = 140)]
+        scenes: usize,
+    },
     /// Runs the latency benchmarks (criterion: the search, the deadline grid quiet and under load,
     /// toad-sim's scoring, the TorchScript heads, the lockstep frames; then the search side by
     /// side with a PyTorch loop of the reference's semantics on the same heads, in

@@ -59,6 +59,7 @@ fn main() -> Result<()> {
             isa_check,
         ),
         Cmd::Inverse { scenes } => eval::inverse(&root, scenes),
+        Cmd::TwoStage { scenes } => eval::two_stage(&root, scenes),
         Cmd::BenchLatency {
             quick,
             report_only,

@@ -17,6 +17,7 @@ pub mod reward_quality;
 mod search_data;
 pub mod sources;
 pub mod synthetic;
+pub mod two_stage;
 
 pub use ablate::{
     AblationFigures, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, IMITATION_PROPOSALS, PLANNER_SEED,

@@ -1,6 +1,6 @@
-//! `toad-eval ablate|ablate-merge|scorers|reward-quality|inverse|search-data`: writes
+//! `toad-eval ablate|ablate-merge|scorers|reward-quality|inverse|two-stage|search-data`: writes
 //! docs/results/ablation.{md,csv,jsonl} (or a shard's records), docs/scorers.md (with the reward-quality section),
-//! docs/results/reward_quality.md, docs/results/inverse.md, or search-in-the-loop training data.
+//! docs/results/reward_quality.md, docs/results/inverse.md, docs/results/two_stage.md, or search-in-the-loop training data.
 
 use std::path::{Path, PathBuf};
 
@@ -97,6 +97,20 @@ enum Cmd {
     Inverse {
         /// Validation scenes per split.
         #[arg(long, default_value_t = 100)]
+        scenes: usize,
+        /// Leave the learned scorers out (the noisy oracle rewards and ranks).
+        #[arg(long)]
+        no_learned: bool,
+        /// The command line to name in the page.
+        #[arg(long)]
+        command_line: Option<String>,
+    },
+    /// Two-stage EPDMS with EC on navhard scene pairs: vanilla, TOAD and TOAD with each
+    /// frame-to-frame warm start, with the noisy oracle and the generalising scorer (when it
+    /// loads) as rewards; writes docs/results/two_stage.md.
+    TwoStage {
+        /// Validation scene pairs.
+        #[arg(long, default_value_t = 140)]
         scenes: usize,
         /// Leave the learned scorers out (the noisy oracle rewards and ranks).
         #[arg(long)]
@@ -331,6 +345,37 @@ fn main() -> Result<()> {
             (
                 report.markdown(&command, &cli.machine)?,
                 cli.root.join("docs/results/inverse.md"),
+            )
+        }
+        Cmd::TwoStage {
+            scenes,
+            no_learned,
+            command_line,
+        } => {
+            use toad_eval::inverse::noisy_oracle;
+            use toad_eval::sources::learned;
+            use toad_eval::two_stage::{TwoStageConfig, measure};
+            let config = TwoStageConfig {
+                scenes,
+                ..TwoStageConfig::default()
+            };
+            let generalising = learned(&cli.root, toad_eval::Learned::Generalising);
+            let usable = !no_learned && generalising.make(toad_sim::Split::Navhard).is_ok();
+            let ranker = if usable {
+                learned(&cli.root, toad_eval::Learned::Generalising)
+            } else {
+                noisy_oracle("noisy oracle (σ = 0.05)")
+            };
+            let mut rewards = vec![noisy_oracle("noisy oracle (σ = 0.05)")];
+            if usable {
+                rewards.push(generalising);
+            }
+            let report = measure(&config, ranker, rewards)?;
+            let command =
+                command_line.unwrap_or_else(|| format!("toad-eval two-stage --scenes {scenes}"));
+            (
+                report.markdown(&command, &cli.machine)?,
+                cli.root.join("docs/results/two_stage.md"),
             )
         }
     };
