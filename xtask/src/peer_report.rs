@@ -175,11 +175,7 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
         let (what, dtype) = peer_head(head);
         let frames = field(c, "frames")?;
         let rows = 64.0 * frames;
-        let peak = roofline
-            .iter()
-            .find(|r| r["dtype"] == dtype && r["rows"].as_f64() == Some(rows))
-            .map(|r| field(r, "gflops"))
-            .transpose()?;
+        let peak = roofline_rate(roofline, dtype, rows)?;
         let (flops, t) = (field(c, "flops")?, field(c, "forward_s")?);
         let achieved = flops / t * 1e-9;
         let (peak_text, fraction) = match peak {
@@ -199,6 +195,15 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
     s.push('\n');
     s.push_str(&moonshot_floor(calls, cells, roofline)?);
     Ok(s)
+}
+
+/// The machine's matmul rate (GFLOP/s) in `dtype` at `rows` rows, if the bench measured it.
+fn roofline_rate(roofline: &[serde_json::Value], dtype: &str, rows: f64) -> Result<Option<f64>> {
+    roofline
+        .iter()
+        .find(|r| r["dtype"] == dtype && r["rows"].as_f64() == Some(rows))
+        .map(|r| field(r, "gflops"))
+        .transpose()
 }
 
 /// The K = 5, B = 1 search against its floors, per head: a K = 5 search makes K calls on 64
@@ -231,13 +236,10 @@ fn moonshot_floor(
             continue;
         };
         let (what, dtype) = peer_head(head);
-        let Some(peak) = roofline
-            .iter()
-            .find(|r| r["dtype"] == dtype && r["rows"].as_f64() == Some(64.0))
-        else {
+        let Some(peak) = roofline_rate(roofline, dtype, 64.0)? else {
             continue;
         };
-        let peak = field(peak, "gflops")? * 1e9;
+        let peak = peak * 1e9;
         let flops = K * field(big, "flops")? + field(small, "flops")?;
         let alone = K * field(big, "forward_s")? + field(small, "forward_s")?;
         let fixed = field(small, "forward_s")?;

@@ -26,12 +26,12 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use toad::{
     Choice, Control, Ensemble, Init, Inverse, Objective, Optimizer, Problem, Scorer, SearchSpace,
-    ToadConfig,
+    ToadConfig, Trajectory,
 };
 
 use toad_sim::{
@@ -264,6 +264,36 @@ fn grid_rows() -> Vec<Variant> {
     rows
 }
 
+/// One TOAD call and its wall time in ms; a reward that failed during the search is an error
+/// (a measurement must not count the base the optimiser falls back to as TOAD's result).
+pub(crate) fn timed_search<S: Scorer>(
+    config: &ToadConfig,
+    scorer: &mut S,
+    features: &S::Features,
+    problem: &Problem<'_>,
+) -> Result<(toad::Outcome, f64)> {
+    let mut optimizer = Optimizer::new(config.clone())?;
+    let start = Instant::now();
+    let outcome = optimizer.optimize(scorer, features, problem)?;
+    let millis = start.elapsed().as_secs_f64() * 1e3;
+    if let Some(e) = &outcome.scorer_error {
+        bail!("the reward failed during the search: {e}");
+    }
+    Ok((outcome, millis))
+}
+
+/// TOAD's problem for `scene`'s frame: the planner's proposals and pick, the ego's speed (the
+/// model drives forward only; the generator's speeds are ≥ 0 already) and its last control.
+pub(crate) fn frame_problem<'a>(
+    scene: &SceneEval,
+    proposals: &'a [Trajectory],
+    base: usize,
+) -> Problem<'a> {
+    let ego = &scene.ego;
+    Problem::new(proposals, base, ego.speed.max(0.0))
+        .with_last_control(Control::new(ego.accel, ego.yaw_rate))
+}
+
 /// The metric and scorer weights of a split: PDMS with v1 weights on the navtest-like split,
 /// EPDMS with DrivoR's v2 weights on the navhard-like one.
 pub fn metric_of(split: Split) -> (MetricKind, &'static [f32; 6]) {
@@ -480,10 +510,7 @@ fn run_frame<S: Scorer<Observation = SceneEval>>(
     metric: MetricKind,
 ) -> Result<FrameResult> {
     let features = scorer.encode(scene)?;
-    let ego = &scene.ego;
-    // The model drives forward only; the generator's speeds are ≥ 0 already.
-    let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
-        .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+    let problem = frame_problem(scene, &proposals.trajectories, proposals.base);
     let start = Instant::now();
     let outcome = match method {
         Method::Search(config) => {

@@ -19,9 +19,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
-use toad::{
-    Choice, Control, Horizon, Inverse, KinematicModel, Objective, Optimizer, Problem, ToadConfig,
-};
+use toad::{Choice, Control, Horizon, Inverse, KinematicModel, Objective, ToadConfig};
 use toad_sim::{
     Benchmark, ImitationFlaws, MetricKind, Planner, Proposals, Ranker, SceneEval, Split, Subset,
     Vocabulary,
@@ -29,6 +27,7 @@ use toad_sim::{
 };
 
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_name, metric_of};
+use crate::ablate::{frame_problem, timed_search};
 use crate::reward_quality::{DynSceneScorer, PerThread, RewardSource, argmax, mean_se};
 
 /// What one run measures.
@@ -192,18 +191,10 @@ fn run_frame(
     proposals: &Proposals,
     metric: MetricKind,
 ) -> Result<FrameResult> {
-    let mut optimizer = Optimizer::new(config.clone())?;
     let features = scorer.encode(scene)?;
-    let ego = &scene.ego;
-    let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
-        .with_last_control(Control::new(ego.accel, ego.yaw_rate));
-    let start = Instant::now();
+    let problem = frame_problem(scene, &proposals.trajectories, proposals.base);
     let mut scorer = scorer;
-    let outcome = optimizer.optimize(&mut scorer, &features, &problem)?;
-    let millis = start.elapsed().as_secs_f64() * 1e3;
-    if let Some(e) = &outcome.scorer_error {
-        bail!("the reward failed during the search: {e}");
-    }
+    let (outcome, millis) = timed_search(config, &mut scorer, &features, &problem)?;
     Ok(FrameResult {
         metric: metric.of(&scene.score(&outcome.trajectory)?),
         changed: outcome.choice != Choice::Base,

@@ -24,12 +24,13 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
+use crate::ablate::frame_problem;
 use crate::reference::{ORACLE_NOISE, SUB_METRIC_NAMES};
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
-use toad::{Control, Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
+use toad::{Optimizer, Pose, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
 use toad_sim::{
     Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, SceneEval,
     Split, Subset, Vocabulary,
@@ -194,9 +195,7 @@ fn set_poses(
         let mut recording = Recording::new(scorer);
         let mut optimizer = Optimizer::new(ToadConfig::default())?;
         let features = recording.encode(scene)?;
-        let ego = &scene.ego;
-        let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
-            .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+        let problem = frame_problem(scene, &proposals.trajectories, proposals.base);
         optimizer.optimize(&mut recording, &features, &problem)?;
         Ok(recording.poses)
     }

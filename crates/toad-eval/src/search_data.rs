@@ -19,13 +19,14 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
-use toad::{Control, Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
+use toad::{Optimizer, Pose, Scorer, ToadConfig, Trajectory, TrajectoryBatch};
 use toad_sim::{
     Benchmark, ImitationFlaws, Planner, Proposals, Ranker, SceneEval, Split, Subset, Vocabulary,
     export::{SceneRows, write_dataset},
     planners::{SceneRanker, SingleTrajectoryPlanner, imitation_proposals},
 };
 
+use crate::ablate::frame_problem;
 use crate::ablate::{IMITATION_PROPOSALS, metric_of};
 use crate::learned::{Recording, SceneScorer};
 use crate::quality::{SceneQuality, evaluate_set, summarise};
@@ -99,9 +100,7 @@ fn search(
 ) -> Result<Searched> {
     let mut recording = Recording::new(scorer);
     let features = recording.encode(scene)?;
-    let ego = &scene.ego;
-    let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
-        .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+    let problem = frame_problem(scene, &proposals.trajectories, proposals.base);
     let mut optimizer = Optimizer::new(ToadConfig {
         iterations,
         ..ToadConfig::default()

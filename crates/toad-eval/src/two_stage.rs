@@ -20,7 +20,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
-use toad::{Control, Optimizer, Pose, Problem, ToadConfig, Trajectory, WarmStart};
+use toad::{Pose, Problem, ToadConfig, Trajectory, WarmStart};
 use toad_sim::{
     Benchmark, ImitationFlaws, MetricKind, Ranker, SceneEval, Split, Subset,
     metrics::two_frame_comfort,
@@ -29,6 +29,7 @@ use toad_sim::{
 };
 
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED};
+use crate::ablate::{frame_problem, timed_search};
 use crate::reward_quality::{DynSceneScorer, PerThread, RewardSource, argmax, mean_se};
 
 /// What one run measures.
@@ -112,24 +113,17 @@ fn search(
     warm_start: WarmStart,
     previous: Option<&Trajectory>,
 ) -> Result<(Trajectory, f64)> {
-    let mut optimizer = Optimizer::new(ToadConfig {
+    let config = ToadConfig {
         warm_start,
         ..ToadConfig::default()
-    })?;
+    };
     let features = reward.encode(scene)?;
-    let ego = &scene.ego;
-    let mut problem = Problem::new(proposals, base, ego.speed.max(0.0))
-        .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+    let mut problem = frame_problem(scene, proposals, base);
     if let Some(previous) = previous {
         problem = problem.with_previous(previous);
     }
-    let start = Instant::now();
     let mut reward = reward;
-    let outcome = optimizer.optimize(&mut reward, &features, &problem)?;
-    let millis = start.elapsed().as_secs_f64() * 1e3;
-    if let Some(e) = &outcome.scorer_error {
-        bail!("the reward failed during the search: {e}");
-    }
+    let (outcome, millis) = timed_search(&config, &mut reward, &features, &problem)?;
     Ok((outcome.trajectory, millis))
 }
 

@@ -98,17 +98,14 @@ pub enum WarmStart {
 }
 
 impl WarmStart {
-    fn in_spread(self) -> bool {
-        matches!(self, WarmStart::Proposal | WarmStart::Both)
-    }
-
-    fn as_mean(self) -> bool {
-        matches!(self, WarmStart::Mean | WarmStart::Both)
-    }
-
-    /// (joins σ0's spread, is μ0).
+    /// (u_prev joins σ0's spread, u_prev is μ0).
     pub(crate) fn roles(self) -> (bool, bool) {
-        (self.in_spread(), self.as_mean())
+        match self {
+            WarmStart::Off => (false, false),
+            WarmStart::Proposal => (true, false),
+            WarmStart::Mean => (false, true),
+            WarmStart::Both => (true, true),
+        }
     }
 }
 

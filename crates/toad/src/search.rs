@@ -102,10 +102,10 @@ impl FrameSearch {
             &mut self.floor,
         );
 
-        // The warm start's u_prev, as a point of the space.
+        // The warm start's u_prev, as a point of the space (only the trust-region init uses it).
         let warm = problem
             .previous
-            .filter(|_| config.warm_start != WarmStart::Off);
+            .filter(|_| config.warm_start != WarmStart::Off && config.init == Init::TrustRegion);
         if let Some(previous) = warm {
             self.warm_controls.resize(n, Control::default());
             dynamics.invert(

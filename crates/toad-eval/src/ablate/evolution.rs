@@ -17,7 +17,7 @@ use std::path::Path;
 use anyhow::Result;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use toad::{Choice, Control, Optimizer, Problem, Scorer, SearchTrace, ToadConfig, Trajectory};
+use toad::{Choice, Optimizer, Scorer, SearchTrace, ToadConfig, Trajectory};
 use toad_sim::geometry::{OrientedBox, Vec2};
 use toad_sim::scene::AgentClass;
 use toad_sim::{Benchmark, Planner, SceneEval, Split, Subset};
@@ -25,6 +25,7 @@ use toad_sim::{Benchmark, Planner, SceneEval, Split, Subset};
 use super::records::SceneRecord;
 use super::{GAIN, TOAD_ROW, imitation_planner, metric_of};
 use crate::PLANNER_SEED;
+use crate::ablate::frame_problem;
 use crate::learned::{Learned, ScorerPool};
 use crate::plot::{Drawing, PlotFiles, drawing, text_style, write_drawing};
 use crate::reward_quality::FONT;
@@ -149,9 +150,7 @@ pub(crate) fn cem_evolution_with_font(
         let benchmark = Benchmark::subset(split, subset, pick.scenes as usize);
         let scene = SceneEval::new(benchmark.scene(pick.scene_index as usize)?)?;
         let proposals = imitation_planner(&pool).plan(&scene)?;
-        let ego = &scene.ego;
-        let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
-            .with_last_control(Control::new(ego.accel, ego.yaw_rate));
+        let problem = frame_problem(&scene, &proposals.trajectories, proposals.base);
         let (outcome, trace) = pool.with(Learned::Generalising, |scorer| -> Result<_> {
             let features = scorer.encode(&scene)?;
             Ok(Optimizer::new(ToadConfig::default())?
@@ -553,7 +552,7 @@ fn draw_panel<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use toad::{FnScorer, Pose};
+    use toad::{FnScorer, Pose, Problem};
     use toad_sim::{ImitationFlaws, planners::imitation_proposals};
 
     fn record(variant: &str, scene: u64, score: f64) -> SceneRecord {

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
-use toad::{Choice, Control, Optimizer, Pose, Problem, Scorer, ToadConfig, Trajectory};
+use toad::{Choice, Pose, Scorer, ToadConfig, Trajectory};
 use toad_sim::{
     Benchmark, ImitationFlaws, MetricKind, Planner, Proposals, Ranker, SceneEval, Split,
     planners::{SceneRanker, SingleTrajectoryPlanner, imitation_proposals},
@@ -14,6 +14,7 @@ use toad_sim::{
 
 use super::{DynSceneScorer, PlannerKind, QualityConfig, RewardClass, RewardSource};
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_of};
+use crate::ablate::{frame_problem, timed_search};
 use crate::learned::Recording;
 use crate::synthetic::SyntheticFeatures;
 use toad_reward::spearman;
@@ -45,17 +46,8 @@ pub(crate) fn search_scene(
 ) -> Result<SceneOutcome> {
     let mut recording = Recording::new(&mut *scorer);
     let features = recording.encode(scene)?;
-    let ego = &scene.ego;
-    // The model drives forward only; the generator's speeds are ≥ 0 already.
-    let problem = Problem::new(&proposals.trajectories, proposals.base, ego.speed.max(0.0))
-        .with_last_control(Control::new(ego.accel, ego.yaw_rate));
-    let mut optimizer = Optimizer::new(config.clone())?;
-    let start = Instant::now();
-    let outcome = optimizer.optimize(&mut recording, &features, &problem)?;
-    let millis = start.elapsed().as_secs_f64() * 1e3;
-    if let Some(e) = &outcome.scorer_error {
-        bail!("the reward failed during the search: {e}");
-    }
+    let problem = frame_problem(scene, &proposals.trajectories, proposals.base);
+    let (outcome, millis) = timed_search(config, &mut recording, &features, &problem)?;
     // A synthetic reward computed the truth of every sample already (in the order the
     // recording kept them); any other reward's samples are scored here.
     let truth = match features.downcast_ref::<SyntheticFeatures>() {
