@@ -80,8 +80,10 @@ fn the_bf16_export_states_its_agreement_with_float32() {
         select_fastest(variants, &obs, batch, &SelectOptions::default().rounds(5)).unwrap();
     let bf16 = &selection.reports[1];
     eprintln!("select: {:?}", selection.reports);
+    // ≥ 0.99, not < 1: bf16's roundings differ between CPU kinds, and on some the 64 golden
+    // trajectories may keep float32's order exactly (tests/bf16.rs checks that the scores differ).
     assert!(
-        bf16.agreement >= 0.99 && bf16.agreement < 1.0,
+        bf16.agreement >= 0.99,
         "bf16 ranks the golden trajectories with Spearman {} against float32",
         bf16.agreement
     );
