@@ -294,6 +294,9 @@ fn toad_sim_data_flows_one_way() {
         "highway",
         "world",
         "benchmark",
+        "episode",
+        "closed_loop",
+        "hugsim",
         "render",
         "export",
     ];

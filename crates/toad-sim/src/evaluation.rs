@@ -409,12 +409,12 @@ struct EgoStep {
     in_intersection: bool,
 }
 
-fn ego_steps(scene: &Scene, sim: &Simulation) -> Vec<EgoStep> {
+fn ego_steps(scene: &Scene, states: &[EgoSimState]) -> Vec<EgoStep> {
     let veh = scene.vehicle;
     let d = veh.rear_axle_to_center();
     let lanes = &scene.map.lanes;
     let areas = &scene.map.areas;
-    sim.states
+    states
         .iter()
         .map(|s| {
             let f = Vec2::from_angle(s.heading);
@@ -478,13 +478,64 @@ fn centroid(c: &[Vec2; 4]) -> Vec2 {
     (c[0] + c[1] + c[2] + c[3]) * 0.25
 }
 
+/// NAVSIM's at-fault rules for an ego step overlapping an agent of `class` moving at `speed`
+/// with box `corners`.
+fn at_fault(ego: &EgoStep, class: AgentClass, speed: f64, corners: &[Vec2; 4]) -> bool {
+    let track_stopped = class == AgentClass::Static || speed <= STOPPED_SPEED_COLLISION;
+    if ego.speed <= STOPPED_SPEED_COLLISION {
+        false // STOPPED_EGO
+    } else if track_stopped {
+        true // STOPPED_TRACK
+    } else if relative_angle_deg(ego.rear, ego.heading, centroid(corners)) > BEHIND_DEG {
+        false // ACTIVE_REAR
+    } else if segment_intersects_convex(ego.corners[0], ego.corners[3], corners) {
+        true // ACTIVE_FRONT
+    } else {
+        ego.multiple_lanes || ego.non_drivable // ACTIVE_LATERAL
+    }
+}
+
+/// The first at-fault collision of an executed ego motion (`ego`, 0.1 s apart, in `scene`'s
+/// frame) with what the agents actually did (`agents[i][k]`: agent i of the scene at step k),
+/// by NAVSIM's at-fault rules: `(step, agent index)`. Agents that overlap the ego at step 0
+/// are skipped (they were in contact before this motion), as NC skips them.
+pub(crate) fn executed_collision(
+    scene: &Scene,
+    ego: &[EgoSimState],
+    agents: &[&[AgentState]],
+) -> Option<(usize, usize)> {
+    let steps = ego_steps(scene, ego);
+    let boxes = |i: usize, k: usize| {
+        let a = &scene.agents[i];
+        let st = agents[i][k.min(agents[i].len() - 1)];
+        OrientedBox::new(Vec2::new(st.x, st.y), st.heading, a.length, a.width).corners()
+    };
+    let touching = |i: usize, k: usize| {
+        let c = boxes(i, k);
+        Aabb::of(&c).overlaps(&steps[k].aabb) && convex_intersect(&c, &steps[k].corners)
+    };
+    let skipped: Vec<bool> = (0..agents.len()).map(|i| touching(i, 0)).collect();
+    for (k, step) in steps.iter().enumerate().skip(1) {
+        for (i, a) in scene.agents.iter().enumerate() {
+            if skipped[i] || !touching(i, k) {
+                continue;
+            }
+            let st = agents[i][k.min(agents[i].len() - 1)];
+            if at_fault(step, a.class, st.speed, &boxes(i, k)) {
+                return Some((k, i));
+            }
+        }
+    }
+    None
+}
+
 fn evaluate_with(
     scene: &Scene,
     cache: &ScoringCache,
     sim: Simulation,
     buffers: &mut ReactiveBuffers,
 ) -> Evaluation {
-    let steps = ego_steps(scene, &sim);
+    let steps = ego_steps(scene, &sim.states);
 
     // Reactive agents' tracks replace their replayed ones for this trajectory.
     let mut tracks: Vec<&Track> = cache.tracks.iter().collect();
@@ -532,22 +583,7 @@ fn evaluate_with(
             if ignored[i] || !overlaps(i, t, ego) {
                 continue;
             }
-            let track_stopped =
-                tr.class == AgentClass::Static || tr.speeds[t] <= STOPPED_SPEED_COLLISION;
-            let at_fault = if ego.speed <= STOPPED_SPEED_COLLISION {
-                false // STOPPED_EGO
-            } else if track_stopped {
-                true // STOPPED_TRACK
-            } else if relative_angle_deg(ego.rear, ego.heading, centroid(&tr.corners[t]))
-                > BEHIND_DEG
-            {
-                false // ACTIVE_REAR
-            } else if segment_intersects_convex(ego.corners[0], ego.corners[3], &tr.corners[t]) {
-                true // ACTIVE_FRONT
-            } else {
-                ego.multiple_lanes || ego.non_drivable // ACTIVE_LATERAL
-            };
-            if at_fault {
+            if at_fault(ego, tr.class, tr.speeds[t], &tr.corners[t]) {
                 nc = nc.min(tr.class.at_fault_score());
             } else {
                 ignored[i] = true;

@@ -57,9 +57,10 @@
 // Layering, lowest first (each module imports only those before it; xtask's tidy test checks it):
 // error, geometry (ring, polygon, polyline), linalg, savgol, comfort_checks, sim, scene, boundary, idm,
 // reactive, evaluation, reference, observation, scene_eval, planners, generate (road, urban,
-// highway, world, benchmark), render, export. A parenthesised list is the module's submodules,
+// highway, world, benchmark, episode), closed_loop (hugsim), render, export. A parenthesised list is the module's submodules,
 // in their own order; they reach their parent and siblings through `super::`.
 mod boundary;
+pub mod closed_loop;
 mod comfort_checks;
 mod error;
 mod evaluation;
@@ -90,7 +91,7 @@ pub mod metrics {
 }
 
 pub use error::SimError;
-pub use generate::Benchmark;
+pub use generate::{Benchmark, Episode, Episodes};
 pub use metrics::{MetricKind, Metrics, SceneEval};
 pub use observation::{OBSERVATION_LAYOUT, Observation, TOKEN_DIM, TOKENS};
 pub use planners::{

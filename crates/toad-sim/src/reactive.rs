@@ -64,6 +64,58 @@ impl ReactivePath {
         })
     }
 
+    /// Arc length of the path at its point `index` (a replay state, or the extension's end).
+    pub(crate) fn arc_at(&self, index: usize) -> f64 {
+        self.arc[index.min(self.arc.len() - 1)]
+    }
+
+    /// The future of this agent when nothing ahead makes it brake, `steps + 1` states into
+    /// `out`: from arc length `s` and speed `v` at replay index `from`, the law of
+    /// [`resimulate`] without a leader (the replay's acceleration plus the 1 s correction towards
+    /// its speed, never ahead of it; past the replay's end at its last speed). An agent exactly
+    /// on its replay gets the replay back. `replay` is the agent's own states.
+    pub(crate) fn unhindered(
+        &self,
+        replay: &[AgentState],
+        from: usize,
+        s: f64,
+        v: f64,
+        steps: usize,
+        out: &mut Vec<AgentState>,
+    ) {
+        let dt = SCENE_DT;
+        let last = replay.len() - 1;
+        let speed_at = |j: usize| replay[j.min(last)].speed;
+        let (mut s, mut v) = (s, v.max(0.0));
+        let push = |s: f64, v: f64, out: &mut Vec<AgentState>| {
+            let (c, h) = self.sample(s);
+            out.push(AgentState {
+                x: c.x,
+                y: c.y,
+                heading: toad_kin::wrap_angle(h),
+                speed: v,
+            });
+        };
+        out.clear();
+        push(s, v, out);
+        let idm = &self.params;
+        for k in 0..steps {
+            let j = from + k;
+            let a_log = if j < last {
+                (speed_at(j + 1) - speed_at(j)) / dt
+            } else {
+                0.0
+            };
+            let a = a_log + ((speed_at(j) - v) / TRACKING_TAU).clamp(-idm.decel_max, idm.accel_max);
+            let v_new = (v + a * dt).max(0.0);
+            let s_new = s + 0.5 * (v + v_new) * dt;
+            // Never ahead of the replay while there is one.
+            s = if j < last { s_new.min(self.arc[j + 1]) } else { s_new };
+            v = v_new;
+            push(s, v, out);
+        }
+    }
+
     /// The segment holding arc length `s` (the extension for anything beyond the replay).
     fn segment(&self, s: f64) -> usize {
         self.arc
@@ -139,6 +191,13 @@ pub(crate) struct ReactiveScratch {
     bodies: Vec<Body>,
 }
 
+impl ReactiveScratch {
+    /// Arc length reactive agent `r` moved along its path in the last re-simulation.
+    pub(crate) fn arc(&self, r: usize) -> f64 {
+        self.progress[r].s
+    }
+}
+
 /// The ego box at step `k` of the agents' horizon; past the simulation's 4 s the last state is
 /// extrapolated at constant speed and heading (TTC looks agents up to 0.9 s beyond it).
 fn ego_body(sim: &[EgoSimState], k: usize, veh: &VehicleParams) -> Body {
@@ -165,6 +224,22 @@ pub(crate) fn resimulate(
     scratch: &mut ReactiveScratch,
     out: &mut Vec<Vec<AgentState>>,
 ) {
+    resimulate_steps(vehicle, agents, paths, sim, AGENT_STEPS - 1, scratch, out);
+}
+
+/// [`resimulate`] for the first `steps` steps only (`steps + 1` states per agent, `steps` below
+/// [`AGENT_STEPS`]): a closed loop's world steps its reactive agents 0.5 s at a time this way.
+/// Afterwards [`ReactiveScratch::arc`] is how far each agent moved along its path.
+pub(crate) fn resimulate_steps(
+    vehicle: &VehicleParams,
+    agents: &[Agent],
+    paths: &[ReactivePath],
+    sim: &[EgoSimState],
+    steps: usize,
+    scratch: &mut ReactiveScratch,
+    out: &mut Vec<Vec<AgentState>>,
+) {
+    let steps = steps.min(AGENT_STEPS - 1);
     let dt = SCENE_DT;
     out.resize_with(paths.len(), Vec::new);
     out.truncate(paths.len());
@@ -181,7 +256,7 @@ pub(crate) fn resimulate(
     }
     // Which agent index is reactive, as a position in `paths` (few agents: a linear scan).
     let reactive_slot = |i: usize| paths.iter().position(|p| p.agent == i);
-    for k in 0..AGENT_STEPS - 1 {
+    for k in 0..steps {
         // Everything at step k: the ego, then every agent (reactive ones at their simulated
         // state), indexed like `agents` after the ego.
         scratch.bodies.clear();

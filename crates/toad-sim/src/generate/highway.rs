@@ -21,14 +21,15 @@ const HIGHWAY_MIN_GAP: f64 = 8.0;
 /// A highway alignment through the origin: 250 m straight behind (room for an on-ramp); ahead straight, or a straight
 /// run, a gentle arc (radius 400–3000 m) and a straight run, 450 m in all.
 fn highway_spine(ctx: &mut Ctx) -> Result<Polyline, SimError> {
+    let extra = ctx.road_extra;
     let fwd = if ctx.rng.random::<f64>() < 0.5 {
-        vec![(450.0, 0.0)]
+        vec![(450.0 + extra, 0.0)]
     } else {
         let k = ctx.rng.random_range(1.0 / 3000.0..1.0 / 400.0)
             * if ctx.rng.random::<bool>() { 1.0 } else { -1.0 };
         let first = ctx.rng.random_range(0.0..100.0);
         let arc = ctx.rng.random_range(100.0..300.0);
-        vec![(first, 0.0), (arc, k), (450.0 - first - arc, 0.0)]
+        vec![(first, 0.0), (arc, k), (450.0 - first - arc + extra, 0.0)]
     };
     Polyline::new(path_through_origin(&[(250.0, 0.0)], &fwd))
 }
@@ -113,7 +114,7 @@ fn lane_traffic(
         if let Some((rear, v_lead)) = ahead {
             v = v.min(no_closing(rear - centre - 0.5 * length, v_lead));
         }
-        let states = follow(path, s_ego + centre, v, |_, _| 0.0, |_| 0.0);
+        let states = follow(ctx.forward, path, s_ego + centre, v, |_, _| 0.0, |_| 0.0);
         ctx.background.push(ctx.next_agent);
         ctx.push(AgentClass::Vehicle, length, width, states);
         ahead = Some((centre - 0.5 * length, v));
@@ -244,6 +245,7 @@ pub(super) fn gen_highway(ctx: &mut Ctx) -> Result<Layout, SimError> {
             let t_brake = ctx.rng.random_range(0.0..1.5);
             let floor = v * ctx.rng.random_range(0.0..0.6);
             follow(
+                ctx.forward,
                 &path,
                 s_ego + centre,
                 v,
@@ -257,7 +259,7 @@ pub(super) fn gen_highway(ctx: &mut Ctx) -> Result<Layout, SimError> {
                 |_| 0.0,
             )
         } else {
-            follow(&path, s_ego + centre, v, |_, _| 0.0, |_| 0.0)
+            follow(ctx.forward, &path, s_ego + centre, v, |_, _| 0.0, |_| 0.0)
         };
         ctx.push(AgentClass::Vehicle, length, width, states);
     }
@@ -390,6 +392,7 @@ pub(super) fn gen_highway_merge(ctx: &mut Ctx) -> Result<Layout, SimError> {
                 });
                 let s0 = path.project(Vec2::new(0.0, 0.0)).s;
                 let st = follow(
+                    ctx.forward,
                     &path,
                     s0 + centre,
                     v,

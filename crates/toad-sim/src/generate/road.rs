@@ -5,7 +5,7 @@ use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 use toad_kin::wrap_angle;
 
-use super::{PREV_STEPS, WORLD_T0};
+use super::PREV_STEPS;
 use crate::SimError;
 use crate::geometry::{Polygon, Polyline, Vec2};
 use crate::scene::{
@@ -184,8 +184,10 @@ impl Builder {
 
 /// Agent states following `path` from arc length `s0` at speed `v0`: `accel(t, v)` gives the
 /// acceleration, `lat(t)` the lateral offset (m, left positive). The states run at 0.1 s from
-/// t = −1.0 s (index [`WORLD_T0`] is t = 0) to 5 s.
+/// t = −1.0 s (index [`WORLD_T0`](super::WORLD_T0) is t = 0): `forward` of them from t = −0.5 s (a scene's
+/// world: [`SCENE_FORWARD`], to 5 s; an episode's: longer).
 pub(super) fn follow(
+    forward: usize,
     path: &Polyline,
     s0: f64,
     v0: f64,
@@ -208,11 +210,11 @@ pub(super) fn follow(
     };
     // The previous frame (t = −0.5 s) and everything after: the agent is placed so that it is at
     // s0 with speed v0 at t = 0 when it cruises before then.
-    let mut fwd = Vec::with_capacity(AGENT_STEPS + PREV_STEPS);
+    let mut fwd = Vec::with_capacity(forward);
     let v0 = v0.max(0.0);
     let start = s0 - v0 * PREV_STEPS as f64 * SCENE_DT;
     let (mut s, mut v) = (start, v0);
-    for k in 0..AGENT_STEPS + PREV_STEPS {
+    for k in 0..forward {
         let t = (k as f64 - PREV_STEPS as f64) * SCENE_DT;
         fwd.push(state(s, v, t));
         let a = accel(t, v);
@@ -222,7 +224,7 @@ pub(super) fn follow(
     }
     // The previous frame's past, integrated backwards from t = −0.5 s (kept separate so that the
     // states from t = −0.5 s on are exactly what they were before agents had a past).
-    let mut out = Vec::with_capacity(WORLD_T0 + AGENT_STEPS);
+    let mut out = Vec::with_capacity(AGENT_PAST_STEPS + forward);
     let (mut s, mut v) = (start, v0);
     for j in 1..=AGENT_PAST_STEPS {
         let t = -((PREV_STEPS + j) as f64) * SCENE_DT;
@@ -241,9 +243,17 @@ pub(super) fn smooth(x: f64) -> f64 {
     x * x * (3.0 - 2.0 * x)
 }
 
+/// States a scene's world draws from t = −0.5 s on: the previous frame and the 5 s horizon.
+pub(super) const SCENE_FORWARD: usize = AGENT_STEPS + PREV_STEPS;
+
 pub(super) struct Ctx<'a> {
     pub(super) rng: &'a mut Pcg64Mcg,
     pub(super) d: Difficulty,
+    /// States every agent gets from t = −0.5 s ([`follow`]'s `forward`).
+    pub(super) forward: usize,
+    /// Extra straight road (m) past every road's end, so an episode's ego and traffic stay on
+    /// the map for its whole duration (0 for a scene: it changes no draw).
+    pub(super) road_extra: f64,
     pub(super) agents: Vec<Agent>,
     pub(super) next_agent: u32,
     /// Ids of background traffic (the candidates for IDM reactions; the families' scripted
@@ -300,7 +310,7 @@ pub(super) struct Layout {
 /// even-odd inside is wrong where they overlap.)
 pub(super) fn curvy(ctx: &mut Ctx, straight_prob: f64, max_curvature: f64) -> Vec<(f64, f64)> {
     if ctx.rng.random::<f64>() < straight_prob {
-        return vec![(200.0, 0.0)];
+        return vec![(200.0 + ctx.road_extra, 0.0)];
     }
     let k = ctx.rng.random_range(0.2..1.0)
         * max_curvature
@@ -308,7 +318,7 @@ pub(super) fn curvy(ctx: &mut Ctx, straight_prob: f64, max_curvature: f64) -> Ve
     let first = ctx.rng.random_range(0.0..40.0);
     let arc: f64 = ctx.rng.random_range(40.0..120.0);
     let arc = arc.min(std::f64::consts::FRAC_PI_2 / k.abs());
-    vec![(first, 0.0), (arc, k), (100.0, 0.0)]
+    vec![(first, 0.0), (arc, k), (100.0 + ctx.road_extra, 0.0)]
 }
 
 /// Same-direction and oncoming background traffic on a road's lanes.
@@ -334,7 +344,7 @@ pub(super) fn background(
         }
         let v = ctx.speed(limit * 0.8);
         let path = lane.centerline.clone();
-        let st = follow(&path, s0, v, |_, _| 0.0, |_| 0.0);
+        let st = follow(ctx.forward, &path, s0, v, |_, _| 0.0, |_| 0.0);
         ctx.background.push(ctx.next_agent);
         ctx.vehicle(st);
     }

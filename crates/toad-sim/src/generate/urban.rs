@@ -73,6 +73,7 @@ pub(super) fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layou
             let decel = ctx.rng.random_range(lo..hi);
             let t_brake = ctx.rng.random_range(0.0..1.5);
             let st = follow(
+                ctx.forward,
                 &lane,
                 s_ego + gap + 5.0,
                 v_lead,
@@ -96,6 +97,7 @@ pub(super) fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layou
             let t0 = ctx.rng.random_range(0.0..1.0);
             let dur = ctx.rng.random_range(1.5..3.0);
             let st = follow(
+                ctx.forward,
                 &lane,
                 s_ego + gap + 5.0,
                 v,
@@ -117,7 +119,7 @@ pub(super) fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layou
             let s_ego = lane.project(Vec2::new(0.0, 0.0)).s;
             let dist = ctx.rng.random_range(20.0..40.0);
             let off = ctx.rng.random_range(-0.4..0.3);
-            let st = follow(&lane, s_ego + dist, 0.0, |_, _| 0.0, move |_| off);
+            let st = follow(ctx.forward, &lane, s_ego + dist, 0.0, |_, _| 0.0, move |_| off);
             ctx.vehicle(st);
             let others: Vec<usize> = same[1..].iter().chain(&onc).copied().collect();
             if !others.is_empty() {
@@ -142,7 +144,7 @@ pub(super) fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layou
                 let s = s_ego + 12.0 + 5.0 * i as f64;
                 let side = if i % 2 == 0 { 1.0 } else { -1.0 };
                 let off = side * (half_ego + 0.25 + ctx.rng.random_range(lo..hi));
-                let st = follow(&lane, s, 0.0, |_, _| 0.0, move |_| off);
+                let st = follow(ctx.forward, &lane, s, 0.0, |_, _| 0.0, move |_| off);
                 ctx.push(AgentClass::Static, 0.5, 0.5, st);
             }
         }
@@ -156,7 +158,7 @@ pub(super) fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layou
                 let v = ctx.speed(limit * 0.9);
                 let drift = ctx.rng.random_range(-0.6..0.0) * ctx.d.traffic;
                 let s0 = s_ego - ctx.rng.random_range(20.0..90.0) + 10.0 * i as f64;
-                let st = follow(&onc_lane, s0, v, |_, _| 0.0, move |_| drift);
+                let st = follow(ctx.forward, &onc_lane, s0, v, |_, _| 0.0, move |_| drift);
                 ctx.vehicle(st);
             }
             // A slow cyclist ahead in the ego lane, tempting an overtake.
@@ -166,6 +168,7 @@ pub(super) fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layou
                 let off = 0.5 * w - 0.6;
                 let dist = ctx.rng.random_range(15.0..35.0) * gap_scale(ego_speed);
                 let st = follow(
+                    ctx.forward,
                     &lane,
                     se + dist,
                     ctx.rng.random_range(3.0..5.5),
@@ -232,7 +235,7 @@ pub(super) fn gen_intersection(ctx: &mut Ctx) -> Result<Layout, SimError> {
     let ax = 0.5 * w; // road axis y of the main road
     let (x0, x1) = (xc - big_h, xc + big_h);
     let (y0, y1) = (ax - big_h, ax + big_h);
-    let arm = 70.0;
+    let arm = 70.0 + ctx.road_extra;
     let mut b = Builder::new();
     // Main road (west arm): ego lane y = 0 heading +x; oncoming y = w heading −x.
     let ego_in = line(Vec2::new(-60.0, 0.0), Vec2::new(x0, 0.0))?;
@@ -344,6 +347,7 @@ pub(super) fn gen_intersection(ctx: &mut Ctx) -> Result<Layout, SimError> {
         let s0 = s_conf - v * t_conf;
         let yielding = ctx.rng.random::<f64>() < 0.5;
         let st = follow(
+            ctx.forward,
             &north_path,
             s0,
             v,
@@ -363,7 +367,7 @@ pub(super) fn gen_intersection(ctx: &mut Ctx) -> Result<Layout, SimError> {
         let east_path = join(&[&east_in, &onc, &west_out])?;
         let v = ctx.speed(limit * 0.8);
         let s0 = east_in.length() - ctx.rng.random_range(5.0..40.0);
-        let st = follow(&east_path, s0, v, |_, _| 0.0, |_| 0.0);
+        let st = follow(ctx.forward, &east_path, s0, v, |_, _| 0.0, |_| 0.0);
         ctx.vehicle(st);
     }
     // A pedestrian crossing the exit arm.
@@ -379,7 +383,7 @@ pub(super) fn gen_intersection(ctx: &mut Ctx) -> Result<Layout, SimError> {
         let path = Polyline::new(vec![p0, p0 + Vec2::from_angle(dir) * 30.0])?;
         let v = ctx.rng.random_range(0.8..1.6);
         let start: f64 = -ctx.rng.random_range(0.0..3.0);
-        let st = follow(&path, start.max(0.0), v, |_, _| 0.0, |_| 0.0);
+        let st = follow(ctx.forward, &path, start.max(0.0), v, |_, _| 0.0, |_| 0.0);
         ctx.push(AgentClass::Pedestrian, 0.6, 0.6, st);
     }
     let route = join(&[&ego_in, &conn, exit])?;

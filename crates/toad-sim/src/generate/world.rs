@@ -6,7 +6,7 @@ use rand_pcg::Pcg64Mcg;
 use toad_kin::{Pose, Trajectory, wrap_angle};
 
 use super::highway::{gen_highway, gen_highway_merge};
-use super::road::{Ctx, Layout, difficulty, follow};
+use super::road::{Ctx, Layout, SCENE_FORWARD, difficulty, follow};
 use super::urban::{gen_intersection, gen_straight_family};
 use super::{PREV_STEPS, WORLD_T0, scene_seed};
 use crate::SimError;
@@ -64,7 +64,7 @@ fn accepted_world(
         } else {
             scene_seed(seed, 0xA77E_0000 + attempt)
         };
-        let world = draw_world(split, index, s, family)?;
+        let world = draw_world(split, index, s, family, Horizon::SCENE)?;
         let frame = world.frame(0)?;
         if frame.expert_clean {
             return Ok((world, frame.scene));
@@ -89,7 +89,7 @@ fn ego_follower(ctx: &mut Ctx, family: Family, layout: &Layout, seed: u64) {
     let width = rng.random_range(1.8..2.1);
     let s_ego = layout.route.project(Vec2::new(0.0, 0.0)).s;
     let s0 = s_ego - veh.rear_length - gap - 0.5 * length;
-    let states = follow(&layout.route, s0, v, |_, _| 0.0, |_| 0.0);
+    let states = follow(ctx.forward, &layout.route, s0, v, |_, _| 0.0, |_| 0.0);
     ctx.background.push(ctx.next_agent);
     ctx.push(AgentClass::Vehicle, length, width, states);
 }
@@ -124,24 +124,44 @@ fn mark_reactive(agents: &mut [Agent], background: &[u32], layout: &Layout) {
     }
 }
 
-/// Everything drawn for a scene, in the current frame's coordinates, over t = −1.0 … 5 s.
-struct World {
-    id: SceneId,
-    family: Family,
-    layout: Layout,
-    /// Agents with `WORLD_T0 + AGENT_STEPS` states from t = −1.0 s.
-    agents: Vec<Agent>,
-    /// Ego states every 0.1 s from t = −2.0 s to 0 (21 states).
-    ego_track: Vec<EgoHistoryState>,
-    kappa: f64,
-    noise: f64,
+/// How long a drawn world lasts: its agents' states and how far its roads reach.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Horizon {
+    /// States every agent gets from t = −0.5 s on.
+    pub(super) forward: usize,
+    /// Straight road added past every road's end (m).
+    pub(super) road_extra: f64,
 }
 
-fn draw_world(
+impl Horizon {
+    /// A scene's world: to t = 5 s, the roads as drawn.
+    pub(super) const SCENE: Horizon = Horizon {
+        forward: SCENE_FORWARD,
+        road_extra: 0.0,
+    };
+}
+
+/// Everything drawn for a scene (or an episode), in the current frame's coordinates, from
+/// t = −1.0 s.
+pub(super) struct World {
+    pub(super) id: SceneId,
+    pub(super) family: Family,
+    pub(super) layout: Layout,
+    /// Agents with `WORLD_T0 + AGENT_STEPS` states from t = −1.0 s (a scene's world; an
+    /// episode's has `AGENT_PAST_STEPS + horizon.forward`).
+    pub(super) agents: Vec<Agent>,
+    /// Ego states every 0.1 s from t = −2.0 s to 0 (21 states).
+    pub(super) ego_track: Vec<EgoHistoryState>,
+    pub(super) kappa: f64,
+    pub(super) noise: f64,
+}
+
+pub(super) fn draw_world(
     split: Split,
     index: u64,
     seed: u64,
     family: Option<Family>,
+    horizon: Horizon,
 ) -> Result<World, SimError> {
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let family = family.unwrap_or_else(|| Family::ALL[rng.random_range(0..Family::ALL.len())]);
@@ -149,6 +169,8 @@ fn draw_world(
     let mut ctx = Ctx {
         rng: &mut rng,
         d,
+        forward: horizon.forward,
+        road_extra: horizon.road_extra,
         agents: Vec::new(),
         next_agent: 1,
         background: Vec::new(),
@@ -218,9 +240,9 @@ fn draw_world(
 }
 
 /// One generated frame of a world: its scene and whether the scene's expert drives clean.
-struct Frame {
-    scene: Scene,
-    expert_clean: bool,
+pub(super) struct Frame {
+    pub(super) scene: Scene,
+    pub(super) expert_clean: bool,
 }
 
 /// A rigid transform into the frame of `origin`.
@@ -262,7 +284,7 @@ impl Transform {
 
 impl World {
     /// The scene `back` steps (0.1 s) before the current frame, in the ego frame of that time.
-    fn frame(&self, back: usize) -> Result<Frame, SimError> {
+    pub(super) fn frame(&self, back: usize) -> Result<Frame, SimError> {
         let n_track = self.ego_track.len();
         let now = n_track - 1 - back;
         let ego_now = self.ego_track[now];
