@@ -192,6 +192,23 @@ pub fn two_stage(root: &Path, scenes: usize) -> Result<()> {
     )
 }
 
+/// The closed-loop table and its replays → docs/results/closed_loop.md, docs/results/closed_loop/.
+pub fn closed_loop(root: &Path, episodes: usize, seconds: f64) -> Result<()> {
+    toad_eval(
+        root,
+        &[
+            "closed-loop".into(),
+            "--episodes".into(),
+            episodes.to_string(),
+            "--seconds".into(),
+            seconds.to_string(),
+            "--command-line".into(),
+            format!("cargo xtask closed-loop --episodes {episodes} --seconds {seconds}"),
+        ],
+        false,
+    )
+}
+
 /// The numbers in a table cell ("+3.2 ± 1.1 ▲" → 3.2, 1.1; "12 %" → 12; "[-0.4, +2.1] *" →
 /// -0.4, 2.1).
 fn numbers(cell: &str) -> Vec<f64> {

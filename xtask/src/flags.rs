@@ -95,6 +95,17 @@ pub enum Cmd {
         #[arg(long, default_value_t = 140)]
         scenes: usize,
     },
+    /// The closed-loop table (HUGSIM-style scores): the imitation and single planners drive
+    /// toad-sim's test episodes with and without TOAD and with the warm start; writes
+    /// docs/results/closed_loop.md and its replay pictures in docs/results/closed_loop/.
+    ClosedLoop {
+        /// Test episodes per split.
+        #[arg(long, default_value_t = 27)]
+        episodes: usize,
+        /// Duration of each episode (s, 15–30).
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+    },
     /// Runs the latency benchmarks (criterion: the search, the deadline grid quiet and under load,
     /// toad-sim's scoring, the TorchScript heads, the lockstep frames; then the search side by
     /// side with a PyTorch loop of the reference's semantics on the same heads, in

@@ -60,6 +60,7 @@ fn main() -> Result<()> {
         ),
         Cmd::Inverse { scenes } => eval::inverse(&root, scenes),
         Cmd::TwoStage { scenes } => eval::two_stage(&root, scenes),
+        Cmd::ClosedLoop { episodes, seconds } => eval::closed_loop(&root, episodes, seconds),
         Cmd::BenchLatency {
             quick,
             report_only,

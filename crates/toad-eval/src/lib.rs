@@ -8,6 +8,7 @@
 //! [`Recording`] (a scorer wrapper that keeps every trajectory a search asks about).
 
 mod ablate;
+pub mod closed_loop;
 pub mod inverse;
 mod learned;
 pub mod plot;

@@ -1,6 +1,7 @@
-//! `toad-eval ablate|ablate-merge|scorers|reward-quality|inverse|two-stage|search-data`: writes
+//! `toad-eval ablate|ablate-merge|scorers|reward-quality|inverse|two-stage|closed-loop|search-data`: writes
 //! docs/results/ablation.{md,csv,jsonl} (or a shard's records), docs/scorers.md (with the reward-quality section),
-//! docs/results/reward_quality.md, docs/results/inverse.md, docs/results/two_stage.md, or search-in-the-loop training data.
+//! docs/results/reward_quality.md, docs/results/inverse.md, docs/results/two_stage.md,
+//! docs/results/closed_loop.md, or search-in-the-loop training data.
 
 use std::path::{Path, PathBuf};
 
@@ -112,6 +113,23 @@ enum Cmd {
         /// Validation scene pairs.
         #[arg(long, default_value_t = 140)]
         scenes: usize,
+        /// Leave the learned scorers out (the noisy oracle rewards and ranks).
+        #[arg(long)]
+        no_learned: bool,
+        /// The command line to name in the page.
+        #[arg(long)]
+        command_line: Option<String>,
+    },
+    /// The closed-loop table: the imitation and single planners drive toad-sim's episodes with
+    /// and without TOAD (and warm-started), noisy oracle and generalising scorer as rewards;
+    /// writes docs/results/closed_loop.md and its replay pictures.
+    ClosedLoop {
+        /// Test episodes per split.
+        #[arg(long, default_value_t = 27)]
+        episodes: usize,
+        /// Duration of each episode (s, 15–30).
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
         /// Leave the learned scorers out (the noisy oracle rewards and ranks).
         #[arg(long)]
         no_learned: bool,
@@ -376,6 +394,47 @@ fn main() -> Result<()> {
             (
                 report.markdown(&command, &cli.machine)?,
                 cli.root.join("docs/results/two_stage.md"),
+            )
+        }
+        Cmd::ClosedLoop {
+            episodes,
+            seconds,
+            no_learned,
+            command_line,
+        } => {
+            use toad_eval::closed_loop::{ClosedLoopConfig, measure};
+            use toad_eval::inverse::noisy_oracle;
+            use toad_eval::sources::learned;
+            let config = ClosedLoopConfig {
+                episodes,
+                seconds,
+                ..ClosedLoopConfig::default()
+            };
+            let generalising = learned(&cli.root, toad_eval::Learned::Generalising);
+            let usable = !no_learned && generalising.make(toad_sim::Split::Navhard).is_ok();
+            let ranker = if usable {
+                learned(&cli.root, toad_eval::Learned::Generalising)
+            } else {
+                noisy_oracle("noisy oracle (σ = 0.05)")
+            };
+            let mut rewards = vec![noisy_oracle("noisy oracle (σ = 0.05)")];
+            if usable {
+                rewards.push(generalising);
+            }
+            let page = cli
+                .out
+                .clone()
+                .unwrap_or_else(|| cli.root.join("docs/results/closed_loop.md"));
+            let replays = page_dir(&page).join("closed_loop");
+            std::fs::create_dir_all(&replays)
+                .with_context(|| format!("creating {}", replays.display()))?;
+            let report = measure(&config, ranker, rewards, Some(&replays))?;
+            let command = command_line.unwrap_or_else(|| {
+                format!("toad-eval closed-loop --episodes {episodes} --seconds {seconds}")
+            });
+            (
+                report.markdown(&command, &cli.machine, Some("closed_loop"))?,
+                page,
             )
         }
     };

@@ -8,14 +8,15 @@
 use toad_kin::{Pose, Trajectory};
 
 use crate::SimError;
-use crate::evaluation::executed_collision;
+use crate::comfort_checks::extended_comfort;
+use crate::evaluation::{comfort_inputs, executed_collision};
 use crate::generate::{EPISODE_T0, EgoFrame, Episode, EpisodeState};
 use crate::geometry::Vec2;
 use crate::planners::Planner;
 use crate::reactive::{ReactivePath, ReactiveScratch, resimulate_steps};
 use crate::scene::{AgentState, EgoHistoryState, TRAJ_DT, TRAJ_POSES};
 use crate::scene_eval::SceneEval;
-use crate::sim::{EgoSimState, simulate};
+use crate::sim::{EgoSimState, Simulation, simulate};
 
 pub mod hugsim;
 
@@ -87,6 +88,9 @@ pub struct FrameRecord {
     pub ego: Pose,
     /// The plan, in the episode's frame (8 poses at 0.5 s after `step`).
     pub plan: Vec<Pose>,
+    /// NAVSIM v2's extended comfort between this plan and the previous frame's, both as the
+    /// tracker simulates them from the ego's actual state (`None` at the first frame).
+    pub ec: Option<f64>,
 }
 
 /// Everything a run produced.
@@ -113,6 +117,7 @@ pub fn run_episode(episode: &Episode, driver: &mut dyn Driver) -> Result<Episode
     let mut ego = vec![state.ego];
     let mut frames: Vec<FrameRecord> = Vec::new();
     let mut previous: Option<(Trajectory, EgoFrame)> = None;
+    let mut previous_sim: Option<Simulation> = None;
     let mut scratch = ReactiveScratch::default();
     let mut reactive_out: Vec<Vec<AgentState>> = Vec::new();
     let mut end = EpisodeEnd::Completed;
@@ -185,10 +190,14 @@ pub fn run_episode(episode: &Episode, driver: &mut dyn Driver) -> Result<Episode
                 &episode.vehicle,
             ) < hugsim::DAC_ZERO
         });
+        let ec = previous_sim.as_ref().map(|p| {
+            extended_comfort(&comfort_inputs(&p.states), &comfort_inputs(&sim.states))
+        });
         frames.push(FrameRecord {
             step: state.step,
             ego: now,
             plan: plan.poses().iter().map(|p| frame.pose_back(*p)).collect(),
+            ec,
         });
         // Advance the world by the executed steps (up to the event, if one happened).
         let last = match (collision, off_road) {
@@ -228,6 +237,7 @@ pub fn run_episode(episode: &Episode, driver: &mut dyn Driver) -> Result<Episode
             _ => {}
         }
         previous = Some((plan, frame));
+        previous_sim = Some(sim);
     }
     // The world keeps running to the end of the last plan (4 s), so that every frame's plan is
     // scored against what the agents then did; the ego no longer acts, so the reactive agents

@@ -38,7 +38,7 @@ use crate::reference::pdm_candidates;
 use crate::scene::{Family, Split, Subset};
 use crate::scene_eval::SceneEval;
 
-pub use crate::render::render_svg;
+pub use crate::render::{render_episode_svg, render_svg};
 
 /// Columns of the `targets` tensor.
 pub const TARGET_COLUMNS: [&str; 13] = [

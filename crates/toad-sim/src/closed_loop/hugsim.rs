@@ -59,6 +59,9 @@ pub struct ClosedLoopMetrics {
     pub frames: Vec<FrameScore>,
     /// Route completion: the largest share of the episode's route goal reached, at most 1.
     pub rc: f64,
+    /// Mean extended comfort (NAVSIM v2's EC) between consecutive plans; `None` for a run of
+    /// one frame. Not part of HUGSIM's scores.
+    pub ec: Option<f64>,
 }
 
 impl ClosedLoopMetrics {
@@ -256,7 +259,9 @@ pub fn score_run(
         .iter()
         .map(|s| episode.route_progress(Vec2::new(s.x, s.y)))
         .fold(0.0, f64::max);
+    let ecs: Vec<f64> = frames.iter().filter_map(|f| f.ec).collect();
     ClosedLoopMetrics {
+        ec: (!ecs.is_empty()).then(|| ecs.iter().sum::<f64>() / ecs.len() as f64),
         frames: frames
             .iter()
             .map(|f| score_frame(episode, f, agents))
