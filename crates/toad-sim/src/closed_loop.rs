@@ -129,9 +129,7 @@ pub fn run_episode(episode: &Episode, driver: &mut dyn Driver) -> Result<Episode
             let input = FrameInput {
                 scene: &scene,
                 frame: frames.len(),
-                previous: previous
-                    .as_ref()
-                    .map(|(plan, then)| (plan, then.pose(now))),
+                previous: previous.as_ref().map(|(plan, then)| (plan, then.pose(now))),
             };
             driver.drive(&input)?
         };
@@ -190,9 +188,9 @@ pub fn run_episode(episode: &Episode, driver: &mut dyn Driver) -> Result<Episode
                 &episode.vehicle,
             ) < hugsim::DAC_ZERO
         });
-        let ec = previous_sim.as_ref().map(|p| {
-            extended_comfort(&comfort_inputs(&p.states), &comfort_inputs(&sim.states))
-        });
+        let ec = previous_sim
+            .as_ref()
+            .map(|p| extended_comfort(&comfort_inputs(&p.states), &comfort_inputs(&sim.states)));
         frames.push(FrameRecord {
             step: state.step,
             ego: now,

@@ -108,9 +108,26 @@ impl ReactivePath {
             };
             let a = a_log + ((speed_at(j) - v) / TRACKING_TAU).clamp(-idm.decel_max, idm.accel_max);
             let v_new = (v + a * dt).max(0.0);
-            let s_new = s + 0.5 * (v + v_new) * dt;
+            // A replay's speed is along its lane while its centre may also move sideways (a
+            // lane change): its path grows faster than its speed integrates, by this ratio.
+            let ratio = if j < last {
+                let integral = 0.5 * (speed_at(j) + speed_at(j + 1)) * dt;
+                let grown = self.arc[j + 1] - self.arc[j];
+                if integral > 1e-9 {
+                    (grown / integral).clamp(1.0, 2.0)
+                } else {
+                    1.0
+                }
+            } else {
+                1.0
+            };
+            let s_new = s + 0.5 * (v + v_new) * dt * ratio;
             // Never ahead of the replay while there is one.
-            s = if j < last { s_new.min(self.arc[j + 1]) } else { s_new };
+            s = if j < last {
+                s_new.min(self.arc[j + 1])
+            } else {
+                s_new
+            };
             v = v_new;
             push(s, v, out);
         }

@@ -161,16 +161,3 @@ fn replay_picture_marks_failures() {
     assert_eq!(with_class(&svg, "failure").len(), 1);
     assert!(with_class(&svg, "collided").is_empty());
 }
-
-#[test]
-fn zz_debug_dump() {
-    let (ep, run) = drive(0);
-    for (i, a) in ep.agents.iter().enumerate() {
-        for k in (0..run.agents[i].len()).step_by(10) {
-            let s = run.agents[i][k];
-            let e = &a.states[k.min(a.states.len() - 1)];
-            println!("a{} k{k} run ({:.1},{:.2},{:.3},{:.1}) script ({:.1},{:.2},{:.1}) {:?}", a.id, s.x, s.y, s.heading, s.speed, e.x, e.y, e.speed, a.reaction);
-        }
-    }
-    println!("veh {:?} len {} r2c {}", ep.vehicle, ep.vehicle.length(), ep.vehicle.rear_axle_to_center());
-}

@@ -161,8 +161,7 @@ fn episode_of(world: World, steps: usize) -> Result<Episode, SimError> {
         .map(|a| {
             let states = a.states[WORLD_T0 - AGENT_PAST_STEPS..].to_vec();
             let moving = states.iter().any(|s| s.speed > 0.5);
-            let reactive =
-                moving && matches!(a.class, AgentClass::Vehicle | AgentClass::Cyclist);
+            let reactive = moving && matches!(a.class, AgentClass::Vehicle | AgentClass::Cyclist);
             Agent {
                 states,
                 past: Vec::new(),
@@ -234,7 +233,11 @@ impl EgoFrame {
     }
     /// A point of this frame in the episode's frame.
     pub fn point_back(&self, q: Vec2) -> Vec2 {
-        self.origin + Vec2::new(self.cos * q.x - self.sin * q.y, self.sin * q.x + self.cos * q.y)
+        self.origin
+            + Vec2::new(
+                self.cos * q.x - self.sin * q.y,
+                self.sin * q.x + self.cos * q.y,
+            )
     }
     /// An episode-frame pose in this frame.
     pub fn pose(&self, p: Pose) -> Pose {

@@ -119,7 +119,14 @@ pub(super) fn gen_straight_family(family: Family, ctx: &mut Ctx) -> Result<Layou
             let s_ego = lane.project(Vec2::new(0.0, 0.0)).s;
             let dist = ctx.rng.random_range(20.0..40.0);
             let off = ctx.rng.random_range(-0.4..0.3);
-            let st = follow(ctx.forward, &lane, s_ego + dist, 0.0, |_, _| 0.0, move |_| off);
+            let st = follow(
+                ctx.forward,
+                &lane,
+                s_ego + dist,
+                0.0,
+                |_, _| 0.0,
+                move |_| off,
+            );
             ctx.vehicle(st);
             let others: Vec<usize> = same[1..].iter().chain(&onc).copied().collect();
             if !others.is_empty() {
