@@ -10,7 +10,7 @@ use toad_kin::{Pose, Trajectory};
 use crate::SimError;
 use crate::comfort_checks::extended_comfort;
 use crate::evaluation::{comfort_inputs, executed_collision};
-use crate::generate::{EPISODE_T0, EgoFrame, Episode, EpisodeState};
+use crate::generate::{EgoFrame, Episode, EpisodeState};
 use crate::geometry::Vec2;
 use crate::planners::Planner;
 use crate::reactive::{ReactivePath, ReactiveScratch, resimulate_steps};
@@ -102,7 +102,8 @@ pub struct EpisodeRun {
     pub frames: Vec<FrameRecord>,
     /// The ego every 0.1 s from t = 0 (episode frame).
     pub ego: Vec<EgoSimState>,
-    /// Each agent every 0.1 s from t = −0.5 s ([`EPISODE_T0`] is t = 0), as it happened.
+    /// Each agent every 0.1 s from t = −0.5 s ([`EPISODE_T0`](crate::generate::EPISODE_T0) is t = 0), as
+    /// it happened.
     pub agents: Vec<Vec<AgentState>>,
     /// How it ended.
     pub end: EpisodeEnd,
@@ -237,26 +238,8 @@ pub fn run_episode(episode: &Episode, driver: &mut dyn Driver) -> Result<Episode
         previous = Some((plan, frame));
         previous_sim = Some(sim);
     }
-    // The world keeps running to the end of the last plan (4 s), so that every frame's plan is
-    // scored against what the agents then did; the ego no longer acts, so the reactive agents
-    // go on unhindered.
-    let end_index = EPISODE_T0 + state.step + TRAJ_POSES * REPLAN_STEPS;
-    let mut tail = Vec::new();
-    for (i, a) in episode.agents.iter().enumerate() {
-        let states = &mut state.agents[i];
-        let missing = (end_index + 1).saturating_sub(states.len());
-        match (&state.paths[i], state.progress[i]) {
-            (Some(path), Some((s, v))) => {
-                path.unhindered(&a.states, states.len() - 1, s, v, missing, &mut tail);
-                states.extend_from_slice(&tail[1..]);
-            }
-            _ => {
-                let last = a.states.len() - 1;
-                let from = states.len();
-                states.extend((from..=end_index).map(|k| a.states[k.min(last)]));
-            }
-        }
-    }
+    // Plans reaching past the run's last step are checked against the agents' last boxes, as
+    // HUGSIM does (its record ends with the episode).
     let metrics = hugsim::score_run(episode, &frames, &ego, &state.agents);
     Ok(EpisodeRun {
         driver: driver.name(),

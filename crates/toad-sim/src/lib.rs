@@ -1,5 +1,6 @@
 //! A synthetic NAVSIM-style driving benchmark: seeded scenes, NAVSIM's LQR + bicycle simulation
-//! and PDMS / EPDMS scoring, base planners, an oracle scorer and dataset export.
+//! and PDMS / EPDMS scoring, base planners, an oracle scorer, dataset export, and closed-loop
+//! episodes scored like HUGSIM.
 //!
 //! Everything follows NAVSIM's definitions (see `docs/benchmark.md` for each metric and every
 //! departure). Scenes are in the ego rear-axle frame at t = 0, and trajectories are NAVSIM's
@@ -47,6 +48,22 @@
 //!   status, agents with a tracker's yaw rate and acceleration, lane-centreline segments, the
 //!   outline of the drivable area ([`scene::Map::drivable_boundary`]) and the route;
 //!   [`observation::token_types`] gives each row's type).
+//! * [`closed_loop`]: [`closed_loop::run_episode`] drives an [`Episode`] (a scene's world run
+//!   for 15–30 s, [`Episodes`] like [`Benchmark`]) with a [`closed_loop::Driver`]: every 0.5 s
+//!   the driver plans on the scene the ego is in, the ego executes 0.5 s through the tracker and
+//!   bicycle model, the reactive agents answer; [`closed_loop::hugsim`] gives HUGSIM's NC, DAC,
+//!   TTC, COM, route completion and HD-Score.
+//!
+//! ```
+//! use toad_sim::closed_loop::{PlannerDriver, run_episode};
+//! use toad_sim::{Episodes, MetricKind, PdmClosed, Split, Subset};
+//!
+//! let episode = Episodes::subset(Split::Navtest, Subset::Val, 1, 15.0).episode(0)?;
+//! let run = run_episode(&episode, &mut PlannerDriver(PdmClosed { metric: MetricKind::Pdms }))?;
+//! assert_eq!(run.frames.len(), 30); // a plan every 0.5 s
+//! assert!((0.0..=1.0).contains(&run.metrics.hd_score()));
+//! # Ok::<(), toad_sim::SimError>(())
+//! ```
 //! * [`export`]: [`export::export_dataset`] writes (tokens, trajectories, sub-score targets) as
 //!   safetensors with the layout in its metadata; [`export::render_svg`] draws a scene.
 //! * [`geometry`]: points, boxes, polygons and polylines, and the coordinate bounds scenes obey.

@@ -193,7 +193,8 @@ fn comfortable(poses: &[Pose]) -> bool {
 }
 
 /// One key frame's scores: `frame`'s plan with its ego pose in front, against the cars in
-/// `agents` at the plan's times (a run records them to 4 s past its last step).
+/// `agents` at the plan's times; past the run's last recorded step, their last boxes (as
+/// HUGSIM, whose record ends with the episode).
 pub fn score_frame(
     episode: &Episode,
     frame: &FrameRecord,
