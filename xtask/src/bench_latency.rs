@@ -60,6 +60,34 @@ const BENCHES: &[Bench] = &[
     },
 ];
 
+/// Issue 14's target for one 20 s closed-loop episode with TOAD (oracle reward), ns.
+const CLOSED_LOOP_TARGET_NS: f64 = 0.5e9;
+
+/// The closed-loop benches (toad's benches/closed_loop.rs), one 20 s episode per iteration.
+const CLOSED_LOOP: &[Bench] = &[
+    Bench {
+        package: "toad",
+        bench: "closed_loop",
+        id: "closed_loop_episode_20s/free_road",
+        what: "a 20 s closed-loop episode (free road), imitation planner + TOAD every 0.5 s, noisy oracle, one thread",
+        target_ns: Some(CLOSED_LOOP_TARGET_NS),
+    },
+    Bench {
+        package: "toad",
+        bench: "closed_loop",
+        id: "closed_loop_episode_20s/intersection",
+        what: "the same, an intersection",
+        target_ns: Some(CLOSED_LOOP_TARGET_NS),
+    },
+    Bench {
+        package: "toad",
+        bench: "closed_loop",
+        id: "closed_loop_episode_20s/highway",
+        what: "the same, a 3–4 lane highway in dense traffic",
+        target_ns: Some(CLOSED_LOOP_TARGET_NS),
+    },
+];
+
 /// toad-sim's scoring benches: one trajectory per scenario family, and the bulk throughput.
 const SIM_FAMILIES: [&str; 7] = [
     "free_road",
@@ -311,7 +339,7 @@ fn choices_section(root: &Path) -> Result<String> {
 
 fn run_benches(root: &Path, quick: bool) -> Result<()> {
     let mut seen = Vec::new();
-    for b in BENCHES {
+    for b in BENCHES.iter().chain(CLOSED_LOOP) {
         if seen.contains(&(b.package, b.bench)) {
             continue;
         }
@@ -502,6 +530,27 @@ fn report(root: &Path) -> Result<()> {
             ratio
         )?;
     }
+    let mut closed_loop = String::new();
+    writeln!(
+        closed_loop,
+        "| benchmark | mean | 95 % CI | target | mean / target |"
+    )?;
+    writeln!(closed_loop, "|---|---|---|---|---|")?;
+    for b in CLOSED_LOOP {
+        let e = read_estimate(root, b.id)
+            .with_context(|| format!("no criterion estimate for {}", b.id))?;
+        let target = b.target_ns.unwrap_or(CLOSED_LOOP_TARGET_NS);
+        writeln!(
+            closed_loop,
+            "| {} | {} | {} – {} | {} | {:.2} |",
+            b.what,
+            human(e.mean),
+            human(e.low),
+            human(e.high),
+            human(target),
+            e.mean / target
+        )?;
+    }
     let mut sim = String::new();
     writeln!(
         sim,
@@ -604,6 +653,12 @@ fn report(root: &Path) -> Result<()> {
          With one busy process per core competing (the same grid, run right after): the scheduler\n\
          preempts the search mid-iteration, and the overshoot is what a preemption costs.\n\n{deadline_loaded}\n\
          ## The benchmark's scoring (toad-sim)\n\n{sim}\n\
+         ## A closed-loop episode (toad-sim's runner with TOAD)\n\n\
+         One 20 s episode per iteration (toad's benches/closed_loop.rs): 40 key frames, each the\n\
+         scene the ego is in, 16 imitation proposals ranked by the noisy oracle, TOAD's search\n\
+         (K = 5, M = 64, E = 8: 322 oracle scorings), 0.5 s of tracker and bicycle model, the\n\
+         reactive world, and HUGSIM's scores at the end; one thread. The oracle's cost per\n\
+         scoring grows with the reactive agents a plan can meet (the highway's dense traffic).\n\n{closed_loop}\n\
          ## Scoring 64 trajectories with a TorchScript head (toad-scorer-torch)\n\n\
          The module's own `forward` on a prebuilt float32 tensor, and `TorchScorer::score` (pose\n\
          conversion, the call, reading the scores back): medians of calls alternated one by one in\n\

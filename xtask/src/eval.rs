@@ -94,8 +94,18 @@ pub fn ablate(
         isa_check,
     )?;
     // The run's cost, from the page and records just written.
-    crate::ablation_cost::refresh(root)
+    crate::ablation_cost::refresh(root)?;
+    // Tab. 4's analogue: the closed-loop table, so that one command gives every table.
+    closed_loop(
+        root,
+        CLOSED_LOOP_DEFAULT.0,
+        CLOSED_LOOP_DEFAULT.1,
+    )
 }
+
+/// Episodes per split and their duration (s) of the closed-loop table `ablate` writes (as
+/// `cargo xtask closed-loop` with no arguments).
+pub const CLOSED_LOOP_DEFAULT: (usize, f64) = (27, 20.0);
 
 /// Shards' records → docs/results/ablation.{md,csv,jsonl}.
 pub fn ablate_merge(root: &Path, files: &[PathBuf]) -> Result<()> {

@@ -23,9 +23,10 @@ pub enum Cmd {
     /// docs/results/ablation.md with its per-scene records, docs/results/ablation.csv and
     /// ablation.jsonl (one line per table, row and scene; the page is computed from them), its
     /// figures next to it (ablation_sweeps, ablation_cost, cem_evolution; .svg and .png) and the
-    /// run's cost section of docs/performance.md; libtorch is installed under target/ on first
-    /// use. About 25–35 minutes at 140 test scenes per
-    /// split on 2 cores (twice that with --isa-check). With --shard i/n it runs only scene k with
+    /// run's cost section of docs/performance.md, then the closed-loop table
+    /// (docs/results/closed_loop.md, as `cargo xtask closed-loop`); libtorch is installed under
+    /// target/ on first use. About 35–45 minutes at 140 test scenes per split on 2 cores (the
+    /// ablation twice with --isa-check). With --shard i/n it runs only scene k with
     /// k mod n = i and writes only that shard's records, target/ablate/ablation.shard-i-of-n.csv
     /// and .jsonl (about 1/n of that); `cargo xtask ablate merge <files…>` then writes the page.
     #[command(args_conflicts_with_subcommands = true)]
@@ -100,10 +101,10 @@ pub enum Cmd {
     /// docs/results/closed_loop.md and its replay pictures in docs/results/closed_loop/.
     ClosedLoop {
         /// Test episodes per split.
-        #[arg(long, default_value_t = 27)]
+        #[arg(long, default_value_t = crate::eval::CLOSED_LOOP_DEFAULT.0)]
         episodes: usize,
         /// Duration of each episode (s, 15–30).
-        #[arg(long, default_value_t = 20.0)]
+        #[arg(long, default_value_t = crate::eval::CLOSED_LOOP_DEFAULT.1)]
         seconds: f64,
     },
     /// Runs the latency benchmarks (criterion: the search, the deadline grid quiet and under load,
