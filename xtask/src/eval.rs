@@ -96,11 +96,7 @@ pub fn ablate(
     // The run's cost, from the page and records just written.
     crate::ablation_cost::refresh(root)?;
     // Tab. 4's analogue: the closed-loop table, so that one command gives every table.
-    closed_loop(
-        root,
-        CLOSED_LOOP_DEFAULT.0,
-        CLOSED_LOOP_DEFAULT.1,
-    )
+    closed_loop(root, CLOSED_LOOP_DEFAULT.0, CLOSED_LOOP_DEFAULT.1)
 }
 
 /// Episodes per split and their duration (s) of the closed-loop table `ablate` writes (as

@@ -155,10 +155,11 @@ impl ReactivePath {
         (a + (b - a) * f, ha + f * toad_kin::wrap_angle(hb - ha))
     }
 
-    /// Arc length, lateral offset and path heading of `p` projected on the path, searching
-    /// forward from where the straight-line distance `chord` from arc length `from` can reach
-    /// (an arc is never shorter than its chord, up to the lateral offset).
-    fn project_ahead(&self, from: f64, chord: f64, p: Vec2) -> (f64, f64, f64) {
+    /// Arc length, lateral offset and path direction (the segment's, not normalised; its
+    /// heading is `d.y.atan2(d.x)`, left to the caller that needs it) of `p` projected on the
+    /// path, searching forward from where the straight-line distance `chord` from arc length
+    /// `from` can reach (an arc is never shorter than its chord, up to the lateral offset).
+    fn project_ahead(&self, from: f64, chord: f64, p: Vec2) -> (f64, f64, Vec2) {
         let n = self.points.len() - 1;
         let mut j = self.segment(from + (chord - 4.0).max(0.0));
         loop {
@@ -169,11 +170,11 @@ impl ReactivePath {
                 let t = (p - a).dot(d) / (len * len);
                 if t <= 1.0 || j + 1 == n {
                     let t = t.max(0.0);
-                    return (self.arc[j] + t * len, d.cross(p - a) / len, d.y.atan2(d.x));
+                    return (self.arc[j] + t * len, d.cross(p - a) / len, d);
                 }
             }
             if j + 1 == n {
-                return (self.arc[j], f64::INFINITY, 0.0);
+                return (self.arc[j], f64::INFINITY, Vec2::new(1.0, 0.0));
             }
             j += 1;
         }
@@ -304,6 +305,7 @@ pub(crate) fn resimulate_steps(
                 + ((replay[k].speed - pr.v) / TRACKING_TAU).clamp(-idm.decel_max, idm.accel_max);
             let pos = Vec2::new(here.x, here.y);
             let lookahead = LOOKAHEAD.max(LOOKAHEAD_TIME * pr.v);
+            let forward = Vec2::from_angle(here.heading);
             let mut gap = f64::INFINITY;
             let mut v_lead = 0.0;
             for (b_index, b) in scratch.bodies.iter().enumerate() {
@@ -312,14 +314,14 @@ pub(crate) fn resimulate_steps(
                 }
                 let d = b.center - pos;
                 let chord = d.norm();
-                if chord > lookahead || d.dot(Vec2::from_angle(here.heading)) <= 0.0 {
+                if chord > lookahead || d.dot(forward) <= 0.0 {
                     continue;
                 }
-                let (s_b, lat, h) = p.project_ahead(pr.s, chord, b.center);
+                let (s_b, lat, dir) = p.project_ahead(pr.s, chord, b.center);
                 if s_b <= pr.s || s_b - pr.s > lookahead {
                     continue;
                 }
-                let rel = b.heading - h;
+                let rel = b.heading - dir.y.atan2(dir.x);
                 let (c, s) = (rel.cos().abs(), rel.sin().abs());
                 let across = b.half_width * c + b.half_length * s;
                 if lat.abs() > 0.5 * idm.lane_width + across {

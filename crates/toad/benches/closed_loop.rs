@@ -10,7 +10,9 @@ use toad::{Control, Optimizer, Problem, ToadConfig, Trajectory};
 use toad_reward::Scorer as _;
 use toad_sim::closed_loop::{Driver, FrameInput, run_episode};
 use toad_sim::planners::{SceneRanker, imitation_proposals};
-use toad_sim::{Episodes, ImitationFlaws, MetricKind, OracleScorer, Ranker, SimError, Split, Subset};
+use toad_sim::{
+    Episodes, ImitationFlaws, MetricKind, OracleScorer, Ranker, SimError, Split, Subset,
+};
 
 /// The imitation planner (16 proposals, ranked by the noisy oracle) refined by TOAD.
 struct ToadDriver {
@@ -32,7 +34,10 @@ impl Driver for ToadDriver {
             .unwrap_or(0);
         let problem = Problem::new(&proposals, base, scene.ego.speed.max(0.0))
             .with_last_control(Control::new(scene.ego.accel, scene.ego.yaw_rate));
-        let features = self.oracle.encode(scene).map_err(|e| SimError::InvalidArgument(e.to_string()))?;
+        let features = self
+            .oracle
+            .encode(scene)
+            .map_err(|e| SimError::InvalidArgument(e.to_string()))?;
         let outcome = self
             .toad
             .optimize(&mut self.oracle, &features, &problem)

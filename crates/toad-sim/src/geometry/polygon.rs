@@ -38,12 +38,13 @@ struct Grid {
 }
 
 impl Grid {
-    /// Cells of at least 0.5 m, at most about 4 096 of them; a cell is "edge" when any edge piece's
+    /// Cells of at least 0.5 m, at most about 16 384 of them (long curved roads, such as a
+    /// closed-loop episode's, need the finer cells); a cell is "edge" when any edge piece's
     /// (slightly inflated) bounding box overlaps it, else classified by a scanline through its
     /// centre.
     fn build(v: &[Vec2], bb: &Aabb) -> Grid {
         let (w, h) = (bb.max.x - bb.min.x, bb.max.y - bb.min.y);
-        let cell = (w * h / 4096.0).sqrt().max(0.5).max(w.max(h) / 1024.0);
+        let cell = (w * h / 16384.0).sqrt().max(0.5).max(w.max(h) / 2048.0);
         let nx = ((w / cell).floor() as usize + 1).max(1);
         let ny = ((h / cell).floor() as usize + 1).max(1);
         let mut state = vec![CELL_OUT; nx * ny];
