@@ -171,6 +171,11 @@ pub enum Cmd {
         /// manifest entry stay.
         #[arg(long, value_parser = ["generalising", "vocabulary"])]
         only: Option<String>,
+        /// Closing-in hard negatives per scene (source 12) in the generalising scorer's round-0
+        /// sets, in place of as many position-space perturbations: the base's controls with an
+        /// acceleration bias, failing TTC where something is ahead (0: the committed recipe).
+        #[arg(long, default_value_t = 0)]
+        closing_negatives: usize,
     },
     /// Installs libtorch 2.15.0 for tch (once, under target/libtorch, from the PyPI wheel; about a
     /// minute) and prints the environment to use it.

@@ -85,6 +85,7 @@ fn main() -> Result<()> {
             round_steps,
             rank_weight,
             only,
+            closing_negatives,
         } => scorers::train(
             &root,
             &scorers::Recipe {
@@ -97,6 +98,7 @@ fn main() -> Result<()> {
                 round_steps,
                 rank_weight,
                 only,
+                closing_negatives,
             },
         ),
         Cmd::Fixtures { check } => fixtures::fixtures(&root, check),

@@ -62,10 +62,19 @@ pub struct Recipe {
     pub rank_weight: f64,
     /// Retrain one scorer only.
     pub only: Option<String>,
+    /// Closing-in hard negatives per scene in the generalising scorer's round-0 sets (in place
+    /// of as many position-space perturbations; `DatasetConfig::closing_negatives`).
+    pub closing_negatives: usize,
 }
 
 /// The training sets of round 0, by name and split.
-pub fn dataset(kind: &str, split: Split, subset: Subset, n_scenes: usize) -> DatasetConfig {
+pub fn dataset(
+    kind: &str,
+    split: Split,
+    subset: Subset,
+    n_scenes: usize,
+    closing_negatives: usize,
+) -> DatasetConfig {
     let common = DatasetConfig {
         split,
         n_scenes,
@@ -94,12 +103,14 @@ pub fn dataset(kind: &str, split: Split, subset: Subset, n_scenes: usize) -> Dat
             control_perturbations: 8,
             search_samples: 16,
             hard_negatives: 8,
+            closing_negatives,
             position_perturbations: PER_SCENE
                 - GENERALISING_VOCABULARY_ROWS
                 - IMITATION_PROPOSALS
                 - 8
                 - 16
                 - 8
+                - closing_negatives
                 - 1,
             include_expert: true,
             ..common
@@ -167,7 +178,7 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
                 (Subset::Val, recipe.val_scenes, "val"),
             ] {
                 let path = data.join(format!("{kind}.{}.{tag}.safetensors", split_name(split)));
-                let cfg = dataset(kind, split, subset, n);
+                let cfg = dataset(kind, split, subset, n, recipe.closing_negatives);
                 assert_eq!(
                     cfg.per_scene(),
                     PER_SCENE,

@@ -10,7 +10,7 @@
 //! | `targets` | F32 | [S, M, 13] | columns of [`TARGET_COLUMNS`] |
 //! | `scene_seed` | I64 | \[S\] | the seed each scene was generated from |
 //! | `family` | I64 | \[S\] | index into `Family::ALL` |
-//! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal, 5 search-like sample, 6 hard negative drifting off the road, 7 hard negative braking to a crawl (other writers of [`write_dataset`] use ≥ 8) |
+//! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal, 5 search-like sample, 6 hard negative drifting off the road, 7 hard negative braking to a crawl, 12 hard negative closing in (other writers of [`write_dataset`] use 8–11) |
 //!
 //! Rows of a scene come in that order: vocabulary, imitation proposals, control-space
 //! perturbations, position-space perturbations, search-like samples, hard negatives, expert.
@@ -90,6 +90,12 @@ pub struct DatasetConfig {
     /// hard deceleration from some step on, braking to a crawl (source 7). The failures a
     /// search finds first when its reward is optimistic about them.
     pub hard_negatives: usize,
+    /// Hard negatives that close in on what is ahead (source 12): a random base's controls
+    /// with an acceleration bias of +0.5 … +2 m/s² from some step on. Where an agent is ahead
+    /// within the horizon they fail TTC (or NC) while staying comfortable and on the road, the
+    /// failure a TTC head must see to judge a search that speeds up; elsewhere they are merely
+    /// faster. 0 in every set of the committed scorers.
+    pub closing_negatives: usize,
     /// Whether the expert trajectory is a row.
     pub include_expert: bool,
     /// Perception seed of the tokens.
@@ -111,6 +117,7 @@ impl Default for DatasetConfig {
             position_perturbations: 8,
             search_samples: 0,
             hard_negatives: 0,
+            closing_negatives: 0,
             include_expert: true,
             perception_seed: 0,
         }
@@ -130,6 +137,7 @@ impl DatasetConfig {
             + self.position_perturbations
             + self.search_samples
             + self.hard_negatives
+            + self.closing_negatives
             + usize::from(self.include_expert)
     }
 }
@@ -222,6 +230,22 @@ fn hard_negative(base: &Trajectory, v0: f64, drift: bool, rng: &mut Pcg64Mcg) ->
         for c in &mut u[from..] {
             *c = Control::new(-decel, c.yaw_rate);
         }
+    }
+    model
+        .rollout(&u, v0)
+        .map_or_else(|_| base.clone(), |r| Trajectory::new(r.poses().to_vec()))
+}
+
+/// A closing-in hard negative: `base`'s controls with an acceleration bias from some step on.
+fn closing_negative(base: &Trajectory, v0: f64, rng: &mut Pcg64Mcg) -> Trajectory {
+    let model = KinematicModel::new(Horizon::NAVSIM);
+    let Ok(mut u) = model.invert(base.poses(), v0) else {
+        return base.clone();
+    };
+    let from = rng.random_range(0..4);
+    let bias = rng.random_range(0.5..2.0);
+    for c in &mut u[from..] {
+        *c = Control::new(c.accel + bias, c.yaw_rate);
     }
     model
         .rollout(&u, v0)
@@ -382,6 +406,7 @@ pub fn export_dataset(
                     + config.position_perturbations
                     + config.search_samples
                     + config.hard_negatives
+                    + config.closing_negatives
                     > 0
             {
                 return Err(SimError::InvalidArgument(
@@ -414,6 +439,10 @@ pub fn export_dataset(
                 let src = if drift { 6 } else { 7 };
                 trajs.push((src, hard_negative(b, scene.ego.speed, drift, &mut rng)));
             }
+            for _ in 0..config.closing_negatives {
+                let b = &bases[rng.random_range(0..bases.len())];
+                trajs.push((12, closing_negative(b, scene.ego.speed, &mut rng)));
+            }
             if config.include_expert {
                 trajs.push((3, scene.expert.clone()));
             }
@@ -431,15 +460,22 @@ pub fn export_dataset(
     meta.insert("bases".into(), format!("{:?}", config.bases).into());
     meta.insert(
         "rows".into(),
-        format!(
-            "vocabulary {}, control perturbations {}, position perturbations {}, search-like {}, hard negatives {}, expert {}",
-            config.from_vocabulary,
-            config.control_perturbations,
-            config.position_perturbations,
-            config.search_samples,
-            config.hard_negatives,
-            config.include_expert
-        )
+        {
+            let mut rows = format!(
+                "vocabulary {}, control perturbations {}, position perturbations {}, search-like {}, hard negatives {}, expert {}",
+                config.from_vocabulary,
+                config.control_perturbations,
+                config.position_perturbations,
+                config.search_samples,
+                config.hard_negatives,
+                config.include_expert
+            );
+            // Only sets that hold them say so (older sets' metadata stays byte for byte).
+            if config.closing_negatives > 0 {
+                rows.push_str(&format!(", closing negatives {}", config.closing_negatives));
+            }
+            rows
+        }
         .into(),
     );
     write_dataset(path, &rows, meta)

@@ -184,3 +184,58 @@ fn empty_datasets_are_typed_errors() {
     ));
     assert!(!path.exists(), "nothing is written on error");
 }
+
+#[test]
+fn closing_negatives_are_faster_than_a_proposal_and_leave_the_other_rows_alone() {
+    let flaws = ImitationFlaws::default();
+    let base = DatasetConfig {
+        n_scenes: 3,
+        seed: 41,
+        from_vocabulary: 0,
+        bases: PerturbationBases::Imitation {
+            proposals: 1,
+            flaws,
+            seed: 9,
+        },
+        control_perturbations: 2,
+        position_perturbations: 0,
+        hard_negatives: 2,
+        include_expert: false,
+        ..DatasetConfig::default()
+    };
+    let with = DatasetConfig {
+        closing_negatives: 3,
+        ..base.clone()
+    };
+    assert_eq!(with.per_scene(), base.per_scene() + 3);
+    let vocab = Vocabulary::cluster(8, 1, 1).unwrap();
+    let (p0, p1) = (temp("without.safetensors"), temp("closing.safetensors"));
+    export_dataset(&p0, &base, &vocab).unwrap();
+    export_dataset(&p1, &with, &vocab).unwrap();
+    let (b0, b1) = (std::fs::read(&p0).unwrap(), std::fs::read(&p1).unwrap());
+    let (m0, m1) = (base.per_scene(), with.per_scene());
+    let src = i64s(&tensor(&b1, "source").1);
+    let t0 = f32s(&tensor(&b0, "trajectories").1);
+    let t1 = f32s(&tensor(&b1, "trajectories").1);
+    for s in 0..3 {
+        assert_eq!(&src[s * m1..(s + 1) * m1], &[4, 1, 1, 6, 7, 12, 12, 12]);
+        // Every earlier row is what the set without them holds (they draw last).
+        assert_eq!(
+            &t0[s * m0 * 24..(s + 1) * m0 * 24],
+            &t1[s * m1 * 24..(s * m1 + m0) * 24]
+        );
+        // With one base, each goes farther in 4 s than the proposal it biases (+0.5 m/s² or
+        // more from step 3 at the latest: at least ½·0.5·(2 s)² = 1 m).
+        let proposal_x = t1[s * m1 * 24 + 21];
+        for k in m0..m1 {
+            let x = t1[(s * m1 + k) * 24 + 21];
+            assert!(
+                x > proposal_x + 0.9,
+                "scene {s} row {k}: {x} vs {proposal_x}"
+            );
+        }
+    }
+    for p in [p0, p1] {
+        std::fs::remove_file(p).unwrap();
+    }
+}
