@@ -5,6 +5,7 @@
 //!
 //! Deterministic: a run is a function of the episode and the driver alone.
 
+use rayon::prelude::*;
 use toad_kin::{Pose, Trajectory};
 
 use crate::SimError;
@@ -109,6 +110,19 @@ pub struct EpisodeRun {
     pub end: EpisodeEnd,
     /// HUGSIM's scores of the run.
     pub metrics: ClosedLoopMetrics,
+}
+
+/// Runs every episode with a driver of its own (`make` is called once per episode), in
+/// parallel on rayon's pool, the runs in the episodes' order. A run depends on its episode and
+/// its driver only, so the result is the same on any number of threads (tested).
+pub fn run_episodes<D: Driver>(
+    episodes: &[Episode],
+    make: impl Fn() -> D + Sync,
+) -> Result<Vec<EpisodeRun>, SimError> {
+    episodes
+        .par_iter()
+        .map(|episode| run_episode(episode, &mut make()))
+        .collect()
 }
 
 /// Drives `episode` with `driver` from t = 0 until the episode's end, an at-fault collision or

@@ -5,7 +5,7 @@ use toad_kin::{Pose, Trajectory};
 use toad_sim::closed_loop::hugsim::{drivable_fraction, score_frame};
 use toad_sim::closed_loop::{
     Driver, EpisodeEnd, FrameInput, FrameRecord, FrameScore, PlannerDriver, REPLAN_STEPS,
-    run_episode,
+    run_episode, run_episodes,
 };
 use toad_sim::generate::{EPISODE_T0, generate_episode};
 use toad_sim::scene::{AGENT_STEPS, Reaction};
@@ -79,13 +79,14 @@ fn durations_outside_15_to_30_s_are_refused() {
 
 #[test]
 fn a_run_is_deterministic_and_the_same_on_any_thread_count() {
-    let episodes = Episodes::subset(Split::Navhard, Subset::Val, 4, 15.0);
-    let run = |i: usize| {
-        let episode = episodes.episode(i).unwrap();
-        let mut driver = PlannerDriver(PdmClosed {
+    let set = Episodes::subset(Split::Navhard, Subset::Val, 4, 15.0);
+    let episodes: Vec<_> = (0..4).map(|i| set.episode(i).unwrap()).collect();
+    let pdm = || {
+        PlannerDriver(PdmClosed {
             metric: MetricKind::Pdms,
-        });
-        let run = run_episode(&episode, &mut driver).unwrap();
+        })
+    };
+    let bits = |run: &toad_sim::closed_loop::EpisodeRun| {
         run.ego
             .iter()
             .flat_map(|s| [s.x.to_bits(), s.y.to_bits(), s.speed.to_bits()])
@@ -93,16 +94,23 @@ fn a_run_is_deterministic_and_the_same_on_any_thread_count() {
             .collect::<Vec<u64>>()
     };
     let on = |threads: usize| {
-        use rayon::prelude::*;
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap()
-            .install(|| (0..4).into_par_iter().map(run).collect::<Vec<_>>())
+            .install(|| run_episodes(&episodes, pdm).unwrap())
+            .iter()
+            .map(bits)
+            .collect::<Vec<_>>()
     };
     let one = on(1);
     assert_eq!(one, on(2));
-    assert_eq!(one[0], run(0));
+    assert_eq!(
+        one[0],
+        bits(&run_episode(&episodes[0], &mut pdm()).unwrap())
+    );
+    // Different episodes drive differently (the check above is not comparing constants).
+    assert_ne!(one[0], one[1]);
 }
 
 #[test]
