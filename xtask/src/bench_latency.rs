@@ -506,51 +506,8 @@ fn deadline_table(root: &Path, summary: &str) -> Result<String> {
 /// Writes docs/performance.md from the results criterion left under target/criterion.
 fn report(root: &Path) -> Result<()> {
     let machine = machine_description();
-    let mut table = String::new();
-    writeln!(
-        table,
-        "| benchmark | mean | 95 % CI | target | mean / target |"
-    )?;
-    writeln!(table, "|---|---|---|---|---|")?;
-    for b in BENCHES {
-        let estimate = read_estimate(root, b.id)
-            .with_context(|| format!("no criterion estimate for {}", b.id))?;
-        let ratio = b
-            .target_ns
-            .map(|t| format!("{:.2}", estimate.mean / t))
-            .unwrap_or_else(|| "—".into());
-        writeln!(
-            table,
-            "| {} | {} | {} – {} | {} | {} |",
-            b.what,
-            human(estimate.mean),
-            human(estimate.low),
-            human(estimate.high),
-            b.target_ns.map(human).unwrap_or_else(|| "—".into()),
-            ratio
-        )?;
-    }
-    let mut closed_loop = String::new();
-    writeln!(
-        closed_loop,
-        "| benchmark | mean | 95 % CI | target | mean / target |"
-    )?;
-    writeln!(closed_loop, "|---|---|---|---|---|")?;
-    for b in CLOSED_LOOP {
-        let e = read_estimate(root, b.id)
-            .with_context(|| format!("no criterion estimate for {}", b.id))?;
-        let target = b.target_ns.unwrap_or(CLOSED_LOOP_TARGET_NS);
-        writeln!(
-            closed_loop,
-            "| {} | {} | {} – {} | {} | {:.2} |",
-            b.what,
-            human(e.mean),
-            human(e.low),
-            human(e.high),
-            human(target),
-            e.mean / target
-        )?;
-    }
+    let table = bench_table(root, BENCHES)?;
+    let closed_loop = bench_table(root, CLOSED_LOOP)?;
     let mut sim = String::new();
     writeln!(
         sim,
@@ -677,6 +634,35 @@ fn report(root: &Path) -> Result<()> {
     fs::write(&path, doc)?;
     println!("wrote {}", path.display());
     Ok(())
+}
+
+/// The table of `benches`: each one's criterion estimate against its target.
+fn bench_table(root: &Path, benches: &[Bench]) -> Result<String> {
+    let mut table = String::new();
+    writeln!(
+        table,
+        "| benchmark | mean | 95 % CI | target | mean / target |"
+    )?;
+    writeln!(table, "|---|---|---|---|---|")?;
+    for b in benches {
+        let estimate = read_estimate(root, b.id)
+            .with_context(|| format!("no criterion estimate for {}", b.id))?;
+        let ratio = b
+            .target_ns
+            .map(|t| format!("{:.2}", estimate.mean / t))
+            .unwrap_or_else(|| "—".into());
+        writeln!(
+            table,
+            "| {} | {} | {} – {} | {} | {} |",
+            b.what,
+            human(estimate.mean),
+            human(estimate.low),
+            human(estimate.high),
+            b.target_ns.map(human).unwrap_or_else(|| "—".into()),
+            ratio
+        )?;
+    }
+    Ok(table)
 }
 
 struct Estimate {

@@ -370,24 +370,12 @@ fn main() -> Result<()> {
             no_learned,
             command_line,
         } => {
-            use toad_eval::inverse::noisy_oracle;
-            use toad_eval::sources::learned;
             use toad_eval::two_stage::{TwoStageConfig, measure};
             let config = TwoStageConfig {
                 scenes,
                 ..TwoStageConfig::default()
             };
-            let generalising = learned(&cli.root, toad_eval::Learned::Generalising);
-            let usable = !no_learned && generalising.make(toad_sim::Split::Navhard).is_ok();
-            let ranker = if usable {
-                learned(&cli.root, toad_eval::Learned::Generalising)
-            } else {
-                noisy_oracle("noisy oracle (σ = 0.05)")
-            };
-            let mut rewards = vec![noisy_oracle("noisy oracle (σ = 0.05)")];
-            if usable {
-                rewards.push(generalising);
-            }
+            let (ranker, rewards) = ranker_and_rewards(&cli.root, no_learned);
             let report = measure(&config, ranker, rewards)?;
             let command =
                 command_line.unwrap_or_else(|| format!("toad-eval two-stage --scenes {scenes}"));
@@ -403,24 +391,12 @@ fn main() -> Result<()> {
             command_line,
         } => {
             use toad_eval::closed_loop::{ClosedLoopConfig, measure};
-            use toad_eval::inverse::noisy_oracle;
-            use toad_eval::sources::learned;
             let config = ClosedLoopConfig {
                 episodes,
                 seconds,
                 ..ClosedLoopConfig::default()
             };
-            let generalising = learned(&cli.root, toad_eval::Learned::Generalising);
-            let usable = !no_learned && generalising.make(toad_sim::Split::Navhard).is_ok();
-            let ranker = if usable {
-                learned(&cli.root, toad_eval::Learned::Generalising)
-            } else {
-                noisy_oracle("noisy oracle (σ = 0.05)")
-            };
-            let mut rewards = vec![noisy_oracle("noisy oracle (σ = 0.05)")];
-            if usable {
-                rewards.push(generalising);
-            }
+            let (ranker, rewards) = ranker_and_rewards(&cli.root, no_learned);
             let page = cli
                 .out
                 .clone()
@@ -442,6 +418,27 @@ fn main() -> Result<()> {
     write(&path, &text)?;
     print!("{text}");
     Ok(())
+}
+
+/// The imitation planner's ranker and the rewards of the two-stage and closed-loop tables: the
+/// generalising scorer ranks, and the noisy oracle and it are the rewards, when it loads (and
+/// `no_learned` is off); else the noisy oracle ranks and is the only reward.
+fn ranker_and_rewards(
+    root: &Path,
+    no_learned: bool,
+) -> (
+    toad_eval::reward_quality::RewardSource,
+    Vec<toad_eval::reward_quality::RewardSource>,
+) {
+    use toad_eval::inverse::noisy_oracle;
+    use toad_eval::sources::learned;
+    let oracle = || noisy_oracle("noisy oracle (σ = 0.05)");
+    let generalising = learned(root, toad_eval::Learned::Generalising);
+    if no_learned || generalising.make(toad_sim::Split::Navhard).is_err() {
+        return (oracle(), vec![oracle()]);
+    }
+    let ranker = learned(root, toad_eval::Learned::Generalising);
+    (ranker, vec![oracle(), generalising])
 }
 
 /// The directory of the page `md` (its figures go there; `.` for a bare file name).

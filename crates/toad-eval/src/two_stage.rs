@@ -30,7 +30,7 @@ use toad_sim::{
 
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED};
 use crate::ablate::{frame_problem, timed_search};
-use crate::reward_quality::{DynSceneScorer, PerThread, RewardSource, argmax, mean_se};
+use crate::reward_quality::{DynSceneScorer, PerThread, RewardSource, argmax, mark, mean_se};
 
 /// What one run measures.
 #[derive(Debug, Clone, PartialEq)]
@@ -258,15 +258,6 @@ impl TwoStageReport {
              (K = 5, M = 64, E = 8) throughout.\n",
             self.config.scenes, self.config.subset, self.ranker
         )?;
-        let mark = |m: f64, se: f64| {
-            if m > se {
-                " ▲"
-            } else if m < -se {
-                " ▼"
-            } else {
-                ""
-            }
-        };
         for (reward, by_method) in &self.cells {
             writeln!(out, "## Reward: {reward}\n")?;
             writeln!(

@@ -15,9 +15,8 @@ mod urban;
 mod world;
 
 pub use benchmark::Benchmark;
-pub use episode::{
-    EPISODE_SECONDS, EPISODE_T0, EgoFrame, Episode, EpisodeState, Episodes, generate_episode,
-};
+pub use episode::{EPISODE_SECONDS, EPISODE_T0, Episode, EpisodeState, Episodes, generate_episode};
+pub use world::EgoFrame;
 pub use world::{generate_scene, generate_scene_pair};
 
 /// Steps between the previous frame and the current one (0.5 s).

@@ -100,6 +100,18 @@ pub(crate) fn mean_se(values: &[f64]) -> (f64, f64) {
     (mean, se)
 }
 
+/// The table mark of a paired difference `m` with standard error `se`: ▲ / ▼ when it is more
+/// than one standard error above / below 0.
+pub(crate) fn mark(m: f64, se: f64) -> &'static str {
+    if m > se {
+        " ▲"
+    } else if m < -se {
+        " ▼"
+    } else {
+        ""
+    }
+}
+
 /// The index of the highest score, the first of equals; NaN never wins (as toad-sim's planners
 /// pick).
 pub(crate) fn argmax(scores: &[f64]) -> usize {

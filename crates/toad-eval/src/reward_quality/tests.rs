@@ -201,3 +201,11 @@ fn relative_links() {
         "x.svg"
     );
 }
+
+#[test]
+fn a_difference_is_marked_only_beyond_one_standard_error() {
+    assert_eq!(mark(0.3, 0.1), " ▲");
+    assert_eq!(mark(-0.3, 0.1), " ▼");
+    assert_eq!(mark(0.1, 0.1), "");
+    assert_eq!(mark(-0.05, 0.1), "");
+}

@@ -7,19 +7,19 @@
 //! cyclists are IDM-reactive (they follow the path of their script, lane changes included, and
 //! brake behind the ego and each other); pedestrians, static objects and parked cars replay.
 
-use toad_kin::{Pose, Trajectory, wrap_angle};
+use toad_kin::{Pose, Trajectory};
 
 use super::road::SCENE_FORWARD;
-use super::world::{Horizon, World, draw_world};
+use super::world::{EgoFrame, Horizon, World, draw_world};
 use super::{WORLD_T0, scene_seed};
 use crate::SimError;
-use crate::geometry::{Polygon, Polyline, Vec2};
+use crate::geometry::{Polyline, Vec2};
 use crate::reactive::ReactivePath;
 use crate::reference::Expert;
 use crate::scene::{
-    AGENT_PAST_STEPS, AGENT_STEPS, Agent, AgentClass, AgentState, Area, Command, EgoHistoryState,
-    EgoState, Family, HISTORY_STEPS, IdmReaction, Lane, Map, Reaction, SCENE_DT, Scene, SceneId,
-    Split, Subset, TRAJ_POSES,
+    AGENT_PAST_STEPS, AGENT_STEPS, Agent, AgentClass, AgentState, Command, EgoHistoryState,
+    EgoState, Family, HISTORY_STEPS, IdmReaction, Map, Reaction, SCENE_DT, Scene, SceneId, Split,
+    Subset, TRAJ_POSES,
 };
 use crate::sim::{EgoSimState, VehicleParams};
 
@@ -204,89 +204,6 @@ fn episode_of(world: World, steps: usize) -> Result<Episode, SimError> {
     })
 }
 
-/// A rigid transform between the episode's frame and the ego frame of one step.
-#[derive(Debug, Clone, Copy)]
-pub struct EgoFrame {
-    origin: Vec2,
-    cos: f64,
-    sin: f64,
-    heading: f64,
-}
-
-impl EgoFrame {
-    /// The frame whose origin is the episode-frame pose `p`.
-    pub fn at(p: Pose) -> EgoFrame {
-        EgoFrame {
-            origin: Vec2::new(p.x, p.y),
-            cos: p.heading.cos(),
-            sin: p.heading.sin(),
-            heading: p.heading,
-        }
-    }
-    /// An episode-frame point in this frame.
-    pub fn point(&self, q: Vec2) -> Vec2 {
-        let d = q - self.origin;
-        Vec2::new(
-            self.cos * d.x + self.sin * d.y,
-            -self.sin * d.x + self.cos * d.y,
-        )
-    }
-    /// A point of this frame in the episode's frame.
-    pub fn point_back(&self, q: Vec2) -> Vec2 {
-        self.origin
-            + Vec2::new(
-                self.cos * q.x - self.sin * q.y,
-                self.sin * q.x + self.cos * q.y,
-            )
-    }
-    /// An episode-frame pose in this frame.
-    pub fn pose(&self, p: Pose) -> Pose {
-        let q = self.point(Vec2::new(p.x, p.y));
-        Pose::new(q.x, q.y, wrap_angle(p.heading - self.heading))
-    }
-    /// A pose of this frame in the episode's frame.
-    pub fn pose_back(&self, p: Pose) -> Pose {
-        let q = self.point_back(Vec2::new(p.x, p.y));
-        Pose::new(q.x, q.y, wrap_angle(p.heading + self.heading))
-    }
-    /// An episode-frame agent state in this frame.
-    pub fn agent(&self, s: &AgentState) -> AgentState {
-        let q = self.point(Vec2::new(s.x, s.y));
-        AgentState {
-            x: q.x,
-            y: q.y,
-            heading: wrap_angle(s.heading - self.heading),
-            speed: s.speed,
-        }
-    }
-    /// An agent state of this frame in the episode's frame.
-    pub fn agent_back(&self, s: &AgentState) -> AgentState {
-        let q = self.point_back(Vec2::new(s.x, s.y));
-        AgentState {
-            x: q.x,
-            y: q.y,
-            heading: wrap_angle(s.heading + self.heading),
-            speed: s.speed,
-        }
-    }
-    /// An ego simulation state of this frame in the episode's frame.
-    pub fn sim_back(&self, s: &EgoSimState) -> EgoSimState {
-        let p = self.pose_back(Pose::new(s.x, s.y, s.heading));
-        EgoSimState {
-            x: p.x,
-            y: p.y,
-            heading: p.heading,
-            ..*s
-        }
-    }
-    fn polyline(&self, l: &Polyline) -> Result<Polyline, SimError> {
-        Polyline::new(l.points().iter().map(|p| self.point(*p)).collect())
-    }
-    fn polygon(&self, l: &Polygon) -> Result<Polygon, SimError> {
-        Polygon::new(l.vertices().iter().map(|p| self.point(*p)).collect())
-    }
-}
-
 /// Distance (m) within which an agent always counts as one the ego can interact with.
 const INTERACTION_RADIUS: f64 = 50.0;
 /// The horizon over which the relative speed can close a gap (s): the 4 s of a plan plus the
@@ -417,31 +334,7 @@ impl Episode {
                 }
             })
             .collect();
-        let map = Map {
-            lanes: self
-                .map
-                .lanes
-                .iter()
-                .map(|l| -> Result<Lane, SimError> {
-                    Ok(Lane {
-                        centerline: f.polyline(&l.centerline)?,
-                        polygon: f.polygon(&l.polygon)?,
-                        ..l.clone()
-                    })
-                })
-                .collect::<Result<_, _>>()?,
-            areas: self
-                .map
-                .areas
-                .iter()
-                .map(|a| -> Result<Area, SimError> {
-                    Ok(Area {
-                        kind: a.kind,
-                        polygon: f.polygon(&a.polygon)?,
-                    })
-                })
-                .collect::<Result<_, _>>()?,
-        };
+        let map = f.map(&self.map)?;
         let mut scene = Scene {
             id: SceneId {
                 seed: scene_seed(self.id.seed, 0xE915_0000 + state.step as u64),

@@ -17,7 +17,7 @@ use crate::scene::{
     Family, HISTORY_STEPS, IdmReaction, Lane, Map, Reaction, SCENE_DT, Scene, SceneId, Split,
     TRAJ_POSES,
 };
-use crate::sim::VehicleParams;
+use crate::sim::{EgoSimState, VehicleParams};
 
 /// How many times a scene whose expert collides or leaves the road is redrawn.
 const MAX_TRIES: u64 = 8;
@@ -245,40 +245,113 @@ pub(super) struct Frame {
     pub(super) expert_clean: bool,
 }
 
-/// A rigid transform into the frame of `origin`.
-#[derive(Clone, Copy)]
-struct Transform {
+/// A rigid transform between a drawn world's (or an episode's) frame and the ego frame of one
+/// step.
+#[derive(Debug, Clone, Copy)]
+pub struct EgoFrame {
     origin: Vec2,
     cos: f64,
     sin: f64,
     heading: f64,
 }
 
-impl Transform {
-    fn at(p: Pose) -> Transform {
-        Transform {
+impl EgoFrame {
+    /// The frame whose origin is the episode-frame pose `p`.
+    pub fn at(p: Pose) -> EgoFrame {
+        EgoFrame {
             origin: Vec2::new(p.x, p.y),
             cos: p.heading.cos(),
             sin: p.heading.sin(),
             heading: p.heading,
         }
     }
-    fn point(&self, q: Vec2) -> Vec2 {
+    /// An episode-frame point in this frame.
+    pub fn point(&self, q: Vec2) -> Vec2 {
         let d = q - self.origin;
         Vec2::new(
             self.cos * d.x + self.sin * d.y,
             -self.sin * d.x + self.cos * d.y,
         )
     }
-    fn pose(&self, p: Pose) -> Pose {
+    /// A point of this frame in the episode's frame.
+    pub fn point_back(&self, q: Vec2) -> Vec2 {
+        self.origin
+            + Vec2::new(
+                self.cos * q.x - self.sin * q.y,
+                self.sin * q.x + self.cos * q.y,
+            )
+    }
+    /// An episode-frame pose in this frame.
+    pub fn pose(&self, p: Pose) -> Pose {
         let q = self.point(Vec2::new(p.x, p.y));
         Pose::new(q.x, q.y, wrap_angle(p.heading - self.heading))
     }
-    fn polyline(&self, l: &Polyline) -> Result<Polyline, SimError> {
+    /// A pose of this frame in the episode's frame.
+    pub fn pose_back(&self, p: Pose) -> Pose {
+        let q = self.point_back(Vec2::new(p.x, p.y));
+        Pose::new(q.x, q.y, wrap_angle(p.heading + self.heading))
+    }
+    /// An episode-frame agent state in this frame.
+    pub fn agent(&self, s: &AgentState) -> AgentState {
+        let q = self.point(Vec2::new(s.x, s.y));
+        AgentState {
+            x: q.x,
+            y: q.y,
+            heading: wrap_angle(s.heading - self.heading),
+            speed: s.speed,
+        }
+    }
+    /// An agent state of this frame in the episode's frame.
+    pub fn agent_back(&self, s: &AgentState) -> AgentState {
+        let q = self.point_back(Vec2::new(s.x, s.y));
+        AgentState {
+            x: q.x,
+            y: q.y,
+            heading: wrap_angle(s.heading + self.heading),
+            speed: s.speed,
+        }
+    }
+    /// An ego simulation state of this frame in the episode's frame.
+    pub fn sim_back(&self, s: &EgoSimState) -> EgoSimState {
+        let p = self.pose_back(Pose::new(s.x, s.y, s.heading));
+        EgoSimState {
+            x: p.x,
+            y: p.y,
+            heading: p.heading,
+            ..*s
+        }
+    }
+    pub(super) fn polyline(&self, l: &Polyline) -> Result<Polyline, SimError> {
         Polyline::new(l.points().iter().map(|p| self.point(*p)).collect())
     }
     fn polygon(&self, l: &Polygon) -> Result<Polygon, SimError> {
         Polygon::new(l.vertices().iter().map(|p| self.point(*p)).collect())
+    }
+    /// A map (lanes and drivable areas) in this frame.
+    pub(super) fn map(&self, map: &Map) -> Result<Map, SimError> {
+        Ok(Map {
+            lanes: map
+                .lanes
+                .iter()
+                .map(|l| -> Result<Lane, SimError> {
+                    Ok(Lane {
+                        centerline: self.polyline(&l.centerline)?,
+                        polygon: self.polygon(&l.polygon)?,
+                        ..l.clone()
+                    })
+                })
+                .collect::<Result<_, _>>()?,
+            areas: map
+                .areas
+                .iter()
+                .map(|a| -> Result<Area, SimError> {
+                    Ok(Area {
+                        kind: a.kind,
+                        polygon: self.polygon(&a.polygon)?,
+                    })
+                })
+                .collect::<Result<_, _>>()?,
+        })
     }
 }
 
@@ -288,7 +361,7 @@ impl World {
         let n_track = self.ego_track.len();
         let now = n_track - 1 - back;
         let ego_now = self.ego_track[now];
-        let f = Transform::at(ego_now.pose);
+        let f = EgoFrame::at(ego_now.pose);
         let history: Vec<EgoHistoryState> = self.ego_track[now + 1 - HISTORY_STEPS..=now]
             .iter()
             .map(|h| EgoHistoryState {
@@ -297,15 +370,7 @@ impl World {
             })
             .collect();
         let start = WORLD_T0 - back;
-        let to_frame = |s: &AgentState| {
-            let q = f.point(Vec2::new(s.x, s.y));
-            AgentState {
-                x: q.x,
-                y: q.y,
-                heading: wrap_angle(s.heading - f.heading),
-                speed: s.speed,
-            }
-        };
+        let to_frame = |s: &AgentState| f.agent(s);
         let agents = self
             .agents
             .iter()
@@ -324,33 +389,7 @@ impl World {
         let map = if back == 0 {
             self.layout.map.clone()
         } else {
-            Map {
-                lanes: self
-                    .layout
-                    .map
-                    .lanes
-                    .iter()
-                    .map(|l| -> Result<Lane, SimError> {
-                        Ok(Lane {
-                            centerline: f.polyline(&l.centerline)?,
-                            polygon: f.polygon(&l.polygon)?,
-                            ..l.clone()
-                        })
-                    })
-                    .collect::<Result<_, _>>()?,
-                areas: self
-                    .layout
-                    .map
-                    .areas
-                    .iter()
-                    .map(|a| -> Result<Area, SimError> {
-                        Ok(Area {
-                            kind: a.kind,
-                            polygon: f.polygon(&a.polygon)?,
-                        })
-                    })
-                    .collect::<Result<_, _>>()?,
-            }
+            f.map(&self.layout.map)?
         };
         let route = if back == 0 {
             self.layout.route.clone()
