@@ -513,8 +513,14 @@ mod tests {
         assert!(page.contains("| 50.0 | 1 / 0 | – |"), "{page}");
         assert!(page.contains("| 50.0 | 0 / 0 | 4.0 |"), "{page}");
         // Per family, the two episodes' families only.
-        assert!(page.contains("| planner | method | free_road | lead_braking |\n"), "{page}");
-        assert!(page.contains("| imitation | + TOAD (a reward) | 70.0 | 60.0 |"), "{page}");
+        assert!(
+            page.contains("| planner | method | free_road | lead_braking |\n"),
+            "{page}"
+        );
+        assert!(
+            page.contains("| imitation | + TOAD (a reward) | 70.0 | 60.0 |"),
+            "{page}"
+        );
         assert!(page.contains("[TOAD](pics/closed_loop_navtest_0_toad.svg)"));
     }
 }

@@ -10,7 +10,7 @@
 use toad_kin::{Pose, Trajectory};
 
 use super::road::SCENE_FORWARD;
-use super::world::{EgoFrame, Horizon, World, draw_world};
+use super::world::{EgoFrame, Horizon, World, accepted_world};
 use super::{WORLD_T0, scene_seed};
 use crate::SimError;
 use crate::geometry::{Polyline, Vec2};
@@ -34,8 +34,6 @@ const TOP_SPEED: f64 = 35.0;
 /// Route completion is measured against this fraction of the start lane's speed limit held for
 /// the whole episode (a careful human's pace; see docs/benchmark.md).
 const GOAL_SPEED_FRACTION: f64 = 0.7;
-/// How many times an episode whose first frame's expert is not clean is redrawn (as scenes).
-const MAX_TRIES: u64 = 8;
 
 /// A closed-loop episode: map, route and agents for its whole duration, in the frame of the
 /// ego at t = 0.
@@ -128,22 +126,8 @@ pub fn generate_episode(
         forward: SCENE_FORWARD + steps,
         road_extra: TOP_SPEED * seconds,
     };
-    let mut last = None;
-    for attempt in 0..MAX_TRIES {
-        let s = if attempt == 0 {
-            seed
-        } else {
-            scene_seed(seed, 0xA77E_0000 + attempt)
-        };
-        let world = draw_world(split, index, s, family, horizon)?;
-        let clean = world.frame(0)?.expert_clean;
-        let episode = episode_of(world, steps)?;
-        if clean {
-            return Ok(episode);
-        }
-        last = Some(episode);
-    }
-    last.ok_or_else(|| SimError::InvalidArgument("no episode generated".into()))
+    let (world, _) = accepted_world(split, index, seed, family, horizon)?;
+    episode_of(world, steps)
 }
 
 fn episode_of(world: World, steps: usize) -> Result<Episode, SimError> {

@@ -34,7 +34,7 @@ pub fn generate_scene(
     seed: u64,
     family: Option<Family>,
 ) -> Result<Scene, SimError> {
-    Ok(accepted_world(split, index, seed, family)?.1)
+    Ok(accepted_world(split, index, seed, family, Horizon::SCENE)?.1)
 }
 
 /// The scene of [`generate_scene`] and its previous frame, 0.5 s earlier, as
@@ -47,15 +47,18 @@ pub fn generate_scene_pair(
     seed: u64,
     family: Option<Family>,
 ) -> Result<(Scene, Scene), SimError> {
-    let (world, current) = accepted_world(split, index, seed, family)?;
+    let (world, current) = accepted_world(split, index, seed, family, Horizon::SCENE)?;
     Ok((world.frame(PREV_STEPS)?.scene, current))
 }
 
-fn accepted_world(
+/// The world of `horizon` drawn for scene `index` and its current frame: redrawn while the
+/// frame's expert is not clean, up to [`MAX_TRIES`] times (the last draw is kept otherwise).
+pub(super) fn accepted_world(
     split: Split,
     index: u64,
     seed: u64,
     family: Option<Family>,
+    horizon: Horizon,
 ) -> Result<(World, Scene), SimError> {
     let mut last = None;
     for attempt in 0..MAX_TRIES {
@@ -64,7 +67,7 @@ fn accepted_world(
         } else {
             scene_seed(seed, 0xA77E_0000 + attempt)
         };
-        let world = draw_world(split, index, s, family, Horizon::SCENE)?;
+        let world = draw_world(split, index, s, family, horizon)?;
         let frame = world.frame(0)?;
         if frame.expert_clean {
             return Ok((world, frame.scene));
