@@ -331,8 +331,11 @@ impl ClosedLoopReport {
              collision or when the ego leaves the drivable area. Scores are HUGSIM's \
              (docs/benchmark.md): per key frame NC, DAC, TTC, COM and NC·DAC·(5·TTC + 2·COM)/7, \
              averaged over the episode's frames; Rc the route completion; HD-Score = mean frame \
-             score × Rc. EC is NAVSIM v2's extended comfort between consecutive plans (not a \
-             HUGSIM term). The imitation planner ranks its {IMITATION_PROPOSALS} proposals with \
+             score × Rc. Where ours depart from HUGSIM's: no point clouds (DAC tests the \
+             footprint's cells against the drivable polygons, NC has no background-points test), \
+             COM computes the lateral acceleration (HUGSIM sets it to 0), and an episode ends on \
+             an at-fault collision (NAVSIM's rules), not on any contact. EC is NAVSIM v2's \
+             extended comfort between consecutive plans (not a HUGSIM term). The imitation planner ranks its {IMITATION_PROPOSALS} proposals with \
              the {}. Figures ×100 ± standard error over episodes; Δ is paired against the same \
              planner's vanilla row on the same episodes (▲/▼: more than one s.e. from 0); \
              \"ends\" counts collisions / off-road ends; ms: TOAD's search per frame (one thread \
