@@ -9,14 +9,16 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
-use toad::{Problem, ToadConfig, Trajectory, WarmStart};
+use toad::{Problem, Trajectory, WarmStart};
 use toad_sim::closed_loop::{Driver, EpisodeEnd, EpisodeRun, FrameInput, run_episode};
 use toad_sim::export::render_episode_svg;
-use toad_sim::planners::{SceneRanker, imitation_proposals};
-use toad_sim::{Episode, Episodes, Family, ImitationFlaws, Ranker, SimError, Split, Subset};
+use toad_sim::planners::imitation_proposals;
+use toad_sim::{Episode, Episodes, Family, ImitationFlaws, Proposals, SimError, Split, Subset};
 
-use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, frame_problem, timed_search};
-use crate::reward_quality::{DynSceneScorer, PerThread, RewardSource, argmax, mark, mean_se};
+use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED};
+use crate::reward_quality::{
+    DynSceneScorer, PerThread, RewardSource, imitation_with, mark, mean_se, search_frame,
+};
 
 /// What one run measures.
 #[derive(Debug, Clone, PartialEq)]
@@ -74,7 +76,7 @@ struct EvalDriver<'a> {
     base: Base,
     ranker: &'a mut DynSceneScorer,
     reward: Option<&'a mut DynSceneScorer>,
-    config: ToadConfig,
+    warm_start: WarmStart,
     millis: Vec<f64>,
 }
 
@@ -89,38 +91,39 @@ impl Driver for EvalDriver<'_> {
 
     fn drive(&mut self, input: &FrameInput) -> Result<Trajectory, SimError> {
         let scene = input.scene;
-        let flaws = ImitationFlaws::default();
-        let (proposals, base) = match self.base {
-            Base::Imitation => {
-                let proposals =
-                    imitation_proposals(scene, IMITATION_PROPOSALS, &flaws, PLANNER_SEED);
-                let mut scores = vec![0.0; proposals.len()];
-                SceneRanker(&mut *self.ranker).rank(scene, &proposals, &mut scores)?;
-                let base = argmax(&scores);
-                (proposals, base)
-            }
-            Base::Single => (imitation_proposals(scene, 1, &flaws, PLANNER_SEED), 0),
+        let Proposals { trajectories, base } = match self.base {
+            Base::Imitation => imitation_with(&mut *self.ranker, scene).map_err(sim_err)?,
+            Base::Single => Proposals {
+                trajectories: imitation_proposals(
+                    scene,
+                    1,
+                    &ImitationFlaws::default(),
+                    PLANNER_SEED,
+                ),
+                base: 0,
+            },
         };
         let Some(reward) = self.reward.as_deref_mut() else {
-            return Ok(proposals[base].clone());
+            return Ok(trajectories[base].clone());
         };
-        let features = reward
-            .encode(scene)
-            .map_err(|e| SimError::InvalidArgument(format!("the reward failed: {e}")))?;
-        let mut problem = frame_problem(scene, &proposals, base);
-        let shifted;
-        if self.config.warm_start != WarmStart::Off
-            && let Some((previous, ego_now)) = input.previous
-        {
-            shifted = Problem::shift_previous(previous, ego_now, 1)
-                .map_err(|e| SimError::InvalidArgument(format!("warm start: {e}")))?;
-            problem = problem.with_previous(&shifted);
-        }
-        let mut reward = reward;
-        let (outcome, millis) =
-            timed_search(&self.config, &mut reward, &features, &problem).map_err(sim_err)?;
+        let shifted = match input.previous {
+            Some((previous, ego_now)) if self.warm_start != WarmStart::Off => Some(
+                Problem::shift_previous(previous, ego_now, 1)
+                    .map_err(|e| SimError::InvalidArgument(format!("warm start: {e}")))?,
+            ),
+            _ => None,
+        };
+        let (trajectory, millis) = search_frame(
+            reward,
+            scene,
+            &trajectories,
+            base,
+            self.warm_start,
+            shifted.as_ref(),
+        )
+        .map_err(sim_err)?;
         self.millis.push(millis);
-        Ok(outcome.trajectory)
+        Ok(trajectory)
     }
 }
 
@@ -239,10 +242,7 @@ pub fn measure(
                                     base,
                                     ranker: r,
                                     reward,
-                                    config: ToadConfig {
-                                        warm_start: method.warm_start,
-                                        ..ToadConfig::default()
-                                    },
+                                    warm_start: method.warm_start,
                                     millis: Vec::new(),
                                 };
                                 let run = run_episode(episode, &mut driver)?;

@@ -32,7 +32,7 @@ mod source;
 #[cfg(test)]
 mod tests;
 
-pub(crate) use measure::{PerThread, argmax, mark, mean_se};
+pub(crate) use measure::{PerThread, argmax, imitation_with, mark, mean_se, search_frame};
 pub use measure::{PlannerSummary, Point, RewardQuality, measure};
 pub use report::{FONT, PAGE, PLOT_STEM, PlotLinks, Rendered, run};
 pub use source::{DynSceneScorer, RewardClass, RewardSource, boxed};

@@ -20,17 +20,16 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
-use toad::{Pose, Problem, ToadConfig, Trajectory, WarmStart};
+use toad::{Pose, Problem, WarmStart};
 use toad_sim::{
-    Benchmark, ImitationFlaws, MetricKind, Ranker, SceneEval, Split, Subset,
-    metrics::two_frame_comfort,
-    planners::{SceneRanker, imitation_proposals},
+    Benchmark, MetricKind, Proposals, SceneEval, Split, Subset, metrics::two_frame_comfort,
     scene::HISTORY_STEPS,
 };
 
-use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED};
-use crate::ablate::{frame_problem, timed_search};
-use crate::reward_quality::{DynSceneScorer, PerThread, RewardSource, argmax, mark, mean_se};
+use crate::ablate::IMITATION_PROPOSALS;
+use crate::reward_quality::{
+    DynSceneScorer, PerThread, RewardSource, imitation_with, mark, mean_se, search_frame,
+};
 
 /// What one run measures.
 #[derive(Debug, Clone, PartialEq)]
@@ -91,42 +90,6 @@ fn ego_now_in_previous(current: &SceneEval) -> Pose {
     )
 }
 
-/// The imitation planner's proposals of `scene` and the index of the one `ranker` rates best.
-fn plan(scene: &SceneEval, ranker: &mut DynSceneScorer) -> Result<(Vec<Trajectory>, usize)> {
-    let proposals = imitation_proposals(
-        scene,
-        IMITATION_PROPOSALS,
-        &ImitationFlaws::default(),
-        PLANNER_SEED,
-    );
-    let mut scores = vec![0.0; proposals.len()];
-    SceneRanker(ranker).rank(scene, &proposals, &mut scores)?;
-    Ok((proposals, argmax(&scores)))
-}
-
-/// TOAD on one frame with `reward`; `previous` (already shifted) when warm-started.
-fn search(
-    reward: &mut DynSceneScorer,
-    scene: &SceneEval,
-    proposals: &[Trajectory],
-    base: usize,
-    warm_start: WarmStart,
-    previous: Option<&Trajectory>,
-) -> Result<(Trajectory, f64)> {
-    let config = ToadConfig {
-        warm_start,
-        ..ToadConfig::default()
-    };
-    let features = reward.encode(scene)?;
-    let mut problem = frame_problem(scene, proposals, base);
-    if let Some(previous) = previous {
-        problem = problem.with_previous(previous);
-    }
-    let mut reward = reward;
-    let (outcome, millis) = timed_search(&config, &mut reward, &features, &problem)?;
-    Ok((outcome.trajectory, millis))
-}
-
 /// Every method on one scene pair.
 fn run_pair(
     previous: &SceneEval,
@@ -134,10 +97,16 @@ fn run_pair(
     ranker: &mut DynSceneScorer,
     reward: &mut DynSceneScorer,
 ) -> Result<Vec<PairResult>> {
-    let (prev_proposals, prev_base) = plan(previous, ranker)?;
-    let (proposals, base) = plan(current, ranker)?;
+    let Proposals {
+        trajectories: prev_proposals,
+        base: prev_base,
+    } = imitation_with(ranker, previous)?;
+    let Proposals {
+        trajectories: proposals,
+        base,
+    } = imitation_with(ranker, current)?;
     // The previous frame's TOAD result (no warm start of its own), shifted onto this frame.
-    let (prev_toad, _) = search(
+    let (prev_toad, _) = search_frame(
         reward,
         previous,
         &prev_proposals,
@@ -156,7 +125,7 @@ fn run_pair(
                 ),
                 Some(mode) => (
                     prev_toad.clone(),
-                    search(reward, current, &proposals, base, mode, Some(&shifted))?,
+                    search_frame(reward, current, &proposals, base, mode, Some(&shifted))?,
                 ),
             };
             let (_, prev_sim) = previous.score_with_simulation(prev_plan.poses())?;

@@ -8,6 +8,24 @@ use crate::geometry::{OrientedBox, Vec2};
 use crate::scene::{AgentClass, AreaKind, LaneKind, Reaction};
 use crate::scene_eval::SceneEval;
 
+/// The colour an agent of `class` is drawn in.
+fn class_color(class: AgentClass) -> &'static str {
+    match class {
+        AgentClass::Vehicle => "#d8643a",
+        AgentClass::Cyclist => "#b03ad8",
+        AgentClass::Pedestrian => "#d8b23a",
+        AgentClass::Static => "#555555",
+    }
+}
+
+/// The fill of a drivable area of `kind` (intersections darker).
+fn area_fill(kind: AreaKind) -> &'static str {
+    match kind {
+        AreaKind::Intersection => "#b9b9c4",
+        _ => "#cfcfd6",
+    }
+}
+
 /// Draws `scene` as an SVG (x forward to the right, y up): drivable areas and their outline
 /// (dark grey: what the observation's boundary tokens hold), lanes (route lanes tinted), agents at t = 0 with their 4 s futures dotted (IDM-reactive agents outlined in
 /// magenta, their futures re-simulated against the expert), the ego box, the route, the expert
@@ -44,10 +62,7 @@ pub fn render_svg(scene: &SceneEval, trajectories: &[Trajectory]) -> String {
     );
     let _ = writeln!(s, r##"<rect width="100%" height="100%" fill="#f4f1e8"/>"##);
     for a in &scene.map.areas {
-        let fill = match a.kind {
-            AreaKind::Intersection => "#b9b9c4",
-            _ => "#cfcfd6",
-        };
+        let fill = area_fill(a.kind);
         let _ = writeln!(
             s,
             r##"<polygon points="{}" fill="{fill}" stroke="none"/>"##,
@@ -94,12 +109,7 @@ pub fn render_svg(scene: &SceneEval, trajectories: &[Trajectory]) -> String {
             let st = future[t.min(future.len() - 1)];
             OrientedBox::new(Vec2::new(st.x, st.y), st.heading, a.length, a.width)
         };
-        let color = match a.class {
-            AgentClass::Vehicle => "#d8643a",
-            AgentClass::Cyclist => "#b03ad8",
-            AgentClass::Pedestrian => "#d8b23a",
-            AgentClass::Static => "#555555",
-        };
+        let color = class_color(a.class);
         for t in (10..future.len()).step_by(10) {
             let _ = writeln!(
                 s,
@@ -231,15 +241,6 @@ impl Window {
     }
 }
 
-fn class_color(class: AgentClass) -> &'static str {
-    match class {
-        AgentClass::Vehicle => "#d8643a",
-        AgentClass::Cyclist => "#b03ad8",
-        AgentClass::Pedestrian => "#d8b23a",
-        AgentClass::Static => "#555555",
-    }
-}
-
 /// Blue (`t` = 0) to orange (`t` = 1).
 fn early_late_color(t: f64) -> String {
     let t = t.clamp(0.0, 1.0);
@@ -284,10 +285,7 @@ pub fn render_episode_svg(episode: &Episode, run: &EpisodeRun) -> String {
         if !win.shows(a.polygon.vertices()) {
             continue;
         }
-        let fill = match a.kind {
-            AreaKind::Intersection => "#b9b9c4",
-            _ => "#cfcfd6",
-        };
+        let fill = area_fill(a.kind);
         let _ = writeln!(
             s,
             r##"<polygon points="{}" fill="{fill}" stroke="none"/>"##,

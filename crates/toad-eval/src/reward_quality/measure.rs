@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
-use toad::{Choice, Pose, Scorer, ToadConfig, Trajectory};
+use toad::{Choice, Pose, Scorer, ToadConfig, Trajectory, WarmStart};
 use toad_sim::{
     Benchmark, ImitationFlaws, MetricKind, Planner, Proposals, Ranker, SceneEval, Split,
     planners::{SceneRanker, SingleTrajectoryPlanner, imitation_proposals},
@@ -125,7 +125,7 @@ pub(crate) fn argmax(scores: &[f64]) -> usize {
 }
 
 /// The imitation planner's proposals for `scene`, τ_base picked by `scorer`.
-fn imitation_with(scorer: &mut DynSceneScorer, scene: &SceneEval) -> Result<Proposals> {
+pub(crate) fn imitation_with(scorer: &mut DynSceneScorer, scene: &SceneEval) -> Result<Proposals> {
     let trajectories = imitation_proposals(
         scene,
         IMITATION_PROPOSALS,
@@ -138,6 +138,31 @@ fn imitation_with(scorer: &mut DynSceneScorer, scene: &SceneEval) -> Result<Prop
         base: argmax(&scores),
         trajectories,
     })
+}
+
+/// TOAD (paper defaults, with `warm_start`) on one frame with `reward`; `previous` is the
+/// previous frame's plan already shifted onto this frame (`Problem::shift_previous`). Returns
+/// the result and the search's wall time (ms).
+pub(crate) fn search_frame(
+    reward: &mut DynSceneScorer,
+    scene: &SceneEval,
+    proposals: &[Trajectory],
+    base: usize,
+    warm_start: WarmStart,
+    previous: Option<&Trajectory>,
+) -> Result<(Trajectory, f64)> {
+    let config = ToadConfig {
+        warm_start,
+        ..ToadConfig::default()
+    };
+    let features = reward.encode(scene)?;
+    let mut problem = frame_problem(scene, proposals, base);
+    if let Some(previous) = previous {
+        problem = problem.with_previous(previous);
+    }
+    let mut reward = reward;
+    let (outcome, millis) = timed_search(&config, &mut reward, &features, &problem)?;
+    Ok((outcome.trajectory, millis))
 }
 
 /// One scorer per rayon worker, made on first use (a TorchScript module costs far more to load

@@ -2,6 +2,8 @@
 //! HUGSIM's `sim/utils/score_calculator.py`, and where these depart): per key frame the plan,
 //! with the ego's pose then put in front, is checked against what the cars then did.
 
+use std::collections::BTreeMap;
+
 use toad_kin::{Pose, wrap_angle};
 
 use super::{FrameRecord, REPLAN_STEPS};
@@ -153,7 +155,7 @@ fn cars_at(episode: &Episode, agents: &[Vec<AgentState>], step: usize) -> Vec<[V
 }
 
 /// NC of `poses` (0.5 s apart from `step`) against the cars at the same times.
-fn no_collision(poses: &[Pose], boxes: &[Vec<[Vec2; 4]>], vehicle: &VehicleParams) -> f64 {
+fn no_collision(poses: &[Pose], boxes: &[&[[Vec2; 4]]], vehicle: &VehicleParams) -> f64 {
     let hit = poses
         .iter()
         .zip(boxes)
@@ -200,21 +202,34 @@ pub fn score_frame(
     frame: &FrameRecord,
     agents: &[Vec<AgentState>],
 ) -> FrameScore {
-    let vehicle = &episode.vehicle;
+    let poses = plan_poses(frame);
+    let boxes: Vec<Vec<[Vec2; 4]>> = (0..poses.len())
+        .map(|i| cars_at(episode, agents, frame.step + i * REPLAN_STEPS))
+        .collect();
+    let boxes: Vec<&[[Vec2; 4]]> = boxes.iter().map(Vec::as_slice).collect();
+    score_poses(episode, poses, &boxes)
+}
+
+/// `frame`'s plan with the ego's pose then in front; a (nearly) standing plan's headings are
+/// noise, so HUGSIM holds the first.
+fn plan_poses(frame: &FrameRecord) -> Vec<Pose> {
     let mut poses = Vec::with_capacity(frame.plan.len() + 1);
     poses.push(frame.ego);
     poses.extend_from_slice(&frame.plan);
-    // A (nearly) standing plan's headings are noise: HUGSIM holds the first.
     let (first, last) = (poses[0], poses[poses.len() - 1]);
     if (Vec2::new(last.x, last.y) - Vec2::new(first.x, first.y)).norm() < 1.0 {
         for p in &mut poses {
             p.heading = first.heading;
         }
     }
-    let boxes: Vec<Vec<[Vec2; 4]>> = (0..poses.len())
-        .map(|i| cars_at(episode, agents, frame.step + i * REPLAN_STEPS))
-        .collect();
-    let nc = no_collision(&poses, &boxes, vehicle);
+    poses
+}
+
+/// [`score_frame`] on the plan's `poses` (the ego's pose first), with the cars' boxes at each
+/// pose's time.
+fn score_poses(episode: &Episode, poses: Vec<Pose>, boxes: &[&[[Vec2; 4]]]) -> FrameScore {
+    let vehicle = &episode.vehicle;
+    let nc = no_collision(&poses, boxes, vehicle);
     let mut dac: f64 = 1.0;
     for p in &poses {
         let share = drivable_fraction(&episode.map.areas, *p, vehicle);
@@ -239,7 +254,7 @@ pub fn score_frame(
             .zip(&velocity)
             .map(|(p, v)| Pose::new(p.x + v.x * t, p.y + v.y * t, p.heading))
             .collect();
-        no_collision(&shifted, &boxes, vehicle) == 0.0
+        no_collision(&shifted, boxes, vehicle) == 0.0
     });
     FrameScore {
         nc,
@@ -263,10 +278,25 @@ pub fn score_run(
     let ecs: Vec<f64> = frames.iter().filter_map(|f| f.ec).collect();
     ClosedLoopMetrics {
         ec: (!ecs.is_empty()).then(|| ecs.iter().sum::<f64>() / ecs.len() as f64),
-        frames: frames
-            .iter()
-            .map(|f| score_frame(episode, f, agents))
-            .collect(),
+        frames: {
+            // Consecutive frames' plans overlap in time: each step's car boxes are built once.
+            let mut cars: BTreeMap<usize, Vec<[Vec2; 4]>> = BTreeMap::new();
+            frames
+                .iter()
+                .map(|f| {
+                    let poses = plan_poses(f);
+                    let steps: Vec<usize> = (0..poses.len())
+                        .map(|i| f.step + i * REPLAN_STEPS)
+                        .collect();
+                    for &k in &steps {
+                        cars.entry(k).or_insert_with(|| cars_at(episode, agents, k));
+                    }
+                    let boxes: Vec<&[[Vec2; 4]]> =
+                        steps.iter().map(|k| cars[k].as_slice()).collect();
+                    score_poses(episode, poses, &boxes)
+                })
+                .collect()
+        },
         rc: (reached / episode.route_goal).clamp(0.0, 1.0),
     }
 }

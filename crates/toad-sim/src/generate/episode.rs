@@ -10,7 +10,7 @@
 use toad_kin::{Pose, Trajectory};
 
 use super::road::SCENE_FORWARD;
-use super::world::{EgoFrame, Horizon, World, accepted_world};
+use super::world::{EgoFrame, Horizon, World, accepted_world, ego_lane};
 use super::{WORLD_T0, scene_seed};
 use crate::SimError;
 use crate::geometry::{Polyline, Vec2};
@@ -131,14 +131,11 @@ pub fn generate_episode(
 }
 
 fn episode_of(world: World, steps: usize) -> Result<Episode, SimError> {
-    let lane_width = world
-        .layout
-        .map
-        .lanes
-        .iter()
-        .find(|l| l.on_route && l.polygon.contains(Vec2::new(0.0, 0.0)))
+    let start_lane = ego_lane(&world.layout.map);
+    let lane_width = start_lane
         .or_else(|| world.layout.map.lanes.first())
         .map_or(3.5, |l| l.width);
+    let start_limit = start_lane.map_or(10.0, |l| l.speed_limit);
     let agents = world
         .agents
         .iter()
@@ -159,13 +156,6 @@ fn episode_of(world: World, steps: usize) -> Result<Episode, SimError> {
         })
         .collect();
     let n_track = world.ego_track.len();
-    let start_limit = world
-        .layout
-        .map
-        .lanes
-        .iter()
-        .find(|l| l.on_route && l.polygon.contains(Vec2::new(0.0, 0.0)))
-        .map_or(10.0, |l| l.speed_limit);
     let s0 = world.layout.route.project(Vec2::new(0.0, 0.0)).s;
     let room = world.layout.route.length() - s0 - 10.0;
     let route_goal = (GOAL_SPEED_FRACTION * start_limit * steps as f64 * SCENE_DT)

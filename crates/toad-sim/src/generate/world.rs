@@ -97,6 +97,13 @@ fn ego_follower(ctx: &mut Ctx, family: Family, layout: &Layout, seed: u64) {
     ctx.push(AgentClass::Vehicle, length, width, states);
 }
 
+/// The on-route lane the ego's rear axle (the origin) is in at t = 0.
+pub(super) fn ego_lane(map: &Map) -> Option<&Lane> {
+    map.lanes
+        .iter()
+        .find(|l| l.on_route && l.polygon.contains(Vec2::new(0.0, 0.0)))
+}
+
 /// Marks the background vehicles an ego trajectory can get in front of as IDM-reactive: moving
 /// in the route's direction, in the ego lane or a neighbouring one, and behind the ego's front
 /// bumper at t = 0 or slow enough for the ego to overtake them within the 4 s horizon.
@@ -104,11 +111,7 @@ fn mark_reactive(agents: &mut [Agent], background: &[u32], layout: &Layout) {
     let veh = VehicleParams::PACIFICA;
     let origin = Vec2::new(0.0, 0.0);
     let s_ego = layout.route.project(origin).s;
-    let lane_width = layout
-        .map
-        .lanes
-        .iter()
-        .find(|l| l.on_route && l.polygon.contains(origin))
+    let lane_width = ego_lane(&layout.map)
         .or_else(|| layout.map.lanes.first())
         .map_or(3.5, |l| l.width);
     for a in agents.iter_mut() {
