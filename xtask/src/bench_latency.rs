@@ -414,6 +414,48 @@ fn run_peer_bench(root: &Path, quick: bool) -> Result<()> {
     run(&mut cmd)
 }
 
+/// Heading of the closed-loop section, which `--closed-loop-only` replaces in place.
+const CLOSED_LOOP_HEADING: &str = "## A closed-loop episode (toad-sim's runner with TOAD)";
+
+/// The closed-loop section: what one iteration does, and the table against the target.
+fn closed_loop_section(root: &Path) -> Result<String> {
+    Ok(format!(
+        "{CLOSED_LOOP_HEADING}\n\n\
+         One 20 s episode per iteration (toad's benches/closed_loop.rs): 40 key frames, each the\n\
+         scene the ego is in, 16 imitation proposals ranked by the noisy oracle, TOAD's search\n\
+         (K = 5, M = 64, E = 8: 322 oracle scorings), 0.5 s of tracker and bicycle model, the\n\
+         reactive world, and HUGSIM's scores at the end; one thread. Almost all of it is the\n\
+         oracle's scoring: the ego's simulation, its footprint against the lanes and the drivable\n\
+         area, the comfort filters, and the reactive agents a plan can reach (the highway's dense\n\
+         traffic); each frame also builds its scene (the map in the ego's frame, the reference\n\
+         planners' rollouts).\n\n{}\n",
+        bench_table(root, CLOSED_LOOP)?
+    ))
+}
+
+/// Runs only the closed-loop benches and rewrites only their section of docs/performance.md,
+/// leaving the rest as the last full run wrote it.
+pub fn closed_loop_only(root: &Path, quick: bool) -> Result<()> {
+    let mut cmd = cargo(root);
+    cmd.args(["bench", "-p", "toad", "--bench", "closed_loop", "--"]);
+    if quick {
+        cmd.args(["--warm-up-time", "1", "--measurement-time", "2"]);
+    }
+    run(&mut cmd)?;
+    let path = root.join("docs/performance.md");
+    let doc = fs::read_to_string(&path).with_context(|| format!("no {}", path.display()))?;
+    if !doc.contains(CLOSED_LOOP_HEADING) {
+        anyhow::bail!(
+            "{} has no section {CLOSED_LOOP_HEADING:?}: run `cargo xtask bench-latency` once",
+            path.display()
+        );
+    }
+    let section = closed_loop_section(root)?;
+    fs::write(&path, replace_section(&doc, CLOSED_LOOP_HEADING, &section))?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
 /// Heading of the side-by-side section, which `--peer-only` replaces in place.
 pub(crate) const PEER_HEADING: &str =
     "## Side by side with a PyTorch loop (the reference's semantics)";
@@ -507,7 +549,7 @@ fn deadline_table(root: &Path, summary: &str) -> Result<String> {
 fn report(root: &Path) -> Result<()> {
     let machine = machine_description();
     let table = bench_table(root, BENCHES)?;
-    let closed_loop = bench_table(root, CLOSED_LOOP)?;
+    let closed_loop = closed_loop_section(root)?;
     let mut sim = String::new();
     writeln!(
         sim,
@@ -610,12 +652,7 @@ fn report(root: &Path) -> Result<()> {
          With one busy process per core competing (the same grid, run right after): the scheduler\n\
          preempts the search mid-iteration, and the overshoot is what a preemption costs.\n\n{deadline_loaded}\n\
          ## The benchmark's scoring (toad-sim)\n\n{sim}\n\
-         ## A closed-loop episode (toad-sim's runner with TOAD)\n\n\
-         One 20 s episode per iteration (toad's benches/closed_loop.rs): 40 key frames, each the\n\
-         scene the ego is in, 16 imitation proposals ranked by the noisy oracle, TOAD's search\n\
-         (K = 5, M = 64, E = 8: 322 oracle scorings), 0.5 s of tracker and bicycle model, the\n\
-         reactive world, and HUGSIM's scores at the end; one thread. The oracle's cost per\n\
-         scoring grows with the reactive agents a plan can meet (the highway's dense traffic).\n\n{closed_loop}\n\
+         {closed_loop}\
          ## Scoring 64 trajectories with a TorchScript head (toad-scorer-torch)\n\n\
          The module's own `forward` on a prebuilt float32 tensor, and `TorchScorer::score` (pose\n\
          conversion, the call, reading the scores back): medians of calls alternated one by one in\n\

@@ -128,6 +128,10 @@ pub enum Cmd {
         /// docs/performance.md, e.g. to measure the other CPU kind.
         #[arg(long, conflicts_with_all = ["report_only", "libraries_only"])]
         peer_only: bool,
+        /// Run only the closed-loop episode benches (about 1 minute) and rewrite only their
+        /// section of docs/performance.md.
+        #[arg(long, conflicts_with_all = ["report_only", "libraries_only", "peer_only"])]
+        closed_loop_only: bool,
     },
     /// Exports toad-sim training sets and trains the generalising and the fixed-vocabulary
     /// scorers (fixtures/learned/) with PyTorch in target/torch-venv: round 0 on the exported

@@ -66,8 +66,11 @@ fn main() -> Result<()> {
             report_only,
             libraries_only,
             peer_only,
+            closed_loop_only,
         } => {
-            if peer_only {
+            if closed_loop_only {
+                bench_latency::closed_loop_only(&root, quick)
+            } else if peer_only {
                 bench_latency::peer_only(&root, quick)
             } else if libraries_only {
                 bench_latency::libraries_only(&root, quick)

@@ -182,6 +182,7 @@ pub fn run_episode(episode: &Episode, driver: &mut dyn Driver) -> Result<Episode
             &scene.agents,
             &paths,
             executed,
+            None,
             REPLAN_STEPS,
             &mut scratch,
             &mut reactive_out,

@@ -9,7 +9,7 @@ use crate::comfort_checks::{ComfortInput, extended_comfort, is_comfortable};
 use crate::geometry::{
     Aabb, MAX_COORD, OrientedBox, Vec2, convex_intersect, segment_intersects_convex,
 };
-use crate::reactive::{ReactivePath, ReactiveScratch, resimulate};
+use crate::reactive::{ReactiveBaseline, ReactivePath, ReactiveScratch, resimulate};
 use crate::scene::{Agent, AgentClass, AgentState, AreaKind, Scene, TRAJ_DT, TRAJ_POSES};
 use crate::sim::{EgoSimState, SIM_STATES, Simulation, VehicleParams, initial_state, simulate};
 
@@ -194,6 +194,9 @@ pub(crate) struct ScoringCache {
     tracks: Vec<Track>,
     /// The reactive agents' paths (empty when every agent is replayed).
     reactive: Vec<ReactivePath>,
+    /// Their re-simulation without the ego, and its tracks: what most trajectories leave as is.
+    baseline: ReactiveBaseline,
+    baseline_tracks: Vec<Track>,
     history: Vec<ComfortInput>,
     initial: EgoSimState,
     /// The scene's ego vehicle, for the bicycle model.
@@ -298,11 +301,22 @@ impl ScoringCache {
     /// The precomputation for `scene` (which the caller has validated).
     pub(crate) fn build(scene: &Scene) -> ScoringCache {
         let tracks = scene.agents.iter().map(Track::of).collect();
-        let reactive = scene
+        let reactive: Vec<ReactivePath> = scene
             .agents
             .iter()
             .enumerate()
             .filter_map(|(i, a)| ReactivePath::of(i, a))
+            .collect();
+        let baseline = ReactiveBaseline::new(&scene.agents, &reactive);
+        let baseline_tracks = reactive
+            .iter()
+            .enumerate()
+            .map(|(r, p)| {
+                let a = &scene.agents[p.agent];
+                let mut t = Track::default();
+                t.fill(a.class, a.length, a.width, baseline.states(r));
+                t
+            })
             .collect();
         let h = &scene.ego.history;
         // The past 1.5 s without its last sample (that is the current state).
@@ -322,6 +336,8 @@ impl ScoringCache {
         ScoringCache {
             tracks,
             reactive,
+            baseline,
+            baseline_tracks,
             history,
             initial: initial_state(e.speed, e.accel, e.steering_angle, &scene.vehicle),
             vehicle: scene.vehicle,
@@ -384,6 +400,7 @@ impl ScoringCache {
                 &scene.agents,
                 &self.reactive,
                 &sim.states,
+                Some(&self.baseline),
                 &mut ReactiveScratch::default(),
                 &mut states,
             );
@@ -550,21 +567,29 @@ fn evaluate_with(
             &scene.agents,
             &cache.reactive,
             &sim.states,
+            Some(&cache.baseline),
             scratch,
             states,
         );
         reactive_tracks.resize_with(cache.reactive.len(), Track::default);
-        for ((p, st), tr) in cache
+        for (r, ((p, st), tr)) in cache
             .reactive
             .iter()
             .zip(states.iter())
             .zip(reactive_tracks.iter_mut())
+            .enumerate()
         {
-            let a = &scene.agents[p.agent];
-            tr.fill(a.class, a.length, a.width, st);
+            if scratch.deviated(r) {
+                let a = &scene.agents[p.agent];
+                tr.fill(a.class, a.length, a.width, st);
+            }
         }
-        for (p, tr) in cache.reactive.iter().zip(reactive_tracks.iter()) {
-            tracks[p.agent] = tr;
+        for (r, p) in cache.reactive.iter().enumerate() {
+            tracks[p.agent] = if scratch.deviated(r) {
+                &reactive_tracks[r]
+            } else {
+                &cache.baseline_tracks[r]
+            };
         }
     }
     let tracks = &tracks[..];

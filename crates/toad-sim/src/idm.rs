@@ -3,8 +3,8 @@
 
 use toad_kin::{Pose, Trajectory};
 
-use crate::geometry::{Polyline, Vec2};
-use crate::scene::{TRAJ_DT, TRAJ_POSES};
+use crate::geometry::{Polyline, Projection, Vec2};
+use crate::scene::TRAJ_POSES;
 use crate::sim::VehicleParams;
 
 /// IDM parameters (PDM-Closed's `BatchIDMPolicy` defaults).
@@ -94,16 +94,81 @@ pub fn idm_rollout(
     mut obstacles: impl FnMut(usize) -> Vec<Obstacle>,
 ) -> Trajectory {
     let veh = *vehicle;
+    let lead = |k: usize, s: f64| lead_gap(path, s, &obstacles(k), &veh);
+    rollout(path, s0, v0, a0, lat0, blend_s, idm, react_after, lead)
+}
+
+/// The obstacles of every step of a rollout, each with its projection on one path: followers
+/// on that path that differ only in their IDM parameters (the reference planners' speed
+/// variants) project each obstacle once, not once per follower.
+pub(crate) struct ProjectedObstacles {
+    steps: Vec<Vec<(Obstacle, Projection)>>,
+}
+
+impl ProjectedObstacles {
+    /// `obstacles(k)` for the 40 steps of a rollout, projected on `path`.
+    pub(crate) fn new(path: &Polyline, mut obstacles: impl FnMut(usize) -> Vec<Obstacle>) -> Self {
+        let steps = (0..TRAJ_POSES * ROLLOUT_PER_POSE)
+            .map(|k| {
+                obstacles(k)
+                    .into_iter()
+                    .map(|o| (o, path.project(o.center)))
+                    .collect()
+            })
+            .collect();
+        ProjectedObstacles { steps }
+    }
+}
+
+/// [`idm_rollout`] among obstacles already projected on `path` (reacting at once): the same
+/// trajectory, bit for bit, as `idm_rollout` with their obstacle function and `react_after` 0.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn idm_rollout_projected(
+    path: &Polyline,
+    s0: f64,
+    v0: f64,
+    a0: f64,
+    lat0: f64,
+    blend_s: f64,
+    idm: &IdmParams,
+    vehicle: &VehicleParams,
+    obstacles: &ProjectedObstacles,
+) -> Trajectory {
+    let veh = *vehicle;
+    let lead = |k: usize, s: f64| {
+        let step = obstacles.steps[k].iter().map(|(o, pr)| (o, *pr));
+        lead_gap_projected(s, step, &veh)
+    };
+    rollout(path, s0, v0, a0, lat0, blend_s, idm, 0, lead)
+}
+
+/// Rollout steps per trajectory pose (0.1 s steps, poses every [`TRAJ_DT`](crate::scene::TRAJ_DT)).
+const ROLLOUT_PER_POSE: usize = 5;
+
+/// The rollout of [`idm_rollout`]; `lead(k, s)` is the gap to the leader and its speed at step
+/// `k` for the follower at arc length `s`.
+#[allow(clippy::too_many_arguments)]
+fn rollout(
+    path: &Polyline,
+    s0: f64,
+    v0: f64,
+    a0: f64,
+    lat0: f64,
+    blend_s: f64,
+    idm: &IdmParams,
+    react_after: usize,
+    mut lead: impl FnMut(usize, f64) -> (f64, f64),
+) -> Trajectory {
     let dt = 0.1;
     let (mut s, mut v) = (s0, v0.max(0.0));
     let mut poses = Vec::with_capacity(TRAJ_POSES);
-    let per = (TRAJ_DT / dt).round() as usize;
+    let per = ROLLOUT_PER_POSE;
     let mut a_prev = a0;
     for k in 1..=TRAJ_POSES * per {
         let a = if k <= react_after {
             a0
         } else {
-            let (gap, v_lead) = lead_gap(path, s, &obstacles(k - 1), &veh);
+            let (gap, v_lead) = lead(k - 1, s);
             let curve = IdmParams {
                 target_speed: idm.target_speed.min(curve_speed(path, s, v)),
                 ..*idm
@@ -170,10 +235,22 @@ fn smoothstep(x: f64) -> f64 {
 /// The gap (bumper to bumper) to the nearest obstacle ahead in the path's corridor, and its speed
 /// along the path.
 fn lead_gap(path: &Polyline, s: f64, obstacles: &[Obstacle], veh: &VehicleParams) -> (f64, f64) {
+    lead_gap_projected(
+        s,
+        obstacles.iter().map(|o| (o, path.project(o.center))),
+        veh,
+    )
+}
+
+/// [`lead_gap`] with each obstacle's projection on the path given.
+fn lead_gap_projected<'a>(
+    s: f64,
+    obstacles: impl Iterator<Item = (&'a Obstacle, Projection)>,
+    veh: &VehicleParams,
+) -> (f64, f64) {
     let mut best = (f64::INFINITY, 0.0);
     let half_w = 0.5 * veh.width;
-    for o in obstacles {
-        let pr = path.project(o.center);
+    for (o, pr) in obstacles {
         if pr.s <= s || pr.distance > 30.0 {
             continue;
         }
@@ -227,6 +304,7 @@ pub(crate) fn lane_change_path(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scene::TRAJ_DT;
 
     fn road() -> Polyline {
         Polyline::new(vec![Vec2::new(-50.0, 0.0), Vec2::new(200.0, 0.0)]).unwrap()
@@ -318,5 +396,61 @@ mod tests {
             |_| vec![side],
         );
         assert!(t.poses()[7].x > 35.0);
+    }
+
+    /// The projected rollout is the plain one bit for bit: every agent of every validation
+    /// scene of both splits as obstacles, on the route and on an offset path, at two speeds.
+    #[test]
+    fn rollouts_among_projected_obstacles_are_the_plain_rollouts() {
+        use crate::{Benchmark, Split, Subset};
+        assert_eq!((TRAJ_DT / 0.1).round() as usize, ROLLOUT_PER_POSE);
+        let mut compared = 0;
+        for split in [Split::Navtest, Split::Navhard] {
+            for scene in Benchmark::subset(split, Subset::Val, 27)
+                .generate_all()
+                .unwrap()
+            {
+                let obstacles = |k: usize| -> Vec<Obstacle> {
+                    scene
+                        .agents
+                        .iter()
+                        .map(|a| {
+                            let st = a.states[k.min(a.states.len() - 1)];
+                            Obstacle {
+                                center: Vec2::new(st.x, st.y),
+                                heading: st.heading,
+                                speed: st.speed,
+                                half_length: 0.5 * a.length,
+                                half_width: 0.5 * a.width,
+                            }
+                        })
+                        .collect()
+                };
+                for d in [0.0, 1.0] {
+                    let path = offset_path(&scene.route, d);
+                    let projected = ProjectedObstacles::new(&path, obstacles);
+                    let pr = path.project(Vec2::new(0.0, 0.0));
+                    for f in [0.4, 1.0] {
+                        let idm = IdmParams::pdm(f * scene.speed_limit());
+                        let (v, a, veh) = (scene.ego.speed, scene.ego.accel, &scene.vehicle);
+                        let plain = idm_rollout(
+                            &path, pr.s, v, a, pr.lateral, 2.0, &idm, veh, 0, obstacles,
+                        );
+                        let fast = idm_rollout_projected(
+                            &path, pr.s, v, a, pr.lateral, 2.0, &idm, veh, &projected,
+                        );
+                        let bits = |t: &Trajectory| {
+                            t.poses()
+                                .iter()
+                                .flat_map(|p| [p.x, p.y, p.heading].map(f64::to_bits))
+                                .collect::<Vec<_>>()
+                        };
+                        assert_eq!(bits(&plain), bits(&fast), "{:?}", scene.id);
+                        compared += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(compared, 2 * 27 * 4);
     }
 }

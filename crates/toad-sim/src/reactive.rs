@@ -6,6 +6,11 @@
 //! on its path whose box overlaps its lane: the simulated ego box or any other agent. The free
 //! road term of IDM is replaced by the tracking term, so an agent that never has to brake
 //! reproduces its replay bit for bit, and a reactive agent is never ahead of its replay.
+//!
+//! Scoring re-simulates for every sample of a search, and most samples never reach most agents:
+//! [`ReactiveBaseline`] is the re-simulation without the ego, once per scene, and an agent
+//! copies its step from it for as long as neither the ego nor an agent that already deviated
+//! could be its leader. The result is the full search's, bit for bit (tested below).
 
 use crate::geometry::Vec2;
 use crate::scene::{AGENT_STEPS, Agent, AgentState, IdmReaction, Reaction, SCENE_DT};
@@ -191,6 +196,17 @@ struct Body {
     half_width: f64,
 }
 
+impl Body {
+    /// A box no follower ever sees (the ego's slot when the ego is left out).
+    const NONE: Body = Body {
+        center: Vec2::new(f64::INFINITY, f64::INFINITY),
+        heading: 0.0,
+        speed: 0.0,
+        half_length: 0.0,
+        half_width: 0.0,
+    };
+}
+
 /// Where one reactive agent is during the re-simulation.
 #[derive(Debug, Clone, Copy)]
 struct Progress {
@@ -204,15 +220,23 @@ struct Progress {
 #[derive(Debug, Default)]
 pub(crate) struct ReactiveScratch {
     progress: Vec<Progress>,
-    /// This step's acceleration, `None` while the agent stays on its replay.
-    accel: Vec<Option<f64>>,
+    /// Each agent's step this time step.
+    step: Vec<Step>,
     bodies: Vec<Body>,
+    /// Per agent: it has left the baseline (its leader changed at some step).
+    deviated: Vec<bool>,
 }
 
 impl ReactiveScratch {
     /// Arc length reactive agent `r` moved along its path in the last re-simulation.
     pub(crate) fn arc(&self, r: usize) -> f64 {
         self.progress[r].s
+    }
+
+    /// True when reactive agent `r` left the baseline in the last re-simulation (always false
+    /// without one): otherwise its states are the baseline's.
+    pub(crate) fn deviated(&self, r: usize) -> bool {
+        self.deviated[r]
     }
 }
 
@@ -232,53 +256,155 @@ fn ego_body(sim: &[EgoSimState], k: usize, veh: &VehicleParams) -> Body {
     }
 }
 
+/// The reactive agents' re-simulation with the ego left out, computed once per scene. Most
+/// scored trajectories never come near most reactive agents: an agent whose nearest leader no
+/// trajectory-dependent box (the ego's, or that of an agent the ego already made deviate)
+/// displaces moves exactly as here, so [`resimulate_steps`] copies its step from this instead
+/// of searching every box for a leader.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ReactiveBaseline {
+    /// Per reactive agent, its [`AGENT_STEPS`] states and where it was on its path.
+    states: Vec<Vec<AgentState>>,
+    progress: Vec<Vec<Progress>>,
+    /// Per reactive agent and step: the index (in the step's bodies, the ego's slot 0 unused)
+    /// and gap of the nearest leader, `None` and ∞ when there was none.
+    leader: Vec<Vec<(Option<usize>, f64)>>,
+}
+
+impl ReactiveBaseline {
+    /// The baseline of `paths`' agents in `agents`.
+    pub(crate) fn new(agents: &[Agent], paths: &[ReactivePath]) -> ReactiveBaseline {
+        let mut scratch = ReactiveScratch::default();
+        let mut base = ReactiveBaseline {
+            leader: vec![Vec::with_capacity(AGENT_STEPS); paths.len()],
+            progress: vec![Vec::with_capacity(AGENT_STEPS); paths.len()],
+            ..ReactiveBaseline::default()
+        };
+        run(
+            agents,
+            paths,
+            None,
+            Source::Record(&mut base.leader, &mut base.progress),
+            AGENT_STEPS - 1,
+            &mut scratch,
+            &mut base.states,
+        );
+        base
+    }
+
+    /// Reactive agent `r`'s states.
+    pub(crate) fn states(&self, r: usize) -> &[AgentState] {
+        &self.states[r]
+    }
+}
+
 /// Re-simulates the reactive agents of `agents` against the simulated ego `sim`: writes the
 /// [`AGENT_STEPS`] states of reactive agent `paths[r]` into `out[r]`; `vehicle` is the ego's.
+/// With `baseline` (built for the same agents and paths) the result is the same, bit for bit,
+/// and cheaper.
 pub(crate) fn resimulate(
     vehicle: &VehicleParams,
     agents: &[Agent],
     paths: &[ReactivePath],
     sim: &[EgoSimState],
+    baseline: Option<&ReactiveBaseline>,
     scratch: &mut ReactiveScratch,
     out: &mut Vec<Vec<AgentState>>,
 ) {
-    resimulate_steps(vehicle, agents, paths, sim, AGENT_STEPS - 1, scratch, out);
+    resimulate_steps(
+        vehicle,
+        agents,
+        paths,
+        sim,
+        baseline,
+        AGENT_STEPS - 1,
+        scratch,
+        out,
+    );
 }
 
 /// [`resimulate`] for the first `steps` steps only (`steps + 1` states per agent, `steps` below
 /// [`AGENT_STEPS`]): a closed loop's world steps its reactive agents 0.5 s at a time this way.
 /// Afterwards [`ReactiveScratch::arc`] is how far each agent moved along its path.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn resimulate_steps(
     vehicle: &VehicleParams,
     agents: &[Agent],
     paths: &[ReactivePath],
     sim: &[EgoSimState],
+    baseline: Option<&ReactiveBaseline>,
+    steps: usize,
+    scratch: &mut ReactiveScratch,
+    out: &mut Vec<Vec<AgentState>>,
+) {
+    let source = match baseline {
+        Some(b) => Source::Baseline(b),
+        None => Source::Full,
+    };
+    run(
+        agents,
+        paths,
+        Some((sim, vehicle)),
+        source,
+        steps,
+        scratch,
+        out,
+    );
+}
+
+/// Where [`run`] takes each agent's step from.
+enum Source<'a> {
+    /// Every step searched among all boxes.
+    Full,
+    /// Copied from the baseline while nothing trajectory-dependent can change the leader.
+    Baseline(&'a ReactiveBaseline),
+    /// Every step searched (the ego absent), and the leaders and progress recorded.
+    Record(
+        &'a mut Vec<Vec<(Option<usize>, f64)>>,
+        &'a mut Vec<Vec<Progress>>,
+    ),
+}
+
+/// The re-simulation loop: `ego` is the simulated ego and its vehicle, `None` for the baseline.
+fn run(
+    agents: &[Agent],
+    paths: &[ReactivePath],
+    ego: Option<(&[EgoSimState], &VehicleParams)>,
+    mut source: Source,
     steps: usize,
     scratch: &mut ReactiveScratch,
     out: &mut Vec<Vec<AgentState>>,
 ) {
     let steps = steps.min(AGENT_STEPS - 1);
-    let dt = SCENE_DT;
     out.resize_with(paths.len(), Vec::new);
     out.truncate(paths.len());
     scratch.progress.clear();
+    scratch.deviated.clear();
+    scratch.deviated.resize(paths.len(), false);
     for (r, p) in paths.iter().enumerate() {
         let first = agents[p.agent].states[0];
         out[r].clear();
         out[r].push(first);
-        scratch.progress.push(Progress {
+        let start = Progress {
             s: 0.0,
             v: first.speed.max(0.0),
             on_replay: true,
-        });
+        };
+        scratch.progress.push(start);
+        if let Source::Record(_, progress) = &mut source {
+            progress[r].push(start);
+        }
     }
     // Which agent index is reactive, as a position in `paths` (few agents: a linear scan).
     let reactive_slot = |i: usize| paths.iter().position(|p| p.agent == i);
     for k in 0..steps {
         // Everything at step k: the ego, then every agent (reactive ones at their simulated
-        // state), indexed like `agents` after the ego.
+        // state), indexed like `agents` after the ego. Without an ego its slot is never read.
         scratch.bodies.clear();
-        scratch.bodies.push(ego_body(sim, k, vehicle));
+        scratch.bodies.push(match ego {
+            Some((sim, vehicle)) => ego_body(sim, k, vehicle),
+            None => Body::NONE,
+        });
         for (i, a) in agents.iter().enumerate() {
             let s = match reactive_slot(i) {
                 Some(r) => out[r][k],
@@ -293,75 +419,267 @@ pub(crate) fn resimulate_steps(
             });
         }
         // Simultaneous update: every acceleration from the states at step k.
-        scratch.accel.clear();
+        scratch.step.clear();
         for (r, p) in paths.iter().enumerate() {
-            let me = &agents[p.agent];
-            let here = out[r][k];
             let pr = scratch.progress[r];
-            let replay = &me.states;
-            let a_log = (replay[k + 1].speed - replay[k].speed) / dt;
-            let idm = &p.params;
-            let a_track = a_log
-                + ((replay[k].speed - pr.v) / TRACKING_TAU).clamp(-idm.decel_max, idm.accel_max);
-            let pos = Vec2::new(here.x, here.y);
-            let lookahead = LOOKAHEAD.max(LOOKAHEAD_TIME * pr.v);
-            let forward = Vec2::from_angle(here.heading);
-            let mut gap = f64::INFINITY;
-            let mut v_lead = 0.0;
-            for (b_index, b) in scratch.bodies.iter().enumerate() {
-                if b_index == p.agent + 1 {
-                    continue; // itself
-                }
-                let d = b.center - pos;
-                let chord = d.norm();
-                if chord > lookahead || d.dot(forward) <= 0.0 {
+            let follower = Follower::new(p, &agents[p.agent], out[r][k], pr);
+            if let Source::Baseline(base) = &source
+                && !scratch.deviated[r]
+            {
+                if follower.keeps_baseline_leader(base.leader[r][k], paths, scratch) {
+                    scratch.step.push(Step::Baseline);
                     continue;
                 }
-                let (s_b, lat, dir) = p.project_ahead(pr.s, chord, b.center);
-                if s_b <= pr.s || s_b - pr.s > lookahead {
-                    continue;
-                }
-                let rel = b.heading - dir.y.atan2(dir.x);
-                let (c, s) = (rel.cos().abs(), rel.sin().abs());
-                let across = b.half_width * c + b.half_length * s;
-                if lat.abs() > 0.5 * idm.lane_width + across {
-                    continue;
-                }
-                let along = b.half_length * c + b.half_width * s;
-                let g = s_b - pr.s - along - 0.5 * me.length;
-                if g < gap {
-                    gap = g;
-                    v_lead = b.speed * rel.cos();
-                }
+                scratch.deviated[r] = true;
             }
-            let a_brake = idm.interaction(pr.v, gap, v_lead);
-            scratch.accel.push(if pr.on_replay && a_brake >= a_track {
-                None
+            let first = if ego.is_some() { 0 } else { 1 };
+            let (leader, gap, v_lead) =
+                follower.nearest_leader(&scratch.bodies, first, p.agent + 1);
+            if let Source::Record(leaders, _) = &mut source {
+                leaders[r].push((leader, gap));
+            }
+            let a_track = tracking_accel(p, &agents[p.agent].states, k, pr.v);
+            let a_brake = p.params.interaction(pr.v, gap, v_lead);
+            scratch.step.push(if pr.on_replay && a_brake >= a_track {
+                Step::Replay
             } else {
-                Some(a_track.min(a_brake))
+                Step::Accel(a_track.min(a_brake))
             });
         }
         for (r, p) in paths.iter().enumerate() {
             let pr = &mut scratch.progress[r];
             let replay = &agents[p.agent].states;
-            let Some(a) = scratch.accel[r] else {
-                pr.s = p.arc[k + 1];
-                pr.v = replay[k + 1].speed.max(0.0);
-                out[r].push(replay[k + 1]);
-                continue;
-            };
-            pr.on_replay = false;
-            let v_new = (pr.v + a * dt).max(0.0);
-            // Never ahead of its replay: it only ever brakes relative to it.
-            pr.s = (pr.s + 0.5 * (pr.v + v_new) * dt).min(p.arc[k + 1]);
-            pr.v = v_new;
-            let (c, h) = p.sample(pr.s);
-            out[r].push(AgentState {
-                x: c.x,
-                y: c.y,
-                heading: toad_kin::wrap_angle(h),
-                speed: v_new,
-            });
+            match scratch.step[r] {
+                Step::Baseline => {
+                    let Source::Baseline(base) = &source else {
+                        unreachable!("baseline steps come from a baseline source")
+                    };
+                    *pr = base.progress[r][k + 1];
+                    out[r].push(base.states[r][k + 1]);
+                }
+                Step::Replay => {
+                    pr.s = p.arc[k + 1];
+                    pr.v = replay[k + 1].speed.max(0.0);
+                    out[r].push(replay[k + 1]);
+                }
+                Step::Accel(a) => {
+                    pr.on_replay = false;
+                    let v_new = (pr.v + a * SCENE_DT).max(0.0);
+                    // Never ahead of its replay: it only ever brakes relative to it.
+                    pr.s = (pr.s + 0.5 * (pr.v + v_new) * SCENE_DT).min(p.arc[k + 1]);
+                    pr.v = v_new;
+                    let (c, h) = p.sample(pr.s);
+                    out[r].push(AgentState {
+                        x: c.x,
+                        y: c.y,
+                        heading: toad_kin::wrap_angle(h),
+                        speed: v_new,
+                    });
+                }
+            }
+            if let Source::Record(_, progress) = &mut source {
+                progress[r].push(*pr);
+            }
         }
+    }
+}
+
+/// One agent's step in [`run`].
+#[derive(Debug, Clone, Copy)]
+enum Step {
+    /// The baseline's step.
+    Baseline,
+    /// Exactly on its replay.
+    Replay,
+    /// This acceleration (m/s²).
+    Accel(f64),
+}
+
+/// The log's acceleration at step `k` plus the correction towards the log's speed.
+fn tracking_accel(p: &ReactivePath, replay: &[AgentState], k: usize, v: f64) -> f64 {
+    let a_log = (replay[k + 1].speed - replay[k].speed) / SCENE_DT;
+    let idm = &p.params;
+    a_log + ((replay[k].speed - v) / TRACKING_TAU).clamp(-idm.decel_max, idm.accel_max)
+}
+
+/// A reactive agent at one step, looking for its leader.
+struct Follower<'a> {
+    path: &'a ReactivePath,
+    /// Its half length (m).
+    half_length: f64,
+    pos: Vec2,
+    forward: Vec2,
+    lookahead: f64,
+    /// Its arc length on the path (m).
+    s: f64,
+}
+
+impl<'a> Follower<'a> {
+    fn new(path: &'a ReactivePath, me: &Agent, here: AgentState, pr: Progress) -> Follower<'a> {
+        Follower {
+            path,
+            half_length: 0.5 * me.length,
+            pos: Vec2::new(here.x, here.y),
+            forward: Vec2::from_angle(here.heading),
+            lookahead: LOOKAHEAD.max(LOOKAHEAD_TIME * pr.v),
+            s: pr.s,
+        }
+    }
+
+    /// The gap to box `b` and `b`'s speed along the path, when `b` is ahead on the path within
+    /// the look-ahead and overlaps the agent's lane.
+    fn lead_gap(&self, b: &Body) -> Option<(f64, f64)> {
+        let d = b.center - self.pos;
+        let chord = d.norm();
+        if chord > self.lookahead || d.dot(self.forward) <= 0.0 {
+            return None;
+        }
+        let (s_b, lat, dir) = self.path.project_ahead(self.s, chord, b.center);
+        if s_b <= self.s || s_b - self.s > self.lookahead {
+            return None;
+        }
+        let rel = b.heading - dir.y.atan2(dir.x);
+        let (c, s) = (rel.cos().abs(), rel.sin().abs());
+        let across = b.half_width * c + b.half_length * s;
+        if lat.abs() > 0.5 * self.path.params.lane_width + across {
+            return None;
+        }
+        let along = b.half_length * c + b.half_width * s;
+        Some((s_b - self.s - along - self.half_length, b.speed * rel.cos()))
+    }
+
+    /// The nearest leader among `bodies[first..]`, `me` (this agent's slot) skipped: its
+    /// index, the gap and its speed along the path; `None`, ∞ and 0 when there is none.
+    fn nearest_leader(
+        &self,
+        bodies: &[Body],
+        first: usize,
+        me: usize,
+    ) -> (Option<usize>, f64, f64) {
+        let mut best = (None, f64::INFINITY, 0.0);
+        for (b_index, b) in bodies.iter().enumerate().skip(first) {
+            if b_index == me {
+                continue;
+            }
+            if let Some((g, v_lead)) = self.lead_gap(b)
+                && g < best.1
+            {
+                best = (Some(b_index), g, v_lead);
+            }
+        }
+        best
+    }
+
+    /// True when the baseline's leader `(leader, gap)` (this follower at its baseline state) is
+    /// still the leader: it has not deviated, and no box that may differ from the baseline
+    /// (the ego's, a deviated agent's) is a leader at that gap or nearer. A tie counts as a
+    /// change, so the answer is exact whichever box [`Follower::nearest_leader`] would pick.
+    fn keeps_baseline_leader(
+        &self,
+        (leader, gap): (Option<usize>, f64),
+        paths: &[ReactivePath],
+        scratch: &ReactiveScratch,
+    ) -> bool {
+        let nearer = |b: &Body| self.lead_gap(b).is_some_and(|(g, _)| g <= gap);
+        if nearer(&scratch.bodies[0]) {
+            return false;
+        }
+        paths.iter().zip(&scratch.deviated).all(|(q, &deviated)| {
+            let body = q.agent + 1;
+            !deviated
+                || q.agent == self.path.agent
+                || (leader != Some(body) && !nearer(&scratch.bodies[body]))
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planners::{ImitationFlaws, imitation_proposals};
+    use crate::scene::TRAJ_DT;
+    use crate::sim::{initial_state, simulate};
+    use crate::{Benchmark, SceneEval, Split, Subset};
+    use toad_kin::Pose;
+
+    /// The baseline shortcut is exact: for every reactive scene of both validation subsets and
+    /// trajectories that stand, crawl, follow the imitation planner or rush ahead, the states
+    /// equal the full search's bit for bit; and both kinds of step occur.
+    #[test]
+    fn the_baseline_changes_nothing() {
+        let (mut kept, mut left) = (0usize, 0usize);
+        for split in [Split::Navtest, Split::Navhard] {
+            for scene in Benchmark::subset(split, Subset::Val, 45)
+                .generate_all()
+                .unwrap()
+            {
+                let scene = SceneEval::new(scene).unwrap();
+                let paths: Vec<ReactivePath> = scene
+                    .agents
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, a)| ReactivePath::of(i, a))
+                    .collect();
+                if paths.is_empty() {
+                    continue;
+                }
+                let baseline = ReactiveBaseline::new(&scene.agents, &paths);
+                let e = &scene.ego;
+                let start = initial_state(e.speed, e.accel, e.steering_angle, &scene.vehicle);
+                let mut plans: Vec<Vec<Pose>> =
+                    imitation_proposals(&scene, 4, &ImitationFlaws::default(), 5)
+                        .iter()
+                        .map(|t| t.poses().to_vec())
+                        .collect();
+                let first = plans[0].clone();
+                for scale in [0.0, 0.3, 1.6] {
+                    plans.push(
+                        first
+                            .iter()
+                            .map(|p| Pose::new(p.x * scale, p.y * scale, p.heading))
+                            .collect(),
+                    );
+                }
+                let (mut scratch, mut full, mut fast) = Default::default();
+                for poses in &plans {
+                    let sim = simulate(&start, poses, TRAJ_DT, &scene.vehicle);
+                    let v = &scene.vehicle;
+                    resimulate(
+                        v,
+                        &scene.agents,
+                        &paths,
+                        &sim.states,
+                        None,
+                        &mut scratch,
+                        &mut full,
+                    );
+                    let base = Some(&baseline);
+                    resimulate(
+                        v,
+                        &scene.agents,
+                        &paths,
+                        &sim.states,
+                        base,
+                        &mut scratch,
+                        &mut fast,
+                    );
+                    for (r, (a, b)) in full.iter().zip(&fast).enumerate() {
+                        let bits = |s: &[AgentState]| {
+                            s.iter()
+                                .flat_map(|s| [s.x, s.y, s.heading, s.speed].map(f64::to_bits))
+                                .collect::<Vec<_>>()
+                        };
+                        assert_eq!(bits(a), bits(b), "{:?} agent {r}", scene.id);
+                        if scratch.deviated(r) {
+                            left += 1;
+                        } else {
+                            kept += 1;
+                        }
+                    }
+                }
+            }
+        }
+        eprintln!("kept {kept}, left {left}");
+        assert!(kept > 100 && left > 100, "kept {kept}, left {left}");
     }
 }

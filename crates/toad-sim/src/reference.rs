@@ -7,7 +7,9 @@ use toad_kin::Trajectory;
 
 use crate::evaluation::{Evaluation, MetricKind, ScoringCache};
 use crate::geometry::Vec2;
-use crate::idm::{IdmParams, Obstacle, idm_rollout, lane_change_path, offset_path};
+use crate::idm::{
+    IdmParams, Obstacle, ProjectedObstacles, idm_rollout_projected, lane_change_path, offset_path,
+};
 use crate::scene::Scene;
 
 /// PDM-Closed's speed fractions and lateral offsets.
@@ -44,24 +46,26 @@ fn true_obstacles(scene: &Scene, k: usize) -> Vec<Obstacle> {
         .collect()
 }
 
-/// An IDM rollout of the ego along `path` on the true agent futures, reacting at once.
+/// An IDM rollout of the ego along `path` on the true agent futures (`truth`: projected on
+/// that path), reacting at once.
 fn rollout_on_truth(
     scene: &Scene,
     path: &crate::geometry::Polyline,
+    truth: &ProjectedObstacles,
     idm: &IdmParams,
 ) -> Trajectory {
     let pr = path.project(Vec2::new(0.0, 0.0));
-    idm_rollout(
+    let (v, a) = (scene.ego.speed, scene.ego.accel);
+    idm_rollout_projected(
         path,
         pr.s,
-        scene.ego.speed,
-        scene.ego.accel,
+        v,
+        a,
         pr.lateral,
         2.0,
         idm,
         &scene.vehicle,
-        0,
-        |k| true_obstacles(scene, k),
+        truth,
     )
 }
 
@@ -72,8 +76,14 @@ pub(crate) fn pdm_candidates(scene: &Scene) -> Vec<Trajectory> {
     let mut out = Vec::with_capacity(PDM_OFFSETS.len() * PDM_SPEED_FRACTIONS.len());
     for d in PDM_OFFSETS {
         let path = offset_path(&scene.route, d);
+        let truth = ProjectedObstacles::new(&path, |k| true_obstacles(scene, k));
         for f in PDM_SPEED_FRACTIONS {
-            out.push(rollout_on_truth(scene, &path, &IdmParams::pdm(f * limit)));
+            out.push(rollout_on_truth(
+                scene,
+                &path,
+                &truth,
+                &IdmParams::pdm(f * limit),
+            ));
         }
     }
     out
@@ -93,6 +103,7 @@ fn expert_candidates(scene: &Scene) -> Vec<Trajectory> {
             let len = (3.0 * scene.ego.speed).max(20.0);
             lane_change_path(&scene.route, shift, scene.route.project(o).s + 3.0, len)
         };
+        let truth = ProjectedObstacles::new(&path, |k| true_obstacles(scene, k));
         for (f, decel, jerk) in EXPERT_VARIANTS {
             let idm = IdmParams {
                 accel_max: 1.2,
@@ -100,7 +111,7 @@ fn expert_candidates(scene: &Scene) -> Vec<Trajectory> {
                 max_jerk: jerk,
                 ..IdmParams::pdm(f * limit)
             };
-            out.push(rollout_on_truth(scene, &path, &idm));
+            out.push(rollout_on_truth(scene, &path, &truth, &idm));
         }
     }
     out

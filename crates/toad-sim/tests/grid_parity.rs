@@ -102,8 +102,16 @@ proptest! {
             let off = side * 10f64.powi(e) * scale.max(1.0);
             points.push(a + d * t + normal * off);
             points.push(a + Vec2::new(off, -0.7 * off));
+            // Neighbours a few centimetres away: they share an edge cell's sub-cell with the
+            // point, whose side the first query there memoises.
+            let c = a + d * t + normal * (0.2 * side * scale.min(1.0));
+            for (dx, dy) in [(0.0, 0.0), (0.03, 0.01), (-0.02, 0.04), (0.06, -0.05)] {
+                points.push(c + Vec2::new(dx, dy) * scale.min(1.0));
+            }
         }
-        for p in points {
+        // Twice, the second time in the opposite order (with what the first pass memoised).
+        let twice = points.iter().chain(points.iter().rev());
+        for &p in twice {
             if on_the_band_border(&v, p) {
                 continue;
             }
@@ -125,10 +133,13 @@ fn edges_and_vertices_of_an_axis_aligned_l_count_as_inside() {
         Vec2::new(0.0, 4.0),
     ];
     let poly = Polygon::new(v.clone()).unwrap();
-    for i in 0..=400 {
-        for j in 0..=400 {
-            let p = Vec2::new(-0.5 + i as f64 * 0.0125, -0.5 + j as f64 * 0.0125);
-            assert_eq!(poly.contains(p), point_in_ring(&v, p), "{p:?}");
+    // Twice: the second sweep answers from the sub-cells the first one memoised.
+    for _ in 0..2 {
+        for i in 0..=400 {
+            for j in 0..=400 {
+                let p = Vec2::new(-0.5 + i as f64 * 0.0125, -0.5 + j as f64 * 0.0125);
+                assert_eq!(poly.contains(p), point_in_ring(&v, p), "{p:?}");
+            }
         }
     }
 }

@@ -1,6 +1,8 @@
 //! [`Polygon`]: a validated simple polygon, with chained edges and a coarse occupancy grid
 //! that make point-in-polygon cheap.
 
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+
 use serde::{Deserialize, Serialize};
 
 use super::ring::{point_segment_distance2, rings_intersect, signed_area};
@@ -27,52 +29,202 @@ pub struct Polygon {
 const CELL_OUT: u8 = 0;
 const CELL_IN: u8 = 1;
 const CELL_EDGE: u8 = 2;
+/// A sub-cell the boundary does not touch whose side no query has found yet.
+const CELL_UNKNOWN: u8 = 3;
 
-#[derive(Debug, Clone, PartialEq)]
+/// Sub-cells of an edge cell are about this wide (m), at most [`MAX_SUB`] per side.
+const SUB_CELL: f64 = 0.125;
+const MAX_SUB: usize = 8;
+/// Padding of the edge pieces' boxes (m), above [`GEOM_EPS`]: a cell no padded piece touches
+/// has every point farther than the boundary tolerance from the boundary.
+const PAD: f64 = 1e-7;
+
+#[derive(Debug)]
 struct Grid {
     origin: Vec2,
     cell: f64,
+    /// 1 / `cell`: every point is located by this product, at build and at query alike.
+    inv_cell: f64,
     nx: usize,
     ny: usize,
     state: Vec<u8>,
+    /// Each edge cell is split into `sub` × `sub` sub-cells: ego corners near a lane's side
+    /// fall in edge cells often, and most of an edge cell is still on one side.
+    sub: usize,
+    /// Per cell: its index among the edge cells (`u32::MAX` for the others); its sub-cells
+    /// start at that times `sub`² in `fine`.
+    fine_at: Vec<u32>,
+    /// Per edge cell: its sub-cells touched by the boundary are marked (`Polygon::refine`).
+    refined: Vec<AtomicBool>,
+    /// The edge cells' sub-cells: [`CELL_EDGE`] where the boundary touches one, else
+    /// [`CELL_UNKNOWN`] until the first query in it has run the exact test, then that answer
+    /// (the same for every point of the sub-cell). Atomic so that scoring threads may share a
+    /// scene; every writer stores the same value, so the answers never depend on who wrote.
+    fine: Vec<AtomicU8>,
+}
+
+impl Clone for Grid {
+    fn clone(&self) -> Grid {
+        Grid {
+            origin: self.origin,
+            cell: self.cell,
+            inv_cell: self.inv_cell,
+            nx: self.nx,
+            ny: self.ny,
+            state: self.state.clone(),
+            sub: self.sub,
+            fine_at: self.fine_at.clone(),
+            refined: self
+                .refined
+                .iter()
+                .map(|c| AtomicBool::new(c.load(Ordering::Acquire)))
+                .collect(),
+            fine: self
+                .fine
+                .iter()
+                .map(|c| AtomicU8::new(c.load(Ordering::Relaxed)))
+                .collect(),
+        }
+    }
+}
+
+/// Grids are equal when built alike (what queries have memoised does not count).
+impl PartialEq for Grid {
+    fn eq(&self, o: &Grid) -> bool {
+        self.origin == o.origin
+            && self.cell == o.cell
+            && (self.nx, self.ny, self.sub) == (o.nx, o.ny, o.sub)
+            && self.state == o.state
+    }
+}
+
+/// The lower-left corner of the box spanned by `p` and `q`.
+fn lower(p: Vec2, q: Vec2) -> Vec2 {
+    Vec2::new(p.x.min(q.x), p.y.min(q.y))
+}
+
+/// The upper-right corner of the box spanned by `p` and `q`.
+fn upper(p: Vec2, q: Vec2) -> Vec2 {
+    Vec2::new(p.x.max(q.x), p.y.max(q.y))
+}
+
+/// The parameter range [t0, t1] of segment a–b inside `area` (Liang–Barsky), if any.
+fn clip(a: Vec2, b: Vec2, area: &Aabb) -> Option<(f64, f64)> {
+    let d = b - a;
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-d.x, a.x - area.min.x),
+        (d.x, area.max.x - a.x),
+        (-d.y, a.y - area.min.y),
+        (d.y, area.max.y - a.y),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    (t0 <= t1).then_some((t0, t1))
+}
+
+/// What the grid knows about a point.
+enum Lookup<'a> {
+    Inside,
+    Outside,
+    /// Near the boundary: only the exact test can tell.
+    Edge,
+    /// On one side of the boundary, not yet known which: the exact test's answer goes here.
+    Unknown(&'a AtomicU8),
+    /// In edge cell `cell` (an index among the edge cells), not yet refined.
+    Unrefined {
+        cell: usize,
+        ix: usize,
+        iy: usize,
+    },
 }
 
 impl Grid {
     /// Cells of at least 0.5 m, at most about 16 384 of them (long curved roads, such as a
     /// closed-loop episode's, need the finer cells); a cell is "edge" when any edge piece's
     /// (slightly inflated) bounding box overlaps it, else classified by a scanline through its
-    /// centre.
+    /// centre. Edge cells are split the same way into sub-cells of about [`SUB_CELL`].
     fn build(v: &[Vec2], bb: &Aabb) -> Grid {
         let (w, h) = (bb.max.x - bb.min.x, bb.max.y - bb.min.y);
         let cell = (w * h / 16384.0).sqrt().max(0.5).max(w.max(h) / 2048.0);
         let nx = ((w / cell).floor() as usize + 1).max(1);
         let ny = ((h / cell).floor() as usize + 1).max(1);
-        let mut state = vec![CELL_OUT; nx * ny];
-        let origin = bb.min;
+        let sub = ((cell / SUB_CELL).ceil() as usize).clamp(1, MAX_SUB);
+        let mut grid = Grid {
+            origin: bb.min,
+            cell,
+            inv_cell: 1.0 / cell,
+            nx,
+            ny,
+            state: vec![CELL_OUT; nx * ny],
+            sub,
+            fine_at: Vec::new(),
+            refined: Vec::new(),
+            fine: Vec::new(),
+        };
         let n = v.len();
-        let pad = 1e-7;
-        for i in 0..n {
-            let (a, b) = (v[i], v[(i + 1) % n]);
-            let pieces = ((b - a).norm() / (0.5 * cell)).ceil().clamp(1.0, 8192.0) as usize;
-            for k in 0..pieces {
-                let p = a + (b - a) * (k as f64 / pieces as f64);
-                let q = a + (b - a) * ((k + 1) as f64 / pieces as f64);
-                let (x0, x1) = (p.x.min(q.x) - pad, p.x.max(q.x) + pad);
-                let (y0, y1) = (p.y.min(q.y) - pad, p.y.max(q.y) + pad);
-                let ix0 = (((x0 - origin.x) / cell).floor().max(0.0) as usize).min(nx - 1);
-                let ix1 = (((x1 - origin.x) / cell).floor().max(0.0) as usize).min(nx - 1);
-                let iy0 = (((y0 - origin.y) / cell).floor().max(0.0) as usize).min(ny - 1);
-                let iy1 = (((y1 - origin.y) / cell).floor().max(0.0) as usize).min(ny - 1);
-                for iy in iy0..=iy1 {
-                    for ix in ix0..=ix1 {
-                        state[iy * nx + ix] = CELL_EDGE;
-                    }
+        // The boundary in pieces of at most half a cell, as (start, end) points.
+        let pieces = |f: &mut dyn FnMut(Vec2, Vec2)| {
+            for i in 0..n {
+                let (a, b) = (v[i], v[(i + 1) % n]);
+                let count = ((b - a).norm() / (0.5 * cell)).ceil().clamp(1.0, 8192.0) as usize;
+                for k in 0..count {
+                    let p = a + (b - a) * (k as f64 / count as f64);
+                    let q = a + (b - a) * ((k + 1) as f64 / count as f64);
+                    f(p, q);
                 }
             }
+        };
+        pieces(&mut |p, q| {
+            let ((ix0, iy0), (ix1, iy1)) = (
+                grid.cell_of(lower(p, q), -PAD),
+                grid.cell_of(upper(p, q), PAD),
+            );
+            for iy in iy0..=iy1 {
+                for ix in ix0..=ix1 {
+                    grid.state[iy * nx + ix] = CELL_EDGE;
+                }
+            }
+        });
+        // Sub-cells are refined on the first query in their cell (`Polygon::refine`): a
+        // scene's polygons are built for every closed-loop frame, and queries touch few cells.
+        let mut next = 0u32;
+        grid.fine_at = grid
+            .state
+            .iter()
+            .map(|&c| {
+                if c == CELL_EDGE {
+                    next += 1;
+                    next - 1
+                } else {
+                    u32::MAX
+                }
+            })
+            .collect();
+        let edge_cells = next as usize;
+        grid.fine = (0..edge_cells * sub * sub)
+            .map(|_| AtomicU8::new(CELL_UNKNOWN))
+            .collect();
+        grid.refined = (0..edge_cells).map(|_| AtomicBool::new(sub == 1)).collect();
+        if sub == 1 {
+            grid.fine
+                .iter()
+                .for_each(|c| c.store(CELL_EDGE, Ordering::Relaxed));
         }
         let mut xs = Vec::new();
         for iy in 0..ny {
-            let yc = origin.y + (iy as f64 + 0.5) * cell;
+            let yc = grid.origin.y + (iy as f64 + 0.5) * cell;
             xs.clear();
             for i in 0..n {
                 let (a, b) = (v[i], v[(i + 1) % n]);
@@ -83,37 +235,80 @@ impl Grid {
             xs.sort_by(f64::total_cmp);
             let mut left = 0; // crossings at x ≤ xc
             for ix in 0..nx {
-                let xc = origin.x + (ix as f64 + 0.5) * cell;
+                let xc = grid.origin.x + (ix as f64 + 0.5) * cell;
                 while left < xs.len() && xs[left] <= xc {
                     left += 1;
                 }
                 let idx = iy * nx + ix;
-                if state[idx] != CELL_EDGE && (xs.len() - left) % 2 == 1 {
-                    state[idx] = CELL_IN;
+                if grid.state[idx] != CELL_EDGE && (xs.len() - left) % 2 == 1 {
+                    grid.state[idx] = CELL_IN;
                 }
             }
         }
-        Grid {
-            origin,
-            cell,
-            nx,
-            ny,
-            state,
-        }
+        grid
+    }
+
+    /// The cell holding `p + (pad, pad)`, clamped to the grid.
+    fn cell_of(&self, p: Vec2, pad: f64) -> (usize, usize) {
+        let i = |x: f64, o: f64, n: usize| {
+            ((((x + pad) - o) * self.inv_cell).floor().max(0.0) as usize).min(n - 1)
+        };
+        (
+            i(p.x, self.origin.x, self.nx),
+            i(p.y, self.origin.y, self.ny),
+        )
+    }
+
+    /// The sub-cell (in global sub-cell coordinates) holding `p + (pad, pad)`, clamped to the
+    /// grid, by the same arithmetic as [`Grid::lookup`].
+    fn sub_cell_of(&self, p: Vec2, pad: f64) -> (usize, usize) {
+        let i = |x: f64, o: f64, n: usize| {
+            let f = ((x + pad) - o) * self.inv_cell;
+            if f.is_nan() || f < 0.0 {
+                return 0;
+            }
+            let c = f as usize;
+            if c >= n {
+                return n * self.sub - 1;
+            }
+            c * self.sub + (((f - c as f64) * self.sub as f64) as usize).min(self.sub - 1)
+        };
+        (
+            i(p.x, self.origin.x, self.nx),
+            i(p.y, self.origin.y, self.ny),
+        )
     }
 
     #[inline]
-    fn state(&self, p: Vec2) -> u8 {
-        let fx = (p.x - self.origin.x) / self.cell;
-        let fy = (p.y - self.origin.y) / self.cell;
+    fn lookup(&self, p: Vec2) -> Lookup<'_> {
+        let fx = (p.x - self.origin.x) * self.inv_cell;
+        let fy = (p.y - self.origin.y) * self.inv_cell;
         if !(fx >= 0.0 && fy >= 0.0) {
-            return CELL_EDGE;
+            return Lookup::Edge;
         }
         let (ix, iy) = (fx as usize, fy as usize);
         if ix >= self.nx || iy >= self.ny {
-            return CELL_EDGE;
+            return Lookup::Edge;
         }
-        self.state[iy * self.nx + ix]
+        let cell = match self.state[iy * self.nx + ix] {
+            CELL_IN => return Lookup::Inside,
+            CELL_OUT => return Lookup::Outside,
+            _ => self.fine_at[iy * self.nx + ix] as usize,
+        };
+        if !self.refined[cell].load(Ordering::Acquire) {
+            return Lookup::Unrefined { cell, ix, iy };
+        }
+        let sub = self.sub;
+        let at = cell * sub * sub;
+        let jx = (((fx - ix as f64) * sub as f64) as usize).min(sub - 1);
+        let jy = (((fy - iy as f64) * sub as f64) as usize).min(sub - 1);
+        let slot = &self.fine[at + jy * sub + jx];
+        match slot.load(Ordering::Relaxed) {
+            CELL_IN => Lookup::Inside,
+            CELL_OUT => Lookup::Outside,
+            CELL_EDGE => Lookup::Edge,
+            _ => Lookup::Unknown(slot),
+        }
     }
 }
 
@@ -198,11 +393,72 @@ impl Polygon {
         if !self.aabb.contains(p) {
             return false;
         }
-        match self.grid.state(p) {
-            CELL_IN => true,
-            CELL_OUT => false,
-            _ => self.contains_exact(p),
+        let mut lookup = self.grid.lookup(p);
+        if let Lookup::Unrefined { cell, ix, iy } = lookup {
+            self.refine(cell, ix, iy);
+            lookup = self.grid.lookup(p);
         }
+        match lookup {
+            Lookup::Inside => true,
+            Lookup::Outside => false,
+            Lookup::Edge => self.contains_exact(p),
+            Lookup::Unknown(slot) => {
+                let inside = self.contains_exact(p);
+                slot.store(if inside { CELL_IN } else { CELL_OUT }, Ordering::Relaxed);
+                inside
+            }
+            Lookup::Unrefined { .. } => self.contains_exact(p),
+        }
+    }
+
+    /// Marks the sub-cells of edge cell `cell` (at `ix`, `iy`) that the boundary touches: every
+    /// edge near the cell, in pieces of at most half a sub-cell, each piece's padded box
+    /// located by the arithmetic of the queries. Threads that refine the same cell at once
+    /// write the same marks, and only marks (never over a memoised side).
+    fn refine(&self, cell: usize, ix: usize, iy: usize) {
+        let g = &self.grid;
+        let sub = g.sub;
+        let at = cell * sub * sub;
+        // The cell, with a margin well above the padding and the arithmetic's rounding.
+        let margin = 0.01 * g.cell + 4.0 * PAD;
+        let lo = Vec2::new(
+            g.origin.x + ix as f64 * g.cell - margin,
+            g.origin.y + iy as f64 * g.cell - margin,
+        );
+        let hi = Vec2::new(lo.x + g.cell + 2.0 * margin, lo.y + g.cell + 2.0 * margin);
+        let area = Aabb { min: lo, max: hi };
+        let half_sub = 0.5 * g.cell / sub as f64;
+        let v = &self.vertices;
+        let n = v.len();
+        for (bb, start, end) in &self.chains {
+            if !bb.overlaps(&area) {
+                continue;
+            }
+            for i in *start as usize..*end as usize {
+                let (a, b) = (v[i], v[(i + 1) % n]);
+                let Some((t0, t1)) = clip(a, b, &area) else {
+                    continue;
+                };
+                let len = (b - a).norm();
+                // One piece's worth of slack on each side of the clipped range.
+                let slack = if len > 0.0 { half_sub / len } else { 1.0 };
+                let (t0, t1) = ((t0 - slack).max(0.0), (t1 + slack).min(1.0));
+                let count = ((t1 - t0) * len / half_sub).ceil().clamp(1.0, 4096.0) as usize;
+                for k in 0..count {
+                    let r = a + (b - a) * (t0 + (t1 - t0) * (k as f64 / count as f64));
+                    let t = a + (b - a) * (t0 + (t1 - t0) * ((k + 1) as f64 / count as f64));
+                    let (gx0, gy0) = g.sub_cell_of(lower(r, t), -PAD);
+                    let (gx1, gy1) = g.sub_cell_of(upper(r, t), PAD);
+                    for gy in gy0.max(iy * sub)..=gy1.min(iy * sub + sub - 1) {
+                        for gx in gx0.max(ix * sub)..=gx1.min(ix * sub + sub - 1) {
+                            g.fine[at + (gy % sub) * sub + gx % sub]
+                                .store(CELL_EDGE, Ordering::Relaxed);
+                        }
+                    }
+                }
+            }
+        }
+        g.refined[cell].store(true, Ordering::Release);
     }
 
     /// Point in polygon by the chained crossing-number test (no grid).
