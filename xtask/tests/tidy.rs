@@ -269,7 +269,7 @@ fn toad_sim_data_flows_one_way() {
     // The same order is written in crates/toad-sim/src/lib.rs. A file in a module's directory
     // (geometry/ring.rs, generate/road.rs, …) is a submodule named by its stem; it follows its
     // parent, reaching the parent and its siblings through `super::`.
-    const ORDER: [&str; 29] = [
+    const ORDER: [&str; 30] = [
         "error",
         "geometry",
         "ring",
@@ -299,6 +299,7 @@ fn toad_sim_data_flows_one_way() {
         "hugsim",
         "render",
         "export",
+        "exactness",
     ];
     let src = root().join("crates/toad-sim/src");
     let mut files = Vec::new();

@@ -398,59 +398,8 @@ mod tests {
         assert!(t.poses()[7].x > 35.0);
     }
 
-    /// The projected rollout is the plain one bit for bit: every agent of every validation
-    /// scene of both splits as obstacles, on the route and on an offset path, at two speeds.
     #[test]
-    fn rollouts_among_projected_obstacles_are_the_plain_rollouts() {
-        use crate::{Benchmark, Split, Subset};
+    fn a_rollout_has_five_steps_per_pose() {
         assert_eq!((TRAJ_DT / 0.1).round() as usize, ROLLOUT_PER_POSE);
-        let mut compared = 0;
-        for split in [Split::Navtest, Split::Navhard] {
-            for scene in Benchmark::subset(split, Subset::Val, 27)
-                .generate_all()
-                .unwrap()
-            {
-                let obstacles = |k: usize| -> Vec<Obstacle> {
-                    scene
-                        .agents
-                        .iter()
-                        .map(|a| {
-                            let st = a.states[k.min(a.states.len() - 1)];
-                            Obstacle {
-                                center: Vec2::new(st.x, st.y),
-                                heading: st.heading,
-                                speed: st.speed,
-                                half_length: 0.5 * a.length,
-                                half_width: 0.5 * a.width,
-                            }
-                        })
-                        .collect()
-                };
-                for d in [0.0, 1.0] {
-                    let path = offset_path(&scene.route, d);
-                    let projected = ProjectedObstacles::new(&path, obstacles);
-                    let pr = path.project(Vec2::new(0.0, 0.0));
-                    for f in [0.4, 1.0] {
-                        let idm = IdmParams::pdm(f * scene.speed_limit());
-                        let (v, a, veh) = (scene.ego.speed, scene.ego.accel, &scene.vehicle);
-                        let plain = idm_rollout(
-                            &path, pr.s, v, a, pr.lateral, 2.0, &idm, veh, 0, obstacles,
-                        );
-                        let fast = idm_rollout_projected(
-                            &path, pr.s, v, a, pr.lateral, 2.0, &idm, veh, &projected,
-                        );
-                        let bits = |t: &Trajectory| {
-                            t.poses()
-                                .iter()
-                                .flat_map(|p| [p.x, p.y, p.heading].map(f64::to_bits))
-                                .collect::<Vec<_>>()
-                        };
-                        assert_eq!(bits(&plain), bits(&fast), "{:?}", scene.id);
-                        compared += 1;
-                    }
-                }
-            }
-        }
-        assert_eq!(compared, 2 * 27 * 4);
     }
 }

@@ -81,6 +81,8 @@ pub mod closed_loop;
 mod comfort_checks;
 mod error;
 mod evaluation;
+#[cfg(test)]
+mod exactness;
 pub mod export;
 pub mod generate;
 pub mod geometry;

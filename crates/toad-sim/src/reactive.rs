@@ -10,7 +10,7 @@
 //! Scoring re-simulates for every sample of a search, and most samples never reach most agents:
 //! [`ReactiveBaseline`] is the re-simulation without the ego, once per scene, and an agent
 //! copies its step from it for as long as neither the ego nor an agent that already deviated
-//! could be its leader. The result is the full search's, bit for bit (tested below).
+//! could be its leader. The result is the full search's, bit for bit (crate::exactness tests it).
 
 use crate::geometry::Vec2;
 use crate::scene::{AGENT_STEPS, Agent, AgentState, IdmReaction, Reaction, SCENE_DT};
@@ -590,96 +590,5 @@ impl<'a> Follower<'a> {
                 || q.agent == self.path.agent
                 || (leader != Some(body) && !nearer(&scratch.bodies[body]))
         })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::planners::{ImitationFlaws, imitation_proposals};
-    use crate::scene::TRAJ_DT;
-    use crate::sim::{initial_state, simulate};
-    use crate::{Benchmark, SceneEval, Split, Subset};
-    use toad_kin::Pose;
-
-    /// The baseline shortcut is exact: for every reactive scene of both validation subsets and
-    /// trajectories that stand, crawl, follow the imitation planner or rush ahead, the states
-    /// equal the full search's bit for bit; and both kinds of step occur.
-    #[test]
-    fn the_baseline_changes_nothing() {
-        let (mut kept, mut left) = (0usize, 0usize);
-        for split in [Split::Navtest, Split::Navhard] {
-            for scene in Benchmark::subset(split, Subset::Val, 45)
-                .generate_all()
-                .unwrap()
-            {
-                let scene = SceneEval::new(scene).unwrap();
-                let paths: Vec<ReactivePath> = scene
-                    .agents
-                    .iter()
-                    .enumerate()
-                    .filter_map(|(i, a)| ReactivePath::of(i, a))
-                    .collect();
-                if paths.is_empty() {
-                    continue;
-                }
-                let baseline = ReactiveBaseline::new(&scene.agents, &paths);
-                let e = &scene.ego;
-                let start = initial_state(e.speed, e.accel, e.steering_angle, &scene.vehicle);
-                let mut plans: Vec<Vec<Pose>> =
-                    imitation_proposals(&scene, 4, &ImitationFlaws::default(), 5)
-                        .iter()
-                        .map(|t| t.poses().to_vec())
-                        .collect();
-                let first = plans[0].clone();
-                for scale in [0.0, 0.3, 1.6] {
-                    plans.push(
-                        first
-                            .iter()
-                            .map(|p| Pose::new(p.x * scale, p.y * scale, p.heading))
-                            .collect(),
-                    );
-                }
-                let (mut scratch, mut full, mut fast) = Default::default();
-                for poses in &plans {
-                    let sim = simulate(&start, poses, TRAJ_DT, &scene.vehicle);
-                    let v = &scene.vehicle;
-                    resimulate(
-                        v,
-                        &scene.agents,
-                        &paths,
-                        &sim.states,
-                        None,
-                        &mut scratch,
-                        &mut full,
-                    );
-                    let base = Some(&baseline);
-                    resimulate(
-                        v,
-                        &scene.agents,
-                        &paths,
-                        &sim.states,
-                        base,
-                        &mut scratch,
-                        &mut fast,
-                    );
-                    for (r, (a, b)) in full.iter().zip(&fast).enumerate() {
-                        let bits = |s: &[AgentState]| {
-                            s.iter()
-                                .flat_map(|s| [s.x, s.y, s.heading, s.speed].map(f64::to_bits))
-                                .collect::<Vec<_>>()
-                        };
-                        assert_eq!(bits(a), bits(b), "{:?} agent {r}", scene.id);
-                        if scratch.deviated(r) {
-                            left += 1;
-                        } else {
-                            kept += 1;
-                        }
-                    }
-                }
-            }
-        }
-        eprintln!("kept {kept}, left {left}");
-        assert!(kept > 100 && left > 100, "kept {kept}, left {left}");
     }
 }

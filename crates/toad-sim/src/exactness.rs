@@ -1,0 +1,150 @@
+//! The shortcuts that make scoring cheap give what the full computations give, bit for bit,
+//! on the benchmark's own scenes: the reactive agents' baseline and the reference planners'
+//! shared obstacle projections. Test-only; it sits above every module, as it generates scenes.
+
+use toad_kin::{Pose, Trajectory};
+
+use crate::generate::Benchmark;
+use crate::geometry::Vec2;
+use crate::idm::{
+    IdmParams, Obstacle, ProjectedObstacles, idm_rollout, idm_rollout_projected, offset_path,
+};
+use crate::planners::{ImitationFlaws, imitation_proposals};
+use crate::reactive::{ReactiveBaseline, ReactivePath, resimulate};
+use crate::scene::{AgentState, TRAJ_DT};
+use crate::scene_eval::SceneEval;
+use crate::sim::{initial_state, simulate};
+use crate::{Split, Subset};
+
+/// The baseline shortcut is exact: for every reactive scene of both validation subsets and
+/// trajectories that stand, crawl, follow the imitation planner or rush ahead, the states
+/// equal the full search's bit for bit; and both kinds of step occur.
+#[test]
+fn the_baseline_changes_nothing() {
+    let (mut kept, mut left) = (0usize, 0usize);
+    for split in [Split::Navtest, Split::Navhard] {
+        for scene in Benchmark::subset(split, Subset::Val, 45)
+            .generate_all()
+            .unwrap()
+        {
+            let scene = SceneEval::new(scene).unwrap();
+            let paths: Vec<ReactivePath> = scene
+                .agents
+                .iter()
+                .enumerate()
+                .filter_map(|(i, a)| ReactivePath::of(i, a))
+                .collect();
+            if paths.is_empty() {
+                continue;
+            }
+            let baseline = ReactiveBaseline::new(&scene.agents, &paths);
+            let e = &scene.ego;
+            let start = initial_state(e.speed, e.accel, e.steering_angle, &scene.vehicle);
+            let mut plans: Vec<Vec<Pose>> =
+                imitation_proposals(&scene, 4, &ImitationFlaws::default(), 5)
+                    .iter()
+                    .map(|t| t.poses().to_vec())
+                    .collect();
+            let first = plans[0].clone();
+            for scale in [0.0, 0.3, 1.6] {
+                plans.push(
+                    first
+                        .iter()
+                        .map(|p| Pose::new(p.x * scale, p.y * scale, p.heading))
+                        .collect(),
+                );
+            }
+            let (mut scratch, mut full, mut fast) = Default::default();
+            for poses in &plans {
+                let sim = simulate(&start, poses, TRAJ_DT, &scene.vehicle);
+                let v = &scene.vehicle;
+                resimulate(
+                    v,
+                    &scene.agents,
+                    &paths,
+                    &sim.states,
+                    None,
+                    &mut scratch,
+                    &mut full,
+                );
+                let base = Some(&baseline);
+                resimulate(
+                    v,
+                    &scene.agents,
+                    &paths,
+                    &sim.states,
+                    base,
+                    &mut scratch,
+                    &mut fast,
+                );
+                for (r, (a, b)) in full.iter().zip(&fast).enumerate() {
+                    let bits = |s: &[AgentState]| {
+                        s.iter()
+                            .flat_map(|s| [s.x, s.y, s.heading, s.speed].map(f64::to_bits))
+                            .collect::<Vec<_>>()
+                    };
+                    assert_eq!(bits(a), bits(b), "{:?} agent {r}", scene.id);
+                    if scratch.deviated(r) {
+                        left += 1;
+                    } else {
+                        kept += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert!(kept > 100 && left > 100, "kept {kept}, left {left}");
+}
+
+/// The projected rollout is the plain one bit for bit: every agent of every validation
+/// scene of both splits as obstacles, on the route and on an offset path, at two speeds.
+#[test]
+fn rollouts_among_projected_obstacles_are_the_plain_rollouts() {
+    let mut compared = 0;
+    for split in [Split::Navtest, Split::Navhard] {
+        for scene in Benchmark::subset(split, Subset::Val, 27)
+            .generate_all()
+            .unwrap()
+        {
+            let obstacles = |k: usize| -> Vec<Obstacle> {
+                scene
+                    .agents
+                    .iter()
+                    .map(|a| {
+                        let st = a.states[k.min(a.states.len() - 1)];
+                        Obstacle {
+                            center: Vec2::new(st.x, st.y),
+                            heading: st.heading,
+                            speed: st.speed,
+                            half_length: 0.5 * a.length,
+                            half_width: 0.5 * a.width,
+                        }
+                    })
+                    .collect()
+            };
+            for d in [0.0, 1.0] {
+                let path = offset_path(&scene.route, d);
+                let projected = ProjectedObstacles::new(&path, obstacles);
+                let pr = path.project(Vec2::new(0.0, 0.0));
+                for f in [0.4, 1.0] {
+                    let idm = IdmParams::pdm(f * scene.speed_limit());
+                    let (v, a, veh) = (scene.ego.speed, scene.ego.accel, &scene.vehicle);
+                    let plain =
+                        idm_rollout(&path, pr.s, v, a, pr.lateral, 2.0, &idm, veh, 0, obstacles);
+                    let fast = idm_rollout_projected(
+                        &path, pr.s, v, a, pr.lateral, 2.0, &idm, veh, &projected,
+                    );
+                    let bits = |t: &Trajectory| {
+                        t.poses()
+                            .iter()
+                            .flat_map(|p| [p.x, p.y, p.heading].map(f64::to_bits))
+                            .collect::<Vec<_>>()
+                    };
+                    assert_eq!(bits(&plain), bits(&fast), "{:?}", scene.id);
+                    compared += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(compared, 2 * 27 * 4);
+}
