@@ -225,6 +225,8 @@ pub(crate) struct ReactiveScratch {
     bodies: Vec<Body>,
     /// Per agent: it has left the baseline (its leader changed at some step).
     deviated: Vec<bool>,
+    /// Per scene agent: its index among the reactive ones.
+    slot: Vec<Option<usize>>,
 }
 
 impl ReactiveScratch {
@@ -395,8 +397,12 @@ fn run(
             progress[r].push(start);
         }
     }
-    // Which agent index is reactive, as a position in `paths` (few agents: a linear scan).
-    let reactive_slot = |i: usize| paths.iter().position(|p| p.agent == i);
+    // Each agent's position in `paths`, if it is reactive.
+    scratch.slot.clear();
+    scratch.slot.resize(agents.len(), None);
+    for (r, p) in paths.iter().enumerate() {
+        scratch.slot[p.agent] = Some(r);
+    }
     for k in 0..steps {
         // Everything at step k: the ego, then every agent (reactive ones at their simulated
         // state), indexed like `agents` after the ego. Without an ego its slot is never read.
@@ -406,7 +412,7 @@ fn run(
             None => Body::NONE,
         });
         for (i, a) in agents.iter().enumerate() {
-            let s = match reactive_slot(i) {
+            let s = match scratch.slot[i] {
                 Some(r) => out[r][k],
                 None => a.states[k],
             };
