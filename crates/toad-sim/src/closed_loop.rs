@@ -171,12 +171,7 @@ pub fn run_episode(episode: &Episode, driver: &mut dyn Driver) -> Result<Episode
         let sim = simulate(&start, plan.poses(), TRAJ_DT, &episode.vehicle);
         let executed = &sim.states[..=REPLAN_STEPS];
         // The reactive agents answer the executed motion; the others replay.
-        let paths: Vec<ReactivePath> = scene
-            .agents
-            .iter()
-            .enumerate()
-            .filter_map(|(i, a)| ReactivePath::of(i, a))
-            .collect();
+        let paths = ReactivePath::all(&scene.agents);
         resimulate_steps(
             &episode.vehicle,
             &scene.agents,

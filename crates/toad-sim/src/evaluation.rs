@@ -168,8 +168,13 @@ impl Track {
     }
 
     fn of(agent: &Agent) -> Track {
+        Track::of_states(agent, &agent.states)
+    }
+
+    /// `agent`'s boxes at `states` (a re-simulation of it).
+    fn of_states(agent: &Agent, states: &[AgentState]) -> Track {
         let mut t = Track::default();
-        t.fill(agent.class, agent.length, agent.width, &agent.states);
+        t.fill(agent.class, agent.length, agent.width, states);
         t
     }
 }
@@ -301,22 +306,12 @@ impl ScoringCache {
     /// The precomputation for `scene` (which the caller has validated).
     pub(crate) fn build(scene: &Scene) -> ScoringCache {
         let tracks = scene.agents.iter().map(Track::of).collect();
-        let reactive: Vec<ReactivePath> = scene
-            .agents
-            .iter()
-            .enumerate()
-            .filter_map(|(i, a)| ReactivePath::of(i, a))
-            .collect();
+        let reactive = ReactivePath::all(&scene.agents);
         let baseline = ReactiveBaseline::new(&scene.agents, &reactive);
         let baseline_tracks = reactive
             .iter()
             .enumerate()
-            .map(|(r, p)| {
-                let a = &scene.agents[p.agent];
-                let mut t = Track::default();
-                t.fill(a.class, a.length, a.width, baseline.states(r));
-                t
-            })
+            .map(|(r, p)| Track::of_states(&scene.agents[p.agent], baseline.states(r)))
             .collect();
         let h = &scene.ego.history;
         // The past 1.5 s without its last sample (that is the current state).

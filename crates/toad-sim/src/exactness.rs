@@ -6,11 +6,10 @@ use toad_kin::{Pose, Trajectory};
 
 use crate::generate::Benchmark;
 use crate::geometry::Vec2;
-use crate::idm::{
-    IdmParams, Obstacle, ProjectedObstacles, idm_rollout, idm_rollout_projected, offset_path,
-};
+use crate::idm::{IdmParams, ProjectedObstacles, idm_rollout, idm_rollout_projected, offset_path};
 use crate::planners::{ImitationFlaws, imitation_proposals};
 use crate::reactive::{ReactiveBaseline, ReactivePath, resimulate};
+use crate::reference::true_obstacles;
 use crate::scene::{AgentState, TRAJ_DT};
 use crate::scene_eval::SceneEval;
 use crate::sim::{initial_state, simulate};
@@ -28,12 +27,7 @@ fn the_baseline_changes_nothing() {
             .unwrap()
         {
             let scene = SceneEval::new(scene).unwrap();
-            let paths: Vec<ReactivePath> = scene
-                .agents
-                .iter()
-                .enumerate()
-                .filter_map(|(i, a)| ReactivePath::of(i, a))
-                .collect();
+            let paths = ReactivePath::all(&scene.agents);
             if paths.is_empty() {
                 continue;
             }
@@ -106,22 +100,7 @@ fn rollouts_among_projected_obstacles_are_the_plain_rollouts() {
             .generate_all()
             .unwrap()
         {
-            let obstacles = |k: usize| -> Vec<Obstacle> {
-                scene
-                    .agents
-                    .iter()
-                    .map(|a| {
-                        let st = a.states[k.min(a.states.len() - 1)];
-                        Obstacle {
-                            center: Vec2::new(st.x, st.y),
-                            heading: st.heading,
-                            speed: st.speed,
-                            half_length: 0.5 * a.length,
-                            half_width: 0.5 * a.width,
-                        }
-                    })
-                    .collect()
-            };
+            let obstacles = |k: usize| true_obstacles(&scene, k);
             for d in [0.0, 1.0] {
                 let path = offset_path(&scene.route, d);
                 let projected = ProjectedObstacles::new(&path, obstacles);

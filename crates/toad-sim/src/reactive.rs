@@ -69,6 +69,15 @@ impl ReactivePath {
         })
     }
 
+    /// The paths of every reactive agent of `agents`, in their order.
+    pub(crate) fn all(agents: &[Agent]) -> Vec<ReactivePath> {
+        agents
+            .iter()
+            .enumerate()
+            .filter_map(|(i, a)| ReactivePath::of(i, a))
+            .collect()
+    }
+
     /// Arc length of the path at its point `index` (a replay state, or the extension's end).
     pub(crate) fn arc_at(&self, index: usize) -> f64 {
         self.arc[index.min(self.arc.len() - 1)]

@@ -29,7 +29,7 @@ const EXPERT_VARIANTS: [(f64, f64, f64); 5] = [
 const EXPERT_LANE_CHANGE_PENALTY: f64 = 0.02;
 
 /// The true obstacles at step k (privileged).
-fn true_obstacles(scene: &Scene, k: usize) -> Vec<Obstacle> {
+pub(crate) fn true_obstacles(scene: &Scene, k: usize) -> Vec<Obstacle> {
     scene
         .agents
         .iter()
