@@ -167,9 +167,29 @@ fn render(out: &mut String, closing: &str, wall: Option<f64>, frames: &[Frame]) 
     Ok(())
 }
 
-/// Replaces the section in docs/performance.md (appends it when absent).
+/// The section for the performance page of CPU kind `kind`: the full section when the committed
+/// run was made on that kind, else a line pointing to the page that has it.
+pub fn section_for_kind(root: &Path, kind: &str) -> Result<String> {
+    let page = root.join("docs/results/ablation.md");
+    let closing = fs::read_to_string(&page)
+        .unwrap_or_default()
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("Machine: "))
+        .unwrap_or("")
+        .to_string();
+    if closing.is_empty() || closing.contains(&format!("({kind})")) {
+        return section(root);
+    }
+    Ok(format!(
+        "{HEADING}\n\nThe committed run was made on another CPU kind (its page's closing line: \
+         \"{closing}\"); its cost is on that kind's performance page.\n\n"
+    ))
+}
+
+/// Replaces the section in this machine's performance page (appends it when absent).
 pub fn refresh(root: &Path) -> Result<()> {
-    let path = root.join("docs/performance.md");
+    let path = crate::bench_latency::performance_doc(root);
     let doc = fs::read_to_string(&path).with_context(|| format!("no {}", path.display()))?;
     let doc = crate::bench_latency::replace_section(&doc, HEADING, &section(root)?);
     fs::write(&path, doc)?;

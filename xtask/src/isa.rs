@@ -23,7 +23,7 @@ const CAPS: [(&str, &str); 3] = [
 ];
 
 /// The test files that compare libtorch's output with goldens made at export.
-pub const GOLDEN_TESTS: [&str; 5] = ["golden", "learned", "bf16", "ensemble", "layout"];
+pub const GOLDEN_TESTS: [&str; 6] = ["golden", "learned", "bf16", "int8", "ensemble", "layout"];
 
 /// Sets the AVX2 caps on `cmd`.
 pub fn capped(cmd: &mut Command) -> &mut Command {

@@ -71,6 +71,15 @@ pub(crate) fn peer_section(summary: &serde_json::Value) -> Result<String> {
         )?;
     }
     s.push('\n');
+    for skip in summary["skipped"].as_array().into_iter().flatten() {
+        let head = skip["head"].as_str().unwrap_or_default();
+        writeln!(
+            s,
+            "Not run: {} (`{head}.pt`) does not load on this CPU ({}).\n",
+            peer_head(head).0,
+            crate::bench_latency::short_reason(skip["reason"].as_str().unwrap_or_default())
+        )?;
+    }
     s.push_str(&time_and_roofline(summary)?);
     s.push_str(&selection_section(summary)?);
     Ok(s)
@@ -385,6 +394,20 @@ mod tests {
                 .unwrap()
                 .contains("picks on this machine")
         );
+        // A head the machine could not load is named, with the reason, and has no rows.
+        let mut without_bf16 = drivor.clone();
+        without_bf16["skipped"] = serde_json::json!([
+            {"head": "drivor_bf16", "reason": "forward: no inner product."},
+        ]);
+        let s = peer_section(&without_bf16).unwrap();
+        assert!(
+            s.contains(
+                "Not run: DrivoR-size head, bfloat16 network (`drivor_bf16.pt`) does not load \
+                 on this CPU (forward: no inner product)."
+            ),
+            "{s}"
+        );
+        assert!(!s.contains("| DrivoR-size head, bfloat16 network |"));
         let broken = serde_json::json!({"cells": [{"head": "small"}]});
         assert!(
             peer_section(&broken).is_err(),

@@ -20,7 +20,7 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group};
 use toad::{FrameRequest, Optimizer, Problem, ToadConfig, Trajectory};
 use toad_scorer_torch::TorchFeatures;
 
-use support::{load, proposals, speed};
+use support::{load, proposals, record_skipped, speed, try_load};
 
 /// Frames per call.
 const FRAMES: [usize; 4] = [1, 4, 16, 64];
@@ -29,7 +29,13 @@ fn bench(c: &mut Criterion) {
     let max_frames = FRAMES[FRAMES.len() - 1];
     let plans: Vec<Vec<Trajectory>> = (0..max_frames).map(|b| proposals(speed(b), b)).collect();
     for head in ["small", "drivor", "drivor_bf16"] {
-        let (mut scorer, features) = load(head, max_frames);
+        let (mut scorer, features) = match try_load(head, max_frames) {
+            Ok(loaded) => loaded,
+            Err(reason) => {
+                record_skipped(&format!("frames_{head}"), &reason);
+                continue;
+            }
+        };
         let mut group = c.benchmark_group(format!("frames_{head}"));
         group.sample_size(10).warm_up_time(Duration::from_secs(1));
         for &frames in &FRAMES {

@@ -30,7 +30,7 @@ use toad::{
 };
 use toad_scorer_torch::tch::{Kind, Tensor};
 
-use support::{fixture, load, observation, proposal_controls, proposals, speed};
+use support::{fixture, observation, proposal_controls, proposals, speed, try_load};
 
 /// The frame counts and iteration counts of the grid.
 const FRAMES: [usize; 2] = [1, 16];
@@ -358,9 +358,10 @@ fn main() {
     let plans: Vec<Vec<Trajectory>> = (0..max_frames).map(|b| proposals(speed(b), b)).collect();
     let mut cells = Vec::new();
     let mut calls = Vec::new();
+    let mut skipped = Vec::new();
     for head in heads.split(',') {
-        let (mut peer, flops) = start_peer(&python, head, &plans);
         if head == ZERO_HEAD {
+            let (mut peer, _) = start_peer(&python, head, &plans);
             let features = vec![(); max_frames];
             let scorer = &mut ZeroScorer;
             measure(
@@ -368,7 +369,16 @@ fn main() {
             );
             continue;
         }
-        let (mut scorer, features) = load(head, max_frames);
+        // A head this machine cannot run (the bf16 one below AVX-512) is reported, not timed.
+        let (mut scorer, features) = match try_load(head, max_frames) {
+            Ok(loaded) => loaded,
+            Err(reason) => {
+                eprintln!("peer: {head}.pt does not load here, skipped: {reason}");
+                skipped.push(json!({"head": head, "reason": reason}));
+                continue;
+            }
+        };
+        let (mut peer, flops) = start_peer(&python, head, &plans);
         measure(
             head,
             &mut scorer,
@@ -403,7 +413,7 @@ fn main() {
     let selection = select_export(&heads);
     let summary = json!({
         "threads": THREADS, "samples": 64, "proposals": 16, "cells": cells, "calls": calls,
-        "roofline": roofline, "selection": selection,
+        "roofline": roofline, "selection": selection, "skipped": skipped,
     });
     match std::env::var("TOAD_PEER_SUMMARY") {
         Ok(path) => std::fs::write(&path, format!("{summary:#}\n"))
@@ -412,14 +422,14 @@ fn main() {
     }
 }
 
-/// What `select_fastest` picks on this machine between the DrivoR-size float32 export and its
-/// bf16 one, on one frame of 64 distinct trajectories (the 16 proposals at four accelerations),
+/// What `select_fastest` picks on this machine between the DrivoR-size float32 export, its bf16
+/// one and its int8 one, on one frame of 64 distinct trajectories (the 16 proposals at four accelerations),
 /// timed at B = 1 and B = 16 frames per call: each export's median call and Spearman ρ against
-/// float32, and the choice. Empty when the bench runs without both heads; the bf16 one is left
-/// out where it does not load.
+/// float32, and the choice. Empty when the bench runs without the float32 head; an export is
+/// left out where it does not load.
 fn select_export(heads: &str) -> Value {
     let wanted: Vec<&str> = heads.split(',').collect();
-    if !(wanted.contains(&"drivor") && wanted.contains(&"drivor_bf16")) {
+    if !wanted.contains(&"drivor") {
         return json!([]);
     }
     let model = toad::KinematicModel::new(toad::Horizon::NAVSIM);
@@ -444,7 +454,11 @@ fn select_export(heads: &str) -> Value {
     let mut out = Vec::new();
     for frames in FRAMES {
         let mut variants = Vec::new();
-        for (name, file) in [("float32", "drivor.pt"), ("bf16 network", "drivor_bf16.pt")] {
+        for (name, file) in [
+            ("float32", "drivor.pt"),
+            ("bf16 network", "drivor_bf16.pt"),
+            ("int8 products", "drivor_int8.pt"),
+        ] {
             match toad_scorer_torch::TorchScorer::options()
                 .intra_op_threads(THREADS)
                 .load(fixture(file))

@@ -36,16 +36,55 @@ pub fn observation(head: &str) -> Vec<Tensor> {
 
 /// The head on 2 intra-op threads and its golden observation encoded once per frame.
 pub fn load(head: &str, frames: usize) -> (TorchScorer, Vec<TorchFeatures>) {
+    try_load(head, frames).unwrap_or_else(|e| panic!("{head}.pt does not load: {e}"))
+}
+
+/// [`load`], or why the head does not load on this machine (the bf16 head's dry run fails
+/// where oneDNN has no bf16 inner product, below AVX-512): the benches then skip the head and
+/// say so in their results ([`record_skipped`]) rather than fail.
+pub fn try_load(head: &str, frames: usize) -> Result<(TorchScorer, Vec<TorchFeatures>), String> {
     let observation = observation(head);
     let mut scorer = TorchScorer::options()
         .intra_op_threads(2)
         .load(fixture(&format!("{head}.pt")))
-        .expect("fixture loads");
+        .map_err(|e| first_line(&e.to_string()))?;
     let features = (0..frames)
         .map(|_| scorer.encode(&observation).expect("encodes"))
         .collect();
-    (scorer, features)
+    Ok((scorer, features))
 }
+
+/// The first line of an error message, whose later lines hold libtorch's backtrace.
+fn first_line(message: &str) -> String {
+    let line = message.lines().next().unwrap_or_default();
+    // The TorchScript interpreter's own reason is on the line after its traceback.
+    match message.lines().find(|l| l.starts_with("RuntimeError: ")) {
+        Some(reason) => format!("{line} {}", reason.trim_start_matches("RuntimeError: ")),
+        None => line.to_string(),
+    }
+}
+
+/// Where criterion keeps the results of benchmark group `group`.
+pub fn criterion_dir(group: &str) -> PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target"));
+    target.join("criterion").join(group)
+}
+
+/// Marks criterion group `group` as skipped on this machine, with the reason, and removes its
+/// results from earlier runs, so a report never shows another machine's figures as this one's.
+pub fn record_skipped(group: &str, reason: &str) {
+    let dir = criterion_dir(group);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("criterion directory");
+    std::fs::write(dir.join(SKIPPED), format!("{reason}\n")).expect("skip marker");
+    eprintln!("{group}: skipped on this machine: {reason}");
+}
+
+/// The file [`record_skipped`] writes in a group's directory (`cargo xtask bench-latency` reads
+/// it).
+pub const SKIPPED: &str = "skipped.txt";
 
 /// The ego speed of frame `frame` (m/s).
 pub fn speed(frame: usize) -> f64 {

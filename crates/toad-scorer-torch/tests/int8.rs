@@ -1,0 +1,177 @@
+//! The int8 DrivoR-size head (fixtures/scorers/make_int8.py): it loads under the unchanged
+//! float32 contract, reproduces PyTorch's export-time outputs, ranks like the float32 head, and
+//! `select_fastest` treats it as one more candidate.
+
+mod common;
+
+use common::{fixture, golden, observation, poses, values};
+use toad_reward::{Scorer, TrajectoryBatch};
+use toad_scorer_torch::{SelectOptions, TorchScorer, Variant, select_fastest};
+
+/// Scores of `file` on the golden's single frame.
+fn scores_of(file: &str, g: &std::collections::HashMap<String, tch::Tensor>) -> Vec<f64> {
+    let mut scorer = TorchScorer::load(fixture(file)).expect("loads");
+    let features = scorer
+        .encode(&observation(g, "observation."))
+        .expect("encodes");
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
+    let mut scores = vec![0.0; batch.len()];
+    scorer.score(&features, batch, &mut scores).expect("scores");
+    scores
+}
+
+fn rms(a: &[f64], b: &[f32]) -> f64 {
+    let sum: f64 = a.iter().zip(b).map(|(x, &y)| (x - y as f64).powi(2)).sum();
+    (sum / a.len() as f64).sqrt()
+}
+
+/// Spearman's ρ of two score vectors without ties.
+fn spearman(a: &[f64], b: &[f64]) -> f64 {
+    let rank = |v: &[f64]| {
+        let mut idx: Vec<usize> = (0..v.len()).collect();
+        idx.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
+        let mut r = vec![0.0; v.len()];
+        for (pos, &i) in idx.iter().enumerate() {
+            r[i] = pos as f64;
+        }
+        r
+    };
+    let (ra, rb) = (rank(a), rank(b));
+    let n = a.len() as f64;
+    let d2: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - y).powi(2)).sum();
+    1.0 - 6.0 * d2 / (n * (n * n - 1.0))
+}
+
+/// How far this machine's int8 scores may sit from PyTorch's (RMS over the frame), from the
+/// golden's own measurements: `quantisation` is the RMS of int8 − float32 scores on the golden
+/// inputs, `last_bit_sensitivity` how far 16-ulp perturbations of the features moved the int8
+/// scores at export, as a share of it (make_int8.py). On another CPU the float32 parts (layer
+/// norms, softmax, the attention's float32 products) differ in their last bits, and where such
+/// a difference crosses a rounding boundary of the quantiser the change propagates through
+/// every later product, so the bound is that measured sensitivity with a quarter's margin. It
+/// must stay below the whole quantisation error, or the test could not tell int8 from float32.
+fn bound(g: &std::collections::HashMap<String, tch::Tensor>) -> (f64, f64) {
+    let want = values(&g["scores"]);
+    let reference: Vec<f64> = values(&g["reference_scores"])
+        .iter()
+        .map(|&x| x as f64)
+        .collect();
+    let quantisation = rms(&reference, &want);
+    let sensitivity = values(&g["last_bit_sensitivity"])[0] as f64;
+    let share = 1.25 * sensitivity;
+    assert!(
+        quantisation > 0.0 && share < 1.0,
+        "the golden must hold int8's own scores, and a bound below its quantisation error \
+         (sensitivity {sensitivity})"
+    );
+    (share * quantisation, quantisation)
+}
+
+#[test]
+fn the_int8_head_reproduces_its_golden_outputs() {
+    let g = golden("drivor_int8");
+    let want = values(&g["scores"]);
+    let (bound, quantisation) = bound(&g);
+    let scores = scores_of("drivor_int8.pt", &g);
+    let off = rms(&scores, &want);
+    eprintln!(
+        "int8: RMS off the golden {off:.3e}, quantisation error's RMS {quantisation:.3e} \
+         (ratio {:.3})",
+        off / quantisation
+    );
+    assert!(
+        off <= bound,
+        "int8 scores off PyTorch's by RMS {off:.4} (bound {bound:.4}, quantisation error \
+         {quantisation:.4})"
+    );
+
+    // Frames in one call: the multi-frame path gives the golden's per-frame scores too.
+    let mut scorer = TorchScorer::load(fixture("drivor_int8.pt")).expect("loads");
+    assert!(scorer.supports_frames());
+    let frames: Vec<_> = (0..3)
+        .map(|b| {
+            scorer
+                .encode(&observation(&g, &format!("frames.observation.{b}.")))
+                .unwrap()
+        })
+        .collect();
+    let refs: Vec<_> = frames.iter().collect();
+    let traj = poses(&g["frames.trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
+    let mut scores = vec![0.0; batch.len()];
+    scorer
+        .score_frames(&refs, batch, &mut scores)
+        .expect("scores frames");
+    let want = values(&g["frames.scores"]);
+    let off = rms(&scores, &want);
+    assert!(
+        off <= bound,
+        "frame scores off PyTorch's by RMS {off:.4} (bound {bound:.4})"
+    );
+}
+
+#[test]
+fn the_tolerance_tells_int8_from_float32() {
+    // The float32 head's scores are the int8 golden's plus the whole quantisation error: the
+    // bound of the golden test must refuse them, or it could not tell the two heads apart.
+    let g = golden("drivor_int8");
+    let want = values(&g["scores"]);
+    let (bound, _) = bound(&g);
+    let exact = scores_of("drivor.pt", &g);
+    let off = rms(&exact, &want);
+    assert!(
+        off > bound,
+        "float32 scores sit {off:.4} from the int8 golden, inside its bound {bound:.4}"
+    );
+}
+
+#[test]
+fn the_int8_head_ranks_like_the_float32_head() {
+    let g = golden("drivor_int8");
+    let exact = scores_of("drivor.pt", &g);
+    let approx = scores_of("drivor_int8.pt", &g);
+    assert_ne!(exact, approx, "the int8 head must actually compute in int8");
+    let rho = spearman(&exact, &approx);
+    eprintln!("int8: Spearman against float32 {rho:.4}");
+    assert!(rho >= 0.99, "Spearman {rho}");
+}
+
+#[test]
+fn select_fastest_measures_the_int8_export_like_any_other() {
+    let g = golden("drivor_int8");
+    let load = |file: &str| TorchScorer::load(fixture(file)).expect("loads");
+    let variants = vec![
+        Variant::new("float32", load("drivor.pt")),
+        Variant::new("int8", load("drivor_int8.pt")),
+    ];
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, 8).unwrap();
+    let selection = select_fastest(
+        variants,
+        &observation(&g, "observation."),
+        batch,
+        &SelectOptions::default().rounds(3),
+    )
+    .expect("selects");
+    let int8 = &selection.reports[1];
+    assert_eq!(int8.name, "int8");
+    assert!(int8.agreement >= 0.99 && int8.agreement < 1.0, "{int8:?}");
+    assert!(int8.accepted);
+    // With the bound above int8's agreement it is refused, whatever its speed.
+    let variants = vec![
+        Variant::new("float32", load("drivor.pt")),
+        Variant::new("int8", load("drivor_int8.pt")),
+    ];
+    let strict = select_fastest(
+        variants,
+        &observation(&g, "observation."),
+        batch,
+        &SelectOptions::default()
+            .rounds(3)
+            .min_agreement(int8.agreement + 1e-9),
+    )
+    .expect("selects");
+    assert!(!strict.reports[1].accepted);
+    assert_eq!(strict.chosen, 0);
+}
