@@ -4,8 +4,8 @@
 mod common;
 
 use common::{
-    Arch, fixture, golden, log_pdms_tolerance, observation, perturb_first_trajectory_layer, poses,
-    values, worst,
+    Arch, fixture, golden, golden_frames_scores, log_pdms_tolerance, observation,
+    perturb_first_trajectory_layer, poses, spearman, values, worst,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::{TorchFeatures, TorchScorer, TorchScorerError};
@@ -102,19 +102,8 @@ fn the_bf16_head_reproduces_its_golden_outputs() {
     assert!(err <= 1.0, "scores off by {err:.3} tolerances");
 
     let frame_traj = poses(&g["frames.trajectories"]);
-    let frames: Vec<_> = (0..3)
-        .map(|b| {
-            scorer
-                .encode(&observation(&g, &format!("frames.observation.{b}.")))
-                .unwrap()
-        })
-        .collect();
-    let refs: Vec<_> = frames.iter().collect();
+    let (frames, scores) = golden_frames_scores(&mut scorer, &g, 3);
     let batch = TrajectoryBatch::new(&frame_traj, scorer.steps()).unwrap();
-    let mut scores = vec![0.0; batch.len()];
-    scorer
-        .score_frames(&refs, batch, &mut scores)
-        .expect("scores frames");
     let m = batch.len() / frames.len();
     let tol: Vec<f64> = frames
         .iter()
@@ -164,19 +153,7 @@ fn the_bf16_head_ranks_like_the_float32_head() {
         scores
     };
     let (exact, approx) = (rate("drivor.pt"), rate("drivor_bf16.pt"));
-    let rank = |v: &[f64]| {
-        let mut idx: Vec<usize> = (0..v.len()).collect();
-        idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
-        let mut r = vec![0.0; v.len()];
-        for (pos, &i) in idx.iter().enumerate() {
-            r[i] = pos as f64;
-        }
-        r
-    };
-    let (ra, rb) = (rank(&exact), rank(&approx));
-    let n = ra.len() as f64;
-    let d2: f64 = ra.iter().zip(&rb).map(|(a, b)| (a - b).powi(2)).sum();
-    let spearman = 1.0 - 6.0 * d2 / (n * (n * n - 1.0));
+    let spearman = spearman(&exact, &approx);
     assert!(spearman > 0.95, "Spearman {spearman}");
     assert_ne!(exact, approx, "the bf16 head must actually compute in bf16");
 }

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{fixture, golden, observation, poses, values};
+use common::{fixture, golden, golden_frames_scores, observation, poses, spearman, values};
 use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::{SelectOptions, TorchScorer, Variant, select_fastest};
 
@@ -24,23 +24,6 @@ fn scores_of(file: &str, g: &std::collections::HashMap<String, tch::Tensor>) -> 
 fn rms(a: &[f64], b: &[f32]) -> f64 {
     let sum: f64 = a.iter().zip(b).map(|(x, &y)| (x - y as f64).powi(2)).sum();
     (sum / a.len() as f64).sqrt()
-}
-
-/// Spearman's ρ of two score vectors without ties.
-fn spearman(a: &[f64], b: &[f64]) -> f64 {
-    let rank = |v: &[f64]| {
-        let mut idx: Vec<usize> = (0..v.len()).collect();
-        idx.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
-        let mut r = vec![0.0; v.len()];
-        for (pos, &i) in idx.iter().enumerate() {
-            r[i] = pos as f64;
-        }
-        r
-    };
-    let (ra, rb) = (rank(a), rank(b));
-    let n = a.len() as f64;
-    let d2: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - y).powi(2)).sum();
-    1.0 - 6.0 * d2 / (n * (n * n - 1.0))
 }
 
 /// How far this machine's int8 scores may sit from PyTorch's (RMS over the frame), from the
@@ -89,20 +72,7 @@ fn the_int8_head_reproduces_its_golden_outputs() {
     // Frames in one call: the multi-frame path gives the golden's per-frame scores too.
     let mut scorer = TorchScorer::load(fixture("drivor_int8.pt")).expect("loads");
     assert!(scorer.supports_frames());
-    let frames: Vec<_> = (0..3)
-        .map(|b| {
-            scorer
-                .encode(&observation(&g, &format!("frames.observation.{b}.")))
-                .unwrap()
-        })
-        .collect();
-    let refs: Vec<_> = frames.iter().collect();
-    let traj = poses(&g["frames.trajectories"]);
-    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
-    let mut scores = vec![0.0; batch.len()];
-    scorer
-        .score_frames(&refs, batch, &mut scores)
-        .expect("scores frames");
+    let (_, scores) = golden_frames_scores(&mut scorer, &g, 3);
     let want = values(&g["frames.scores"]);
     let off = rms(&scores, &want);
     assert!(

@@ -47,6 +47,48 @@ pub fn observation(g: &HashMap<String, Tensor>, prefix: &str) -> Vec<Tensor> {
         .collect()
 }
 
+/// The golden's multi-frame call, scored with `scorer`: its frames' features (each encoded from
+/// `frames.observation.<b>.`) and its scores of `frames.trajectories` in one `score_frames`.
+pub fn golden_frames_scores(
+    scorer: &mut TorchScorer,
+    g: &HashMap<String, Tensor>,
+    frames: usize,
+) -> (Vec<toad_scorer_torch::TorchFeatures>, Vec<f64>) {
+    use toad_reward::{Scorer, TrajectoryBatch};
+    let features: Vec<_> = (0..frames)
+        .map(|b| {
+            scorer
+                .encode(&observation(g, &format!("frames.observation.{b}.")))
+                .expect("encodes")
+        })
+        .collect();
+    let refs: Vec<_> = features.iter().collect();
+    let traj = poses(&g["frames.trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, scorer.steps()).expect("whole trajectories");
+    let mut scores = vec![0.0; batch.len()];
+    scorer
+        .score_frames(&refs, batch, &mut scores)
+        .expect("scores frames");
+    (features, scores)
+}
+
+/// Spearman's ρ of two score vectors without ties.
+pub fn spearman(a: &[f64], b: &[f64]) -> f64 {
+    let rank = |v: &[f64]| {
+        let mut idx: Vec<usize> = (0..v.len()).collect();
+        idx.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
+        let mut r = vec![0.0; v.len()];
+        for (pos, &i) in idx.iter().enumerate() {
+            r[i] = pos as f64;
+        }
+        r
+    };
+    let (ra, rb) = (rank(a), rank(b));
+    let n = a.len() as f64;
+    let d2: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - y).powi(2)).sum();
+    1.0 - 6.0 * d2 / (n * (n * n - 1.0))
+}
+
 /// The largest |got − want| / max(1, |want|).
 pub fn max_err(got: &[f64], want: &[f32]) -> f64 {
     assert_eq!(got.len(), want.len(), "lengths differ");
