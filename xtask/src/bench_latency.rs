@@ -112,11 +112,12 @@ const HEADS: &[(&str, &str)] = &[
     ),
 ];
 
-/// The heads of the lockstep bench: the float32 heads and the bf16 DrivoR-size head.
+/// The heads of the lockstep bench: the float32 heads and the bf16 and int8 DrivoR-size heads.
 const FRAME_HEADS: &[(&str, &str)] = &[
     ("small", "small head, float32"),
     ("drivor", "DrivoR-size head, float32"),
     ("drivor_bf16", "DrivoR-size head, bfloat16 network"),
+    ("drivor_int8", "DrivoR-size head, int8 products"),
 ];
 
 /// Frames per call in the lockstep bench (benches/frames.rs of toad-scorer-torch).
@@ -673,7 +674,9 @@ fn report(root: &Path) -> Result<()> {
          ## Frames in lockstep (Optimizer::optimize_frames with a TorchScript scorer)\n\n\
          B frames optimised together, K = 5, M = 64, 16 proposals each: every iteration makes one\n\
          `forward_frames` call for all B × 64 samples. The bf16 head (fixtures/scorers/make_bf16.py)\n\
-         runs its network in bfloat16 and aggregates the scores in float32.\n\n{frames}\n\
+         runs its network in bfloat16 and aggregates the scores in float32; the int8 head\n\
+         (fixtures/scorers/make_int8.py) quantises every product's inputs per call, so its\n\
+         `forward_frames` runs the frames one by one (docs/scorer-contract.md).\n\n{frames}\n\
          {peer}\
          {choices}\
          {ablation}",

@@ -67,6 +67,14 @@ fn signature(root: &Path, lt: &Libtorch, caps: bool) -> Result<Signature> {
     Ok(Signature { line, output })
 }
 
+/// Whether MKL's verbose banner names the instruction set it runs in ("… (Intel(R) AVX2)
+/// enabled processors"), which it does only on the code paths it picks by instruction set.
+fn names_mkl_isa(output: &str) -> bool {
+    output
+        .lines()
+        .any(|l| l.starts_with("MKL_VERBOSE oneMKL") && l.contains("enabled processors"))
+}
+
 /// The value of `key=` in a signature line.
 fn field<'a>(line: &'a str, key: &str) -> &'a str {
     line.split_whitespace()
@@ -79,8 +87,15 @@ pub fn check_caps_take_effect(root: &Path, lt: &Libtorch) -> Result<()> {
     let native = signature(root, lt, false)?;
     let capped = signature(root, lt, true)?;
     let mkl = "Intel(R) Advanced Vector Extensions 2 (Intel(R) AVX2) enabled processors";
-    if !capped.output.contains(mkl) {
-        bail!("MKL_ENABLE_INSTRUCTIONS=AVX2 did not take effect (MKL_VERBOSE has no {mkl:?})");
+    if names_mkl_isa(&native.output) {
+        if !capped.output.contains(mkl) {
+            bail!("MKL_ENABLE_INSTRUCTIONS=AVX2 did not take effect (MKL_VERBOSE has no {mkl:?})");
+        }
+    } else {
+        // MKL names its instruction set only on the code paths it picks by one (Intel CPUs);
+        // elsewhere (an AMD EPYC showing AVX2 only, say) it prints a generic banner and the cap
+        // cannot be verified, nor has it anything above AVX2 to take away.
+        eprintln!("isa: MKL names no instruction set on this CPU; its cap is not verified");
     }
     if !capped.output.contains("isa:Intel AVX2") {
         bail!("ONEDNN_MAX_CPU_ISA=AVX2 did not take effect (ONEDNN_VERBOSE has no isa:Intel AVX2)");
@@ -96,4 +111,21 @@ pub fn check_caps_take_effect(root: &Path, lt: &Libtorch) -> Result<()> {
     eprintln!("isa: native   {}", native.line);
     eprintln!("isa: AVX2 cap {}", capped.line);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::names_mkl_isa;
+
+    #[test]
+    fn only_an_instruction_set_in_mkls_banner_makes_its_cap_checkable() {
+        let intel = "MKL_VERBOSE oneMKL 2024.0 Update 2 Product build 20240605 for Intel(R) 64 \
+                     architecture Intel(R) Advanced Vector Extensions 512 (Intel(R) AVX-512) \
+                     enabled processors, Lnx 2.00GHz lp64 gnu_thread";
+        let amd = "MKL_VERBOSE oneMKL 2024.0 Update 2 Product build 20240605 for Intel(R) 64 \
+                   architecture Intel(R) Architecture processors, Lnx 2.45GHz lp64 gnu_thread";
+        assert!(names_mkl_isa(&format!("x\n{intel}\ny")));
+        assert!(!names_mkl_isa(amd));
+        assert!(!names_mkl_isa("enabled processors, but not MKL's banner"));
+    }
 }

@@ -19,7 +19,12 @@ const PEER_HEADS: &[(&str, &str, &str)] = &[
         "DrivoR-size head, bfloat16 network",
         "bfloat16",
     ),
+    ("drivor_int8", "DrivoR-size head, int8 products", "int8"),
 ];
+
+/// Precisions without a roofline: PyTorch's flop counter does not see quantised products, so
+/// a head computing in them has no FLOP count to set against a rate.
+const NO_ROOFLINE: &[&str] = &["int8"];
 
 /// The peer head's description and network precision.
 fn peer_head(name: &str) -> (&str, &str) {
@@ -182,6 +187,9 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
         }
         let head = c["head"].as_str().unwrap_or_default();
         let (what, dtype) = peer_head(head);
+        if NO_ROOFLINE.contains(&dtype) {
+            continue;
+        }
         let frames = field(c, "frames")?;
         let rows = 64.0 * frames;
         let peak = roofline_rate(roofline, dtype, rows)?;
@@ -200,6 +208,15 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
             flops * 1e-9,
             human(t * 1e9),
         )?;
+    }
+    if calls
+        .iter()
+        .any(|c| NO_ROOFLINE.contains(&peer_head(c["head"].as_str().unwrap_or_default()).1))
+    {
+        s.push_str(
+            "\nThe int8 head has no row: PyTorch's flop counter does not count quantised products, \
+             and no int8 rate is measured.\n",
+        );
     }
     s.push('\n');
     s.push_str(&moonshot_floor(calls, cells, roofline)?);
@@ -393,6 +410,26 @@ mod tests {
             !peer_section(&drivor)
                 .unwrap()
                 .contains("picks on this machine")
+        );
+        // The int8 head has no roofline row (its products are not counted), and says why.
+        let mut with_int8 = drivor.clone();
+        with_int8["calls"]
+            .as_array_mut()
+            .unwrap()
+            .push(serde_json::json!(
+                {"head": "drivor_int8", "frames": 1, "trajectories": 64, "forward_s": 0.002,
+                 "flops": 3.0e7}
+            ));
+        let s = peer_section(&with_int8).unwrap();
+        assert!(
+            !s.contains("| DrivoR-size head, int8 products | 1 |"),
+            "{s}"
+        );
+        assert!(s.contains("The int8 head has no row"), "{s}");
+        assert!(
+            !peer_section(&drivor)
+                .unwrap()
+                .contains("The int8 head has no row")
         );
         // A head the machine could not load is named, with the reason, and has no rows.
         let mut without_bf16 = drivor.clone();

@@ -8,7 +8,7 @@
 //!
 //! Run through `cargo xtask bench-latency`, which provides the Python (target/torch-venv, with
 //! the PyTorch that matches libtorch) and libtorch: `TOAD_PEER_PYTHON=<python>` is required.
-//! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_bf16`; `none` is a scorer that returns 0,
+//! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_bf16,drivor_int8`; `none` is a scorer that returns 0,
 //! the search work alone) picks the heads and
 //! Then, per head, its calls timed alone (no search around them) with PyTorch's FLOP count of each,
 //! and the machine's float32 and bfloat16 matmul rates at the head's shapes (its roofline).
@@ -350,7 +350,7 @@ fn main() {
         std::process::exit(2)
     });
     let heads = std::env::var("TOAD_PEER_HEADS")
-        .unwrap_or_else(|_| format!("{ZERO_HEAD},small,drivor,drivor_bf16"));
+        .unwrap_or_else(|_| format!("{ZERO_HEAD},small,drivor,drivor_bf16,drivor_int8"));
     let budget: f64 = std::env::var("TOAD_PEER_BUDGET_S")
         .map(|s| s.parse().expect("TOAD_PEER_BUDGET_S: seconds"))
         .unwrap_or(20.0);
