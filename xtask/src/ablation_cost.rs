@@ -1,4 +1,4 @@
-//! docs/performance.md's section on what `cargo xtask ablate` costs, generated from the committed
+//! The performance page's section on what `cargo xtask ablate` costs, generated from the committed
 //! run: its closing line (machine, wall time) and its per-scene records (the optimiser's time per
 //! frame), with how the work divides over `--shard i/n`. `cargo xtask ablate` refreshes the
 //! section after writing its page; `cargo xtask bench-latency` writes it with the rest.

@@ -1,6 +1,6 @@
 //! `cargo xtask bench-latency`: runs the criterion benchmarks of the search, the scorer bridge
 //! and the benchmark's scoring, and writes their figures, with the machine they ran on, into
-//! docs/performance.md.
+//! the performance page of that machine's CPU kind ([`performance_doc`]).
 
 use std::fmt::Write as _;
 use std::fs;
@@ -238,7 +238,7 @@ const CHOICES: &[Choice] = &[
 /// Heading of the library-choice section, which `--libraries-only` replaces in place.
 const CHOICES_HEADING: &str = "## Library choices (dense solves, polygon index, the SIMD pass)";
 
-/// Runs the benches and regenerates docs/performance.md.
+/// Runs the benches and regenerates this CPU kind's performance page.
 pub fn bench_latency(root: &Path, quick: bool, report_only: bool) -> Result<()> {
     if !report_only {
         run_benches(root, quick)?;
@@ -247,7 +247,7 @@ pub fn bench_latency(root: &Path, quick: bool, report_only: bool) -> Result<()> 
     report(root)
 }
 
-/// Runs only the library-choice benches and rewrites their section of docs/performance.md,
+/// Runs only the library-choice benches and rewrites their section of this CPU kind's page,
 /// leaving the rest of the document as the last full run wrote it.
 pub fn libraries_only(root: &Path, quick: bool) -> Result<()> {
     run_choice_benches(root, quick)?;
@@ -435,7 +435,7 @@ fn closed_loop_section(root: &Path) -> Result<String> {
     ))
 }
 
-/// Runs only the closed-loop benches and rewrites only their section of docs/performance.md,
+/// Runs only the closed-loop benches and rewrites only their section of this CPU kind's page,
 /// leaving the rest as the last full run wrote it.
 pub fn closed_loop_only(root: &Path, quick: bool) -> Result<()> {
     let mut cmd = cargo(root);
@@ -462,7 +462,7 @@ pub fn closed_loop_only(root: &Path, quick: bool) -> Result<()> {
 pub(crate) const PEER_HEADING: &str =
     "## Side by side with a PyTorch loop (the reference's semantics)";
 
-/// Runs only the PyTorch peer bench and rewrites only its section of docs/performance.md (with
+/// Runs only the PyTorch peer bench and rewrites only its section of this CPU kind's page (with
 /// its subsections), leaving the rest as the last full run wrote it.
 pub fn peer_only(root: &Path, quick: bool) -> Result<()> {
     run_peer_bench(root, quick)?;

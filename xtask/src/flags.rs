@@ -23,7 +23,7 @@ pub enum Cmd {
     /// docs/results/ablation.md with its per-scene records, docs/results/ablation.csv and
     /// ablation.jsonl (one line per table, row and scene; the page is computed from them), its
     /// figures next to it (ablation_sweeps, ablation_cost, cem_evolution; .svg and .png) and the
-    /// run's cost section of docs/performance.md, then the closed-loop table
+    /// run's cost section of this CPU kind's performance page, then the closed-loop table
     /// (docs/results/closed_loop.md, as `cargo xtask closed-loop`); libtorch is installed under
     /// target/ on first use. About 35–45 minutes at 140 test scenes per split on 2 cores (the
     /// ablation twice with --isa-check). With --shard i/n it runs only scene k with
@@ -110,26 +110,28 @@ pub enum Cmd {
     /// Runs the latency benchmarks (criterion: the search, the deadline grid quiet and under load,
     /// toad-sim's scoring, the TorchScript heads, the lockstep frames; then the search side by
     /// side with a PyTorch loop of the reference's semantics on the same heads, in
-    /// target/torch-venv, installed on first use) and regenerates docs/performance.md from
-    /// target/criterion; about half an hour on 2 cores (the machine should be otherwise idle).
+    /// target/torch-venv, installed on first use) and regenerates this CPU kind's performance
+    /// page from target/criterion (docs/performance.md with AMX, docs/performance-avx2.md on a
+    /// CPU without AVX-512, …; each links the others); about half an hour on 2 cores (the
+    /// machine should be otherwise idle). A head this CPU cannot run is reported as not run.
     BenchLatency {
         /// Shorter measurement (noisier figures).
         #[arg(long)]
         quick: bool,
-        /// Only regenerate docs/performance.md from the last results.
+        /// Only regenerate this CPU kind's page from the last results.
         #[arg(long)]
         report_only: bool,
         /// Run only the library-choice benches (solvers, polygon index; about 1 minute) and
-        /// rewrite only their section of docs/performance.md.
+        /// rewrite only their section of this CPU kind's page.
         #[arg(long, conflicts_with = "report_only")]
         libraries_only: bool,
         /// Run only the side-by-side bench against the PyTorch loop (about 4 minutes on 2 cores;
         /// installs target/torch-venv on first use) and rewrite only its section of
-        /// docs/performance.md, e.g. to measure the other CPU kind.
+        /// this CPU kind's page.
         #[arg(long, conflicts_with_all = ["report_only", "libraries_only"])]
         peer_only: bool,
         /// Run only the closed-loop episode benches (about 1 minute) and rewrite only their
-        /// section of docs/performance.md.
+        /// section of this CPU kind's page.
         #[arg(long, conflicts_with_all = ["report_only", "libraries_only", "peer_only"])]
         closed_loop_only: bool,
     },

@@ -1,4 +1,4 @@
-//! The side-by-side section of docs/performance.md, rendered from the peer bench's summary
+//! The side-by-side section of the performance pages, rendered from the peer bench's summary
 //! (toad-scorer-torch's benches/peer.rs): the Rust/PyTorch table, where the time goes, each
 //! head call against the roofline, the K = 5, B = 1 floors, and the export `select_fastest`
 //! picks.
