@@ -25,7 +25,7 @@ struct Frame {
 
 /// The section, from docs/results/ablation.{md,jsonl}; a line saying what is missing when the
 /// committed page has no records beside it.
-pub fn section(root: &Path) -> Result<String> {
+fn section(root: &Path) -> Result<String> {
     let page = root.join("docs/results/ablation.md");
     let records = root.join("docs/results/ablation.jsonl");
     let mut out = format!("{HEADING}\n\n");
@@ -37,17 +37,22 @@ pub fn section(root: &Path) -> Result<String> {
         )?;
         return Ok(out);
     }
-    let text = fs::read_to_string(&page)?;
-    let closing = text
-        .lines()
-        .rev()
-        .find(|l| l.starts_with("Machine: "))
-        .unwrap_or("")
-        .to_string();
+    let closing = closing_line(root);
     let wall = wall_seconds(&closing);
     let frames = read_frames(&records)?;
     render(&mut out, &closing, wall, &frames)?;
     Ok(out)
+}
+
+/// The committed ablation page's closing "Machine: …" line (empty when there is none).
+fn closing_line(root: &Path) -> String {
+    fs::read_to_string(root.join("docs/results/ablation.md"))
+        .unwrap_or_default()
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("Machine: "))
+        .unwrap_or("")
+        .to_string()
 }
 
 /// "… Wall time of the whole run: 1827 s." → 1827.
@@ -170,14 +175,7 @@ fn render(out: &mut String, closing: &str, wall: Option<f64>, frames: &[Frame]) 
 /// The section for the performance page of CPU kind `kind`: the full section when the committed
 /// run was made on that kind, else a line pointing to the page that has it.
 pub fn section_for_kind(root: &Path, kind: &str) -> Result<String> {
-    let page = root.join("docs/results/ablation.md");
-    let closing = fs::read_to_string(&page)
-        .unwrap_or_default()
-        .lines()
-        .rev()
-        .find(|l| l.starts_with("Machine: "))
-        .unwrap_or("")
-        .to_string();
+    let closing = closing_line(root);
     if closing.is_empty() || closing.contains(&format!("({kind})")) {
         return section(root);
     }

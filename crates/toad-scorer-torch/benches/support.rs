@@ -47,15 +47,16 @@ pub fn try_load(head: &str, frames: usize) -> Result<(TorchScorer, Vec<TorchFeat
     let mut scorer = TorchScorer::options()
         .intra_op_threads(2)
         .load(fixture(&format!("{head}.pt")))
-        .map_err(|e| first_line(&e.to_string()))?;
+        .map_err(|e| load_failure(&e.to_string()))?;
     let features = (0..frames)
         .map(|_| scorer.encode(&observation).expect("encodes"))
         .collect();
     Ok((scorer, features))
 }
 
-/// The first line of an error message, whose later lines hold libtorch's backtrace.
-fn first_line(message: &str) -> String {
+/// A load error's first line and the TorchScript interpreter's reason, without libtorch's
+/// traceback and backtrace lines.
+fn load_failure(message: &str) -> String {
     let line = message.lines().next().unwrap_or_default();
     // The TorchScript interpreter's own reason is on the line after its traceback.
     match message.lines().find(|l| l.starts_with("RuntimeError: ")) {

@@ -4,7 +4,7 @@
 mod common;
 
 use common::{
-    Arch, fixture, golden, golden_frames_scores, log_pdms_tolerance, observation,
+    Arch, fixture, golden, golden_frames_scores, golden_scores, log_pdms_tolerance, observation,
     perturb_first_trajectory_layer, poses, spearman, values, worst,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
@@ -142,17 +142,10 @@ fn the_bf16_head_ranks_like_the_float32_head() {
     // Same seed, same weights: on the bf16 head's golden inputs the two heads' scores must
     // agree in order (Spearman's rank correlation computed here, independently of the export).
     let g = golden("drivor_bf16");
-    let obs = observation(&g, "observation.");
-    let traj = poses(&g["trajectories"]);
-    let rate = |name: &str| {
-        let mut scorer = TorchScorer::load(fixture(name)).expect("loads");
-        let features = scorer.encode(&obs).expect("encodes");
-        let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
-        let mut scores = vec![0.0; batch.len()];
-        scorer.score(&features, batch, &mut scores).unwrap();
-        scores
-    };
-    let (exact, approx) = (rate("drivor.pt"), rate("drivor_bf16.pt"));
+    let (exact, approx) = (
+        golden_scores("drivor.pt", &g),
+        golden_scores("drivor_bf16.pt", &g),
+    );
     let spearman = spearman(&exact, &approx);
     assert!(spearman > 0.95, "Spearman {spearman}");
     assert_ne!(exact, approx, "the bf16 head must actually compute in bf16");

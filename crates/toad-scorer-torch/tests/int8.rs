@@ -4,25 +4,18 @@
 
 mod common;
 
-use common::{fixture, golden, golden_frames_scores, observation, poses, spearman, values};
-use toad_reward::{Scorer, TrajectoryBatch};
+use common::{
+    fixture, golden, golden_frames_scores, golden_scores, observation, poses, spearman, values,
+};
+use toad_reward::TrajectoryBatch;
 use toad_scorer_torch::{SelectOptions, TorchScorer, Variant, select_fastest};
 
-/// Scores of `file` on the golden's single frame.
-fn scores_of(file: &str, g: &std::collections::HashMap<String, tch::Tensor>) -> Vec<f64> {
-    let mut scorer = TorchScorer::load(fixture(file)).expect("loads");
-    let features = scorer
-        .encode(&observation(g, "observation."))
-        .expect("encodes");
-    let traj = poses(&g["trajectories"]);
-    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
-    let mut scores = vec![0.0; batch.len()];
-    scorer.score(&features, batch, &mut scores).expect("scores");
-    scores
-}
-
 fn rms(a: &[f64], b: &[f32]) -> f64 {
-    let sum: f64 = a.iter().zip(b).map(|(x, &y)| (x - y as f64).powi(2)).sum();
+    let sum: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, &y)| (x - f64::from(y)).powi(2))
+        .sum();
     (sum / a.len() as f64).sqrt()
 }
 
@@ -35,12 +28,11 @@ fn rms(a: &[f64], b: &[f32]) -> f64 {
 /// every later product, so the bound is that measured sensitivity with a quarter's margin. It
 /// must stay below the whole quantisation error, or the test could not tell int8 from float32.
 fn bound(g: &std::collections::HashMap<String, tch::Tensor>) -> (f64, f64) {
-    let want = values(&g["scores"]);
     let reference: Vec<f64> = values(&g["reference_scores"])
-        .iter()
-        .map(|&x| x as f64)
+        .into_iter()
+        .map(f64::from)
         .collect();
-    let quantisation = rms(&reference, &want);
+    let quantisation = rms(&reference, &values(&g["scores"]));
     let sensitivity = values(&g["last_bit_sensitivity"])[0] as f64;
     let share = 1.25 * sensitivity;
     assert!(
@@ -56,7 +48,7 @@ fn the_int8_head_reproduces_its_golden_outputs() {
     let g = golden("drivor_int8");
     let want = values(&g["scores"]);
     let (bound, quantisation) = bound(&g);
-    let scores = scores_of("drivor_int8.pt", &g);
+    let scores = golden_scores("drivor_int8.pt", &g);
     let off = rms(&scores, &want);
     eprintln!(
         "int8: RMS off the golden {off:.3e}, quantisation error's RMS {quantisation:.3e} \
@@ -88,7 +80,7 @@ fn the_tolerance_tells_int8_from_float32() {
     let g = golden("drivor_int8");
     let want = values(&g["scores"]);
     let (bound, _) = bound(&g);
-    let exact = scores_of("drivor.pt", &g);
+    let exact = golden_scores("drivor.pt", &g);
     let off = rms(&exact, &want);
     assert!(
         off > bound,
@@ -99,8 +91,8 @@ fn the_tolerance_tells_int8_from_float32() {
 #[test]
 fn the_int8_head_ranks_like_the_float32_head() {
     let g = golden("drivor_int8");
-    let exact = scores_of("drivor.pt", &g);
-    let approx = scores_of("drivor_int8.pt", &g);
+    let exact = golden_scores("drivor.pt", &g);
+    let approx = golden_scores("drivor_int8.pt", &g);
     assert_ne!(exact, approx, "the int8 head must actually compute in int8");
     let rho = spearman(&exact, &approx);
     eprintln!("int8: Spearman against float32 {rho:.4}");
@@ -111,14 +103,16 @@ fn the_int8_head_ranks_like_the_float32_head() {
 fn select_fastest_measures_the_int8_export_like_any_other() {
     let g = golden("drivor_int8");
     let load = |file: &str| TorchScorer::load(fixture(file)).expect("loads");
-    let variants = vec![
-        Variant::new("float32", load("drivor.pt")),
-        Variant::new("int8", load("drivor_int8.pt")),
-    ];
+    let variants = || {
+        vec![
+            Variant::new("float32", load("drivor.pt")),
+            Variant::new("int8", load("drivor_int8.pt")),
+        ]
+    };
     let traj = poses(&g["trajectories"]);
     let batch = TrajectoryBatch::new(&traj, 8).unwrap();
     let selection = select_fastest(
-        variants,
+        variants(),
         &observation(&g, "observation."),
         batch,
         &SelectOptions::default().rounds(3),
@@ -129,12 +123,8 @@ fn select_fastest_measures_the_int8_export_like_any_other() {
     assert!(int8.agreement >= 0.99 && int8.agreement < 1.0, "{int8:?}");
     assert!(int8.accepted);
     // With the bound above int8's agreement it is refused, whatever its speed.
-    let variants = vec![
-        Variant::new("float32", load("drivor.pt")),
-        Variant::new("int8", load("drivor_int8.pt")),
-    ];
     let strict = select_fastest(
-        variants,
+        variants(),
         &observation(&g, "observation."),
         batch,
         &SelectOptions::default()

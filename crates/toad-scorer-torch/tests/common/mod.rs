@@ -47,6 +47,20 @@ pub fn observation(g: &HashMap<String, Tensor>, prefix: &str) -> Vec<Tensor> {
         .collect()
 }
 
+/// The scores `fixture(file)` gives the golden's single frame (`observation.*`, `trajectories`).
+pub fn golden_scores(file: &str, g: &HashMap<String, Tensor>) -> Vec<f64> {
+    use toad_reward::{Scorer, TrajectoryBatch};
+    let mut scorer = TorchScorer::load(fixture(file)).expect("loads");
+    let features = scorer
+        .encode(&observation(g, "observation."))
+        .expect("encodes");
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, scorer.steps()).expect("whole trajectories");
+    let mut scores = vec![0.0; batch.len()];
+    scorer.score(&features, batch, &mut scores).expect("scores");
+    scores
+}
+
 /// The golden's multi-frame call, scored with `scorer`: its frames' features (each encoded from
 /// `frames.observation.<b>.`) and its scores of `frames.trajectories` in one `score_frames`.
 pub fn golden_frames_scores(
