@@ -525,18 +525,25 @@ struct Follower<'a> {
     pos: Vec2,
     forward: Vec2,
     lookahead: f64,
+    /// A squared distance beyond which the chord is certainly farther than `lookahead`: lead_gap
+    /// rejects such boxes without the square root, with the same answer.
+    far_squared: f64,
     /// Its arc length on the path (m).
     s: f64,
 }
 
 impl<'a> Follower<'a> {
     fn new(path: &'a ReactivePath, me: &Agent, here: AgentState, pr: Progress) -> Follower<'a> {
+        let lookahead = LOOKAHEAD.max(LOOKAHEAD_TIME * pr.v);
         Follower {
             path,
             half_length: 0.5 * me.length,
             pos: Vec2::new(here.x, here.y),
             forward: Vec2::from_angle(here.heading),
-            lookahead: LOOKAHEAD.max(LOOKAHEAD_TIME * pr.v),
+            lookahead,
+            // fl(√d²) > lookahead whenever d² exceeds lookahead² by a relative 1e-12, far above
+            // the few roundings of either side.
+            far_squared: lookahead * lookahead * (1.0 + 1e-12),
             s: pr.s,
         }
     }
@@ -544,19 +551,31 @@ impl<'a> Follower<'a> {
     /// The gap to box `b` and `b`'s speed along the path, when `b` is ahead on the path within
     /// the look-ahead and overlaps the agent's lane.
     fn lead_gap(&self, b: &Body) -> Option<(f64, f64)> {
+        // The cheap rejections first, each one the exact test's answer: behind, then far by
+        // the squared distance, then far by the chord itself.
         let d = b.center - self.pos;
+        if d.dot(self.forward) <= 0.0 || d.norm2() > self.far_squared {
+            return None;
+        }
         let chord = d.norm();
-        if chord > self.lookahead || d.dot(self.forward) <= 0.0 {
+        if chord > self.lookahead {
             return None;
         }
         let (s_b, lat, dir) = self.path.project_ahead(self.s, chord, b.center);
         if s_b <= self.s || s_b - self.s > self.lookahead {
             return None;
         }
+        // `across` below is at most the half width plus the half length: a box beyond that
+        // from the lane fails the lane test whatever its heading (floating-point addition is
+        // monotonic), so the angles are not computed for it.
+        let half_lane = 0.5 * self.path.params.lane_width;
+        if lat.abs() > half_lane + (b.half_width + b.half_length) * (1.0 + 1e-12) {
+            return None;
+        }
         let rel = b.heading - dir.y.atan2(dir.x);
         let (c, s) = (rel.cos().abs(), rel.sin().abs());
         let across = b.half_width * c + b.half_length * s;
-        if lat.abs() > 0.5 * self.path.params.lane_width + across {
+        if lat.abs() > half_lane + across {
             return None;
         }
         let along = b.half_length * c + b.half_width * s;
@@ -605,5 +624,115 @@ impl<'a> Follower<'a> {
                 || q.agent == self.path.agent
                 || (leader != Some(body) && !nearer(&scratch.bodies[body]))
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::AgentClass;
+    use proptest::prelude::*;
+
+    /// The test of `lead_gap` before its early rejections, kept as the reference they must
+    /// agree with.
+    fn lead_gap_reference(f: &Follower, b: &Body) -> Option<(f64, f64)> {
+        let d = b.center - f.pos;
+        let chord = d.norm();
+        if chord > f.lookahead || d.dot(f.forward) <= 0.0 {
+            return None;
+        }
+        let (s_b, lat, dir) = f.path.project_ahead(f.s, chord, b.center);
+        if s_b <= f.s || s_b - f.s > f.lookahead {
+            return None;
+        }
+        let rel = b.heading - dir.y.atan2(dir.x);
+        let (c, s) = (rel.cos().abs(), rel.sin().abs());
+        let across = b.half_width * c + b.half_length * s;
+        if lat.abs() > 0.5 * f.path.params.lane_width + across {
+            return None;
+        }
+        let along = b.half_length * c + b.half_width * s;
+        Some((s_b - f.s - along - f.half_length, b.speed * rel.cos()))
+    }
+
+    /// An agent on a gentle left curve at `speed`.
+    fn curving_agent(speed: f64, curvature: f64) -> Agent {
+        let states = (0..AGENT_STEPS)
+            .map(|k| {
+                let s = speed * k as f64 * SCENE_DT;
+                let heading = curvature * s;
+                let (x, y) = if curvature.abs() < 1e-9 {
+                    (s, 0.0)
+                } else {
+                    (heading.sin() / curvature, (1.0 - heading.cos()) / curvature)
+                };
+                AgentState {
+                    x,
+                    y,
+                    heading,
+                    speed,
+                }
+            })
+            .collect();
+        Agent {
+            id: 1,
+            class: AgentClass::Vehicle,
+            length: 4.8,
+            width: 1.9,
+            states,
+            reaction: Reaction::Idm(IdmReaction::follower(3.5)),
+            past: Vec::new(),
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+
+        /// The early rejections never change the answer, also for boxes placed right at the
+        /// look-ahead distance and right at the lane test's bound.
+        #[test]
+        fn early_rejections_give_the_reference_answer(
+            speed in 0.0f64..35.0,
+            curvature in -0.02f64..0.02,
+            step in 0usize..40,
+            place in 0u8..3,
+            along in -10.0f64..90.0,
+            lateral in -8.0f64..8.0,
+            hair in -1.0f64..1.0,
+            hair_exponent in 9i32..16,
+            heading in -3.2f64..3.2,
+            half_length in 0.2f64..8.0,
+            half_width in 0.2f64..1.5,
+        ) {
+            // A relative offset from 1e-9 down to below the rounding of a double.
+            let tiny = hair * 10f64.powi(-hair_exponent);
+            let agent = curving_agent(speed, curvature);
+            let path = ReactivePath::of(0, &agent).unwrap();
+            let here = agent.states[step];
+            let progress = Progress { s: path.arc_at(step), v: speed, on_replay: true };
+            let f = Follower::new(&path, &agent, here, progress);
+            let forward = Vec2::from_angle(here.heading);
+            let left = forward.perp();
+            let pos = Vec2::new(here.x, here.y);
+            let center = match place {
+                // Anywhere around.
+                0 => pos + forward * along + left * lateral,
+                // At the look-ahead distance, a hair inside or outside.
+                1 => pos + Vec2::from_angle(here.heading + lateral * 0.05) * f.lookahead * (1.0 + tiny),
+                // Beside the path at the lane test's bound, a hair inside or outside.
+                _ => {
+                    let bound = 0.5 * path.params.lane_width + half_width + half_length;
+                    let sign = if lateral < 0.0 { -1.0 } else { 1.0 };
+                    pos + forward * along.abs() + left * (sign * bound * (1.0 + tiny))
+                }
+            };
+            let b = Body { center, heading, speed: 10.0, half_length, half_width };
+            let ours = f.lead_gap(&b);
+            let reference = lead_gap_reference(&f, &b);
+            prop_assert_eq!(
+                ours.map(|(g, v)| (g.to_bits(), v.to_bits())),
+                reference.map(|(g, v)| (g.to_bits(), v.to_bits()))
+            );
+        }
     }
 }
