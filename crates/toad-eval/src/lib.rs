@@ -12,6 +12,7 @@ pub mod closed_loop;
 pub mod inverse;
 mod learned;
 pub mod plot;
+pub mod predicted;
 mod quality;
 mod reference;
 pub mod reward_quality;

@@ -486,10 +486,14 @@ fn reward_quality(
     command: &str,
     machine: &str,
 ) -> Result<toad_eval::reward_quality::Rendered> {
-    let others = if with_learned {
+    let mut others = if with_learned {
         toad_eval::sources::all_learned(root)
     } else {
         Vec::new()
     };
+    // The perceived world needs no libtorch: it is on the curve in every run.
+    others.extend(
+        toad_eval::predicted::Motion::ALL.map(toad_eval::reward_quality::RewardSource::predicted),
+    );
     toad_eval::reward_quality::run(root, config, others, command, machine)
 }

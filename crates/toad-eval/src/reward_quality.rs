@@ -14,7 +14,10 @@
 //!   paired difference, result − τ_base, of the true metric (×100) with its standard error.
 //!
 //! The rewards are the synthetic ones of [`crate::synthetic`] on a grid of σ, and any list of
-//! other scorers the caller passes as [`RewardSource`]s (the learned scorers, ensembles, …).
+//! other scorers the caller passes as [`RewardSource`]s (the learned scorers, ensembles, …, and
+//! the perceived world of [`crate::predicted`], [`RewardSource::predicted`]: the exact metric
+//! with the agents predicted from the observation, the reference for what a scorer reading only
+//! the observation can rank).
 //!
 //! [`IMITATION_PROPOSALS`]: crate::ablate::IMITATION_PROPOSALS
 //! [`PLANNER_SEED`]: crate::ablate::PLANNER_SEED

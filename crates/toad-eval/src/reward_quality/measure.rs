@@ -32,8 +32,22 @@ pub(crate) struct SceneOutcome {
     pub result: f64,
     /// Whether TOAD replaced τ_base.
     pub changed: bool,
+    /// Share of distinct reward values among the search's samples (a step-like reward scores
+    /// many samples alike).
+    pub distinct: f64,
     /// The optimiser's wall time (ms).
     pub millis: f64,
+}
+
+/// The share of distinct values in `scores` (bit patterns; 1 for an empty list).
+pub(crate) fn distinct_share(scores: &[f64]) -> f64 {
+    if scores.is_empty() {
+        return 1.0;
+    }
+    let mut bits: Vec<u64> = scores.iter().map(|s| s.to_bits()).collect();
+    bits.sort_unstable();
+    bits.dedup();
+    bits.len() as f64 / scores.len() as f64
 }
 
 /// Runs TOAD with `scorer` on one scene from `proposals`, recording every sample it scores.
@@ -71,6 +85,7 @@ pub(crate) fn search_scene(
         base: true_metric(scene, proposals.base_trajectory().poses(), metric)?,
         result: true_metric(scene, outcome.trajectory.poses(), metric)?,
         changed: outcome.choice != Choice::Base,
+        distinct: distinct_share(&recording.scores),
         millis,
     })
 }
@@ -218,6 +233,8 @@ pub struct PlannerSummary {
     pub gain_se: f64,
     /// Share of scenes where TOAD replaced τ_base.
     pub changed: f64,
+    /// Mean per-scene share of distinct reward values among the own-search samples.
+    pub distinct: f64,
     /// Mean optimiser time (ms / frame).
     pub millis: f64,
 }
@@ -237,6 +254,7 @@ pub(crate) fn summarise(outcomes: &[SceneOutcome]) -> PlannerSummary {
         gain,
         gain_se,
         changed: outcomes.iter().filter(|o| o.changed).count() as f64 / n,
+        distinct: outcomes.iter().map(|o| o.distinct).sum::<f64>() / n,
         millis: outcomes.iter().map(|o| o.millis).sum::<f64>() / n,
     }
 }

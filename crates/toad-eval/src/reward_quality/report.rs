@@ -107,7 +107,7 @@ impl RewardQuality {
                 let marked = self
                     .points
                     .iter()
-                    .filter(|p| p.class == RewardClass::Other)
+                    .filter(|p| p.class.is_labelled())
                     .map(|p| {
                         let s = p.planner(planner);
                         Marker {
@@ -180,11 +180,31 @@ impl RewardQuality {
              it scored is recorded. **ρ**: mean per-scene Spearman between the reward and the \
              true metric on those own-search samples; **error s.d.**: mean per-scene s.d. of \
              reward − truth on them (for the smooth error about σ times g's spread within one \
-             search, below 1); **gain**: mean paired difference TOAD result − τ_base of the true \
+             search, below 1); **distinct scores**: the mean per-scene share of distinct values among \
+             the reward's scores of those samples (a step-like reward, such as the exact metric \
+             with its 0/1 terms, scores many alike); **gain**: mean paired difference TOAD result − τ_base of the true \
              metric ×100, ± its standard error. The error fields are seeded with {} and are the \
              same at every σ.\n",
             c.scenes, c.subset, c.toad.iterations, c.toad.samples, c.toad.elites, c.seed
         )?;
+        if self
+            .points
+            .iter()
+            .any(|p| p.class == RewardClass::Predicted)
+        {
+            writeln!(
+                out,
+                "Rows of the **perceived world** (\"perceived agents at …\") are an oracle of what \
+                 the observation allows: the exact metric, computed on the scene with its agents \
+                 replaced by the perceived ones (the boxes the learned scorers see, noise and \
+                 misses included, perceived with the planners' seed) moving by a simple motion \
+                 model, and replayed whatever the ego does. Its only error is the agents' \
+                 prediction, so its ρ estimates the ranking a scorer that reads only the \
+                 observation can reach with that model (a network may learn better priors; it \
+                 also reads the metric's own rules and the expert, so it is a reference, not a \
+                 scorer). See `toad_eval::predicted`.\n"
+            )?;
+        }
         match &links.png {
             Some(png) => writeln!(
                 out,
@@ -206,13 +226,14 @@ impl RewardQuality {
             writeln!(out, "**{split:?}-like split ({metric})**\n")?;
             writeln!(
                 out,
-                "| reward | error | σ | ρ (imitation) | error s.d. | τ_base (imitation) | gain (imitation) | changed | ρ (single) | τ_base (single) | gain (single) | ms / frame |"
+                "| reward | error | σ | ρ (imitation) | error s.d. | distinct scores | τ_base (imitation) | gain (imitation) | changed | ρ (single) | τ_base (single) | gain (single) | ms / frame |"
             )?;
-            writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|")?;
+            writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|---|")?;
             for p in points {
                 let (kind, sigma) = match p.class {
                     RewardClass::Synthetic { kind, sigma } => (kind.label(), format!("{sigma}")),
                     RewardClass::Other => ("learned", "–".into()),
+                    RewardClass::Predicted => ("perceived world", "–".into()),
                 };
                 let (im, si) = (
                     p.planner(PlannerKind::Imitation),
@@ -220,10 +241,11 @@ impl RewardQuality {
                 );
                 writeln!(
                     out,
-                    "| {} | {kind} | {sigma} | {:.3} | {:.1} | {:.1} | {:+.2} ± {:.2} | {:.0} % | {:.3} | {:.1} | {:+.2} ± {:.2} | {:.1} |",
+                    "| {} | {kind} | {sigma} | {:.3} | {:.1} | {:.0} % | {:.1} | {:+.2} ± {:.2} | {:.0} % | {:.3} | {:.1} | {:+.2} ± {:.2} | {:.1} |",
                     p.name,
                     im.rho,
                     100.0 * im.error_sd,
+                    100.0 * im.distinct,
                     100.0 * im.base,
                     100.0 * im.gain,
                     100.0 * im.gain_se,
@@ -280,7 +302,7 @@ impl RewardQuality {
             for p in self
                 .points
                 .iter()
-                .filter(|p| p.split == split && p.class == RewardClass::Other)
+                .filter(|p| p.split == split && p.class.is_labelled())
             {
                 let s = p.planner(PlannerKind::Imitation);
                 let predicted = |kind| {
@@ -301,8 +323,93 @@ impl RewardQuality {
                     predicted(ErrorKind::Iid)
                 )?;
             }
+            self.step_reading(out, split)?;
         }
         writeln!(out)?;
+        Ok(())
+    }
+
+    /// Readings about a step-like reward (imitation planner): whether a small smooth error
+    /// gained more than the exact metric (whose samples mostly tie), and how the perceived
+    /// world's ρ and gain compare with the learned scorers'.
+    fn step_reading(&self, out: &mut String, split: Split) -> Result<()> {
+        let metric = metric_name(metric_of(split).0);
+        let smooth = curve(self, split, ErrorKind::Smooth, PlannerKind::Imitation);
+        if let (Some(exact), Some(best)) = (
+            smooth.first().filter(|p| p[0] == 0.0),
+            smooth.iter().skip(1).max_by(|a, b| a[2].total_cmp(&b[2])),
+        ) && best[2] > exact[2]
+        {
+            let exact_distinct = self
+                .points
+                .iter()
+                .find(|p| {
+                    p.split == split
+                        && p.class
+                            == RewardClass::Synthetic {
+                                kind: ErrorKind::Smooth,
+                                sigma: 0.0,
+                            }
+                })
+                .map_or(f64::NAN, |p| p.planner(PlannerKind::Imitation).distinct);
+            writeln!(
+                out,
+                "- {metric}: the smooth error's best gain, {:+.2} at σ = {} (ρ {:.3}), is above \
+                 the exact metric's {:+.2}. The exact metric gives only {:.0} % of its own \
+                 search's samples distinct scores, so the elites are largely ties and their mean \
+                 has little to follow; a small smooth error orders them.",
+                100.0 * best[2],
+                best[0],
+                best[1],
+                100.0 * exact[2],
+                100.0 * exact_distinct
+            )?;
+        }
+        let learned: Vec<&Point> = self
+            .points
+            .iter()
+            .filter(|p| p.split == split && p.class == RewardClass::Other)
+            .collect();
+        let best_learned = learned.iter().max_by(|a, b| {
+            let (a, b) = (
+                a.planner(PlannerKind::Imitation),
+                b.planner(PlannerKind::Imitation),
+            );
+            a.gain.total_cmp(&b.gain)
+        });
+        for p in self
+            .points
+            .iter()
+            .filter(|p| p.split == split && p.class == RewardClass::Predicted)
+        {
+            let Some(q) = best_learned else { continue };
+            let (s, t) = (
+                p.planner(PlannerKind::Imitation),
+                q.planner(PlannerKind::Imitation),
+            );
+            let verdict = if s.rho > t.rho && s.gain < t.gain {
+                "a higher ρ on own-search samples did not give a higher gain"
+            } else if s.rho > t.rho {
+                "the higher ρ came with the higher gain"
+            } else {
+                "the learned scorer ranks at least as well"
+            };
+            writeln!(
+                out,
+                "- {metric}: {} ranks at ρ {:.3} and gains {:+.2} ± {:.2} ({:.0} % distinct \
+                 scores); {} (the learned reward with the largest gain) ranks at {:.3} and gains \
+                 {:+.2} ± {:.2}: {verdict}.",
+                p.name,
+                s.rho,
+                100.0 * s.gain,
+                100.0 * s.gain_se,
+                100.0 * s.distinct,
+                q.name,
+                t.rho,
+                100.0 * t.gain,
+                100.0 * t.gain_se
+            )?;
+        }
         Ok(())
     }
 }

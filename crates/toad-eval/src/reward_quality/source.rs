@@ -7,7 +7,8 @@ use anyhow::{Context, Result};
 use toad::{RewardError, Scorer, TrajectoryBatch};
 use toad_sim::{SceneEval, Split};
 
-use crate::ablate::metric_of;
+use crate::ablate::{PLANNER_SEED, metric_of};
+use crate::predicted::{Motion, PredictedOracle};
 use crate::synthetic::{ErrorKind, SyntheticReward};
 
 /// A scorer over toad-sim scenes behind one object type, so that rewards of different types
@@ -82,6 +83,16 @@ pub enum RewardClass {
     },
     /// Any other scorer (a learned one): a labelled point.
     Other,
+    /// The exact metric in the world perception predicts ([`crate::predicted`]): a labelled
+    /// reference point, what the observation allows with the metric computed exactly.
+    Predicted,
+}
+
+impl RewardClass {
+    /// A labelled point on the plot (everything but the synthetic curves).
+    pub fn is_labelled(self) -> bool {
+        !matches!(self, RewardClass::Synthetic { .. })
+    }
 }
 
 /// Makes a reward's scorer for a split (called once per worker thread and split).
@@ -129,6 +140,19 @@ impl RewardSource {
             make: Box::new(move |split| {
                 let (metric, _) = metric_of(split);
                 Ok(boxed(SyntheticReward::new(metric, kind, sigma, seed)))
+            }),
+        }
+    }
+
+    /// The exact metric of each split in the world perception predicts with `motion`
+    /// ([`PredictedOracle`], perceiving with the planners' seed as the learned scorers do).
+    pub fn predicted(motion: Motion) -> Self {
+        Self {
+            name: format!("perceived agents at {}", motion.label()),
+            class: RewardClass::Predicted,
+            make: Box::new(move |split| {
+                let (metric, _) = metric_of(split);
+                Ok(boxed(PredictedOracle::new(metric, motion, PLANNER_SEED)))
             }),
         }
     }

@@ -190,6 +190,14 @@ fn the_section_and_the_plot_carry_every_series_and_point() {
 }
 
 #[test]
+fn distinct_scores_count_bit_patterns() {
+    assert_eq!(measure::distinct_share(&[]), 1.0);
+    assert_eq!(measure::distinct_share(&[0.5, 0.5, 1.0, 0.5]), 0.5);
+    assert_eq!(measure::distinct_share(&[0.0, -0.0]), 1.0);
+    assert_eq!(measure::distinct_share(&[0.1, 0.2, 0.3]), 1.0);
+}
+
+#[test]
 fn relative_links() {
     let root = Path::new("/r");
     assert_eq!(
@@ -208,4 +216,98 @@ fn a_difference_is_marked_only_beyond_one_standard_error() {
     assert_eq!(mark(-0.3, 0.1), " ▼");
     assert_eq!(mark(0.1, 0.1), "");
     assert_eq!(mark(-0.05, 0.1), "");
+}
+
+/// A point with the same summary for both planners.
+fn point(name: &str, class: RewardClass, split: Split, rho: f64, gain: f64) -> Point {
+    let summary = PlannerSummary {
+        rho,
+        rho_scenes: 10,
+        error_sd: 0.1,
+        base: 0.8,
+        gain,
+        gain_se: 0.01,
+        changed: 0.5,
+        distinct: 0.25,
+        millis: 1.0,
+    };
+    Point {
+        name: name.into(),
+        class,
+        split,
+        planners: [summary; 2],
+        seconds: 1.0,
+    }
+}
+
+#[test]
+fn the_perceived_world_is_read_against_the_learned_reward_with_the_largest_gain() {
+    let smooth = |sigma| RewardClass::Synthetic {
+        kind: ErrorKind::Smooth,
+        sigma,
+    };
+    let mut points = Vec::new();
+    for split in [Split::Navtest, Split::Navhard] {
+        points.push(point("smooth σ = 0", smooth(0.0), split, 1.0, 0.05));
+        points.push(point("smooth σ = 0.1", smooth(0.1), split, 0.7, 0.08));
+        points.push(point("weak", RewardClass::Other, split, 0.3, 0.02));
+        points.push(point("strong", RewardClass::Other, split, 0.4, 0.09));
+    }
+    // Navtest: the perceived world ranks better and gains less; navhard: it gains more too.
+    points.push(point(
+        "world",
+        RewardClass::Predicted,
+        Split::Navtest,
+        0.7,
+        0.01,
+    ));
+    points.push(point(
+        "world",
+        RewardClass::Predicted,
+        Split::Navhard,
+        0.7,
+        0.10,
+    ));
+    let rq = RewardQuality {
+        config: small(2, &[], &[0.0, 0.1]),
+        points,
+        skipped: Vec::new(),
+        seconds: 1.0,
+    };
+    let links = PlotLinks {
+        svg: "rq.svg".into(),
+        png: None,
+    };
+    let md = rq.markdown("## RQ", "test", &links, "test CPU").unwrap();
+    assert!(
+        md.contains("| world | perceived world | – | 0.700 | 10.0 | 25 % |"),
+        "{md}"
+    );
+    assert!(md.contains("Rows of the **perceived world**"));
+    assert!(md.contains(
+        "- PDMS: world ranks at ρ 0.700 and gains +1.00 ± 1.00 (25 % distinct scores); strong \
+         (the learned reward with the largest gain) ranks at 0.400 and gains +9.00 ± 1.00: a \
+         higher ρ on own-search samples did not give a higher gain."
+    ));
+    assert!(md.contains(
+        "- EPDMS: world ranks at ρ 0.700 and gains +10.00 ± 1.00 (25 % distinct scores); strong"
+    ));
+    assert!(md.contains(": the higher ρ came with the higher gain."));
+    assert!(md.contains(
+        "- PDMS: the smooth error's best gain, +8.00 at σ = 0.1 (ρ 0.700), is above the exact \
+         metric's +5.00. The exact metric gives only 25 % of its own search's samples distinct \
+         scores"
+    ));
+    // Without a perceived-world point neither its paragraph nor its reading appears.
+    let rq = RewardQuality {
+        points: rq
+            .points
+            .into_iter()
+            .filter(|p| p.class != RewardClass::Predicted)
+            .collect(),
+        ..rq
+    };
+    let md = rq.markdown("## RQ", "test", &links, "test CPU").unwrap();
+    assert!(!md.contains("perceived world"));
+    assert!(!md.contains("did not give"));
 }

@@ -1,0 +1,232 @@
+//! The oracle of what perception gives: the true metric evaluated in the world a scorer can
+//! know at t = 0, a reference point for how well any scorer that reads only the observation can
+//! rank.
+//!
+//! A learned scorer sees the map, the route, the ego's state and the perceived agents (noisy
+//! boxes, some missed, with a tracked velocity, yaw rate and acceleration); it never sees the
+//! agents' futures. [`PredictedOracle`] gives it everything else for free: it rebuilds the scene
+//! with the perceived agents in place of the true ones, each moving by a simple motion model
+//! ([`Motion`]), and scores a trajectory with the exact metric on that predicted scene. Its
+//! error against the true metric is then only the error of predicting the agents, so its ρ on
+//! its own search's samples estimates what the observation allows a scorer to reach with that
+//! motion model. It is an estimate, not a bound: a network can learn better priors (agents
+//! follow their lanes, brake for what is ahead), and the map-level terms are exact here.
+
+use toad::{RewardError, Scorer, TrajectoryBatch};
+use toad_sim::scene::{AGENT_STEPS, Agent, AgentState, Reaction, SCENE_DT};
+use toad_sim::{MetricKind, OracleScorer, SceneEval};
+
+/// How the predicted agents move from their perceived state at t = 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Motion {
+    /// Straight on at the perceived speed (what the learned scorers' clearance features assume).
+    ConstantVelocity,
+    /// The perceived yaw rate and acceleration held (CTRA), the speed never below 0.
+    ConstantTurnAccel,
+}
+
+impl Motion {
+    /// Both, in table order.
+    pub const ALL: [Motion; 2] = [Motion::ConstantVelocity, Motion::ConstantTurnAccel];
+
+    /// A short name for tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Motion::ConstantVelocity => "constant velocity",
+            Motion::ConstantTurnAccel => "constant turn rate and acceleration",
+        }
+    }
+}
+
+/// The exact metric in the world perception predicts (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PredictedOracle {
+    metric: MetricKind,
+    motion: Motion,
+    perception_seed: u64,
+}
+
+impl PredictedOracle {
+    /// The oracle for `metric` whose agents are those perceived with `perception_seed` (the
+    /// seed the learned scorers perceive with, so both see the same boxes).
+    pub fn new(metric: MetricKind, motion: Motion, perception_seed: u64) -> Self {
+        Self {
+            metric,
+            motion,
+            perception_seed,
+        }
+    }
+
+    /// The scene as perception predicts it: the true scene with its agents replaced by the
+    /// perceived ones moving by the motion model.
+    pub fn predicted_scene(&self, scene: &SceneEval) -> Result<SceneEval, RewardError> {
+        let observation = scene.perceive(self.perception_seed);
+        let mut predicted = scene.scene().clone();
+        predicted.agents = observation
+            .agents
+            .iter()
+            .enumerate()
+            .map(|(i, a)| {
+                let mut heading = toad_kin::wrap_angle(a.heading);
+                let mut speed = a.speed.max(0.0);
+                let (mut x, mut y) = (a.center.x, a.center.y);
+                let (yaw_rate, accel) = match self.motion {
+                    Motion::ConstantVelocity => (0.0, 0.0),
+                    Motion::ConstantTurnAccel => (a.yaw_rate, a.accel),
+                };
+                let mut states = Vec::with_capacity(AGENT_STEPS);
+                states.push(AgentState {
+                    x,
+                    y,
+                    heading,
+                    speed,
+                });
+                for _ in 1..AGENT_STEPS {
+                    let next_speed = (speed + accel * SCENE_DT).max(0.0);
+                    let mean_speed = 0.5 * (speed + next_speed);
+                    let mid = heading + 0.5 * yaw_rate * SCENE_DT;
+                    x += mean_speed * SCENE_DT * mid.cos();
+                    y += mean_speed * SCENE_DT * mid.sin();
+                    heading = toad_kin::wrap_angle(heading + yaw_rate * SCENE_DT);
+                    speed = next_speed;
+                    states.push(AgentState {
+                        x,
+                        y,
+                        heading,
+                        speed,
+                    });
+                }
+                Agent {
+                    id: i as u32,
+                    class: a.class,
+                    length: a.length,
+                    width: a.width,
+                    states,
+                    // They move by the model whatever the ego does: a reaction to the ego is
+                    // what a scorer would have to learn.
+                    reaction: Reaction::Replay,
+                    past: Vec::new(),
+                }
+            })
+            .collect();
+        SceneEval::new(predicted).map_err(|e| {
+            RewardError::scorer_source(format!("predicted scene of {:?}: {e}", scene.id), e)
+        })
+    }
+}
+
+impl Scorer for PredictedOracle {
+    type Observation = SceneEval;
+    /// The predicted scene.
+    type Features = SceneEval;
+
+    fn encode(&mut self, scene: &SceneEval) -> Result<SceneEval, RewardError> {
+        self.predicted_scene(scene)
+    }
+
+    fn score(
+        &mut self,
+        predicted: &SceneEval,
+        batch: TrajectoryBatch<'_>,
+        scores: &mut [f64],
+    ) -> Result<(), RewardError> {
+        OracleScorer::exact(self.metric).score(predicted, batch, scores)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use toad_sim::{Benchmark, Split, Subset};
+
+    fn scenes(n: usize) -> Vec<SceneEval> {
+        Benchmark::subset(Split::Navhard, Subset::Val, n)
+            .generate_all()
+            .unwrap()
+            .into_iter()
+            .map(|s| SceneEval::new(s).unwrap())
+            .collect()
+    }
+
+    #[test]
+    fn predicted_agents_start_where_perceived_and_follow_the_motion_model() {
+        for scene in scenes(6) {
+            let seen = scene.perceive(3);
+            for motion in Motion::ALL {
+                let oracle = PredictedOracle::new(MetricKind::Epdms, motion, 3);
+                let predicted = oracle.predicted_scene(&scene).unwrap();
+                assert_eq!(predicted.agents.len(), seen.agents.len());
+                for (agent, seen) in predicted.agents.iter().zip(&seen.agents) {
+                    let s0 = agent.states[0];
+                    assert_eq!((s0.x, s0.y), (seen.center.x, seen.center.y));
+                    let last = agent.states[AGENT_STEPS - 1];
+                    let t = (AGENT_STEPS - 1) as f64 * SCENE_DT;
+                    match motion {
+                        Motion::ConstantVelocity => {
+                            let d = seen.speed.max(0.0) * t;
+                            let moved = ((last.x - s0.x).powi(2) + (last.y - s0.y).powi(2)).sqrt();
+                            assert!((moved - d).abs() < 1e-9 * (1.0 + d), "{moved} vs {d}");
+                            assert_eq!(last.heading, toad_kin::wrap_angle(seen.heading));
+                        }
+                        Motion::ConstantTurnAccel => {
+                            let turn = toad_kin::wrap_angle(last.heading - seen.heading);
+                            let expected = toad_kin::wrap_angle(seen.yaw_rate * t);
+                            assert!((turn - expected).abs() < 1e-9);
+                            assert!(agent.states.iter().all(|s| s.speed >= 0.0));
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn with_exact_perception_of_replayed_straight_agents_the_oracle_is_the_truth_on_them() {
+        // A scene whose agents are all replayed at constant velocity, perceived without noise:
+        // the predicted world is the true one, so the scores are the exact oracle's.
+        let scene = scenes(1).remove(0);
+        let mut truth = scene.scene().clone();
+        truth.perception_noise = 0.0;
+        for a in &mut truth.agents {
+            let s0 = a.states[0];
+            let v = s0.speed.max(0.0);
+            a.reaction = Reaction::Replay;
+            a.past.clear();
+            a.states = (0..AGENT_STEPS)
+                .map(|k| {
+                    let t = k as f64 * SCENE_DT;
+                    AgentState {
+                        x: s0.x + v * t * s0.heading.cos(),
+                        y: s0.y + v * t * s0.heading.sin(),
+                        heading: s0.heading,
+                        speed: v,
+                    }
+                })
+                .collect();
+        }
+        assert!(!truth.agents.is_empty());
+        let truth = SceneEval::new(truth).unwrap();
+        let proposals = toad_sim::planners::imitation_proposals(
+            &truth,
+            16,
+            &toad_sim::ImitationFlaws::default(),
+            5,
+        );
+        let poses: Vec<toad::Pose> = proposals.iter().flat_map(|t| t.poses().to_vec()).collect();
+        let batch = TrajectoryBatch::new(&poses, 8).unwrap();
+        let (mut exact, mut predicted) = (vec![0.0; 16], vec![0.0; 16]);
+        let mut oracle = OracleScorer::exact(MetricKind::Epdms);
+        let features = oracle.encode(&truth).unwrap();
+        oracle.score(&features, batch, &mut exact).unwrap();
+        let mut ours = PredictedOracle::new(MetricKind::Epdms, Motion::ConstantVelocity, 3);
+        let features = ours.encode(&truth).unwrap();
+        ours.score(&features, batch, &mut predicted).unwrap();
+        for (e, p) in exact.iter().zip(&predicted) {
+            assert!((e - p).abs() < 1e-9, "{exact:?} vs {predicted:?}");
+        }
+        // And on the generated scene, whose agents do not all move straight, they differ.
+        let mut ours = PredictedOracle::new(MetricKind::Epdms, Motion::ConstantVelocity, 3);
+        let features = ours.encode(&scene).unwrap();
+        assert_ne!(features.agents, scene.agents);
+    }
+}
