@@ -112,10 +112,12 @@ const HEADS: &[(&str, &str)] = &[
     ),
 ];
 
-/// The heads of the lockstep bench: the float32 heads and the bf16 and int8 DrivoR-size heads.
+/// The heads of the lockstep bench: the float32 heads and the folded float32, bf16 and int8
+/// DrivoR-size heads.
 const FRAME_HEADS: &[(&str, &str)] = &[
     ("small", "small head, float32"),
     ("drivor", "DrivoR-size head, float32"),
+    ("drivor_folded", "DrivoR-size head, folded, float32"),
     ("drivor_bf16", "DrivoR-size head, bfloat16 network"),
     ("drivor_int8", "DrivoR-size head, int8 products"),
 ];
@@ -672,7 +674,9 @@ fn report(root: &Path) -> Result<()> {
          the same run (robust to load from other processes), libtorch 2.15.0 on 2 intra-op threads.\n\n{torch}\n\
          ## Frames in lockstep (Optimizer::optimize_frames with a TorchScript scorer)\n\n\
          B frames optimised together, K = 5, M = 64, 16 proposals each: every iteration makes one\n\
-         `forward_frames` call for all B × 64 samples. The bf16 head (fixtures/scorers/make_bf16.py)\n\
+         `forward_frames` call for all B × 64 samples. The folded head (fixtures/scorers/make_folded.py)\n\
+         is the float32 head with its attention projections folded and its score heads fused (the\n\
+         same function, 16 % fewer multiply-adds). The bf16 head (fixtures/scorers/make_bf16.py)\n\
          runs its network in bfloat16 and aggregates the scores in float32; the int8 head\n\
          (fixtures/scorers/make_int8.py) quantises every product's inputs per call, so its\n\
          `forward_frames` runs the frames one by one (docs/scorer-contract.md).\n\n{frames}\n\

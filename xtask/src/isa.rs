@@ -23,7 +23,9 @@ const CAPS: [(&str, &str); 3] = [
 ];
 
 /// The test files that compare libtorch's output with goldens made at export.
-pub const GOLDEN_TESTS: [&str; 6] = ["golden", "learned", "bf16", "int8", "ensemble", "layout"];
+pub const GOLDEN_TESTS: [&str; 7] = [
+    "golden", "learned", "bf16", "int8", "folded", "ensemble", "layout",
+];
 
 /// Sets the AVX2 caps on `cmd`.
 pub fn capped(cmd: &mut Command) -> &mut Command {

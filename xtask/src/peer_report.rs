@@ -15,6 +15,11 @@ const PEER_HEADS: &[(&str, &str, &str)] = &[
     ("small", "small head, float32", "float32"),
     ("drivor", "DrivoR-size head, float32", "float32"),
     (
+        "drivor_folded",
+        "DrivoR-size head, folded, float32",
+        "float32",
+    ),
+    (
         "drivor_bf16",
         "DrivoR-size head, bfloat16 network",
         "bfloat16",

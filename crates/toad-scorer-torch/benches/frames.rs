@@ -28,7 +28,13 @@ const FRAMES: [usize; 4] = [1, 4, 16, 64];
 fn bench(c: &mut Criterion) {
     let max_frames = FRAMES[FRAMES.len() - 1];
     let plans: Vec<Vec<Trajectory>> = (0..max_frames).map(|b| proposals(speed(b), b)).collect();
-    for head in ["small", "drivor", "drivor_bf16", "drivor_int8"] {
+    for head in [
+        "small",
+        "drivor",
+        "drivor_folded",
+        "drivor_bf16",
+        "drivor_int8",
+    ] {
         let (mut scorer, features) = match try_load(head, max_frames) {
             Ok(loaded) => loaded,
             Err(reason) => {

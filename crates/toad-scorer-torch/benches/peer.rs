@@ -8,7 +8,7 @@
 //!
 //! Run through `cargo xtask bench-latency`, which provides the Python (target/torch-venv, with
 //! the PyTorch that matches libtorch) and libtorch: `TOAD_PEER_PYTHON=<python>` is required.
-//! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_bf16,drivor_int8`; `none` is a scorer that returns 0,
+//! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_folded,drivor_bf16,drivor_int8`; `none` is a scorer that returns 0,
 //! the search work alone) picks the heads and
 //! Then, per head, its calls timed alone (no search around them) with PyTorch's FLOP count of each,
 //! and the machine's float32 and bfloat16 matmul rates at the head's shapes (its roofline).
@@ -349,8 +349,9 @@ fn main() {
         );
         std::process::exit(2)
     });
-    let heads = std::env::var("TOAD_PEER_HEADS")
-        .unwrap_or_else(|_| format!("{ZERO_HEAD},small,drivor,drivor_bf16,drivor_int8"));
+    let heads = std::env::var("TOAD_PEER_HEADS").unwrap_or_else(|_| {
+        format!("{ZERO_HEAD},small,drivor,drivor_folded,drivor_bf16,drivor_int8")
+    });
     let budget: f64 = std::env::var("TOAD_PEER_BUDGET_S")
         .map(|s| s.parse().expect("TOAD_PEER_BUDGET_S: seconds"))
         .unwrap_or(20.0);
@@ -422,8 +423,8 @@ fn main() {
     }
 }
 
-/// What `select_fastest` picks on this machine between the DrivoR-size float32 export, its bf16
-/// one and its int8 one, on one frame of 64 distinct trajectories (the 16 proposals at four accelerations),
+/// What `select_fastest` picks on this machine between the DrivoR-size float32 export, its
+/// folded float32 one, its bf16 one and its int8 one, on one frame of 64 distinct trajectories (the 16 proposals at four accelerations),
 /// timed at B = 1 and B = 16 frames per call: each export's median call and Spearman ρ against
 /// float32, and the choice. Empty when the bench runs without the float32 head; an export is
 /// left out where it does not load.
@@ -456,6 +457,7 @@ fn select_export(heads: &str) -> Value {
         let mut variants = Vec::new();
         for (name, file) in [
             ("float32", "drivor.pt"),
+            ("folded float32", "drivor_folded.pt"),
             ("bf16 network", "drivor_bf16.pt"),
             ("int8 products", "drivor_int8.pt"),
         ] {

@@ -315,6 +315,7 @@ pub fn perturb_first_trajectory_layer(scorer: &TorchScorer, factor: f64) {
             t.dim() == 2
                 && (n.starts_with("pos_embed.0.")
                     || n == "pos_w1"
+                    || n == "pos_in.weight"
                     || n.ends_with("traj_in.0.weight"))
         })
         .collect();

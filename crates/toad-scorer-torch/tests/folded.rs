@@ -1,0 +1,154 @@
+//! The folded float32 DrivoR-size head (fixtures/scorers/make_folded.py): drivor.pt's function
+//! with its attention projections folded and its score heads fused, 16 % fewer multiply-adds. It reproduces PyTorch's export-time outputs within float32's cross-CPU
+//! tolerance, scores like drivor.pt up to the folding's rounding, batches frames, and
+//! `select_fastest` measures it like any other export.
+
+mod common;
+
+use common::{
+    Arch, fixture, golden, golden_frames_scores, golden_scores, log_pdms_tolerance, observation,
+    perturb_first_trajectory_layer, poses, spearman, values, worst,
+};
+use toad_reward::{Scorer, TrajectoryBatch};
+use toad_scorer_torch::{SelectOptions, TorchFeatures, TorchScorer, Variant, select_fastest};
+
+/// The aggregation weights the head was exported with (DrivoR's v2 set, make_fixtures `HEADS`).
+const WEIGHTS_V2: [f32; 6] = [10.0, 13.0, 6.0, 14.0, 15.0, 2.0];
+
+/// drivor.pt's shape. The folding only removes reductions from a path (the out-projections,
+/// the key projections, the per-head score products), so the unfolded head's reduction count
+/// bounds the folded one's and its tolerance is a valid, slightly loose one.
+const DRIVOR: Arch = Arch {
+    d_in: 384,
+    d: 256,
+    heads: 1,
+    scene_blocks: 0,
+    blocks: 4,
+    scene_tokens: 64,
+    trajectories: 64,
+    trajectory_in: 8 * 3,
+    traj_hidden: 1024,
+    score_hidden: 1024,
+    mlp_ratio: 4,
+};
+
+/// Per-trajectory tolerance of a float32 log-PDMS score, at `relative` per logit, from the
+/// head's own sub-scores (they give the aggregate's scale).
+fn tolerance(
+    scorer: &mut TorchScorer,
+    features: &TorchFeatures,
+    batch: TrajectoryBatch<'_>,
+    relative: f64,
+) -> Vec<f64> {
+    let names = scorer.sub_score_names().unwrap().to_vec();
+    let mut sub = vec![0.0; batch.len() * names.len()];
+    scorer.sub_scores(features, batch, &mut sub).unwrap();
+    let sub: Vec<f32> = sub.iter().map(|&p| p as f32).collect();
+    log_pdms_tolerance(&names, &sub, &WEIGHTS_V2, relative)
+}
+
+fn load() -> TorchScorer {
+    TorchScorer::load(fixture("drivor_folded.pt")).expect("loads")
+}
+
+#[test]
+fn the_folded_head_reproduces_its_golden_outputs() {
+    let g = golden("drivor_folded");
+    let mut scorer = load();
+    assert!(scorer.supports_frames());
+    let features = scorer.encode(&observation(&g, "observation.")).unwrap();
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
+    let mut scores = vec![0.0; batch.len()];
+    scorer.score(&features, batch, &mut scores).unwrap();
+    let tol = tolerance(&mut scorer, &features, batch, DRIVOR.fp32_relative());
+    let err = worst(&scores, &values(&g["scores"]), &tol);
+    eprintln!("folded: scores off by {err:.2e} tolerances");
+    assert!(err <= 1.0, "scores off by {err:.3} tolerances");
+
+    // Frames in one call (batched, not one by one) give the golden's per-frame scores too.
+    let frame_traj = poses(&g["frames.trajectories"]);
+    let (frames, scores) = golden_frames_scores(&mut scorer, &g, 3);
+    let batch = TrajectoryBatch::new(&frame_traj, scorer.steps()).unwrap();
+    let m = batch.len() / frames.len();
+    let tol: Vec<f64> = frames
+        .iter()
+        .enumerate()
+        .flat_map(|(b, f)| {
+            tolerance(
+                &mut scorer,
+                f,
+                batch.slice(b * m, m),
+                DRIVOR.fp32_relative(),
+            )
+        })
+        .collect();
+    let err = worst(&scores, &values(&g["frames.scores"]), &tol);
+    assert!(err <= 1.0, "frame scores off by {err:.3} tolerances");
+}
+
+#[test]
+fn the_folded_tolerance_still_catches_a_layer_off_by_a_tenth_of_a_percent() {
+    let g = golden("drivor_folded");
+    let mut scorer = load();
+    let features = scorer.encode(&observation(&g, "observation.")).unwrap();
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
+    let tol = tolerance(&mut scorer, &features, batch, DRIVOR.fp32_relative());
+    perturb_first_trajectory_layer(&scorer, 1.001);
+    let mut scores = vec![0.0; batch.len()];
+    scorer.score(&features, batch, &mut scores).unwrap();
+    let err = worst(&scores, &values(&g["scores"]), &tol);
+    assert!(
+        err > 2.0,
+        "a 0.1 % weight change hides within the tolerance ({err})"
+    );
+}
+
+#[test]
+fn the_folded_head_scores_like_the_float32_head() {
+    // Two float32 evaluations of one function in two association orders (and weights the
+    // folding rounded once): each within the cross-CPU tolerance of the exact value, so within
+    // twice it of each other. drivor.pt's scores here are PyTorch's, computed at export.
+    let g = golden("drivor_folded");
+    let mut scorer = load();
+    let features = scorer.encode(&observation(&g, "observation.")).unwrap();
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
+    let tol = tolerance(&mut scorer, &features, batch, 2.0 * DRIVOR.fp32_relative());
+    let folded = golden_scores("drivor_folded.pt", &g);
+    let exact = golden_scores("drivor.pt", &g);
+    assert_ne!(folded, exact, "the folded head is another network");
+    let err = worst(&folded, &values(&g["reference_scores"]), &tol);
+    eprintln!("folded: off drivor.pt's scores by {err:.2e} tolerances");
+    assert!(
+        err <= 1.0,
+        "the folding moved the scores by {err:.3} tolerances"
+    );
+    let rho = spearman(&exact, &folded);
+    assert!(rho >= 0.999, "Spearman against float32 {rho}");
+}
+
+#[test]
+fn select_fastest_measures_the_folded_export_like_any_other() {
+    let g = golden("drivor_folded");
+    let load_file = |file: &str| TorchScorer::load(fixture(file)).expect("loads");
+    let variants = vec![
+        Variant::new("float32", load_file("drivor.pt")),
+        Variant::new("folded float32", load_file("drivor_folded.pt")),
+    ];
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, 8).unwrap();
+    let selection = select_fastest(
+        variants,
+        &observation(&g, "observation."),
+        batch,
+        &SelectOptions::default().rounds(3),
+    )
+    .expect("selects");
+    let folded = &selection.reports[1];
+    assert_eq!(folded.name, "folded float32");
+    assert!(folded.agreement >= 0.999, "{folded:?}");
+    assert!(folded.accepted);
+    assert!(selection.chosen < 2);
+}
