@@ -4,30 +4,11 @@
 mod common;
 
 use common::{
-    Arch, fixture, golden, golden_frames_scores, golden_scores, log_pdms_tolerance, observation,
-    perturb_first_trajectory_layer, poses, spearman, values, worst,
+    DRIVOR, fixture, golden, golden_frames_scores, golden_scores, observation,
+    own_log_pdms_tolerance, perturb_first_trajectory_layer, poses, spearman, values, worst,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::{TorchFeatures, TorchScorer, TorchScorerError};
-
-/// The aggregation weights the head was exported with (DrivoR's v2 set, make_fixtures `HEADS`).
-const WEIGHTS_V2: [f32; 6] = [10.0, 13.0, 6.0, 14.0, 15.0, 2.0];
-
-/// The DrivoR-size head's shape (make_fixtures.py `HEADS["drivor"]`, re-parameterised by
-/// make_bf16.py without changing what it computes).
-const DRIVOR: Arch = Arch {
-    d_in: 384,
-    d: 256,
-    heads: 1,
-    scene_blocks: 0,
-    blocks: 4,
-    scene_tokens: 64,
-    trajectories: 64,
-    trajectory_in: 8 * 3,
-    traj_hidden: 1024,
-    score_hidden: 1024,
-    mlp_ratio: 4,
-};
 
 /// Products whose outputs are rounded to bfloat16 along the deepest path of make_bf16.py's
 /// module: the scene neck, the two trajectory-embedding layers, per block the fused
@@ -74,11 +55,7 @@ fn tolerance(
     features: &TorchFeatures,
     batch: TrajectoryBatch<'_>,
 ) -> Vec<f64> {
-    let names = scorer.sub_score_names().unwrap().to_vec();
-    let mut sub = vec![0.0; batch.len() * names.len()];
-    scorer.sub_scores(features, batch, &mut sub).unwrap();
-    let sub: Vec<f32> = sub.iter().map(|&p| p as f32).collect();
-    log_pdms_tolerance(&names, &sub, &WEIGHTS_V2, DRIVOR.bf16_relative(BF16_STAGES))
+    own_log_pdms_tolerance(scorer, features, batch, DRIVOR.bf16_relative(BF16_STAGES))
 }
 
 #[test]

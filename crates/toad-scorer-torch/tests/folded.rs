@@ -6,45 +6,22 @@
 mod common;
 
 use common::{
-    Arch, fixture, golden, golden_frames_scores, golden_scores, log_pdms_tolerance, observation,
-    perturb_first_trajectory_layer, poses, spearman, values, worst,
+    DRIVOR, fixture, golden, golden_frames_scores, golden_scores, observation,
+    own_log_pdms_tolerance, perturb_first_trajectory_layer, poses, spearman, values, worst,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::{SelectOptions, TorchFeatures, TorchScorer, Variant, select_fastest};
 
-/// The aggregation weights the head was exported with (DrivoR's v2 set, make_fixtures `HEADS`).
-const WEIGHTS_V2: [f32; 6] = [10.0, 13.0, 6.0, 14.0, 15.0, 2.0];
-
-/// drivor.pt's shape. The folding only removes reductions from a path (the out-projections,
-/// the key projections, the per-head score products), so the unfolded head's reduction count
-/// bounds the folded one's and its tolerance is a valid, slightly loose one.
-const DRIVOR: Arch = Arch {
-    d_in: 384,
-    d: 256,
-    heads: 1,
-    scene_blocks: 0,
-    blocks: 4,
-    scene_tokens: 64,
-    trajectories: 64,
-    trajectory_in: 8 * 3,
-    traj_hidden: 1024,
-    score_hidden: 1024,
-    mlp_ratio: 4,
-};
-
-/// Per-trajectory tolerance of a float32 log-PDMS score, at `relative` per logit, from the
-/// head's own sub-scores (they give the aggregate's scale).
+/// Per-trajectory tolerance of the folded head's scores at `relative` per logit. The
+/// unfolded head's reduction count ([`DRIVOR`]) bounds the folded one's, so its float32
+/// tolerance is a valid, slightly loose one here.
 fn tolerance(
     scorer: &mut TorchScorer,
     features: &TorchFeatures,
     batch: TrajectoryBatch<'_>,
     relative: f64,
 ) -> Vec<f64> {
-    let names = scorer.sub_score_names().unwrap().to_vec();
-    let mut sub = vec![0.0; batch.len() * names.len()];
-    scorer.sub_scores(features, batch, &mut sub).unwrap();
-    let sub: Vec<f32> = sub.iter().map(|&p| p as f32).collect();
-    log_pdms_tolerance(&names, &sub, &WEIGHTS_V2, relative)
+    own_log_pdms_tolerance(scorer, features, batch, relative)
 }
 
 fn load() -> TorchScorer {

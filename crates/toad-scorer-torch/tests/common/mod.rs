@@ -217,6 +217,45 @@ impl Arch {
     }
 }
 
+/// DrivoR's v2 aggregation weights, those the DrivoR-size fixtures were exported with
+/// (make_fixtures.py `HEADS`).
+pub const WEIGHTS_V2: [f32; 6] = [10.0, 13.0, 6.0, 14.0, 15.0, 2.0];
+
+/// The DrivoR-size head's shape (make_fixtures.py `HEADS["drivor"]`). make_bf16.py and
+/// make_folded.py re-parameterise it without changing what it computes; their folding only
+/// removes reductions from a path, so this shape's count bounds theirs.
+pub const DRIVOR: Arch = Arch {
+    d_in: 384,
+    d: 256,
+    heads: 1,
+    scene_blocks: 0,
+    blocks: 4,
+    scene_tokens: 64,
+    trajectories: 64,
+    trajectory_in: 8 * 3,
+    traj_hidden: 1024,
+    score_hidden: 1024,
+    mlp_ratio: 4,
+};
+
+/// Per trajectory, the tolerance of a DrivoR-size head's log-PDMS scores (weights
+/// [`WEIGHTS_V2`]) at `relative` per logit, from the scorer's own sub-scores of `batch` (they
+/// give the aggregate's scale; see [`log_pdms_tolerance`]).
+pub fn own_log_pdms_tolerance(
+    scorer: &mut TorchScorer,
+    features: &toad_scorer_torch::TorchFeatures,
+    batch: toad_reward::TrajectoryBatch<'_>,
+    relative: f64,
+) -> Vec<f64> {
+    let names = scorer.sub_score_names().expect("sub-score names").to_vec();
+    let mut sub = vec![0.0; batch.len() * names.len()];
+    scorer
+        .sub_scores(features, batch, &mut sub)
+        .expect("sub-scores");
+    let sub: Vec<f32> = sub.iter().map(|&p| p as f32).collect();
+    log_pdms_tolerance(&names, &sub, &WEIGHTS_V2, relative)
+}
+
 /// The aggregation weights' names, in `set_weights` order (DrivoR's noc, dac, ddc, ttc, ep,
 /// comfort), and whether each enters as a log factor (multiplier) or inside the weighted sum.
 const WEIGHT_NAMES: [(&str, bool); 6] = [
