@@ -16,6 +16,7 @@ use super::{DynSceneScorer, PlannerKind, QualityConfig, RewardClass, RewardSourc
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_of};
 use crate::ablate::{frame_problem, timed_search};
 use crate::learned::Recording;
+use crate::predicted::{Motion, PredictedOracle};
 use crate::synthetic::SyntheticFeatures;
 use toad_reward::spearman;
 
@@ -24,6 +25,10 @@ use toad_reward::spearman;
 pub(crate) struct SceneOutcome {
     /// Spearman's ρ between reward and truth on the search's samples (None: either constant).
     pub rho: Option<f64>,
+    /// Spearman's ρ between the reward and the perceived world's metric on them.
+    pub rho_world: Option<f64>,
+    /// Spearman's ρ between the perceived world's metric and the truth on them.
+    pub world_truth: Option<f64>,
     /// Standard deviation of reward − truth over the samples (None: fewer than 2 finite).
     pub error_sd: Option<f64>,
     /// The true metric of τ_base.
@@ -50,11 +55,14 @@ pub(crate) fn distinct_share(scores: &[f64]) -> f64 {
     bits.len() as f64 / scores.len() as f64
 }
 
-/// Runs TOAD with `scorer` on one scene from `proposals`, recording every sample it scores.
+/// Runs TOAD with `scorer` on one scene from `proposals`, recording every sample it scores;
+/// `world` is the scene as perception predicts it ([`crate::predicted`], constant velocity),
+/// where each sample is scored too.
 pub(crate) fn search_scene(
     scorer: &mut DynSceneScorer,
     config: &ToadConfig,
     scene: &SceneEval,
+    world: &SceneEval,
     proposals: &Proposals,
     metric: MetricKind,
 ) -> Result<SceneOutcome> {
@@ -72,6 +80,11 @@ pub(crate) fn search_scene(
             .map(|p| true_metric(scene, p, metric))
             .collect::<Result<Vec<f64>>>()?,
     };
+    let world_metric = recording
+        .poses
+        .chunks_exact(8)
+        .map(|p| true_metric(world, p, metric))
+        .collect::<Result<Vec<f64>>>()?;
     let errors: Vec<f64> = recording
         .scores
         .iter()
@@ -81,6 +94,8 @@ pub(crate) fn search_scene(
         .collect();
     Ok(SceneOutcome {
         rho: spearman(&recording.scores, &truth),
+        rho_world: spearman(&recording.scores, &world_metric),
+        world_truth: spearman(&world_metric, &truth),
         error_sd: std_dev(&errors),
         base: true_metric(scene, proposals.base_trajectory().poses(), metric)?,
         result: true_metric(scene, outcome.trajectory.poses(), metric)?,
@@ -221,6 +236,12 @@ impl PerThread {
 pub struct PlannerSummary {
     /// Mean per-scene Spearman ρ on the own-search samples.
     pub rho: f64,
+    /// Mean per-scene Spearman ρ between the reward and the perceived world's metric (constant
+    /// velocity) on the same samples.
+    pub rho_world: f64,
+    /// Mean per-scene Spearman ρ between the perceived world's metric and the truth on them:
+    /// how much of the ranking the observation determines there.
+    pub world_truth: f64,
     /// Scenes that entered ρ.
     pub rho_scenes: usize,
     /// Mean per-scene s.d. of reward − truth on those samples (metric units).
@@ -248,6 +269,20 @@ pub(crate) fn summarise(outcomes: &[SceneOutcome]) -> PlannerSummary {
     let n = outcomes.len().max(1) as f64;
     PlannerSummary {
         rho: mean_se(&rhos).0,
+        rho_world: mean_se(
+            &outcomes
+                .iter()
+                .filter_map(|o| o.rho_world)
+                .collect::<Vec<_>>(),
+        )
+        .0,
+        world_truth: mean_se(
+            &outcomes
+                .iter()
+                .filter_map(|o| o.world_truth)
+                .collect::<Vec<_>>(),
+        )
+        .0,
         rho_scenes: rhos.len(),
         error_sd: mean_se(&sds).0,
         base: mean_se(&bases).0,
@@ -322,6 +357,14 @@ pub fn measure(config: &QualityConfig, others: Vec<RewardSource>) -> Result<Rewa
             .into_iter()
             .map(SceneEval::new)
             .collect::<Result<Vec<_>, _>>()?;
+        // Each scene as perception predicts it, for every reward's samples.
+        let worlds = scenes
+            .par_iter()
+            .map(|scene| {
+                PredictedOracle::new(metric, Motion::ConstantVelocity, PLANNER_SEED)
+                    .predicted_scene(scene)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let single = scenes
             .par_iter()
             .map(|scene| {
@@ -338,14 +381,22 @@ pub fn measure(config: &QualityConfig, others: Vec<RewardSource>) -> Result<Rewa
             let per_scene = scenes
                 .par_iter()
                 .zip(&single)
-                .map(|(scene, single)| {
+                .zip(&worlds)
+                .map(|((scene, single), world)| {
                     pool.with(
                         || source.make(split),
                         |scorer| -> Result<[SceneOutcome; 2]> {
                             let imitation = imitation_with(scorer, scene)?;
                             Ok([
-                                search_scene(scorer, &config.toad, scene, &imitation, metric)?,
-                                search_scene(scorer, &config.toad, scene, single, metric)?,
+                                search_scene(
+                                    scorer,
+                                    &config.toad,
+                                    scene,
+                                    world,
+                                    &imitation,
+                                    metric,
+                                )?,
+                                search_scene(scorer, &config.toad, scene, world, single, metric)?,
                             ])
                         },
                     )

@@ -180,31 +180,29 @@ impl RewardQuality {
              it scored is recorded. **ρ**: mean per-scene Spearman between the reward and the \
              true metric on those own-search samples; **error s.d.**: mean per-scene s.d. of \
              reward − truth on them (for the smooth error about σ times g's spread within one \
-             search, below 1); **distinct scores**: the mean per-scene share of distinct values among \
+             search, below 1); **ρ with the perceived world**: the same, against the exact metric \
+             with the agents the observation shows moved at constant velocity (the perceived \
+             world, below), and \
+             **perceived world's ρ**: that metric's own ρ with the truth on the same samples, the \
+             ranking the observation determines there; **distinct scores**: the mean per-scene share of distinct values among \
              the reward's scores of those samples (a step-like reward, such as the exact metric \
              with its 0/1 terms, scores many alike); **gain**: mean paired difference TOAD result − τ_base of the true \
              metric ×100, ± its standard error. The error fields are seeded with {} and are the \
              same at every σ.\n",
             c.scenes, c.subset, c.toad.iterations, c.toad.samples, c.toad.elites, c.seed
         )?;
-        if self
-            .points
-            .iter()
-            .any(|p| p.class == RewardClass::Predicted)
-        {
-            writeln!(
-                out,
-                "Rows of the **perceived world** (\"perceived agents at …\") are an oracle of what \
-                 the observation allows: the exact metric, computed on the scene with its agents \
-                 replaced by the perceived ones (the boxes the learned scorers see, noise and \
-                 misses included, perceived with the planners' seed) moving by a simple motion \
-                 model, and replayed whatever the ego does. Its only error is the agents' \
-                 prediction, so its ρ estimates the ranking a scorer that reads only the \
-                 observation can reach with that model (a network may learn better priors; it \
-                 also reads the metric's own rules and the expert, so it is a reference, not a \
-                 scorer). See `toad_eval::predicted`.\n"
-            )?;
-        }
+        writeln!(
+            out,
+            "The **perceived world** (the two ρ columns, and the rows \"perceived agents at …\" \
+             where the run has them) is an oracle of what the observation allows: the exact \
+             metric, computed on the scene with its agents replaced by the perceived ones (the \
+             boxes the learned scorers see, noise and misses included, perceived with the \
+             planners' seed) moving by a simple motion model, and replayed whatever the ego does. \
+             Its only error is the agents' prediction, so its ρ estimates the ranking a scorer \
+             that reads only the observation can reach with that model (a network may learn \
+             better priors; it also reads the metric's own rules and the expert, so it is a \
+             reference, not a scorer). See `toad_eval::predicted`.\n"
+        )?;
         match &links.png {
             Some(png) => writeln!(
                 out,
@@ -226,9 +224,12 @@ impl RewardQuality {
             writeln!(out, "**{split:?}-like split ({metric})**\n")?;
             writeln!(
                 out,
-                "| reward | error | σ | ρ (imitation) | error s.d. | distinct scores | τ_base (imitation) | gain (imitation) | changed | ρ (single) | τ_base (single) | gain (single) | ms / frame |"
+                "| reward | error | σ | ρ (imitation) | ρ with the perceived world | perceived world's ρ | error s.d. | distinct scores | τ_base (imitation) | gain (imitation) | changed | ρ (single) | τ_base (single) | gain (single) | ms / frame |"
             )?;
-            writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|---|")?;
+            writeln!(
+                out,
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            )?;
             for p in points {
                 let (kind, sigma) = match p.class {
                     RewardClass::Synthetic { kind, sigma } => (kind.label(), format!("{sigma}")),
@@ -241,9 +242,11 @@ impl RewardQuality {
                 );
                 writeln!(
                     out,
-                    "| {} | {kind} | {sigma} | {:.3} | {:.1} | {:.0} % | {:.1} | {:+.2} ± {:.2} | {:.0} % | {:.3} | {:.1} | {:+.2} ± {:.2} | {:.1} |",
+                    "| {} | {kind} | {sigma} | {:.3} | {:.3} | {:.3} | {:.1} | {:.0} % | {:.1} | {:+.2} ± {:.2} | {:.0} % | {:.3} | {:.1} | {:+.2} ± {:.2} | {:.1} |",
                     p.name,
                     im.rho,
+                    im.rho_world,
+                    im.world_truth,
                     100.0 * im.error_sd,
                     100.0 * im.distinct,
                     100.0 * im.base,
@@ -323,9 +326,35 @@ impl RewardQuality {
                     predicted(ErrorKind::Iid)
                 )?;
             }
+            self.world_reading(out, split)?;
             self.step_reading(out, split)?;
         }
         writeln!(out)?;
+        Ok(())
+    }
+
+    /// Per learned reward (imitation planner): its ρ with the truth and with the perceived world
+    /// on its own samples, against the ρ the perceived world itself reaches there.
+    fn world_reading(&self, out: &mut String, split: Split) -> Result<()> {
+        let metric = metric_name(metric_of(split).0);
+        for p in self
+            .points
+            .iter()
+            .filter(|p| p.split == split && p.class == RewardClass::Other)
+        {
+            let s = p.planner(PlannerKind::Imitation);
+            let verdict = if s.world_truth > s.rho && s.rho_world < s.world_truth {
+                "the observation determines more of the ranking than the scorer reads from it"
+            } else {
+                "the scorer reads about as much of the ranking as the observation determines"
+            };
+            writeln!(
+                out,
+                "- {metric}, {}: on its own search's samples it ranks at ρ {:.3} with the truth \
+                 and {:.3} with the perceived world, which itself ranks them at {:.3}: {verdict}.",
+                p.name, s.rho, s.rho_world, s.world_truth
+            )?;
+        }
         Ok(())
     }
 

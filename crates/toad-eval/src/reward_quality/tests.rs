@@ -222,6 +222,8 @@ fn a_difference_is_marked_only_beyond_one_standard_error() {
 fn point(name: &str, class: RewardClass, split: Split, rho: f64, gain: f64) -> Point {
     let summary = PlannerSummary {
         rho,
+        rho_world: 0.5,
+        world_truth: 0.6,
         rho_scenes: 10,
         error_sd: 0.1,
         base: 0.8,
@@ -280,10 +282,17 @@ fn the_perceived_world_is_read_against_the_learned_reward_with_the_largest_gain(
     };
     let md = rq.markdown("## RQ", "test", &links, "test CPU").unwrap();
     assert!(
-        md.contains("| world | perceived world | – | 0.700 | 10.0 | 25 % |"),
+        md.contains("| world | perceived world | – | 0.700 | 0.500 | 0.600 | 10.0 | 25 % |"),
         "{md}"
     );
-    assert!(md.contains("Rows of the **perceived world**"));
+    assert!(md.contains("The **perceived world** (the two ρ columns"));
+    // Learned rewards are read against the perceived world: "strong" ranks at 0.4 with the
+    // truth, 0.5 with the world, which ranks at 0.6.
+    assert!(md.contains(
+        "- PDMS, strong: on its own search's samples it ranks at ρ 0.400 with the truth and 0.500 \
+         with the perceived world, which itself ranks them at 0.600: the observation determines \
+         more of the ranking than the scorer reads from it."
+    ));
     assert!(md.contains(
         "- PDMS: world ranks at ρ 0.700 and gains +1.00 ± 1.00 (25 % distinct scores); strong \
          (the learned reward with the largest gain) ranks at 0.400 and gains +9.00 ± 1.00: a \
@@ -308,6 +317,35 @@ fn the_perceived_world_is_read_against_the_learned_reward_with_the_largest_gain(
         ..rq
     };
     let md = rq.markdown("## RQ", "test", &links, "test CPU").unwrap();
-    assert!(!md.contains("perceived world"));
+    assert!(!md.contains("| perceived world |"));
     assert!(!md.contains("did not give"));
+}
+
+#[test]
+fn the_perceived_world_ranks_exactly_like_itself_and_the_truth_like_the_exact_metric() {
+    let rq = measure(
+        &small(3, &[], &[0.0]),
+        vec![RewardSource::predicted(
+            crate::predicted::Motion::ConstantVelocity,
+        )],
+    )
+    .unwrap();
+    for p in &rq.points {
+        for planner in PlannerKind::ALL {
+            let s = p.planner(planner);
+            match p.class {
+                // Its scores are the perceived world's metric itself.
+                RewardClass::Predicted => {
+                    assert!((s.rho_world - 1.0).abs() < 1e-12, "{}: {s:?}", p.name)
+                }
+                // The exact metric's ρ with the world is the world's with the truth.
+                _ => assert!(
+                    (s.rho_world - s.world_truth).abs() < 1e-12,
+                    "{}: {s:?}",
+                    p.name
+                ),
+            }
+            assert!(s.world_truth > 0.0 && s.world_truth < 1.0, "{s:?}");
+        }
+    }
 }
