@@ -180,11 +180,8 @@ mod tests {
         }
     }
 
-    #[test]
-    fn with_exact_perception_of_replayed_straight_agents_the_oracle_is_the_truth_on_them() {
-        // A scene whose agents are all replayed at constant velocity, perceived without noise:
-        // the predicted world is the true one, so the scores are the exact oracle's.
-        let scene = scenes(1).remove(0);
+    /// The scene with every agent replayed straight on at its t = 0 speed, perceived exactly.
+    fn straight_and_exactly_perceived(scene: &SceneEval) -> toad_sim::Scene {
         let mut truth = scene.scene().clone();
         truth.perception_noise = 0.0;
         for a in &mut truth.agents {
@@ -204,29 +201,60 @@ mod tests {
                 })
                 .collect();
         }
-        assert!(!truth.agents.is_empty());
-        let truth = SceneEval::new(truth).unwrap();
-        let proposals = toad_sim::planners::imitation_proposals(
-            &truth,
-            16,
-            &toad_sim::ImitationFlaws::default(),
-            5,
-        );
-        let poses: Vec<toad::Pose> = proposals.iter().flat_map(|t| t.poses().to_vec()).collect();
-        let batch = TrajectoryBatch::new(&poses, 8).unwrap();
-        let (mut exact, mut predicted) = (vec![0.0; 16], vec![0.0; 16]);
-        let mut oracle = OracleScorer::exact(MetricKind::Epdms);
-        let features = oracle.encode(&truth).unwrap();
-        oracle.score(&features, batch, &mut exact).unwrap();
-        let mut ours = PredictedOracle::new(MetricKind::Epdms, Motion::ConstantVelocity, 3);
-        let features = ours.encode(&truth).unwrap();
-        ours.score(&features, batch, &mut predicted).unwrap();
-        for (e, p) in exact.iter().zip(&predicted) {
-            assert!((e - p).abs() < 1e-9, "{exact:?} vs {predicted:?}");
+        truth
+    }
+
+    /// Scores of `poses` by `scorer` on `scene`.
+    fn scores<S: Scorer<Observation = SceneEval>>(
+        scorer: &mut S,
+        scene: &SceneEval,
+        poses: &[toad::Pose],
+    ) -> Vec<f64> {
+        let batch = TrajectoryBatch::new(poses, 8).unwrap();
+        let mut out = vec![0.0; batch.len()];
+        let features = scorer.encode(scene).unwrap();
+        scorer.score(&features, batch, &mut out).unwrap();
+        out
+    }
+
+    #[test]
+    fn with_exact_perception_of_replayed_straight_agents_the_oracle_is_the_truth_on_them() {
+        // Scenes whose agents are all replayed at constant velocity, perceived without noise:
+        // the predicted world is the true one, so the scores are the exact oracle's. Only
+        // scenes where the agents change some proposal's score count, so the comparison sees
+        // the predicted agents, not only the map.
+        let mut compared = 0;
+        for scene in scenes(12) {
+            let truth = straight_and_exactly_perceived(&scene);
+            let mut empty = truth.clone();
+            empty.agents.clear();
+            let (truth, empty) = (
+                SceneEval::new(truth).unwrap(),
+                SceneEval::new(empty).unwrap(),
+            );
+            let proposals = toad_sim::planners::imitation_proposals(
+                &truth,
+                16,
+                &toad_sim::ImitationFlaws::default(),
+                5,
+            );
+            let poses: Vec<toad::Pose> =
+                proposals.iter().flat_map(|t| t.poses().to_vec()).collect();
+            let mut oracle = OracleScorer::exact(MetricKind::Epdms);
+            let exact = scores(&mut oracle, &truth, &poses);
+            if exact == scores(&mut oracle, &empty, &poses) {
+                continue;
+            }
+            let mut ours = PredictedOracle::new(MetricKind::Epdms, Motion::ConstantVelocity, 3);
+            let predicted = scores(&mut ours, &truth, &poses);
+            for (e, p) in exact.iter().zip(&predicted) {
+                assert!((e - p).abs() < 1e-9, "{exact:?} vs {predicted:?}");
+            }
+            compared += 1;
         }
-        // And on the generated scene, whose agents do not all move straight, they differ.
-        let mut ours = PredictedOracle::new(MetricKind::Epdms, Motion::ConstantVelocity, 3);
-        let features = ours.encode(&scene).unwrap();
-        assert_ne!(features.agents, scene.agents);
+        assert!(
+            compared >= 2,
+            "only {compared} scenes where the agents matter"
+        );
     }
 }
