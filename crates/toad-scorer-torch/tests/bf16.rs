@@ -4,7 +4,7 @@
 mod common;
 
 use common::{
-    DRIVOR, fixture, golden, golden_frames_scores, golden_scores, observation,
+    DRIVOR, drivor_golden_errors, fixture, golden, golden_scores, observation,
     own_log_pdms_tolerance, perturb_first_trajectory_layer, poses, spearman, values, worst,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
@@ -65,30 +65,10 @@ fn the_bf16_head_reproduces_its_golden_outputs() {
         return;
     };
     assert!(scorer.supports_frames());
-    let features = scorer
-        .encode(&observation(&g, "observation."))
-        .expect("encodes");
-    let traj = poses(&g["trajectories"]);
-    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
-    let mut scores = vec![0.0; batch.len()];
-    scorer.score(&features, batch, &mut scores).expect("scores");
-    let want = values(&g["scores"]);
-    let tol = tolerance(&mut scorer, &features, batch);
-    let err = worst(&scores, &want, &tol);
+    let (err, frames) = drivor_golden_errors(&mut scorer, &g, DRIVOR.bf16_relative(BF16_STAGES));
     eprintln!("bf16: scores off by {err:.2e} tolerances");
     assert!(err <= 1.0, "scores off by {err:.3} tolerances");
-
-    let frame_traj = poses(&g["frames.trajectories"]);
-    let (frames, scores) = golden_frames_scores(&mut scorer, &g, 3);
-    let batch = TrajectoryBatch::new(&frame_traj, scorer.steps()).unwrap();
-    let m = batch.len() / frames.len();
-    let tol: Vec<f64> = frames
-        .iter()
-        .enumerate()
-        .flat_map(|(b, f)| tolerance(&mut scorer, f, batch.slice(b * m, m)))
-        .collect();
-    let err = worst(&scores, &values(&g["frames.scores"]), &tol);
-    assert!(err <= 1.0, "frame scores off by {err:.3} tolerances");
+    assert!(frames <= 1.0, "frame scores off by {frames:.3} tolerances");
 }
 
 #[test]

@@ -6,7 +6,7 @@
 mod common;
 
 use common::{
-    DRIVOR, fixture, golden, golden_frames_scores, golden_scores, observation,
+    DRIVOR, drivor_golden_errors, fixture, golden, golden_scores, observation,
     own_log_pdms_tolerance, perturb_first_trajectory_layer, poses, spearman, values, worst,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
@@ -33,35 +33,11 @@ fn the_folded_head_reproduces_its_golden_outputs() {
     let g = golden("drivor_folded");
     let mut scorer = load();
     assert!(scorer.supports_frames());
-    let features = scorer.encode(&observation(&g, "observation.")).unwrap();
-    let traj = poses(&g["trajectories"]);
-    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
-    let mut scores = vec![0.0; batch.len()];
-    scorer.score(&features, batch, &mut scores).unwrap();
-    let tol = tolerance(&mut scorer, &features, batch, DRIVOR.fp32_relative());
-    let err = worst(&scores, &values(&g["scores"]), &tol);
+    // Frames in one call (batched, not one by one) give the golden's per-frame scores too.
+    let (err, frames) = drivor_golden_errors(&mut scorer, &g, DRIVOR.fp32_relative());
     eprintln!("folded: scores off by {err:.2e} tolerances");
     assert!(err <= 1.0, "scores off by {err:.3} tolerances");
-
-    // Frames in one call (batched, not one by one) give the golden's per-frame scores too.
-    let frame_traj = poses(&g["frames.trajectories"]);
-    let (frames, scores) = golden_frames_scores(&mut scorer, &g, 3);
-    let batch = TrajectoryBatch::new(&frame_traj, scorer.steps()).unwrap();
-    let m = batch.len() / frames.len();
-    let tol: Vec<f64> = frames
-        .iter()
-        .enumerate()
-        .flat_map(|(b, f)| {
-            tolerance(
-                &mut scorer,
-                f,
-                batch.slice(b * m, m),
-                DRIVOR.fp32_relative(),
-            )
-        })
-        .collect();
-    let err = worst(&scores, &values(&g["frames.scores"]), &tol);
-    assert!(err <= 1.0, "frame scores off by {err:.3} tolerances");
+    assert!(frames <= 1.0, "frame scores off by {frames:.3} tolerances");
 }
 
 #[test]

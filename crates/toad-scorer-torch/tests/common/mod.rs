@@ -256,6 +256,37 @@ pub fn own_log_pdms_tolerance(
     log_pdms_tolerance(&names, &sub, &WEIGHTS_V2, relative)
 }
 
+/// How far a DrivoR-size head's scores sit from its golden, in units of
+/// [`own_log_pdms_tolerance`] at `relative`: the worst over the single frame (`observation.*`,
+/// `trajectories`) and over the golden's three frames scored in one call (≤ 1 passes).
+pub fn drivor_golden_errors(
+    scorer: &mut TorchScorer,
+    g: &HashMap<String, Tensor>,
+    relative: f64,
+) -> (f64, f64) {
+    use toad_reward::{Scorer, TrajectoryBatch};
+    let features = scorer
+        .encode(&observation(g, "observation."))
+        .expect("encodes");
+    let traj = poses(&g["trajectories"]);
+    let batch = TrajectoryBatch::new(&traj, scorer.steps()).expect("whole trajectories");
+    let mut scores = vec![0.0; batch.len()];
+    scorer.score(&features, batch, &mut scores).expect("scores");
+    let tol = own_log_pdms_tolerance(scorer, &features, batch, relative);
+    let single = worst(&scores, &values(&g["scores"]), &tol);
+
+    let frame_traj = poses(&g["frames.trajectories"]);
+    let (frames, scores) = golden_frames_scores(scorer, g, 3);
+    let batch = TrajectoryBatch::new(&frame_traj, scorer.steps()).expect("whole trajectories");
+    let m = batch.len() / frames.len();
+    let tol: Vec<f64> = frames
+        .iter()
+        .enumerate()
+        .flat_map(|(b, f)| own_log_pdms_tolerance(scorer, f, batch.slice(b * m, m), relative))
+        .collect();
+    (single, worst(&scores, &values(&g["frames.scores"]), &tol))
+}
+
 /// The aggregation weights' names, in `set_weights` order (DrivoR's noc, dac, ddc, ttc, ep,
 /// comfort), and whether each enters as a log factor (multiplier) or inside the weighted sum.
 const WEIGHT_NAMES: [(&str, bool); 6] = [
