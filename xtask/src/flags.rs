@@ -173,6 +173,12 @@ pub enum Cmd {
         /// the navhard top-1 regret (6.6 against 5.6), so it is off by default.
         #[arg(long, default_value_t = 0.0)]
         rank_weight: f64,
+        /// Weight of six auxiliary heads learning the sub-scores in the perceived world (the
+        /// exact metric with the perceived agents at constant velocity, the sets'
+        /// `perceived_targets`) next to the six true BCEs, in every round; training only, the
+        /// exported scorers keep the six contract heads (0: none, the committed recipe).
+        #[arg(long, default_value_t = 0.0)]
+        aux_weight: f64,
         /// Retrain one scorer only (`generalising` or `vocabulary`); the other one's files and
         /// manifest entry stay.
         #[arg(long, value_parser = ["generalising", "vocabulary"])]

@@ -87,6 +87,7 @@ fn main() -> Result<()> {
             search_scenes,
             round_steps,
             rank_weight,
+            aux_weight,
             only,
             closing_negatives,
         } => scorers::train(
@@ -100,6 +101,7 @@ fn main() -> Result<()> {
                 search_scenes,
                 round_steps,
                 rank_weight,
+                aux_weight,
                 only,
                 closing_negatives,
             },

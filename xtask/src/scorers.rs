@@ -60,6 +60,8 @@ pub struct Recipe {
     pub round_steps: usize,
     /// Weight of the pairwise ranking term next to the BCEs (0: none).
     pub rank_weight: f64,
+    /// Weight of the auxiliary perceived-world heads next to the BCEs (0: none).
+    pub aux_weight: f64,
     /// Retrain one scorer only.
     pub only: Option<String>,
     /// Closing-in hard negatives per scene in the generalising scorer's round-0 sets (in place
@@ -240,6 +242,8 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
                 &members,
                 "--rank-weight",
                 &recipe.rank_weight.to_string(),
+                "--aux-weight",
+                &recipe.aux_weight.to_string(),
             ]));
             let steps = if round == 0 {
                 recipe.steps

@@ -13,30 +13,8 @@
 //! follow their lanes, brake for what is ahead), and the map-level terms are exact here.
 
 use toad::{RewardError, Scorer, TrajectoryBatch};
-use toad_sim::scene::{AGENT_STEPS, Agent, AgentState, Reaction, SCENE_DT};
+pub use toad_sim::AgentMotion as Motion;
 use toad_sim::{MetricKind, OracleScorer, SceneEval};
-
-/// How the predicted agents move from their perceived state at t = 0.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Motion {
-    /// Straight on at the perceived speed (what the learned scorers' clearance features assume).
-    ConstantVelocity,
-    /// The perceived yaw rate and acceleration held (CTRA), the speed never below 0.
-    ConstantTurnAccel,
-}
-
-impl Motion {
-    /// Both, in table order.
-    pub const ALL: [Motion; 2] = [Motion::ConstantVelocity, Motion::ConstantTurnAccel];
-
-    /// A short name for tables.
-    pub fn label(self) -> &'static str {
-        match self {
-            Motion::ConstantVelocity => "constant velocity",
-            Motion::ConstantTurnAccel => "constant turn rate and acceleration",
-        }
-    }
-}
 
 /// The exact metric in the world perception predicts (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,61 +35,14 @@ impl PredictedOracle {
         }
     }
 
-    /// The scene as perception predicts it: the true scene with its agents replaced by the
-    /// perceived ones moving by the motion model.
+    /// The scene as perception predicts it ([`SceneEval::predicted`]): the true scene with its
+    /// agents replaced by the perceived ones moving by the motion model.
     pub fn predicted_scene(&self, scene: &SceneEval) -> Result<SceneEval, RewardError> {
-        let observation = scene.perceive(self.perception_seed);
-        let mut predicted = scene.scene().clone();
-        predicted.agents = observation
-            .agents
-            .iter()
-            .enumerate()
-            .map(|(i, a)| {
-                let mut heading = toad_kin::wrap_angle(a.heading);
-                let mut speed = a.speed.max(0.0);
-                let (mut x, mut y) = (a.center.x, a.center.y);
-                let (yaw_rate, accel) = match self.motion {
-                    Motion::ConstantVelocity => (0.0, 0.0),
-                    Motion::ConstantTurnAccel => (a.yaw_rate, a.accel),
-                };
-                let mut states = Vec::with_capacity(AGENT_STEPS);
-                states.push(AgentState {
-                    x,
-                    y,
-                    heading,
-                    speed,
-                });
-                for _ in 1..AGENT_STEPS {
-                    let next_speed = (speed + accel * SCENE_DT).max(0.0);
-                    let mean_speed = 0.5 * (speed + next_speed);
-                    let mid = heading + 0.5 * yaw_rate * SCENE_DT;
-                    x += mean_speed * SCENE_DT * mid.cos();
-                    y += mean_speed * SCENE_DT * mid.sin();
-                    heading = toad_kin::wrap_angle(heading + yaw_rate * SCENE_DT);
-                    speed = next_speed;
-                    states.push(AgentState {
-                        x,
-                        y,
-                        heading,
-                        speed,
-                    });
-                }
-                Agent {
-                    id: i as u32,
-                    class: a.class,
-                    length: a.length,
-                    width: a.width,
-                    states,
-                    // They move by the model whatever the ego does: a reaction to the ego is
-                    // what a scorer would have to learn.
-                    reaction: Reaction::Replay,
-                    past: Vec::new(),
-                }
+        scene
+            .predicted(&scene.perceive(self.perception_seed), self.motion)
+            .map_err(|e| {
+                RewardError::scorer_source(format!("predicted scene of {:?}: {e}", scene.id), e)
             })
-            .collect();
-        SceneEval::new(predicted).map_err(|e| {
-            RewardError::scorer_source(format!("predicted scene of {:?}: {e}", scene.id), e)
-        })
     }
 }
 
@@ -137,6 +68,7 @@ impl Scorer for PredictedOracle {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use toad_sim::scene::{AGENT_STEPS, AgentState, Reaction, SCENE_DT};
     use toad_sim::{Benchmark, Split, Subset};
 
     fn scenes(n: usize) -> Vec<SceneEval> {
@@ -146,38 +78,6 @@ mod tests {
             .into_iter()
             .map(|s| SceneEval::new(s).unwrap())
             .collect()
-    }
-
-    #[test]
-    fn predicted_agents_start_where_perceived_and_follow_the_motion_model() {
-        for scene in scenes(6) {
-            let seen = scene.perceive(3);
-            for motion in Motion::ALL {
-                let oracle = PredictedOracle::new(MetricKind::Epdms, motion, 3);
-                let predicted = oracle.predicted_scene(&scene).unwrap();
-                assert_eq!(predicted.agents.len(), seen.agents.len());
-                for (agent, seen) in predicted.agents.iter().zip(&seen.agents) {
-                    let s0 = agent.states[0];
-                    assert_eq!((s0.x, s0.y), (seen.center.x, seen.center.y));
-                    let last = agent.states[AGENT_STEPS - 1];
-                    let t = (AGENT_STEPS - 1) as f64 * SCENE_DT;
-                    match motion {
-                        Motion::ConstantVelocity => {
-                            let d = seen.speed.max(0.0) * t;
-                            let moved = ((last.x - s0.x).powi(2) + (last.y - s0.y).powi(2)).sqrt();
-                            assert!((moved - d).abs() < 1e-9 * (1.0 + d), "{moved} vs {d}");
-                            assert_eq!(last.heading, toad_kin::wrap_angle(seen.heading));
-                        }
-                        Motion::ConstantTurnAccel => {
-                            let turn = toad_kin::wrap_angle(last.heading - seen.heading);
-                            let expected = toad_kin::wrap_angle(seen.yaw_rate * t);
-                            assert!((turn - expected).abs() < 1e-9);
-                            assert!(agent.states.iter().all(|s| s.speed >= 0.0));
-                        }
-                    }
-                }
-            }
-        }
     }
 
     /// The scene with every agent replayed straight on at its t = 0 speed, perceived exactly.

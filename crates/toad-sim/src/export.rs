@@ -8,6 +8,7 @@
 //! | `tokens` | F32 | [S, TOKENS, TOKEN_DIM] | [`crate::Observation`] tokens |
 //! | `trajectories` | F32 | [S, M, 8, 3] | (x, y, heading) per pose |
 //! | `targets` | F32 | [S, M, 13] | columns of [`TARGET_COLUMNS`] |
+//! | `perceived_targets` | F32 | [S, M, 13] | the same columns in the perceived world ([`SceneEval::predicted`] with the agents at constant velocity): what the observation determines |
 //! | `scene_seed` | I64 | \[S\] | the seed each scene was generated from |
 //! | `family` | I64 | \[S\] | index into `Family::ALL` |
 //! | `source` | I64 | [S, M] | 0 vocabulary, 1 control-space perturbation, 2 position-space perturbation, 3 expert, 4 imitation-planner proposal, 5 search-like sample, 6 hard negative drifting off the road, 7 hard negative braking to a crawl, 12 hard negative closing in (other writers of [`write_dataset`] use 8–11) |
@@ -31,8 +32,9 @@ use rayon::prelude::*;
 use toad_kin::{ComfortLimits, Control, Horizon, KinematicModel, Pose, Trajectory};
 
 use crate::SimError;
+use crate::evaluation::Metrics;
 use crate::generate::Benchmark;
-use crate::observation::{OBSERVATION_LAYOUT_VERSION, TOKEN_DIM, TOKENS, token_types};
+use crate::observation::{AgentMotion, OBSERVATION_LAYOUT_VERSION, TOKEN_DIM, TOKENS, token_types};
 use crate::planners::{ImitationFlaws, Vocabulary, imitation_proposals};
 use crate::reference::pdm_candidates;
 use crate::scene::{Family, Split, Subset};
@@ -44,6 +46,26 @@ pub use crate::render::{render_episode_svg, render_svg};
 pub const TARGET_COLUMNS: [&str; 13] = [
     "nc", "dac", "ddc", "tlc", "ep", "ep_v1", "ttc", "ttc_v1", "lk", "c", "hc", "pdms", "epdms",
 ];
+
+/// A [`Metrics`] as the row of [`TARGET_COLUMNS`].
+fn target_columns(met: &Metrics) -> [f32; 13] {
+    [
+        met.nc,
+        met.dac,
+        met.ddc,
+        met.tlc,
+        met.ep,
+        met.ep_v1,
+        met.ttc,
+        met.ttc_v1,
+        met.lk,
+        met.c,
+        met.hc,
+        met.pdms(),
+        met.epdms(),
+    ]
+    .map(|v| v as f32)
+}
 
 /// What the free perturbations are drawn around.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -149,6 +171,7 @@ pub struct SceneRows {
     tokens: Vec<f32>,
     trajs: Vec<f32>,
     targets: Vec<f32>,
+    perceived_targets: Vec<f32>,
     source: Vec<i64>,
     seed: i64,
     family: i64,
@@ -156,17 +179,22 @@ pub struct SceneRows {
 
 impl SceneRows {
     /// Perceives `scene` with `perception_seed` and labels every `(source, trajectory)` with its
-    /// true sub-metrics (trajectories of another length are an error).
+    /// true sub-metrics and with those in the perceived world ([`SceneEval::predicted`], agents
+    /// at constant velocity); trajectories of another length are an error.
     pub fn label(
         scene: &SceneEval,
         perception_seed: u64,
         rows: &[(i64, Trajectory)],
     ) -> Result<SceneRows, SimError> {
         let obs = scene.perceive(perception_seed);
+        // The same columns in the world the observation predicts (its agents at constant
+        // velocity): a label free of the agents' unknown futures, for auxiliary targets.
+        let perceived = scene.predicted(&obs, AgentMotion::ConstantVelocity)?;
         let mut out = SceneRows {
             tokens: obs.tokens,
             trajs: Vec::with_capacity(rows.len() * 24),
             targets: Vec::with_capacity(rows.len() * TARGET_COLUMNS.len()),
+            perceived_targets: Vec::with_capacity(rows.len() * TARGET_COLUMNS.len()),
             source: Vec::with_capacity(rows.len()),
             seed: scene.id.seed as i64,
             family: Family::ALL
@@ -175,28 +203,12 @@ impl SceneRows {
                 .unwrap_or(0) as i64,
         };
         for (src, t) in rows {
-            let met = scene.score(t)?;
             for p in t.poses() {
                 out.trajs.extend([p.x as f32, p.y as f32, p.heading as f32]);
             }
-            out.targets.extend(
-                [
-                    met.nc,
-                    met.dac,
-                    met.ddc,
-                    met.tlc,
-                    met.ep,
-                    met.ep_v1,
-                    met.ttc,
-                    met.ttc_v1,
-                    met.lk,
-                    met.c,
-                    met.hc,
-                    met.pdms(),
-                    met.epdms(),
-                ]
-                .map(|v| v as f32),
-            );
+            out.targets.extend(target_columns(&scene.score(t)?));
+            out.perceived_targets
+                .extend(target_columns(&perceived.score(t)?));
             out.source.push(*src);
         }
         Ok(out)
@@ -524,6 +536,12 @@ pub fn write_dataset(
             "F32",
             vec![s, m, TARGET_COLUMNS.len()],
             cat_f32(&|r| &r.targets),
+        ),
+        (
+            "perceived_targets",
+            "F32",
+            vec![s, m, TARGET_COLUMNS.len()],
+            cat_f32(&|r| &r.perceived_targets),
         ),
         (
             "scene_seed",

@@ -112,7 +112,7 @@ pub mod metrics {
 pub use error::SimError;
 pub use generate::{Benchmark, Episode, Episodes};
 pub use metrics::{MetricKind, Metrics, SceneEval};
-pub use observation::{OBSERVATION_LAYOUT, Observation, TOKEN_DIM, TOKENS};
+pub use observation::{AgentMotion, OBSERVATION_LAYOUT, Observation, TOKEN_DIM, TOKENS};
 pub use planners::{
     ImitationFlaws, ImitationPlanner, OracleScorer, PdmClosed, Planner, Proposals, Ranker,
     Vocabulary, VocabularyPlanner,

@@ -39,7 +39,9 @@ use serde::{Deserialize, Serialize};
 use toad_kin::wrap_angle;
 
 use crate::geometry::{Vec2, point_segment_distance};
-use crate::scene::{Agent, AgentClass, LaneKind, SCENE_DT, Scene};
+use crate::scene::{
+    AGENT_STEPS, Agent, AgentClass, AgentState, LaneKind, Reaction, SCENE_DT, Scene,
+};
 
 // The spacing of the outline points the boundary tokens hold.
 pub use crate::boundary::BOUNDARY_STEP;
@@ -116,6 +118,78 @@ pub struct PerceivedAgent {
     /// Tracked longitudinal acceleration (m/s²; 0 without a past).
     #[serde(default)]
     pub accel: f64,
+}
+
+/// How a perceived agent is predicted to move from its state at t = 0
+/// ([`PerceivedAgent::predicted`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AgentMotion {
+    /// Straight on at the perceived speed (what the learned scorers' clearance features assume).
+    ConstantVelocity,
+    /// The perceived yaw rate and acceleration held (CTRA), the speed never below 0.
+    ConstantTurnAccel,
+}
+
+impl AgentMotion {
+    /// Both, in table order.
+    pub const ALL: [AgentMotion; 2] = [
+        AgentMotion::ConstantVelocity,
+        AgentMotion::ConstantTurnAccel,
+    ];
+
+    /// A short name for tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            AgentMotion::ConstantVelocity => "constant velocity",
+            AgentMotion::ConstantTurnAccel => "constant turn rate and acceleration",
+        }
+    }
+}
+
+impl PerceivedAgent {
+    /// This agent as a scene agent with id `id` whose [`AGENT_STEPS`] states follow `motion`
+    /// from the perceived state (midpoint integration at [`SCENE_DT`]), replayed whatever the
+    /// ego does: a reaction to the ego is what a scorer would have to learn.
+    pub fn predicted(&self, id: u32, motion: AgentMotion) -> Agent {
+        let mut heading = wrap_angle(self.heading);
+        let mut speed = self.speed.max(0.0);
+        let (mut x, mut y) = (self.center.x, self.center.y);
+        let (yaw_rate, accel) = match motion {
+            AgentMotion::ConstantVelocity => (0.0, 0.0),
+            AgentMotion::ConstantTurnAccel => (self.yaw_rate, self.accel),
+        };
+        let mut states = Vec::with_capacity(AGENT_STEPS);
+        states.push(AgentState {
+            x,
+            y,
+            heading,
+            speed,
+        });
+        for _ in 1..AGENT_STEPS {
+            let next_speed = (speed + accel * SCENE_DT).max(0.0);
+            let mean_speed = 0.5 * (speed + next_speed);
+            let mid = heading + 0.5 * yaw_rate * SCENE_DT;
+            x += mean_speed * SCENE_DT * mid.cos();
+            y += mean_speed * SCENE_DT * mid.sin();
+            heading = wrap_angle(heading + yaw_rate * SCENE_DT);
+            speed = next_speed;
+            states.push(AgentState {
+                x,
+                y,
+                heading,
+                speed,
+            });
+        }
+        Agent {
+            id,
+            class: self.class,
+            length: self.length,
+            width: self.width,
+            states,
+            reaction: Reaction::Replay,
+            past: Vec::new(),
+        }
+    }
 }
 
 /// The perception output of one scene.

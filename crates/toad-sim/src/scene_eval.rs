@@ -11,7 +11,7 @@ use crate::SimError;
 use crate::comfort_checks::{ComfortChecks, comfort_checks};
 use crate::evaluation::{Evaluation, Metrics, ScoringCache, comfort_inputs};
 use crate::geometry::Vec2;
-use crate::observation::{MAP_RANGE, Observation, PerceptionNoise};
+use crate::observation::{AgentMotion, MAP_RANGE, Observation, PerceptionNoise};
 use crate::reference::Reference;
 use crate::scene::{AgentState, Scene};
 use crate::sim::Simulation;
@@ -154,5 +154,25 @@ impl SceneEval {
     /// [`Observation::perceive_with`] with the outline computed once per scene.
     pub fn perceive_with(&self, seed: u64, noise: &PerceptionNoise) -> Observation {
         Observation::perceive_outlined(&self.inner.scene, self.drivable_boundary(), seed, noise)
+    }
+
+    /// The scene as perception predicts it at t = 0: this scene with its agents replaced by
+    /// those `observation` perceived (noise and misses included), each moving by `motion`
+    /// ([`crate::observation::PerceivedAgent::predicted`]). The exact metric on it differs from
+    /// the truth only by the agents' prediction: a reference for what the observation
+    /// determines, and the perceived-world labels of [`crate::export`].
+    pub fn predicted(
+        &self,
+        observation: &Observation,
+        motion: AgentMotion,
+    ) -> Result<SceneEval, SimError> {
+        let mut scene = self.inner.scene.clone();
+        scene.agents = observation
+            .agents
+            .iter()
+            .enumerate()
+            .map(|(i, a)| a.predicted(i as u32, motion))
+            .collect();
+        SceneEval::new(scene)
     }
 }

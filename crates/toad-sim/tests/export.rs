@@ -239,3 +239,47 @@ fn closing_negatives_are_faster_than_a_proposal_and_leave_the_other_rows_alone()
         std::fs::remove_file(p).unwrap();
     }
 }
+
+#[test]
+fn perceived_targets_share_the_map_terms_and_differ_where_the_agents_move_otherwise() {
+    // The perceived-world labels change only the agents: every column the agents cannot touch
+    // (drivable area, direction, lane keeping, comfort) is the true one, row for row, while
+    // collisions or time to collision differ somewhere (agents perceived with noise and moved
+    // at constant velocity are not the true ones).
+    let cfg = DatasetConfig {
+        split: Split::Navhard,
+        n_scenes: 12,
+        seed: 77,
+        from_vocabulary: 0,
+        control_perturbations: 8,
+        position_perturbations: 8,
+        ..DatasetConfig::default()
+    };
+    let path = temp("perceived.safetensors");
+    let rows = export_dataset(&path, &cfg, &Vocabulary::cluster(8, 1, 1).unwrap()).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let (shape, truth) = tensor(&bytes, "targets");
+    let (perceived_shape, perceived) = tensor(&bytes, "perceived_targets");
+    assert_eq!(shape, perceived_shape);
+    let columns = toad_sim::export::TARGET_COLUMNS;
+    let col = |name: &str| columns.iter().position(|c| *c == name).unwrap();
+    let (truth, perceived) = (f32s(&truth), f32s(&perceived));
+    assert_eq!(truth.len(), rows * columns.len());
+    let mut agent_terms_differ = 0;
+    for (t, p) in truth
+        .chunks(columns.len())
+        .zip(perceived.chunks(columns.len()))
+    {
+        for name in ["dac", "ddc", "lk", "c", "hc"] {
+            assert_eq!(t[col(name)], p[col(name)], "{name}: {t:?} vs {p:?}");
+        }
+        if t[col("nc")] != p[col("nc")] || t[col("ttc")] != p[col("ttc")] {
+            agent_terms_differ += 1;
+        }
+    }
+    assert!(
+        agent_terms_differ > 0,
+        "the perceived world is the true one"
+    );
+    std::fs::remove_file(&path).unwrap();
+}

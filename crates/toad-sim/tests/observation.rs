@@ -4,7 +4,7 @@
 mod common;
 
 use toad_sim::{
-    Benchmark, Family, Observation, Scene, Split, TOKEN_DIM, TOKENS,
+    AgentMotion, Benchmark, Family, Observation, Scene, SceneEval, Split, TOKEN_DIM, TOKENS,
     geometry::{Polyline, Vec2},
     observation::{
         AGENT_ROW, BOUNDARY_ROW, BOUNDARY_STEP, BOUNDARY_TOKENS, LANE_ROW, LANE_TOKENS, MAP_RANGE,
@@ -491,6 +491,47 @@ fn both_frames_of_generated_scene_pairs_carry_a_half_second_past() {
                     let d_prev =
                         (pa.states[k].x - pb.states[k].x).hypot(pa.states[k].y - pb.states[k].y);
                     assert!((d_cur - d_prev).abs() < 1e-9);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn the_predicted_scene_has_the_perceived_agents_moving_by_the_motion_model() {
+    for scene in scenes(1, 17).into_iter().take(8) {
+        let scene = SceneEval::new(scene).unwrap();
+        let seen = scene.perceive(3);
+        for motion in AgentMotion::ALL {
+            let predicted = scene.predicted(&seen, motion).unwrap();
+            assert_eq!(predicted.agents.len(), seen.agents.len());
+            assert_eq!(predicted.map, scene.map);
+            assert_eq!(predicted.ego, scene.ego);
+            for (agent, seen) in predicted.agents.iter().zip(&seen.agents) {
+                assert_eq!(agent.reaction, Reaction::Replay);
+                assert_eq!((agent.length, agent.width), (seen.length, seen.width));
+                let s0 = agent.states[0];
+                assert_eq!((s0.x, s0.y), (seen.center.x, seen.center.y));
+                let last = agent.states[AGENT_STEPS - 1];
+                let t = (AGENT_STEPS - 1) as f64 * toad_sim::scene::SCENE_DT;
+                match motion {
+                    AgentMotion::ConstantVelocity => {
+                        let d = seen.speed.max(0.0) * t;
+                        let moved = ((last.x - s0.x).powi(2) + (last.y - s0.y).powi(2)).sqrt();
+                        assert!((moved - d).abs() < 1e-9 * (1.0 + d), "{moved} vs {d}");
+                        assert_eq!(last.heading, toad_kin::wrap_angle(seen.heading));
+                    }
+                    AgentMotion::ConstantTurnAccel => {
+                        let turn = toad_kin::wrap_angle(last.heading - seen.heading);
+                        let expected = toad_kin::wrap_angle(seen.yaw_rate * t);
+                        assert!((turn - expected).abs() < 1e-9);
+                        assert!(agent.states.iter().all(|s| s.speed >= 0.0));
+                        // The speed follows the held acceleration until it would turn negative.
+                        let v_end = (seen.speed.max(0.0) + seen.accel * t).max(0.0);
+                        if seen.accel >= 0.0 {
+                            assert!((last.speed - v_end).abs() < 1e-9);
+                        }
+                    }
                 }
             }
         }
