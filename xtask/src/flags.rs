@@ -54,6 +54,16 @@ pub enum Cmd {
         #[arg(long, value_parser = ["imitation", "vocabulary", "single"], conflicts_with = "isa_check")]
         planner: Vec<String>,
     },
+    /// Regenerates every results page the learned scorers or toad-sim's metric feed, in order,
+    /// each with its defaults: with --retrain first `train-scorers`, then `ablate` (and its
+    /// closed-loop table), `scorers`, `inverse` and `two-stage`. What a change to the scorers or
+    /// the metric must be followed by, so that no page is left from an older run; about
+    /// 65 minutes on 2 cores, plus about 75 with --retrain. Stops at the first failure.
+    Regenerate {
+        /// Retrain both learned scorers first (`cargo xtask train-scorers` with its defaults).
+        #[arg(long)]
+        retrain: bool,
+    },
     /// Measures ranking quality and calibration of the learned scorers and places them on the
     /// reward-quality curve (synthetic rewards of known error: ρ on own-search samples against
     /// TOAD's gain); writes docs/scorers.md and docs/results/reward_quality.{md,svg,png}. The
@@ -188,6 +198,15 @@ pub enum Cmd {
         /// acceleration bias, failing TTC where something is ahead (0: the committed recipe).
         #[arg(long, default_value_t = 0)]
         closing_negatives: usize,
+        /// An experiment on the recipe (choose it on validation scenes): the rounds, their search
+        /// data and validation reports go to target/experiments/NAME, nothing is published, and
+        /// round-0 sets already exported with the same settings are reused.
+        #[arg(long, value_name = "NAME")]
+        experiment: Option<String>,
+        /// Base seed of the members' initialisation and batches (train.py's own by default):
+        /// experiments repeat a recipe over seeds to tell its effect from the seed's.
+        #[arg(long)]
+        seed: Option<u64>,
     },
     /// Installs libtorch 2.15.0 for tch (once, under target/libtorch, from the PyPI wheel; about a
     /// minute) and prints the environment to use it.

@@ -21,8 +21,40 @@ use flags::{Cli, Cmd};
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    let root = workspace_root();
-    match cli.command {
+    dispatch(&workspace_root(), cli.command)
+}
+
+/// The pages `regenerate` writes, in order: each command with its defaults, so that the
+/// defaults live in one place (flags.rs). `ablate` also writes the closed-loop table.
+const REGENERATED: &[&str] = &["ablate", "scorers", "inverse", "two-stage"];
+
+/// Runs `cargo xtask <args…>` within this process.
+fn run_subcommand(root: &Path, args: &[&str]) -> Result<()> {
+    let cli = Cli::try_parse_from(std::iter::once("xtask").chain(args.iter().copied()))?;
+    let start = std::time::Instant::now();
+    eprintln!("regenerate: cargo xtask {}", args.join(" "));
+    dispatch(root, cli.command)
+        .with_context(|| format!("regenerate: `cargo xtask {}` failed", args.join(" ")))?;
+    eprintln!(
+        "regenerate: cargo xtask {} done in {:.1} min",
+        args.join(" "),
+        start.elapsed().as_secs_f64() / 60.0
+    );
+    Ok(())
+}
+
+fn dispatch(root: &Path, command: Cmd) -> Result<()> {
+    let root = root.to_path_buf();
+    match command {
+        Cmd::Regenerate { retrain } => {
+            if retrain {
+                run_subcommand(&root, &["train-scorers"])?;
+            }
+            for page in REGENERATED {
+                run_subcommand(&root, &[page])?;
+            }
+            Ok(())
+        }
         Cmd::Test => run_tests(&root),
         Cmd::Fuzz { target, time } => fuzz::fuzz(&root, &target, time),
         Cmd::Ablate {
@@ -90,6 +122,8 @@ fn main() -> Result<()> {
             aux_weight,
             only,
             closing_negatives,
+            experiment,
+            seed,
         } => scorers::train(
             &root,
             &scorers::Recipe {
@@ -104,6 +138,8 @@ fn main() -> Result<()> {
                 aux_weight,
                 only,
                 closing_negatives,
+                experiment,
+                seed,
             },
         ),
         Cmd::Fixtures { check } => fixtures::fixtures(&root, check),
@@ -173,4 +209,23 @@ fn run_tests(root: &Path) -> Result<()> {
         .env("RUSTDOCFLAGS", "-D warnings")
         .args(["doc", "--no-deps", "--workspace", "--exclude", "xtask"]))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_regenerated_page_is_a_command_that_parses_with_its_defaults() {
+        for page in REGENERATED.iter().chain(&["train-scorers"]) {
+            let cli = Cli::try_parse_from(["xtask", page])
+                .unwrap_or_else(|e| panic!("`cargo xtask {page}` does not parse: {e}"));
+            assert!(
+                !matches!(cli.command, Cmd::Regenerate { .. }),
+                "{page} would recurse"
+            );
+        }
+        let cli = Cli::try_parse_from(["xtask", "regenerate", "--retrain"]).unwrap();
+        assert!(matches!(cli.command, Cmd::Regenerate { retrain: true }));
+    }
 }

@@ -67,6 +67,28 @@ pub struct Recipe {
     /// Closing-in hard negatives per scene in the generalising scorer's round-0 sets (in place
     /// of as many position-space perturbations; `DatasetConfig::closing_negatives`).
     pub closing_negatives: usize,
+    /// An experiment on the recipe: its rounds, search data and validation reports go to
+    /// target/experiments/NAME and nothing is published.
+    pub experiment: Option<String>,
+    /// The members' base seed, when not train.py's.
+    pub seed: Option<u64>,
+}
+
+/// Exports the set `cfg` at `path` unless the file there was written from the same config (its
+/// `<path>.config` records it), so that experiments on the recipe share their round-0 sets.
+fn export_once(path: &Path, cfg: &DatasetConfig, vocabulary: &Vocabulary) -> Result<()> {
+    let record = path.with_extension("config");
+    let wanted = format!("{cfg:?} generator {}", env!("CARGO_PKG_VERSION"));
+    if path.exists() && std::fs::read_to_string(&record).ok().as_deref() == Some(&wanted) {
+        eprintln!("train-scorers: {} is up to date", path.display());
+        return Ok(());
+    }
+    let _ = std::fs::remove_file(&record);
+    let rows = export_dataset(path, cfg, vocabulary)
+        .with_context(|| format!("exporting {}", path.display()))?;
+    std::fs::write(&record, wanted)?;
+    eprintln!("train-scorers: {rows} rows → {}", path.display());
+    Ok(())
 }
 
 /// The training sets of round 0, by name and split.
@@ -157,15 +179,20 @@ fn strings(items: &[&str]) -> Vec<String> {
 pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
     let start = Instant::now();
     let data = root.join("target/learned-data");
-    let work = root.join("target/learned-work");
+    let work = match &recipe.experiment {
+        Some(name) => root.join("target/experiments").join(name),
+        None => root.join("target/learned-work"),
+    };
     std::fs::create_dir_all(&data)?;
     std::fs::create_dir_all(&work)?;
     // Search data of an earlier run belongs to other scorers.
-    for entry in std::fs::read_dir(&data)? {
-        let path = entry?.path();
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
-        if name.is_some_and(|n| n.starts_with("search.r")) {
-            std::fs::remove_file(&path)?;
+    for dir in [&data, &work] {
+        for entry in std::fs::read_dir(dir)? {
+            let path = entry?.path();
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+            if name.is_some_and(|n| n.starts_with("search.r")) {
+                std::fs::remove_file(&path)?;
+            }
         }
     }
     let vocabulary = Vocabulary::standard()?;
@@ -186,9 +213,7 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
                     PER_SCENE,
                     "every set has 64 rows per scene"
                 );
-                let rows = export_dataset(&path, &cfg, &vocabulary)
-                    .with_context(|| format!("exporting {}", path.display()))?;
-                eprintln!("train-scorers: {rows} rows → {}", path.display());
+                export_once(&path, &cfg, &vocabulary)?;
             }
         }
     }
@@ -212,7 +237,7 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
         for round in 0..=rounds {
             if round > 0 {
                 // Search in the loop with the previous round's ensemble: label what it visits.
-                let stem = data.join(format!("search.r{round}"));
+                let stem = work.join(format!("search.r{round}"));
                 let module = work.join(format!("{kind}.r{}.pt", round - 1));
                 let mut args = vec![
                     "--module".to_string(),
@@ -226,7 +251,12 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
                 ];
                 args.extend(seeds.iter().cloned());
                 search_data(root, &args)?;
-                train.push(format!("search.r{round}.*.safetensors"));
+                // train.py joins patterns to --data; an absolute one stands for itself.
+                train.push(
+                    work.join(format!("search.r{round}.*.safetensors"))
+                        .display()
+                        .to_string(),
+                );
             }
             let mut args = strings(&["fit", "--kind", kind, "--data"]);
             args.push(data.display().to_string());
@@ -245,6 +275,9 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
                 "--aux-weight",
                 &recipe.aux_weight.to_string(),
             ]));
+            if let Some(seed) = recipe.seed {
+                args.extend(["--seed".into(), seed.to_string()]);
+            }
             let steps = if round == 0 {
                 recipe.steps
             } else {
@@ -270,6 +303,14 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
             ];
             report.extend(seeds.iter().cloned());
             search_data(root, &report)?;
+        }
+        if recipe.experiment.is_some() {
+            eprintln!(
+                "train-scorers: experiment {kind} done in {:.1} min; reports in {}",
+                kind_start.elapsed().as_secs_f64() / 60.0,
+                work.display()
+            );
+            continue;
         }
         let mut args = strings(&["publish", "--kind", kind, "--data"]);
         args.push(data.display().to_string());
