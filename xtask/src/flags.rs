@@ -189,6 +189,11 @@ pub enum Cmd {
         /// exported scorers keep the six contract heads (0: none, the committed recipe).
         #[arg(long, default_value_t = 0.0)]
         aux_weight: f64,
+        /// Share α of the perceived-world label in the six heads' targets, (1 − α)·truth +
+        /// α·perceived, in every round: a lower-variance target at the motion model's bias
+        /// (0: the truth alone, the committed recipe).
+        #[arg(long, default_value_t = 0.0)]
+        distil: f64,
         /// Retrain one scorer only (`generalising` or `vocabulary`); the other one's files and
         /// manifest entry stay.
         #[arg(long, value_parser = ["generalising", "vocabulary"])]

@@ -62,6 +62,8 @@ pub struct Recipe {
     pub rank_weight: f64,
     /// Weight of the auxiliary perceived-world heads next to the BCEs (0: none).
     pub aux_weight: f64,
+    /// Share of the perceived-world label in the heads' targets (0: none).
+    pub distil: f64,
     /// Retrain one scorer only.
     pub only: Option<String>,
     /// Closing-in hard negatives per scene in the generalising scorer's round-0 sets (in place
@@ -274,6 +276,8 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
                 &recipe.rank_weight.to_string(),
                 "--aux-weight",
                 &recipe.aux_weight.to_string(),
+                "--distil",
+                &recipe.distil.to_string(),
             ]));
             if let Some(seed) = recipe.seed {
                 args.extend(["--seed".into(), seed.to_string()]);
