@@ -186,12 +186,17 @@ pub enum Cmd {
         /// Weight of six auxiliary heads learning the sub-scores in the perceived world (the
         /// exact metric with the perceived agents at constant velocity, the sets'
         /// `perceived_targets`) next to the six true BCEs, in every round; training only, the
-        /// exported scorers keep the six contract heads (0: none, the committed recipe).
+        /// exported scorers keep the six contract heads. On validation scenes (round 0, 2 members
+        /// × 1000 steps, 250 scenes per split, own-search ρ, mean ± s.e. over seeds) weight 1
+        /// lowered navtest's ρ (0.369 ± 0.004 over 2 seeds against 0.396 ± 0.006 over 3) and left
+        /// navhard's level (0.400 ± 0.004 against 0.406 ± 0.009), so it is off (0).
         #[arg(long, default_value_t = 0.0)]
         aux_weight: f64,
         /// Share α of the perceived-world label in the six heads' targets, (1 − α)·truth +
-        /// α·perceived, in every round: a lower-variance target at the motion model's bias
-        /// (0: the truth alone, the committed recipe).
+        /// α·perceived, in every round: a lower-variance target at the motion model's bias. On
+        /// validation scenes (as for --aux-weight, 3 seeds) α = 0.5 cut the TTC head's Brier
+        /// score but lowered ρ on both splits (navtest 0.379 ± 0.007, navhard 0.362 ± 0.003), so
+        /// it is off (0: the truth alone).
         #[arg(long, default_value_t = 0.0)]
         distil: f64,
         /// Retrain one scorer only (`generalising` or `vocabulary`); the other one's files and
