@@ -49,8 +49,20 @@ pub fn observation(g: &HashMap<String, Tensor>, prefix: &str) -> Vec<Tensor> {
 
 /// The scores `fixture(file)` gives the golden's single frame (`observation.*`, `trajectories`).
 pub fn golden_scores(file: &str, g: &HashMap<String, Tensor>) -> Vec<f64> {
-    use toad_reward::{Scorer, TrajectoryBatch};
     let mut scorer = TorchScorer::load(fixture(file)).expect("loads");
+    score_golden_frame(&mut scorer, g).2
+}
+
+/// `scorer`'s features of the golden's single frame, its trajectories' poses and their scores.
+pub fn score_golden_frame(
+    scorer: &mut TorchScorer,
+    g: &HashMap<String, Tensor>,
+) -> (
+    <TorchScorer as toad_reward::Scorer>::Features,
+    Vec<Pose>,
+    Vec<f64>,
+) {
+    use toad_reward::{Scorer, TrajectoryBatch};
     let features = scorer
         .encode(&observation(g, "observation."))
         .expect("encodes");
@@ -58,7 +70,7 @@ pub fn golden_scores(file: &str, g: &HashMap<String, Tensor>) -> Vec<f64> {
     let batch = TrajectoryBatch::new(&traj, scorer.steps()).expect("whole trajectories");
     let mut scores = vec![0.0; batch.len()];
     scorer.score(&features, batch, &mut scores).expect("scores");
-    scores
+    (features, traj, scores)
 }
 
 /// The golden's multi-frame call, scored with `scorer`: its frames' features (each encoded from
@@ -264,14 +276,9 @@ pub fn drivor_golden_errors(
     g: &HashMap<String, Tensor>,
     relative: f64,
 ) -> (f64, f64) {
-    use toad_reward::{Scorer, TrajectoryBatch};
-    let features = scorer
-        .encode(&observation(g, "observation."))
-        .expect("encodes");
-    let traj = poses(&g["trajectories"]);
+    use toad_reward::TrajectoryBatch;
+    let (features, traj, scores) = score_golden_frame(scorer, g);
     let batch = TrajectoryBatch::new(&traj, scorer.steps()).expect("whole trajectories");
-    let mut scores = vec![0.0; batch.len()];
-    scorer.score(&features, batch, &mut scores).expect("scores");
     let tol = own_log_pdms_tolerance(scorer, &features, batch, relative);
     let single = worst(&scores, &values(&g["scores"]), &tol);
 
