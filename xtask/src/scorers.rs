@@ -76,11 +76,23 @@ pub struct Recipe {
     pub seed: Option<u64>,
 }
 
-/// Exports the set `cfg` at `path` unless the file there was written from the same config (its
-/// `<path>.config` records it), so that experiments on the recipe share their round-0 sets.
+/// Exports the set `cfg` at `path` unless the file there was written from the same config by
+/// the same build of the generator (its `<path>.config` records both), so that experiments on
+/// the recipe share their round-0 sets while any change to the code that makes them (scenes,
+/// planners, labels) exports them afresh.
 fn export_once(path: &Path, cfg: &DatasetConfig, vocabulary: &Vocabulary) -> Result<()> {
+    export_unless_current(path, cfg, vocabulary, generator_build()?)
+}
+
+/// [`export_once`] for a given build fingerprint.
+fn export_unless_current(
+    path: &Path,
+    cfg: &DatasetConfig,
+    vocabulary: &Vocabulary,
+    build: u64,
+) -> Result<()> {
     let record = path.with_extension("config");
-    let wanted = format!("{cfg:?} generator {}", env!("CARGO_PKG_VERSION"));
+    let wanted = export_record(cfg, build);
     if path.exists() && std::fs::read_to_string(&record).ok().as_deref() == Some(&wanted) {
         eprintln!("train-scorers: {} is up to date", path.display());
         return Ok(());
@@ -91,6 +103,26 @@ fn export_once(path: &Path, cfg: &DatasetConfig, vocabulary: &Vocabulary) -> Res
     std::fs::write(&record, wanted)?;
     eprintln!("train-scorers: {rows} rows → {}", path.display());
     Ok(())
+}
+
+/// What a round-0 set's `.config` file records: its config and the build that wrote it.
+fn export_record(cfg: &DatasetConfig, build: u64) -> String {
+    format!("{cfg:?} generator build {build:016x}")
+}
+
+/// A fingerprint of this xtask executable, which links the whole generator: the version number
+/// alone would let a set made by older scene or label code pass as current.
+fn generator_build() -> Result<u64> {
+    use std::hash::{Hash, Hasher};
+    static BUILD: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    if let Some(build) = BUILD.get() {
+        return Ok(*build);
+    }
+    let exe = std::env::current_exe().context("locating the xtask executable")?;
+    let bytes = std::fs::read(&exe).with_context(|| format!("reading {}", exe.display()))?;
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    bytes.hash(&mut hasher);
+    Ok(*BUILD.get_or_init(|| hasher.finish()))
 }
 
 /// The training sets of round 0, by name and split.
@@ -336,4 +368,32 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
         start.elapsed().as_secs_f64() / 60.0
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A set is reused for the same config and build only: another build (changed scene or
+    /// label code) exports it afresh.
+    #[test]
+    fn round_zero_sets_are_reused_only_by_the_build_that_wrote_them() {
+        let dir = std::env::temp_dir().join(format!("toad-export-once-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("set.safetensors");
+        let vocabulary = Vocabulary::standard().unwrap();
+        let cfg = dataset("vocabulary", Split::Navtest, Subset::Val, 1, 0);
+        let modified = || std::fs::metadata(&path).unwrap().modified().unwrap();
+
+        export_unless_current(&path, &cfg, &vocabulary, 1).unwrap();
+        let first = modified();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        export_unless_current(&path, &cfg, &vocabulary, 1).unwrap();
+        assert_eq!(modified(), first, "same config and build: reused");
+        export_unless_current(&path, &cfg, &vocabulary, 2).unwrap();
+        assert!(modified() > first, "another build: exported again");
+        let record = std::fs::read_to_string(path.with_extension("config")).unwrap();
+        assert_eq!(record, export_record(&cfg, 2));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
