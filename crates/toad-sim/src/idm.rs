@@ -74,7 +74,9 @@ pub struct Obstacle {
 /// Rolls an IDM follower along `path` for 4 s at 0.1 s and returns NAVSIM's 8 poses.
 ///
 /// * `s0`, `v0`: arc length and speed at t = 0; `lat0`: the follower's lateral offset at t = 0,
-///   blended smoothly (over `blend_s` seconds) to the path.
+///   blended smoothly to the path over the distance `blend_s` seconds cover at `v0` (never
+///   turning tighter than [`BLEND_MIN_RADIUS`]), so a stopped follower stays where it is; each
+///   pose heads along the blended track.
 /// * `vehicle`: the follower's dimensions (its front bumper keeps the gap; its width decides
 ///   which obstacles are in its way).
 /// * `obstacles(k)`: what the follower believes is around at step k (0..40).
@@ -142,6 +144,11 @@ pub(crate) fn idm_rollout_projected(
     rollout(path, s0, v0, a0, lat0, blend_s, idm, 0, lead)
 }
 
+/// The tightest turning radius (m) of the lateral blend on a straight path: a passenger car
+/// turns about 5 m at full lock, and a lateral correction is no full-lock manoeuvre. A 1 m
+/// offset closes over at least √(6 · 8) ≈ 6.9 m.
+const BLEND_MIN_RADIUS: f64 = 8.0;
+
 /// Rollout steps per trajectory pose (0.1 s steps, poses every [`TRAJ_DT`](crate::scene::TRAJ_DT)).
 const ROLLOUT_PER_POSE: usize = 5;
 
@@ -161,6 +168,14 @@ fn rollout(
 ) -> Trajectory {
     let dt = 0.1;
     let (mut s, mut v) = (s0, v0.max(0.0));
+    // The distance (m) over which the offset closes: what `blend_s` seconds cover at the
+    // initial speed, and never so short that the blend turns tighter than a car can. The
+    // smoothstep offset's curvature peaks at 6·|lat0| / L².
+    let blend_len = if blend_s > 0.0 {
+        (blend_s * v).max((6.0 * lat0.abs() * BLEND_MIN_RADIUS).sqrt())
+    } else {
+        0.0
+    };
     let mut poses = Vec::with_capacity(TRAJ_POSES);
     let per = ROLLOUT_PER_POSE;
     let mut a_prev = a0;
@@ -182,17 +197,22 @@ fn rollout(
         s += 0.5 * (v + v_new) * dt;
         v = v_new;
         if k % per == 0 {
-            let t = k as f64 * dt;
-            let w = if blend_s > 0.0 {
-                smoothstep((t / blend_s).min(1.0))
+            // The offset closes over distance driven, never over time alone: a car that does
+            // not move cannot move sideways either. The pose heads along its own track, the
+            // path's heading turned by the offset's slope.
+            let (lat, slope) = if blend_len > 0.0 {
+                let x = ((s - s0) / blend_len).clamp(0.0, 1.0);
+                (
+                    lat0 * (1.0 - smoothstep(x)),
+                    -lat0 * 6.0 * x * (1.0 - x) / blend_len,
+                )
             } else {
-                1.0
+                (0.0, 0.0)
             };
-            let lat = lat0 * (1.0 - w);
             let (p, h) = path.sample(s);
             let n = Vec2::from_angle(h).perp();
             let q = p + n * lat;
-            poses.push(Pose::new(q.x, q.y, h));
+            poses.push(Pose::new(q.x, q.y, toad_kin::wrap_angle(h + slope.atan())));
         }
     }
     Trajectory::new(poses)
@@ -396,6 +416,75 @@ mod tests {
             |_| vec![side],
         );
         assert!(t.poses()[7].x > 35.0);
+    }
+
+    /// A rollout from `(x0, lat0)` on [`road`] at `v0`, a stopped wall `wall_x` ahead.
+    fn offset_rollout(v0: f64, lat0: f64, blend_s: f64, wall_x: f64) -> Trajectory {
+        let wall = Obstacle {
+            center: Vec2::new(wall_x, 0.0),
+            heading: 0.0,
+            speed: 0.0,
+            half_length: 2.0,
+            half_width: 1.0,
+        };
+        idm_rollout(
+            &road(),
+            50.0,
+            v0,
+            0.0,
+            lat0,
+            blend_s,
+            &IdmParams::pdm(10.0),
+            &VehicleParams::PACIFICA,
+            0,
+            |_| vec![wall],
+        )
+    }
+
+    #[test]
+    fn a_stopped_follower_does_not_slide_sideways() {
+        // At rest behind a stopped car, with a 1 m offset from the path: it stays put (the old
+        // time-based blend slid it 1 m sideways in place, which no car can do).
+        let t = offset_rollout(0.0, 1.0, 2.0, 6.5);
+        for p in t.poses() {
+            assert!(p.x.abs() < 0.05, "{p:?}");
+            assert!((p.y - 1.0).abs() < 1e-3, "slid sideways: {p:?}");
+        }
+    }
+
+    #[test]
+    fn offset_poses_head_along_their_own_track() {
+        // Closing a 1 m offset while moving: every pose's heading is the direction from the
+        // previous pose within the chord's own error (the old blend kept the path's heading,
+        // 0, while the track turned), and the track never turns tighter than the blend's
+        // minimum radius.
+        for (v0, blend_s) in [(10.0, 1.0), (2.0, 1.0), (0.5, 2.0), (15.0, 2.0)] {
+            let t = offset_rollout(v0, 1.0, blend_s, 1e4);
+            let mut prev = Pose::new(0.0, 1.0, 0.0);
+            for p in t.poses() {
+                let (dx, dy) = (p.x - prev.x, p.y - prev.y);
+                if dx > 0.5 {
+                    let travel = dy.atan2(dx);
+                    let mean = 0.5 * (p.heading + prev.heading);
+                    // A chord heads along the mean of its end tangents, exactly on a circle;
+                    // the blend's curvature varies, so allow a share of the turn.
+                    let turn = (p.heading - prev.heading).abs();
+                    assert!(
+                        (travel - mean).abs() < 0.01 + 0.2 * turn,
+                        "v0 {v0}: heading {mean} vs travel {travel} ({p:?})"
+                    );
+                }
+                // No tighter than a car turns: the heading changes by at most the distance
+                // over the blend's radius (on this straight road).
+                let ds = (dx * dx + dy * dy).sqrt();
+                let turn = (p.heading - prev.heading).abs();
+                assert!(
+                    turn <= ds / BLEND_MIN_RADIUS * 1.05 + 1e-9,
+                    "v0 {v0}: {turn} over {ds}"
+                );
+                prev = *p;
+            }
+        }
     }
 
     #[test]
