@@ -81,15 +81,19 @@ pub struct Recipe {
 /// the recipe share their round-0 sets while any change to the code that makes them (scenes,
 /// planners, labels) exports them afresh.
 fn export_once(path: &Path, cfg: &DatasetConfig, vocabulary: &Vocabulary) -> Result<()> {
-    export_unless_current(path, cfg, vocabulary, generator_build()?)
+    export_unless_current(path, cfg, generator_build()?, || {
+        export_dataset(path, cfg, vocabulary)
+            .with_context(|| format!("exporting {}", path.display()))
+    })
 }
 
-/// [`export_once`] for a given build fingerprint.
+/// [`export_once`] for a given build fingerprint, `export` writing the set and returning its
+/// row count.
 fn export_unless_current(
     path: &Path,
     cfg: &DatasetConfig,
-    vocabulary: &Vocabulary,
     build: u64,
+    export: impl FnOnce() -> Result<usize>,
 ) -> Result<()> {
     let record = path.with_extension("config");
     let wanted = export_record(cfg, build);
@@ -98,8 +102,7 @@ fn export_unless_current(
         return Ok(());
     }
     let _ = std::fs::remove_file(&record);
-    let rows = export_dataset(path, cfg, vocabulary)
-        .with_context(|| format!("exporting {}", path.display()))?;
+    let rows = export()?;
     std::fs::write(&record, wanted)?;
     eprintln!("train-scorers: {rows} rows → {}", path.display());
     Ok(())
@@ -375,25 +378,37 @@ mod tests {
     use super::*;
 
     /// A set is reused for the same config and build only: another build (changed scene or
-    /// label code) exports it afresh.
+    /// label code) or another config exports it afresh.
     #[test]
     fn round_zero_sets_are_reused_only_by_the_build_that_wrote_them() {
         let dir = std::env::temp_dir().join(format!("toad-export-once-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("set.safetensors");
-        let vocabulary = Vocabulary::standard().unwrap();
         let cfg = dataset("vocabulary", Split::Navtest, Subset::Val, 1, 0);
-        let modified = || std::fs::metadata(&path).unwrap().modified().unwrap();
+        let other = dataset("vocabulary", Split::Navtest, Subset::Val, 2, 0);
+        let exports = std::cell::Cell::new(0);
+        let export = |cfg: &DatasetConfig, build: u64| {
+            export_unless_current(&path, cfg, build, || {
+                exports.set(exports.get() + 1);
+                std::fs::write(&path, b"rows")?;
+                Ok(1)
+            })
+            .unwrap()
+        };
 
-        export_unless_current(&path, &cfg, &vocabulary, 1).unwrap();
-        let first = modified();
-        std::thread::sleep(std::time::Duration::from_millis(20));
-        export_unless_current(&path, &cfg, &vocabulary, 1).unwrap();
-        assert_eq!(modified(), first, "same config and build: reused");
-        export_unless_current(&path, &cfg, &vocabulary, 2).unwrap();
-        assert!(modified() > first, "another build: exported again");
+        export(&cfg, 1);
+        assert_eq!(exports.get(), 1, "no set yet: exported");
+        export(&cfg, 1);
+        assert_eq!(exports.get(), 1, "same config and build: reused");
+        export(&cfg, 2);
+        assert_eq!(exports.get(), 2, "another build: exported again");
+        export(&other, 2);
+        assert_eq!(exports.get(), 3, "another config: exported again");
         let record = std::fs::read_to_string(path.with_extension("config")).unwrap();
-        assert_eq!(record, export_record(&cfg, 2));
+        assert_eq!(record, export_record(&other, 2));
+        std::fs::remove_file(&path).unwrap();
+        export(&other, 2);
+        assert_eq!(exports.get(), 4, "a record without its set: exported again");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
