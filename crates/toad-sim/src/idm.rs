@@ -75,7 +75,7 @@ pub struct Obstacle {
 ///
 /// * `s0`, `v0`: arc length and speed at t = 0; `lat0`: the follower's lateral offset at t = 0,
 ///   blended smoothly to the path over the distance `blend_s` seconds cover at `v0` (never
-///   turning tighter than [`BLEND_MIN_RADIUS`]), so a stopped follower stays where it is; each
+///   turning tighter than an 8 m radius), so a stopped follower stays where it is; each
 ///   pose heads along the blended track.
 /// * `vehicle`: the follower's dimensions (its front bumper keeps the gap; its width decides
 ///   which obstacles are in its way).
