@@ -463,12 +463,12 @@ mod tests {
             let mut prev = Pose::new(0.0, 1.0, 0.0);
             for p in t.poses() {
                 let (dx, dy) = (p.x - prev.x, p.y - prev.y);
+                let turn = (p.heading - prev.heading).abs();
                 if dx > 0.5 {
                     let travel = dy.atan2(dx);
                     let mean = 0.5 * (p.heading + prev.heading);
                     // A chord heads along the mean of its end tangents, exactly on a circle;
                     // the blend's curvature varies, so allow a share of the turn.
-                    let turn = (p.heading - prev.heading).abs();
                     assert!(
                         (travel - mean).abs() < 0.01 + 0.2 * turn,
                         "v0 {v0}: heading {mean} vs travel {travel} ({p:?})"
@@ -477,7 +477,6 @@ mod tests {
                 // No tighter than a car turns: the heading changes by at most the distance
                 // over the blend's radius (on this straight road).
                 let ds = (dx * dx + dy * dy).sqrt();
-                let turn = (p.heading - prev.heading).abs();
                 assert!(
                     turn <= ds / BLEND_MIN_RADIUS * 1.05 + 1e-9,
                     "v0 {v0}: {turn} over {ds}"
