@@ -7,7 +7,7 @@ use toad_kin::Pose;
 use crate::SimError;
 use crate::comfort_checks::{ComfortInput, extended_comfort, is_comfortable};
 use crate::geometry::{
-    Aabb, MAX_COORD, OrientedBox, Vec2, convex_intersect, segment_intersects_convex,
+    Aabb, MAX_COORD, OrientedBox, PolygonIndex, Vec2, convex_intersect, segment_intersects_convex,
 };
 use crate::reactive::{ReactiveBaseline, ReactivePath, ReactiveScratch, resimulate};
 use crate::scene::{Agent, AgentClass, AgentState, AreaKind, Scene, TRAJ_DT, TRAJ_POSES};
@@ -206,6 +206,8 @@ pub(crate) struct ScoringCache {
     initial: EgoSimState,
     /// The scene's ego vehicle, for the bicycle model.
     vehicle: VehicleParams,
+    /// Which lanes and areas (lanes first) may hold each point near the ego.
+    map_index: PolygonIndex,
 }
 
 /// Unnormalised sub-metrics of one simulated trajectory.
@@ -336,6 +338,7 @@ impl ScoringCache {
             history,
             initial: initial_state(e.speed, e.accel, e.steering_angle, &scene.vehicle),
             vehicle: scene.vehicle,
+            map_index: map_index(scene),
         }
     }
 
@@ -408,24 +411,70 @@ impl ScoringCache {
 }
 
 /// Per-step ego geometry and map areas.
-struct EgoStep {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct EgoStep {
     corners: [Vec2; 4],
     aabb: Aabb,
     center: Vec2,
     rear: Vec2,
     heading: f64,
     speed: f64,
-    multiple_lanes: bool,
-    non_drivable: bool,
-    oncoming: bool,
-    in_intersection: bool,
+    pub(crate) multiple_lanes: bool,
+    pub(crate) non_drivable: bool,
+    pub(crate) oncoming: bool,
+    pub(crate) in_intersection: bool,
 }
 
-fn ego_steps(scene: &Scene, states: &[EgoSimState]) -> Vec<EgoStep> {
+/// The index of `scene`'s lanes and areas (in that order) over the square the ego can reach in
+/// the 4 s horizon at up to five times its speed (beyond it, queries test every polygon).
+pub(crate) fn map_index(scene: &Scene) -> PolygonIndex {
+    let reach = 50.0 + 5.0 * scene.ego.speed.abs();
+    let region = Aabb {
+        min: Vec2::new(-reach, -reach),
+        max: Vec2::new(reach, reach),
+    };
+    let map = &scene.map;
+    let lanes = map.lanes.iter().map(|l| &l.polygon);
+    PolygonIndex::new(
+        lanes.chain(map.areas.iter().map(|a| &a.polygon)),
+        &region,
+        0.5,
+        1 << 16,
+    )
+}
+
+/// The ego's footprint and what it touches at each state; `index` is [`map_index`]'s, when
+/// there is one (the answers are the same without it, only slower).
+pub(crate) fn ego_steps(
+    scene: &Scene,
+    index: Option<&PolygonIndex>,
+    states: &[EgoSimState],
+) -> Vec<EgoStep> {
     let veh = scene.vehicle;
     let d = veh.rear_axle_to_center();
     let lanes = &scene.map.lanes;
     let areas = &scene.map.areas;
+    let polygon = |i: usize| match lanes.get(i) {
+        Some(l) => &l.polygon,
+        None => &areas[i - lanes.len()].polygon,
+    };
+    // Calls `f` with every lane and area (lanes first) containing `p`.
+    let each_containing =
+        |p: Vec2, f: &mut dyn FnMut(usize)| match index.and_then(|x| x.candidates(p)) {
+            Some(entries) => {
+                for e in entries {
+                    let i = e.polygon as usize;
+                    if e.inside || polygon(i).contains(p) {
+                        f(i);
+                    }
+                }
+            }
+            None => (0..lanes.len() + areas.len())
+                .filter(|&i| polygon(i).contains(p))
+                .for_each(f),
+        };
+    // (lane, corners of this state inside it)
+    let mut touched: Vec<(usize, usize)> = Vec::new();
     states
         .iter()
         .map(|s| {
@@ -434,31 +483,28 @@ fn ego_steps(scene: &Scene, states: &[EgoSimState]) -> Vec<EgoStep> {
             let center = rear + f * d;
             let corners = OrientedBox::new(center, s.heading, veh.length(), veh.width).corners();
             let aabb = Aabb::of(&corners);
-            let mut lanes_touched = 0;
-            let mut one_lane_has_all = false;
-            let mut oncoming = true;
-            for l in lanes {
-                if !l.polygon.aabb().overlaps(&aabb) {
-                    continue;
-                }
-                let k = corners.iter().filter(|c| l.polygon.contains(**c)).count();
-                if k > 0 {
-                    lanes_touched += 1;
-                }
-                if k == 4 {
-                    one_lane_has_all = true;
-                }
-                if oncoming && l.on_route && l.polygon.contains(center) {
-                    oncoming = false;
-                }
+            touched.clear();
+            let mut drivable_corners = 0;
+            for c in corners {
+                let mut drivable = false;
+                each_containing(c, &mut |i| {
+                    if i >= lanes.len() {
+                        drivable = true;
+                    } else if let Some(t) = touched.iter_mut().find(|t| t.0 == i) {
+                        t.1 += 1;
+                    } else {
+                        touched.push((i, 1));
+                    }
+                });
+                drivable_corners += usize::from(drivable);
             }
-            let drivable_corners = corners
-                .iter()
-                .filter(|c| areas.iter().any(|a| a.polygon.contains(**c)))
-                .count();
-            let in_intersection = areas
-                .iter()
-                .any(|a| a.kind == AreaKind::Intersection && a.polygon.contains(center));
+            let lanes_touched = touched.len();
+            let one_lane_has_all = touched.iter().any(|t| t.1 == 4);
+            let (mut oncoming, mut in_intersection) = (true, false);
+            each_containing(center, &mut |i| match lanes.get(i) {
+                Some(l) => oncoming &= !l.on_route,
+                None => in_intersection |= areas[i - lanes.len()].kind == AreaKind::Intersection,
+            });
             EgoStep {
                 corners,
                 aabb,
@@ -516,7 +562,7 @@ pub(crate) fn executed_collision(
     ego: &[EgoSimState],
     agents: &[&[AgentState]],
 ) -> Option<(usize, usize)> {
-    let steps = ego_steps(scene, ego);
+    let steps = ego_steps(scene, None, ego);
     let boxes = |i: usize, k: usize| {
         let a = &scene.agents[i];
         let st = agents[i][k.min(agents[i].len() - 1)];
@@ -547,7 +593,7 @@ fn evaluate_with(
     sim: Simulation,
     buffers: &mut ReactiveBuffers,
 ) -> Evaluation {
-    let steps = ego_steps(scene, &sim.states);
+    let steps = ego_steps(scene, Some(&cache.map_index), &sim.states);
 
     // Reactive agents' tracks replace their replayed ones for this trajectory.
     let mut tracks: Vec<&Track> = cache.tracks.iter().collect();

@@ -1,10 +1,11 @@
 //! The shortcuts that make scoring cheap give what the full computations give, bit for bit,
-//! on the benchmark's own scenes: the reactive agents' baseline and the reference planners'
-//! shared obstacle projections. Test-only; it sits above every module, as it generates scenes.
+//! on the benchmark's own scenes: the reactive agents' baseline, the reference planners'
+//! shared obstacle projections and the map index of the ego's footprint tests. Test-only; it sits above every module, as it generates scenes.
 
 use toad_kin::{Pose, Trajectory};
 
-use crate::generate::Benchmark;
+use crate::evaluation::{ego_steps, map_index};
+use crate::generate::{Benchmark, Episodes};
 use crate::geometry::Vec2;
 use crate::idm::{IdmParams, ProjectedObstacles, idm_rollout, idm_rollout_projected, offset_path};
 use crate::planners::{ImitationFlaws, imitation_proposals};
@@ -126,4 +127,68 @@ fn rollouts_among_projected_obstacles_are_the_plain_rollouts() {
         }
     }
     assert_eq!(compared, 2 * 27 * 4);
+}
+
+/// The map index changes no footprint test: for validation scenes of both splits and the first
+/// frames of closed-loop episodes (long curved maps), trajectories that follow the imitation
+/// planner, stand, rush ahead (also beyond the index's square) or swerve off the road give the
+/// same per-step lanes, drivable corners, oncoming and intersection flags with the index as
+/// without it; and every kind of
+/// flag occurs both ways.
+#[test]
+fn the_map_index_changes_no_footprint_test() {
+    let mut scenes = Vec::new();
+    for split in [Split::Navtest, Split::Navhard] {
+        scenes.extend(
+            Benchmark::subset(split, Subset::Val, 30)
+                .generate_all()
+                .unwrap(),
+        );
+        let episodes = Episodes::subset(split, Subset::Val, 9, 20.0);
+        for i in 0..9 {
+            let episode = episodes.episode(i).unwrap();
+            scenes.push(episode.frame(&episode.start()).unwrap());
+        }
+    }
+    let mut seen = [[0usize; 2]; 4];
+    for scene in scenes {
+        let scene = SceneEval::new(scene).unwrap();
+        let index = map_index(&scene);
+        let e = &scene.ego;
+        let start = initial_state(e.speed, e.accel, e.steering_angle, &scene.vehicle);
+        let first = imitation_proposals(&scene, 1, &ImitationFlaws::default(), 3)[0].clone();
+        // Follow, stand, rush ahead, leave the index's square, swerve off to the left.
+        type Variant<'a> = &'a dyn Fn(&Pose, usize) -> Pose;
+        let variants: [Variant; 5] = [
+            &|p, _| *p,
+            &|p, _| Pose::new(p.x * 0.0, p.y * 0.0, p.heading),
+            &|p, _| Pose::new(p.x * 1.7, p.y * 1.7, p.heading),
+            &|p, _| Pose::new(p.x * 4.0, p.y * 4.0, p.heading),
+            &|p, k| Pose::new(p.x, p.y + 0.6 * (k * k) as f64, p.heading + 0.1 * k as f64),
+        ];
+        for variant in variants {
+            let poses: Vec<Pose> = first
+                .poses()
+                .iter()
+                .enumerate()
+                .map(|(k, p)| variant(p, k))
+                .collect();
+            let sim = simulate(&start, &poses, TRAJ_DT, &scene.vehicle);
+            let fast = ego_steps(&scene, Some(&index), &sim.states);
+            let plain = ego_steps(&scene, None, &sim.states);
+            assert_eq!(fast, plain, "{:?}", scene.id);
+            for step in &plain {
+                let flags = [
+                    step.multiple_lanes,
+                    step.non_drivable,
+                    step.oncoming,
+                    step.in_intersection,
+                ];
+                for (f, seen) in flags.iter().zip(&mut seen) {
+                    seen[usize::from(*f)] += 1;
+                }
+            }
+        }
+    }
+    assert!(seen.iter().all(|s| s[0] > 20 && s[1] > 20), "{seen:?}");
 }

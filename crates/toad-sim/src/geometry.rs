@@ -12,10 +12,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::SimError;
 
+mod index;
 mod polygon;
 mod polyline;
 mod ring;
 
+pub(crate) use index::PolygonIndex;
 pub use polygon::Polygon;
 pub(crate) use polyline::densify;
 pub use polyline::{Polyline, Projection};

@@ -359,28 +359,8 @@ pub fn simulate(
             let b = HORIZON as f64 * dt;
             let a = -(b * Q_LON) / (b * Q_LON * b + R_LON) * (v0 - vr);
             // Lateral: compose the 10 linearised steps with the input held constant.
-            let mut am = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-            let mut bm = [0.0; 3];
-            let mut gm = [0.0; 3];
-            for i in 0..HORIZON {
-                let vi = v0 + a * dt * i as f64;
-                let ki = kappa[(t + i).min(NF - 1)];
-                let step = [
-                    [1.0, vi * dt, 0.0],
-                    [0.0, 1.0, vi * dt / lw],
-                    [0.0, 0.0, 1.0],
-                ];
-                am = matmul3(&step, &am);
-                bm = matvec3(&step, &bm);
-                bm[2] += dt;
-                gm = matvec3(&step, &gm);
-                gm[1] -= vi * ki * dt;
-            }
             let x0 = [lat_err, head_err, s.steering];
-            let mut e = matvec3(&am, &x0);
-            for i in 0..3 {
-                e[i] += gm[i];
-            }
+            let (bm, mut e) = lateral_prediction(v0, a, lw, &kappa, t, x0);
             e[1] = wrap_angle(e[1]);
             e[2] = wrap_angle(e[2]);
             let btqb: f64 = (0..3).map(|i| bm[i] * Q_LAT[i] * bm[i]).sum();
@@ -426,6 +406,93 @@ fn propagate(
     }
 }
 
+/// The lateral error predicted [`HORIZON`] steps ahead from `x0` = (lateral error, heading
+/// error, steering) at speed `v0` under acceleration `a`, along the curvatures `kappa` from step
+/// `t`: the input's effect `bm` and the free response plus the curvatures' drift `e`. Each step
+/// is `[[1, v·dt, 0], [0, 1, v·dt/L], [0, 0, 1]]`, so their product keeps that unit upper
+/// triangular shape (its zeros are +0.0 throughout) and only its three free entries are
+/// carried. The arithmetic is the plain 3 × 3 products' (`lateral_prediction_by_matrices`, kept
+/// for the tests) less the multiplications by one and by those zeros' known value, so the
+/// result is the same bit for bit, signed zeros included.
+fn lateral_prediction(
+    v0: f64,
+    a: f64,
+    lw: f64,
+    kappa: &[f64; NF],
+    t: usize,
+    x0: [f64; 3],
+) -> ([f64; 3], [f64; 3]) {
+    let dt = SIM_DT;
+    // The product's (0, 1), (0, 2) and (1, 2) entries.
+    let (mut m01, mut m02, mut m12) = (0.0f64, 0.0f64, 0.0f64);
+    let mut bm = [0.0f64; 3];
+    let mut gm = [0.0f64; 3];
+    // One step applied to a vector, as matvec3 with the step's ones and zeros.
+    let step = |p: f64, q: f64, x: [f64; 3]| {
+        [
+            (x[0] + p * x[1]) + 0.0 * x[2],
+            (0.0 * x[0] + x[1]) + q * x[2],
+            (0.0 * x[0] + 0.0 * x[1]) + x[2],
+        ]
+    };
+    for i in 0..HORIZON {
+        let vi = v0 + a * dt * i as f64;
+        let ki = kappa[(t + i).min(NF - 1)];
+        let (p, q) = (vi * dt, vi * dt / lw);
+        (m01, m02, m12) = (
+            (m01 + p) + 0.0,
+            (m02 + p * m12) + 0.0,
+            (0.0 * m02 + m12) + q,
+        );
+        bm = step(p, q, bm);
+        bm[2] += dt;
+        gm = step(p, q, gm);
+        gm[1] -= vi * ki * dt;
+    }
+    let e = [
+        ((x0[0] + m01 * x0[1]) + m02 * x0[2]) + gm[0],
+        ((0.0 * x0[0] + x0[1]) + m12 * x0[2]) + gm[1],
+        ((0.0 * x0[0] + 0.0 * x0[1]) + x0[2]) + gm[2],
+    ];
+    (bm, e)
+}
+
+/// [`lateral_prediction`] by full 3 × 3 products, as nuPlan's tracker writes it.
+#[cfg(test)]
+fn lateral_prediction_by_matrices(
+    v0: f64,
+    a: f64,
+    lw: f64,
+    kappa: &[f64; NF],
+    t: usize,
+    x0: [f64; 3],
+) -> ([f64; 3], [f64; 3]) {
+    let dt = SIM_DT;
+    let mut am = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let mut bm = [0.0; 3];
+    let mut gm = [0.0; 3];
+    for i in 0..HORIZON {
+        let vi = v0 + a * dt * i as f64;
+        let ki = kappa[(t + i).min(NF - 1)];
+        let step = [
+            [1.0, vi * dt, 0.0],
+            [0.0, 1.0, vi * dt / lw],
+            [0.0, 0.0, 1.0],
+        ];
+        am = matmul3(&step, &am);
+        bm = matvec3(&step, &bm);
+        bm[2] += dt;
+        gm = matvec3(&step, &gm);
+        gm[1] -= vi * ki * dt;
+    }
+    let mut e = matvec3(&am, &x0);
+    for i in 0..3 {
+        e[i] += gm[i];
+    }
+    (bm, e)
+}
+
+#[cfg(test)]
 fn matmul3(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     let mut o = [[0.0; 3]; 3];
     for i in 0..3 {
@@ -436,6 +503,7 @@ fn matmul3(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     o
 }
 
+#[cfg(test)]
 fn matvec3(a: &[[f64; 3]; 3], x: &[f64; 3]) -> [f64; 3] {
     [
         a[0][0] * x[0] + a[0][1] * x[1] + a[0][2] * x[2],
@@ -465,7 +533,37 @@ pub fn initial_state(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
     use toad_kin::{Control, Horizon, KinematicModel};
+
+    /// A value that is often exactly ±0 (where signed zeros could tell two arithmetics apart).
+    fn often_zero(range: f64) -> impl Strategy<Value = f64> {
+        prop_oneof![Just(0.0), Just(-0.0), -range..range,]
+    }
+
+    proptest! {
+        /// The tracker's lateral prediction carried in three entries is the plain 3 × 3
+        /// products' bit for bit (signed zeros included), at rest, reversing and at speed.
+        #[test]
+        fn lateral_prediction_is_the_matrix_products_bit_for_bit(
+            v0 in often_zero(40.0),
+            a in often_zero(5.0),
+            lw in 2.0f64..4.0,
+            kappa in prop_oneof![
+                Just(vec![0.0; NF]),
+                Just(vec![-0.0; NF]),
+                prop::collection::vec(often_zero(0.3), NF),
+            ],
+            t in 0usize..NF,
+            x0 in [often_zero(3.0), often_zero(1.0), often_zero(0.6)],
+        ) {
+            let kappa: [f64; NF] = kappa.try_into().unwrap();
+            let fast = lateral_prediction(v0, a, lw, &kappa, t, x0);
+            let plain = lateral_prediction_by_matrices(v0, a, lw, &kappa, t, x0);
+            let bits = |(b, e): ([f64; 3], [f64; 3])| [b, e].map(|v| v.map(f64::to_bits));
+            prop_assert_eq!(bits(fast), bits(plain));
+        }
+    }
 
     fn straight(v: f64) -> Vec<Pose> {
         (1..=8)

@@ -37,7 +37,7 @@ const SUB_CELL: f64 = 0.125;
 const MAX_SUB: usize = 8;
 /// Padding of the edge pieces' boxes (m), above [`GEOM_EPS`]: a cell no padded piece touches
 /// has every point farther than the boundary tolerance from the boundary.
-const PAD: f64 = 1e-7;
+pub(super) const PAD: f64 = 1e-7;
 
 #[derive(Debug)]
 struct Grid {
@@ -99,12 +99,12 @@ impl PartialEq for Grid {
 }
 
 /// The lower-left corner of the box spanned by `p` and `q`.
-fn lower(p: Vec2, q: Vec2) -> Vec2 {
+pub(super) fn lower(p: Vec2, q: Vec2) -> Vec2 {
     Vec2::new(p.x.min(q.x), p.y.min(q.y))
 }
 
 /// The upper-right corner of the box spanned by `p` and `q`.
-fn upper(p: Vec2, q: Vec2) -> Vec2 {
+pub(super) fn upper(p: Vec2, q: Vec2) -> Vec2 {
     Vec2::new(p.x.max(q.x), p.y.max(q.y))
 }
 
@@ -459,6 +459,54 @@ impl Polygon {
             }
         }
         g.refined[cell].store(true, Ordering::Release);
+    }
+
+    /// The boundary's parts within `area`, in pieces of at most `max_len` (plus one piece of
+    /// slack at each end of a clipped edge), as (start, end) points: what a grid marks as its
+    /// edge cells (crate::geometry::index).
+    pub(super) fn pieces_within(&self, area: &Aabb, max_len: f64, f: &mut dyn FnMut(Vec2, Vec2)) {
+        let v = &self.vertices;
+        let n = v.len();
+        for (bb, start, end) in &self.chains {
+            if !bb.overlaps(area) {
+                continue;
+            }
+            for i in *start as usize..*end as usize {
+                let (a, b) = (v[i], v[(i + 1) % n]);
+                let Some((t0, t1)) = clip(a, b, area) else {
+                    continue;
+                };
+                let len = (b - a).norm();
+                let slack = if len > 0.0 { max_len / len } else { 1.0 };
+                let (t0, t1) = ((t0 - slack).max(0.0), (t1 + slack).min(1.0));
+                let count = ((t1 - t0) * len / max_len).ceil().clamp(1.0, 8192.0) as usize;
+                for k in 0..count {
+                    let r = a + (b - a) * (t0 + (t1 - t0) * (k as f64 / count as f64));
+                    let t = a + (b - a) * (t0 + (t1 - t0) * ((k + 1) as f64 / count as f64));
+                    f(r, t);
+                }
+            }
+        }
+    }
+
+    /// The x of every crossing of the horizontal line at `y` with an edge, by the arithmetic of
+    /// the crossing-number test, into `xs` (unsorted).
+    pub(super) fn crossings(&self, y: f64, xs: &mut Vec<f64>) {
+        xs.clear();
+        let v = &self.vertices;
+        let n = v.len();
+        for (bb, start, end) in &self.chains {
+            // A chain's box holds its edges' ends, so one off the line crosses nothing.
+            if y < bb.min.y || y > bb.max.y {
+                continue;
+            }
+            for i in *start as usize..*end as usize {
+                let (a, b) = (v[i], v[(i + 1) % n]);
+                if (a.y > y) != (b.y > y) {
+                    xs.push(a.x + (y - a.y) / (b.y - a.y) * (b.x - a.x));
+                }
+            }
+        }
     }
 
     /// Point in polygon by the chained crossing-number test (no grid).
