@@ -183,6 +183,21 @@ pub fn inverse(root: &Path, scenes: usize) -> Result<()> {
     )
 }
 
+/// The fixed-vocabulary preset against other K and λa → docs/results/vocabulary_settings.md.
+pub fn vocabulary_settings(root: &Path, scenes: usize) -> Result<()> {
+    toad_eval(
+        root,
+        &[
+            "vocabulary-settings".into(),
+            "--scenes".into(),
+            scenes.to_string(),
+            "--command-line".into(),
+            format!("cargo xtask vocabulary-settings --scenes {scenes}"),
+        ],
+        false,
+    )
+}
+
 /// Two-stage EPDMS with EC and the warm start → docs/results/two_stage.md.
 pub fn two_stage(root: &Path, scenes: usize) -> Result<()> {
     toad_eval(

@@ -56,9 +56,10 @@ pub enum Cmd {
     },
     /// Regenerates every results page the learned scorers or toad-sim's metric feed, in order,
     /// each with its defaults: with --retrain first `train-scorers`, then `ablate` (and its
-    /// closed-loop table), `scorers`, `inverse` and `two-stage`. What a change to the scorers or
-    /// the metric must be followed by, so that no page is left from an older run; about
-    /// 65 minutes on 2 cores, plus about 75 with --retrain. Stops at the first failure.
+    /// closed-loop table), `scorers`, `inverse`, `vocabulary-settings` and `two-stage`. What a
+    /// change to the scorers or the metric must be followed by, so that no page is left from an
+    /// older run; about 75 minutes on 2 cores, plus about 75 with --retrain. Stops at the first
+    /// failure.
     Regenerate {
         /// Retrain both learned scorers first (`cargo xtask train-scorers` with its defaults).
         #[arg(long)]
@@ -96,6 +97,15 @@ pub enum Cmd {
     Inverse {
         /// Validation scenes per split.
         #[arg(long, default_value_t = 100)]
+        scenes: usize,
+    },
+    /// Measures the fixed-vocabulary preset (`ToadConfig::fixed_vocabulary`) against the same
+    /// with another K (5, 20, 100) or λa (2, 8), for the vocabulary planner with the
+    /// generalising scorer as reward, on validation scenes of both splits; writes
+    /// docs/results/vocabulary_settings.md. About 15 minutes on 2 cores at 140 scenes per split.
+    VocabularySettings {
+        /// Validation scenes per split.
+        #[arg(long, default_value_t = 140)]
         scenes: usize,
     },
     /// Two-stage EPDMS with EC on validation scene pairs of the navhard-like split: vanilla,

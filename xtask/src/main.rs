@@ -26,7 +26,13 @@ fn main() -> Result<()> {
 
 /// The pages `regenerate` writes, in order: each command with its defaults, so that the
 /// defaults live in one place (flags.rs). `ablate` also writes the closed-loop table.
-const REGENERATED: &[&str] = &["ablate", "scorers", "inverse", "two-stage"];
+const REGENERATED: &[&str] = &[
+    "ablate",
+    "scorers",
+    "inverse",
+    "vocabulary-settings",
+    "two-stage",
+];
 
 /// Runs `cargo xtask <args…>` within this process.
 fn run_subcommand(root: &Path, args: &[&str]) -> Result<()> {
@@ -91,6 +97,7 @@ fn dispatch(root: &Path, command: Cmd) -> Result<()> {
             isa_check,
         ),
         Cmd::Inverse { scenes } => eval::inverse(&root, scenes),
+        Cmd::VocabularySettings { scenes } => eval::vocabulary_settings(&root, scenes),
         Cmd::TwoStage { scenes } => eval::two_stage(&root, scenes),
         Cmd::ClosedLoop { episodes, seconds } => eval::closed_loop(&root, episodes, seconds),
         Cmd::BenchLatency {

@@ -269,11 +269,12 @@ fn toad_sim_data_flows_one_way() {
     // The same order is written in crates/toad-sim/src/lib.rs. A file in a module's directory
     // (geometry/ring.rs, generate/road.rs, …) is a submodule named by its stem; it follows its
     // parent, reaching the parent and its siblings through `super::`.
-    const ORDER: [&str; 30] = [
+    const ORDER: [&str; 31] = [
         "error",
         "geometry",
         "ring",
         "polygon",
+        "index",
         "polyline",
         "linalg",
         "savgol",

@@ -334,6 +334,9 @@ pub struct Selection {
     pub vocabulary: bool,
     /// The single-trajectory planner's gain tables.
     pub single: bool,
+    /// The vocabulary planner's tables are [`VOCABULARY_SETTINGS_TABLE`] (its preset against
+    /// other K and λa) instead of its gain tables.
+    pub vocabulary_settings: bool,
 }
 
 impl Selection {
@@ -343,6 +346,16 @@ impl Selection {
         imitation: true,
         vocabulary: true,
         single: true,
+        vocabulary_settings: false,
+    };
+
+    /// [`VOCABULARY_SETTINGS_TABLE`] on the validation subsets (where settings are chosen).
+    pub const VOCABULARY_SETTINGS: Self = Self {
+        subset: Subset::Val,
+        imitation: false,
+        vocabulary: true,
+        single: false,
+        vocabulary_settings: true,
     };
 
     /// Only these planners' tables (`imitation`, `vocabulary`, `single`), on `subset`.
@@ -352,6 +365,7 @@ impl Selection {
             imitation: names.is_empty(),
             vocabulary: names.is_empty(),
             single: names.is_empty(),
+            vocabulary_settings: false,
         };
         for name in names {
             match name.as_str() {
@@ -385,9 +399,47 @@ struct TableSpec {
 
 const GAIN: &str = "What drives the gain (Tab. 2)";
 
+/// The title of the vocabulary preset's table: [`ToadConfig::fixed_vocabulary`] against the
+/// same with another K or λa, all with the generalising scorer as reward.
+pub const VOCABULARY_SETTINGS_TABLE: &str = "The fixed-vocabulary preset against other K and λa";
+
+/// The rows of [`VOCABULARY_SETTINGS_TABLE`]: vanilla, the preset, then the preset with one of
+/// K ∈ {5, 20, 100} or λa ∈ {2, 8} changed (the preset's own values left out).
+fn vocabulary_settings_rows() -> Vec<Variant> {
+    let preset = ToadConfig::fixed_vocabulary();
+    let mut rows = vec![
+        vanilla(),
+        row(
+            &format!(
+                "**preset: K = {}, λa = {}**",
+                preset.iterations, preset.objective.anchor_weight
+            ),
+            preset.clone(),
+            GENERALISING,
+        ),
+    ];
+    for k in [5, 20, 100] {
+        if k != preset.iterations {
+            let config = ToadConfig {
+                iterations: k,
+                ..preset.clone()
+            };
+            rows.push(row(&format!("K = {k}"), config, GENERALISING));
+        }
+    }
+    for anchor_weight in [2.0, 8.0] {
+        if anchor_weight != preset.objective.anchor_weight {
+            let mut config = preset.clone();
+            config.objective.anchor_weight = anchor_weight;
+            rows.push(row(&format!("λa = {anchor_weight}"), config, GENERALISING));
+        }
+    }
+    rows
+}
+
 /// Every table of `cargo xtask ablate`, in the page's order: three gain tables per split, and
 /// the component and M/K/E tables on the navhard-like split.
-fn full_plan() -> Vec<TableSpec> {
+fn full_plan(selection: &Selection) -> Vec<TableSpec> {
     let mut plan = Vec::new();
     for split in [Split::Navhard, Split::Navtest] {
         let spec = |title, planner, variants| TableSpec {
@@ -401,11 +453,19 @@ fn full_plan() -> Vec<TableSpec> {
             PlannerKind::Imitation,
             gain_rows(&ToadConfig::default(), true),
         ));
-        plan.push(spec(
-            GAIN,
-            PlannerKind::Vocabulary,
-            gain_rows(&ToadConfig::fixed_vocabulary(), true),
-        ));
+        plan.push(if selection.vocabulary_settings {
+            spec(
+                VOCABULARY_SETTINGS_TABLE,
+                PlannerKind::Vocabulary,
+                vocabulary_settings_rows(),
+            )
+        } else {
+            spec(
+                GAIN,
+                PlannerKind::Vocabulary,
+                gain_rows(&ToadConfig::fixed_vocabulary(), true),
+            )
+        });
         plan.push(spec(
             GAIN,
             PlannerKind::Single,
@@ -787,7 +847,7 @@ pub fn ablate_records(
     shard: Shard,
     selection: Selection,
 ) -> Result<Vec<SceneRecord>> {
-    let plan: Vec<(usize, TableSpec)> = full_plan()
+    let plan: Vec<(usize, TableSpec)> = full_plan(&selection)
         .into_iter()
         .enumerate()
         .filter(|(_, t)| selection.has(t.planner))
@@ -826,6 +886,42 @@ pub fn ablate(
         eprintln!("warning: {w}");
     }
     let page = markdown(&records, &footer, &figures)?;
+    Ok((records, page))
+}
+
+/// [`VOCABULARY_SETTINGS_TABLE`] on `scenes` validation scenes per split: the records and the
+/// page (docs/results/vocabulary_settings.md) made from them; `command` is the command line
+/// the page names.
+pub fn vocabulary_settings(
+    root: &Path,
+    scenes: usize,
+    machine: &str,
+    command: &str,
+) -> Result<(Vec<SceneRecord>, String)> {
+    let start = Instant::now();
+    let records = ablate_records(root, scenes, Shard::WHOLE, Selection::VOCABULARY_SETTINGS)?;
+    let preset = ToadConfig::fixed_vocabulary();
+    let header = format!(
+        "# The fixed-vocabulary preset, chosen on validation scenes\n\n\
+         Generated by `{command}`; do not edit by hand.\n\n\
+         `ToadConfig::fixed_vocabulary()` (K = {k}, λa = {la}, the other settings the paper's, \
+         BM⁻¹ as in docs/results/inverse.md) against the same with one of K ∈ {{5, 20, 100}} or \
+         λa ∈ {{2, 8}} changed, for the vocabulary planner (4 096 entries ranked by the \
+         fixed-vocabulary scorer) with the generalising scorer as TOAD's reward, on the first \
+         {scenes} validation scenes of each split (the ablation page's test scenes are not used \
+         to choose). The paper uses K = 100 for fixed vocabularies; with a learned reward more \
+         iterations climb its errors further (the paper's Fig. 3 shows the same for iPad). \
+         Columns as in docs/results/ablation.md: the true metric ×100, its standard error, and \
+         the paired difference from vanilla over the same scenes with its bootstrap interval; \
+         \"ms / frame\" is the optimiser's wall time with the reward.\n\n",
+        k = preset.iterations,
+        la = preset.objective.anchor_weight,
+    );
+    let footer = format!(
+        "Machine: {machine}. Wall time of the whole run: {:.0} s.",
+        start.elapsed().as_secs_f64()
+    );
+    let page = format!("{header}{}", render::tables_markdown(&records, &footer)?);
     Ok((records, page))
 }
 

@@ -139,7 +139,7 @@ pub enum InversePlanner {
     Imitation,
     /// One imitation proposal; K = 5.
     Single,
-    /// The 4 096-entry vocabulary ranked by the vocabulary ranker; K = 100.
+    /// The 4 096-entry vocabulary ranked by the vocabulary ranker; `ToadConfig::fixed_vocabulary`.
     Vocabulary,
 }
 
@@ -457,7 +457,8 @@ impl InverseReport {
              proposals, τ_base picked by the {}), the single-trajectory planner and the \
              vocabulary planner (4 096 entries, τ_base picked by the {}), TOAD runs with each \
              reward below and ρ ∈ {{{}}} (ρ = 0 is the exact inverse); K = 5 for the first two, \
-             K = 100 for the vocabulary, other settings the paper's. Figures: the mean true \
+             K = {} for the vocabulary (`ToadConfig::fixed_vocabulary()`), other settings the \
+             paper's. Figures: the mean true \
              metric ×100 (PDMS on the navtest-like split, EPDMS on the navhard-like one) ± its \
              standard error, the paired difference against the exact inverse on the same frames \
              ± its standard error (▲/▼: more than one s.e. from 0), the share of frames where TOAD \
@@ -473,7 +474,8 @@ impl InverseReport {
                 .iter()
                 .map(|w| w.to_string())
                 .collect::<Vec<_>>()
-                .join(", ")
+                .join(", "),
+            ToadConfig::fixed_vocabulary().iterations,
         )?;
         writeln!(out, "## How jerky the base controls are\n")?;
         writeln!(
@@ -744,7 +746,7 @@ mod tests {
             scenes: 2,
             jerk_weights: vec![0.0, 1.0],
             thresholds: vec![0.0],
-            // The vocabulary planner (4 096 entries ranked, K = 100) is too slow for a debug test.
+            // The vocabulary planner (4 096 entries ranked, K = 20) is too slow for a debug test.
             planners: vec![InversePlanner::Imitation, InversePlanner::Single],
             ..InverseConfig::default()
         };

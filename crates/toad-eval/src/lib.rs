@@ -23,9 +23,10 @@ pub mod two_stage;
 
 pub use ablate::{
     AblationFigures, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, IMITATION_PROPOSALS, PLANNER_SEED,
-    Reward, SceneRecord, Selection, Shard, ShardError, ablate, ablate_records, ablation_figures,
-    bootstrap_interval, cem_evolution, markdown as ablation_markdown, merge, metric_name,
-    metric_of, pick_scenes, read_records, write_csv, write_jsonl,
+    Reward, SceneRecord, Selection, Shard, ShardError, VOCABULARY_SETTINGS_TABLE, ablate,
+    ablate_records, ablation_figures, bootstrap_interval, cem_evolution,
+    markdown as ablation_markdown, merge, metric_name, metric_of, pick_scenes, read_records,
+    vocabulary_settings, write_csv, write_jsonl,
 };
 pub use learned::{
     Learned, LearnedRanker, PooledRanker, Recording, SceneScorer, ScorerPool, TRAINED_SET_SIZE,

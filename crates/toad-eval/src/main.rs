@@ -106,6 +106,17 @@ enum Cmd {
         #[arg(long)]
         command_line: Option<String>,
     },
+    /// The fixed-vocabulary preset (`ToadConfig::fixed_vocabulary`) against other K and λa, for
+    /// the vocabulary planner with the generalising scorer as reward, on validation scenes of
+    /// both splits; writes docs/results/vocabulary_settings.md.
+    VocabularySettings {
+        /// Validation scenes per split.
+        #[arg(long, default_value_t = 140)]
+        scenes: usize,
+        /// The command line to name in the page.
+        #[arg(long)]
+        command_line: Option<String>,
+    },
     /// Two-stage EPDMS with EC on navhard scene pairs: vanilla, TOAD and TOAD with each
     /// frame-to-frame warm start, with the noisy oracle and the generalising scorer (when it
     /// loads) as rewards; writes docs/results/two_stage.md.
@@ -364,6 +375,16 @@ fn main() -> Result<()> {
                 report.markdown(&command, &cli.machine)?,
                 cli.root.join("docs/results/inverse.md"),
             )
+        }
+        Cmd::VocabularySettings {
+            scenes,
+            command_line,
+        } => {
+            let command = command_line
+                .unwrap_or_else(|| format!("toad-eval vocabulary-settings --scenes {scenes}"));
+            let (_, page) =
+                toad_eval::vocabulary_settings(&cli.root, scenes, &cli.machine, &command)?;
+            (page, cli.root.join("docs/results/vocabulary_settings.md"))
         }
         Cmd::TwoStage {
             scenes,

@@ -133,8 +133,7 @@ fn rollouts_among_projected_obstacles_are_the_plain_rollouts() {
 /// frames of closed-loop episodes (long curved maps), trajectories that follow the imitation
 /// planner, stand, rush ahead (also beyond the index's square) or swerve off the road give the
 /// same per-step lanes, drivable corners, oncoming and intersection flags with the index as
-/// without it; and every kind of
-/// flag occurs both ways.
+/// without it; and every kind of flag occurs both ways.
 #[test]
 fn the_map_index_changes_no_footprint_test() {
     let mut scenes = Vec::new();

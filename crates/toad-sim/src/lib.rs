@@ -72,7 +72,7 @@
 #![allow(clippy::needless_range_loop)]
 
 // Layering, lowest first (each module imports only those before it; xtask's tidy test checks it):
-// error, geometry (ring, polygon, polyline), linalg, savgol, comfort_checks, sim, scene, boundary, idm,
+// error, geometry (ring, polygon, index, polyline), linalg, savgol, comfort_checks, sim, scene, boundary, idm,
 // reactive, evaluation, reference, observation, scene_eval, planners, generate (road, urban,
 // highway, world, benchmark, episode), closed_loop (hugsim), render, export. A parenthesised list is the module's submodules,
 // in their own order; they reach their parent and siblings through `super::`.

@@ -180,10 +180,17 @@ impl ToadConfig {
     /// The most samples M per iteration accepted (the paper's largest setting is 128).
     pub const MAX_SAMPLES: usize = 1 << 16;
 
-    /// The paper's setting for fixed-vocabulary planners: K = 100, with [`Inverse::VOCABULARY`].
+    /// The setting for fixed-vocabulary planners: K = 20 CEM iterations, with
+    /// [`Inverse::VOCABULARY`], the other settings the paper's. The paper uses K = 100 there;
+    /// with a learned reward each further iteration climbs the reward's errors, and on the
+    /// validation scenes of both splits (`cargo xtask vocabulary-settings`,
+    /// docs/results/vocabulary_settings.md) K = 20 gave the vocabulary planner a higher true
+    /// metric than K = 100 on both splits, while K = 5 and a stronger anchor (λa = 2 or 8) were
+    /// about level with it on the navhard-like split and behind it on the navtest-like one; it
+    /// also costs a fifth of K = 100's time.
     pub fn fixed_vocabulary() -> Self {
         Self {
-            iterations: 100,
+            iterations: 20,
             inverse: Inverse::VOCABULARY,
             ..Self::default()
         }

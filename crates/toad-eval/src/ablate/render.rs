@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use anyhow::{Result, bail};
+use toad::{Inverse, ToadConfig};
 
 use super::IMITATION_PROPOSALS;
 use super::figures::{AblationFigures, SWEEP_TABLE};
@@ -54,6 +55,7 @@ fn paired(row: &RowSummary<'_>, vanilla: &RowSummary<'_>) -> Vec<f64> {
 
 /// The page's opening: what ran and how to read the tables.
 fn preamble(out: &mut String, scenes: u64) -> Result<()> {
+    let vocabulary = ToadConfig::fixed_vocabulary();
     writeln!(out, "# Ablations on the synthetic benchmark\n")?;
     writeln!(
         out,
@@ -72,11 +74,13 @@ fn preamble(out: &mut String, scenes: u64) -> Result<()> {
          Scorer weights: NAVSIM v1 (1, 1, 0, 5, 5, 2) on the navtest-like split, DrivoR's v2 \
          (10, 13, 6, 14, 15, 2) on the navhard-like one. The oracle reference reward is the true \
          metric plus seeded noise of σ = {ORACLE_NOISE}. TOAD runs with the paper's defaults \
-         (K = 5, M = 64, E = 8, β = 0.5, λa = 0.5, λc = 0.05) and K = 100 for the \
-         fixed-vocabulary planner, and with toad's default BM⁻¹, chosen by measurement on \
-         validation scenes (docs/results/inverse.md): least squares with a jerk penalty \
-         (toad::Inverse::Smoothed, ρ = 1) for the paper's setting, the exact inverse for the \
-         fixed-vocabulary one; the \"exact BM⁻¹\" / \"smoothed BM⁻¹\" row swaps it. \
+         (K = 5, M = 64, E = 8, β = 0.5, λa = 0.5, λc = 0.05) for the imitation and single \
+         planners and with `ToadConfig::fixed_vocabulary()` for the fixed-vocabulary one \
+         (K = {vocabulary_k}, chosen on validation scenes: docs/results/vocabulary_settings.md; \
+         the paper uses K = 100), each with its BM⁻¹ chosen by measurement on validation scenes \
+         (docs/results/inverse.md): {default_inverse} for the paper's setting, \
+         {vocabulary_inverse} for the fixed-vocabulary one; the \"exact BM⁻¹\" / \
+         \"smoothed BM⁻¹\" row swaps it for the other. \
          Scenes are the fixed test subsets; means of the true metric ×100 with their standard \
          error, and the paired difference from vanilla over the same scenes (mean ± standard \
          error of the per-scene differences; ▲ / ▼: more than one standard error above / below \
@@ -88,9 +92,22 @@ fn preamble(out: &mut String, scenes: u64) -> Result<()> {
          Every figure here is computed from the per-scene records next to this page, \
          `ablation.csv` and `ablation.jsonl` (one line per table, row and scene: the scene's \
          index, seed and family, the true metric and its sub-metrics, the reward's scores of \
-         τ_mean and τ_base, which trajectory won, and the wall time), for analyses of one's own.\n"
+         τ_mean and τ_base, which trajectory won, and the wall time), for analyses of one's own.\n",
+        vocabulary_k = vocabulary.iterations,
+        default_inverse = inverse_text(ToadConfig::default().inverse),
+        vocabulary_inverse = inverse_text(vocabulary.inverse),
     )?;
     Ok(())
+}
+
+/// How the preamble names a BM⁻¹.
+fn inverse_text(inverse: Inverse) -> String {
+    match inverse {
+        Inverse::Exact => "the exact inverse".into(),
+        Inverse::Smoothed { jerk_weight } => format!(
+            "least squares with a jerk penalty (toad::Inverse::Smoothed, ρ = {jerk_weight})"
+        ),
+    }
 }
 
 /// The whole page from a run's records (in any order) and its closing line (machine, wall
@@ -101,6 +118,30 @@ pub fn markdown(
     footer: &str,
     figures: &AblationFigures,
 ) -> Result<String> {
+    let scenes = records.iter().map(|r| r.scenes).max().unwrap_or(0);
+    let mut out = String::new();
+    preamble(&mut out, scenes)?;
+    body(&mut out, records, Some(figures))?;
+    writeln!(out, "{footer}")?;
+    Ok(out)
+}
+
+/// The tables of `records` alone, each under its split's heading, then `footer` (no preamble
+/// and no figures: for pages other than the ablation page).
+pub(crate) fn tables_markdown(records: &[SceneRecord], footer: &str) -> Result<String> {
+    let mut out = String::new();
+    body(&mut out, records, None)?;
+    writeln!(out, "{footer}")?;
+    Ok(out)
+}
+
+/// Every table of `records` in table order, a heading per split, and `figures`' links where
+/// their tables are.
+fn body(
+    out: &mut String,
+    records: &[SceneRecord],
+    figures: Option<&AblationFigures>,
+) -> Result<()> {
     if records.is_empty() {
         bail!("no records: nothing to tabulate");
     }
@@ -113,9 +154,6 @@ pub fn markdown(
             .or_default()
             .push(r);
     }
-    let scenes = records.iter().map(|r| r.scenes).max().unwrap_or(0);
-    let mut out = String::new();
-    preamble(&mut out, scenes)?;
     let mut split = "";
     for rows in tables.values() {
         let first = rows.values().next().and_then(|r| r.first()).copied();
@@ -124,7 +162,8 @@ pub fn markdown(
             split = &first.split;
             writeln!(out, "## {}: {}-like split\n", first.metric, first.split)?;
         }
-        table(&mut out, first, rows)?;
+        table(out, first, rows)?;
+        let Some(figures) = figures else { continue };
         if first.table == SWEEP_TABLE {
             out.push_str(&figures.markdown());
         }
@@ -132,8 +171,7 @@ pub fn markdown(
             out.push_str(&figures.evolution_markdown());
         }
     }
-    writeln!(out, "{footer}")?;
-    Ok(out)
+    Ok(())
 }
 
 fn table(

@@ -321,3 +321,53 @@ fn the_cem_evolution_figure_is_linked_under_the_table_it_was_drawn_from() {
     let bare = markdown(&records, "end", &AblationFigures::default()).unwrap();
     assert!(!bare.contains("cem_evolution"));
 }
+
+/// The vocabulary settings table: vanilla, the preset, then the preset with exactly one of K
+/// or λa changed, each value once and never the preset's own, the paper's K = 100 among them,
+/// all with the generalising reward; that selection swaps only the vocabulary planner's tables
+/// on the validation scenes.
+#[test]
+fn the_vocabulary_settings_table_changes_one_setting_of_the_preset_per_row() {
+    let preset = ToadConfig::fixed_vocabulary();
+    let rows = vocabulary_settings_rows();
+    assert_eq!(rows[0].name, "vanilla");
+    let searched: Vec<(&str, &ToadConfig)> = rows[1..]
+        .iter()
+        .map(|v| match &v.method {
+            Method::Search(config) => (v.name.as_str(), config),
+            _ => panic!("{} does not search", v.name),
+        })
+        .collect();
+    assert_eq!(searched[0].1, &preset);
+    for (name, config) in &searched[1..] {
+        let mut restored = (*config).clone();
+        restored.iterations = preset.iterations;
+        restored.objective.anchor_weight = preset.objective.anchor_weight;
+        assert_eq!(restored, preset, "{name} changes more than K or λa");
+        let changed = usize::from(config.iterations != preset.iterations)
+            + usize::from(config.objective.anchor_weight != preset.objective.anchor_weight);
+        assert_eq!(changed, 1, "{name}");
+    }
+    assert!(searched.iter().any(|(_, c)| c.iterations == 100));
+    // K ∈ {5, 20, 100} and λa ∈ {2, 8} less the preset's own values.
+    let ks = [5, 20, 100]
+        .iter()
+        .filter(|&&k| k != preset.iterations)
+        .count();
+    let anchors = [2.0, 8.0]
+        .iter()
+        .filter(|&&a| a != preset.objective.anchor_weight)
+        .count();
+    assert_eq!(rows.len(), 2 + ks + anchors);
+    assert!(rows.iter().all(|v| v.reward == GENERALISING));
+
+    let selection = Selection::VOCABULARY_SETTINGS;
+    assert_eq!(selection.subset, Subset::Val);
+    let plan = full_plan(&selection);
+    for spec in plan.iter().filter(|t| selection.has(t.planner)) {
+        assert_eq!(spec.planner, PlannerKind::Vocabulary);
+        assert_eq!(spec.title, VOCABULARY_SETTINGS_TABLE);
+    }
+    let page = full_plan(&Selection::PAGE);
+    assert!(page.iter().all(|t| t.title != VOCABULARY_SETTINGS_TABLE));
+}
