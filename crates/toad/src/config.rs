@@ -74,7 +74,8 @@ impl Inverse {
     /// are centroids whose implied speed rarely matches v0, so their exact controls are the
     /// jerkiest of all (docs/results/inverse.md: mean C_comf(u_base) 3·10⁴ to 8·10⁴). On
     /// validation scenes of both splits ρ = 0.3 was the one weight ahead of the exact inverse
-    /// in all four cells (noisy oracle and generalising scorer as reward, K = 100).
+    /// in all four cells (noisy oracle and generalising scorer as reward) at K = 100; at the
+    /// preset's K = 20 every weight measured is ahead of it in all four, ρ = 0.3 among them.
     pub const VOCABULARY: Inverse = Inverse::Smoothed { jerk_weight: 0.3 };
 }
 
