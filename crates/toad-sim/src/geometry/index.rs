@@ -9,7 +9,7 @@
 //! boundary comes within the padding of it and its centre is inside, and every other polygon
 //! the cell lists is asked exactly.
 
-use super::polygon::{PAD, lower, upper};
+use super::polygon::{PAD, clamped_cell, lower, upper};
 use super::{Aabb, Polygon, Vec2};
 
 /// One polygon touching a cell.
@@ -163,13 +163,7 @@ impl PolygonIndex {
 
     /// The cell holding `p + (pad, pad)`, clamped to the grid (Polygon's grid arithmetic).
     fn cell_of(&self, p: Vec2, pad: f64) -> (usize, usize) {
-        let i = |x: f64, o: f64, n: usize| {
-            ((((x + pad) - o) * self.inv_cell).floor().max(0.0) as usize).min(n - 1)
-        };
-        (
-            i(p.x, self.origin.x, self.nx),
-            i(p.y, self.origin.y, self.ny),
-        )
+        clamped_cell(p, pad, self.origin, self.inv_cell, (self.nx, self.ny))
     }
 
     /// The polygons that may contain `p`, in set order: the others certainly do not. `None`

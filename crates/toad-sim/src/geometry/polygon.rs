@@ -108,6 +108,22 @@ pub(super) fn upper(p: Vec2, q: Vec2) -> Vec2 {
     Vec2::new(p.x.max(q.x), p.y.max(q.y))
 }
 
+/// The cell of a grid at `origin` with cells of 1 / `inv_cell` and `n` = (nx, ny) cells that holds
+/// `p + (pad, pad)`, clamped to the grid: the one arithmetic every grid over polygons marks and
+/// locates by (crate::geometry::index's too), so that their answers agree bit for bit.
+pub(super) fn clamped_cell(
+    p: Vec2,
+    pad: f64,
+    origin: Vec2,
+    inv_cell: f64,
+    (nx, ny): (usize, usize),
+) -> (usize, usize) {
+    let i = |x: f64, o: f64, n: usize| {
+        ((((x + pad) - o) * inv_cell).floor().max(0.0) as usize).min(n - 1)
+    };
+    (i(p.x, origin.x, nx), i(p.y, origin.y, ny))
+}
+
 /// The parameter range [t0, t1] of segment a–b inside `area` (Liang–Barsky), if any.
 fn clip(a: Vec2, b: Vec2, area: &Aabb) -> Option<(f64, f64)> {
     let d = b - a;
@@ -250,13 +266,7 @@ impl Grid {
 
     /// The cell holding `p + (pad, pad)`, clamped to the grid.
     fn cell_of(&self, p: Vec2, pad: f64) -> (usize, usize) {
-        let i = |x: f64, o: f64, n: usize| {
-            ((((x + pad) - o) * self.inv_cell).floor().max(0.0) as usize).min(n - 1)
-        };
-        (
-            i(p.x, self.origin.x, self.nx),
-            i(p.y, self.origin.y, self.ny),
-        )
+        clamped_cell(p, pad, self.origin, self.inv_cell, (self.nx, self.ny))
     }
 
     /// The sub-cell (in global sub-cell coordinates) holding `p + (pad, pad)`, clamped to the
