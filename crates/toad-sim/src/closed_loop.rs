@@ -139,7 +139,7 @@ pub fn run_episode(episode: &Episode, driver: &mut dyn Driver) -> Result<Episode
     while state.step < episode.steps {
         let now = state.ego_track[state.ego_track.len() - 1].pose;
         let frame = EgoFrame::at(now);
-        let scene = SceneEval::new(episode.frame(&state)?)?;
+        let scene = episode.frame_eval(&state)?;
         let plan = {
             let input = FrameInput {
                 scene: &scene,

@@ -345,9 +345,19 @@ impl ScoringCache {
     /// Simulates and evaluates `poses` on `scene`, the scene this cache was built for (EP left
     /// unnormalised).
     pub(crate) fn evaluate(&self, scene: &Scene, poses: &[Pose]) -> Result<Evaluation, SimError> {
+        self.evaluate_for(scene, poses, Needs::All)
+    }
+
+    /// As [`ScoringCache::evaluate`], computing only what `needs` asks for (see [`Needs`]).
+    pub(crate) fn evaluate_for(
+        &self,
+        scene: &Scene,
+        poses: &[Pose],
+        needs: Needs,
+    ) -> Result<Evaluation, SimError> {
         let sim = self.simulate_ego(poses)?;
         let mut buffers = REACTIVE_BUFFERS.take().unwrap_or_default();
-        let result = evaluate_with(scene, self, sim, &mut buffers);
+        let result = evaluate_with(scene, self, sim, &mut buffers, needs);
         REACTIVE_BUFFERS.set(Some(buffers));
         Ok(result)
     }
@@ -587,13 +597,59 @@ pub(crate) fn executed_collision(
     None
 }
 
+/// Which sub-metrics an evaluation computes. A scorer that wants one aggregate skips the
+/// sub-metrics the aggregate does not read (the search scores hundreds of trajectories per
+/// frame); what it computes is bit for bit what [`Needs::All`] computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Needs {
+    /// Every sub-metric.
+    All,
+    /// Only what [`MetricKind::of`] reads for this aggregate: PDMS skips DDC, v2's TTC, LK and
+    /// HC, and stops at DAC = 0 or NC = 0 (the aggregate is then 0 whatever the rest); EPDMS
+    /// skips v1's TTC and C. What is skipped is NaN.
+    Aggregate(MetricKind),
+}
+
+/// What an evaluation that stopped early ([`Needs::Aggregate`] of PDMS) knows.
+fn stopped_early(nc: f64, dac: f64, sim: Simulation) -> Evaluation {
+    Evaluation {
+        nc,
+        dac,
+        ddc: f64::NAN,
+        tlc: 1.0,
+        ttc: f64::NAN,
+        ttc_v1: f64::NAN,
+        lk: f64::NAN,
+        c: f64::NAN,
+        hc: f64::NAN,
+        progress: f64::NAN,
+        sim,
+    }
+}
+
 fn evaluate_with(
     scene: &Scene,
     cache: &ScoringCache,
     sim: Simulation,
     buffers: &mut ReactiveBuffers,
+    needs: Needs,
 ) -> Evaluation {
+    let (v1, v2) = match needs {
+        Needs::All => (true, true),
+        Needs::Aggregate(MetricKind::Pdms) => (true, false),
+        Needs::Aggregate(MetricKind::Epdms) => (false, true),
+    };
+    // PDMS is NC·DAC·(…): once either is 0 nothing else changes it.
+    let stops_at_zero = !v2;
     let steps = ego_steps(scene, Some(&cache.map_index), &sim.states);
+    let dac = if steps.iter().any(|s| s.non_drivable) {
+        0.0
+    } else {
+        1.0
+    };
+    if stops_at_zero && dac == 0.0 {
+        return stopped_early(f64::NAN, dac, sim);
+    }
 
     // Reactive agents' tracks replace their replayed ones for this trajectory.
     let mut tracks: Vec<&Track> = cache.tracks.iter().collect();
@@ -657,64 +713,38 @@ fn evaluate_with(
         }
     }
 
-    let dac = if steps.iter().any(|s| s.non_drivable) {
-        0.0
+    if stops_at_zero && nc == 0.0 {
+        return stopped_early(nc, dac, sim);
+    }
+
+    let ddc = if v2 { ddc(&steps) } else { f64::NAN };
+    let ttc_v1 = if v1 {
+        ttc(&steps, tracks, &ignored, SIM_STATES - 1)
     } else {
-        1.0
+        f64::NAN
     };
-
-    // DDC: rolling 1 s sums of the centre's displacement while against traffic (outside
-    // intersections).
-    let mut disp = vec![0.0; steps.len()];
-    for t in 1..steps.len() {
-        if steps[t].oncoming && !steps[t].in_intersection {
-            disp[t] = (steps[t].center - steps[t - 1].center).norm();
-        }
-    }
-    let mut worst: f64 = 0.0;
-    for t in 0..steps.len() {
-        let lo = t.saturating_sub(DDC_WINDOW);
-        worst = worst.max(disp[lo..=t].iter().sum());
-    }
-    let ddc = if worst < DDC_COMPLIANCE {
-        1.0
-    } else if worst < DDC_VIOLATION {
-        0.5
+    let ttc = if v2 {
+        ttc(&steps, tracks, &ignored, TTC_LAST_V2)
     } else {
-        0.0
+        f64::NAN
     };
-
-    let ttc_v1 = ttc(&steps, tracks, &ignored, SIM_STATES - 1);
-    let ttc = ttc(&steps, tracks, &ignored, TTC_LAST_V2);
-
-    // LK: > 0.5 m from the route centreline for 20 consecutive non-intersection steps.
-    let mut run = 0;
-    let mut lk = 1.0;
-    for s in &steps {
-        if s.in_intersection {
-            continue;
-        }
-        if scene.route.project(s.center).distance > LK_DEVIATION {
-            run += 1;
-            if run >= LK_STEPS {
-                lk = 0.0;
-                break;
-            }
-        } else {
-            run = 0;
-        }
-    }
+    let lk = if v2 { lk(scene, &steps) } else { f64::NAN };
 
     let d = scene.vehicle.rear_axle_to_center();
     let sim_inputs = comfort_inputs(&sim.states);
-    let c = if is_comfortable(&sim_inputs, d) {
-        1.0
+    let comfortable = |ok: bool| if ok { 1.0 } else { 0.0 };
+    let c = if v1 {
+        comfortable(is_comfortable(&sim_inputs, d))
     } else {
-        0.0
+        f64::NAN
     };
-    let mut padded = cache.history.clone();
-    padded.extend_from_slice(&sim_inputs);
-    let hc = if is_comfortable(&padded, d) { 1.0 } else { 0.0 };
+    let hc = if v2 {
+        let mut padded = cache.history.clone();
+        padded.extend_from_slice(&sim_inputs);
+        comfortable(is_comfortable(&padded, d))
+    } else {
+        f64::NAN
+    };
 
     let s0 = scene.route.project(steps[0].center).s;
     let s1 = scene.route.project(steps[steps.len() - 1].center).s;
@@ -733,6 +763,48 @@ fn evaluate_with(
         progress,
         sim,
     }
+}
+
+/// DDC: rolling 1 s sums of the centre's displacement while against traffic (outside
+/// intersections).
+fn ddc(steps: &[EgoStep]) -> f64 {
+    let mut disp = vec![0.0; steps.len()];
+    for t in 1..steps.len() {
+        if steps[t].oncoming && !steps[t].in_intersection {
+            disp[t] = (steps[t].center - steps[t - 1].center).norm();
+        }
+    }
+    let mut worst: f64 = 0.0;
+    for t in 0..steps.len() {
+        let lo = t.saturating_sub(DDC_WINDOW);
+        worst = worst.max(disp[lo..=t].iter().sum());
+    }
+    if worst < DDC_COMPLIANCE {
+        1.0
+    } else if worst < DDC_VIOLATION {
+        0.5
+    } else {
+        0.0
+    }
+}
+
+/// LK: > 0.5 m from the route centreline for 20 consecutive non-intersection steps.
+fn lk(scene: &Scene, steps: &[EgoStep]) -> f64 {
+    let mut run = 0;
+    for s in steps {
+        if s.in_intersection {
+            continue;
+        }
+        if scene.route.project(s.center).distance > LK_DEVIATION {
+            run += 1;
+            if run >= LK_STEPS {
+                return 0.0;
+            }
+        } else {
+            run = 0;
+        }
+    }
+    1.0
 }
 
 /// TTC over steps 0..=last (agents are looked up at t + offset, clamped to their horizon).

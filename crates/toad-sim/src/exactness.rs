@@ -1,10 +1,13 @@
 //! The shortcuts that make scoring cheap give what the full computations give, bit for bit,
 //! on the benchmark's own scenes: the reactive agents' baseline, the reference planners'
-//! shared obstacle projections and the map index of the ego's footprint tests. Test-only; it sits above every module, as it generates scenes.
+//! shared obstacle projections, the map index of the ego's footprint tests and the scoring of
+//! one aggregate alone. Test-only; it sits above every module, as it generates scenes.
 
 use toad_kin::{Pose, Trajectory};
 
-use crate::evaluation::{ego_steps, map_index};
+use crate::SimError;
+use crate::closed_loop::{Driver, FrameInput, run_episode};
+use crate::evaluation::{MetricKind, ego_steps, map_index};
 use crate::generate::{Benchmark, Episodes};
 use crate::geometry::Vec2;
 use crate::idm::{IdmParams, ProjectedObstacles, idm_rollout, idm_rollout_projected, offset_path};
@@ -190,4 +193,100 @@ fn the_map_index_changes_no_footprint_test() {
         }
     }
     assert!(seen.iter().all(|s| s[0] > 20 && s[1] > 20), "{seen:?}");
+}
+
+/// Scoring one aggregate alone ([`SceneEval::aggregate`]) is the full scoring's aggregate bit
+/// for bit: for validation scenes of both splits and first closed-loop frames, the imitation
+/// planner's proposals and trajectories that stand, rush ahead, swerve off the road or turn
+/// across traffic, under PDMS and EPDMS; and both of PDMS's early stops (DAC = 0, NC = 0) and
+/// full evaluations occur.
+#[test]
+fn an_aggregate_alone_is_the_full_scorings_aggregate() {
+    let mut scenes = Vec::new();
+    for split in [Split::Navtest, Split::Navhard] {
+        scenes.extend(
+            Benchmark::subset(split, Subset::Val, 30)
+                .generate_all()
+                .unwrap(),
+        );
+        let episodes = Episodes::subset(split, Subset::Val, 9, 20.0);
+        for i in 0..9 {
+            let episode = episodes.episode(i).unwrap();
+            scenes.push(episode.frame(&episode.start()).unwrap());
+        }
+    }
+    // Full evaluations, stops at DAC = 0, stops at NC = 0 (under PDMS).
+    let mut seen = [0usize; 3];
+    for scene in scenes {
+        let scene = SceneEval::new(scene).unwrap();
+        let proposals = imitation_proposals(&scene, 8, &ImitationFlaws::default(), 11);
+        let mut plans: Vec<Vec<Pose>> = proposals.iter().map(|t| t.poses().to_vec()).collect();
+        let first = plans[0].clone();
+        let shaped = |f: &dyn Fn(&Pose, usize) -> Pose| -> Vec<Pose> {
+            first.iter().enumerate().map(|(k, p)| f(p, k)).collect()
+        };
+        plans.push(shaped(&|p, _| Pose::new(0.0 * p.x, 0.0 * p.y, p.heading)));
+        plans.push(shaped(&|p, _| Pose::new(1.8 * p.x, 1.8 * p.y, p.heading)));
+        plans.push(shaped(&|p, k| {
+            Pose::new(p.x, p.y + 0.6 * (k * k) as f64, p.heading + 0.1 * k as f64)
+        }));
+        plans.push(shaped(&|p, k| {
+            Pose::new(p.x, p.y - 0.5 * k as f64, p.heading - 0.08 * k as f64)
+        }));
+        for poses in &plans {
+            let trajectory = Trajectory::new(poses.clone());
+            let full = scene.score(&trajectory).unwrap();
+            for kind in [MetricKind::Pdms, MetricKind::Epdms] {
+                let alone = scene.aggregate(kind, poses).unwrap();
+                assert_eq!(
+                    alone.to_bits(),
+                    kind.of(&full).to_bits(),
+                    "{:?} {kind:?}: {alone} against {}",
+                    scene.id,
+                    kind.of(&full)
+                );
+            }
+            let case = if full.dac == 0.0 {
+                1
+            } else if full.nc == 0.0 {
+                2
+            } else {
+                0
+            };
+            seen[case] += 1;
+        }
+    }
+    assert!(seen.iter().all(|&n| n > 10), "{seen:?}");
+}
+
+/// A closed-loop frame built with one scoring cache ([`crate::generate::Episode::frame_eval`],
+/// what the runner drives on) scores as the same scene prepared afresh: every frame of the
+/// validation episodes of both splits driven by their experts, the imitation planner's
+/// proposals, every metric bit for bit.
+#[test]
+fn a_frame_built_with_one_cache_scores_as_one_built_afresh() {
+    struct Comparing(usize);
+    impl Driver for Comparing {
+        fn name(&self) -> String {
+            "expert, comparing".into()
+        }
+        fn drive(&mut self, input: &FrameInput) -> Result<Trajectory, SimError> {
+            let once = input.scene;
+            let afresh = SceneEval::new(once.scene().clone())?;
+            for t in imitation_proposals(once, 3, &ImitationFlaws::default(), 9) {
+                let (a, b) = (once.score(&t)?, afresh.score(&t)?);
+                assert_eq!(format!("{a:?}"), format!("{b:?}"), "{:?}", once.id);
+                self.0 += 1;
+            }
+            Ok(once.expert.clone())
+        }
+    }
+    let mut driver = Comparing(0);
+    for split in [Split::Navtest, Split::Navhard] {
+        let episodes = Episodes::subset(split, Subset::Val, 9, 20.0);
+        for i in 0..9 {
+            run_episode(&episodes.episode(i).unwrap(), &mut driver).unwrap();
+        }
+    }
+    assert!(driver.0 > 2 * 9 * 3 * 10, "{} comparisons", driver.0);
 }

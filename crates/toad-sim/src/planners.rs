@@ -169,8 +169,8 @@ impl OracleScorer {
 
     /// The (noisy) score of one trajectory.
     pub fn score_one(&self, scene: &SceneEval, poses: &[Pose]) -> f64 {
-        let truth = match scene.score_with_simulation(poses) {
-            Ok((m, _)) => self.metric.of(&m),
+        let truth = match scene.aggregate(self.metric, poses) {
+            Ok(v) => v,
             Err(_) => return 0.0,
         };
         truth + self.noise(scene.id.seed, poses)

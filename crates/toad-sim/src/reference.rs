@@ -207,9 +207,13 @@ impl Expert {
     /// speeds on the route and on lane changes to either side, on the true futures; staying in
     /// lane wins ties.
     pub(crate) fn of(scene: &Scene) -> Expert {
-        let cache = ScoringCache::build(scene);
+        Expert::with_cache(&ScoringCache::build(scene), scene)
+    }
+
+    /// [`Expert::of`] with `scene`'s scoring cache already built.
+    pub(crate) fn with_cache(cache: &ScoringCache, scene: &Scene) -> Expert {
         let mut candidates = expert_candidates(scene);
-        let pick = pick_best(&cache, scene, &candidates, MetricKind::Epdms, |i| {
+        let pick = pick_best(cache, scene, &candidates, MetricKind::Epdms, |i| {
             if i < EXPERT_VARIANTS.len() {
                 0.0
             } else {

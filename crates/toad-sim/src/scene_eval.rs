@@ -9,7 +9,7 @@ use toad_kin::{Pose, Trajectory};
 
 use crate::SimError;
 use crate::comfort_checks::{ComfortChecks, comfort_checks};
-use crate::evaluation::{Evaluation, Metrics, ScoringCache, comfort_inputs};
+use crate::evaluation::{Evaluation, MetricKind, Metrics, Needs, ScoringCache, comfort_inputs};
 use crate::geometry::Vec2;
 use crate::observation::{AgentMotion, MAP_RANGE, Observation, PerceptionNoise};
 use crate::reference::Reference;
@@ -57,7 +57,18 @@ impl SceneEval {
     pub fn new(scene: Scene) -> Result<SceneEval, SimError> {
         scene.validate()?;
         let scoring = ScoringCache::build(&scene);
-        Ok(SceneEval {
+        Ok(SceneEval::assemble(scene, scoring))
+    }
+
+    /// [`SceneEval::new`] with the scoring cache already built for `scene` (its agents, ego
+    /// and map as they are now; the scene is validated again, as its expert may be new).
+    pub(crate) fn with_cache(scene: Scene, scoring: ScoringCache) -> Result<SceneEval, SimError> {
+        scene.validate()?;
+        Ok(SceneEval::assemble(scene, scoring))
+    }
+
+    fn assemble(scene: Scene, scoring: ScoringCache) -> SceneEval {
+        SceneEval {
             inner: Arc::new(Inner {
                 scene,
                 scoring,
@@ -65,7 +76,7 @@ impl SceneEval {
                 expert: OnceLock::new(),
                 outline: OnceLock::new(),
             }),
-        })
+        }
     }
 
     /// The scene.
@@ -111,15 +122,43 @@ impl SceneEval {
         let e = self.evaluate(poses)?;
         let r = self.reference();
         let mut m = e.metrics(r.progress, r.multi_v1, r.multi_v2);
-        if let Some(h) = self.expert_eval() {
-            let hm = h.metrics(r.progress, r.multi_v1, r.multi_v2);
-            for (i, v) in hm.epdms_terms().iter().enumerate() {
-                if *v == 0.0 {
-                    m.human_zero |= 1 << i;
-                }
+        m.human_zero = self.human_zero();
+        Ok((m, e.sim))
+    }
+
+    /// `kind`'s aggregate of `poses`: `kind.of(&self.score(..)?)` bit for bit, computing only
+    /// the sub-metrics the aggregate reads (what a scorer searching on the metric wants).
+    pub fn aggregate(&self, kind: MetricKind, poses: &[Pose]) -> Result<f64, SimError> {
+        let e =
+            self.inner
+                .scoring
+                .evaluate_for(&self.inner.scene, poses, Needs::Aggregate(kind))?;
+        if kind == MetricKind::Pdms && (e.dac == 0.0 || e.nc == 0.0) {
+            // The evaluation stopped there: NC·DAC·(a finite non-negative sum) is +0.
+            return Ok(0.0);
+        }
+        let r = self.reference();
+        let mut m = e.metrics(r.progress, r.multi_v1, r.multi_v2);
+        if kind == MetricKind::Epdms {
+            m.human_zero = self.human_zero();
+        }
+        Ok(kind.of(&m))
+    }
+
+    /// The human penalty filter's mask: the EPDMS terms the expert scores 0 on.
+    fn human_zero(&self) -> u16 {
+        let Some(h) = self.expert_eval() else {
+            return 0;
+        };
+        let r = self.reference();
+        let hm = h.metrics(r.progress, r.multi_v1, r.multi_v2);
+        let mut mask = 0;
+        for (i, v) in hm.epdms_terms().iter().enumerate() {
+            if *v == 0.0 {
+                mask |= 1 << i;
             }
         }
-        Ok((m, e.sim))
+        mask
     }
 
     /// The comfort checks of `poses`' simulation (which of the six fail, for diagnostics).

@@ -13,6 +13,7 @@ use super::road::SCENE_FORWARD;
 use super::world::{EgoFrame, Horizon, World, accepted_world, ego_lane};
 use super::{WORLD_T0, scene_seed};
 use crate::SimError;
+use crate::evaluation::ScoringCache;
 use crate::geometry::{Polyline, Vec2};
 use crate::reactive::ReactivePath;
 use crate::reference::Expert;
@@ -21,6 +22,7 @@ use crate::scene::{
     EgoState, Family, HISTORY_STEPS, IdmReaction, Map, Reaction, SCENE_DT, Scene, SceneId, Split,
     Subset, TRAJ_POSES,
 };
+use crate::scene_eval::SceneEval;
 use crate::sim::{EgoSimState, VehicleParams};
 
 /// Index of t = 0 in an episode agent's states (they start 0.5 s earlier, the past a frame's
@@ -255,6 +257,18 @@ impl Episode {
     /// re-simulates them against each candidate plan), and an expert drawn on it. Its seed is
     /// the episode's mixed with the step, so noisy planners draw afresh each frame.
     pub fn frame(&self, state: &EpisodeState) -> Result<Scene, SimError> {
+        Ok(self.frame_with_cache(state)?.0)
+    }
+
+    /// [`Episode::frame`] ready to score: the scoring cache the expert was drawn with serves the
+    /// frame's scoring too (it does not depend on the expert), so it is built once per frame.
+    pub fn frame_eval(&self, state: &EpisodeState) -> Result<SceneEval, SimError> {
+        let (scene, cache) = self.frame_with_cache(state)?;
+        SceneEval::with_cache(scene, cache)
+    }
+
+    /// The frame and the scoring cache of its agents, ego and map.
+    fn frame_with_cache(&self, state: &EpisodeState) -> Result<(Scene, ScoringCache), SimError> {
         let now = *state
             .ego_track
             .last()
@@ -331,8 +345,9 @@ impl Episode {
             perception_noise: self.perception_noise,
         };
         scene.validate()?;
-        scene.expert = Expert::of(&scene).trajectory;
-        Ok(scene)
+        let cache = ScoringCache::build(&scene);
+        scene.expert = Expert::with_cache(&cache, &scene).trajectory;
+        Ok((scene, cache))
     }
 
     /// Arc length of `p` (episode frame) along the route, from the ego's start.
