@@ -11,7 +11,9 @@ use crate::geometry::{
 };
 use crate::reactive::{ReactiveBaseline, ReactivePath, ReactiveScratch, resimulate};
 use crate::scene::{Agent, AgentClass, AgentState, AreaKind, Scene, TRAJ_DT, TRAJ_POSES};
-use crate::sim::{EgoSimState, SIM_STATES, Simulation, VehicleParams, initial_state, simulate};
+use crate::sim::{
+    EgoSimState, SIM_STATES, Simulation, VehicleParams, initial_state, simulate_with_directions,
+};
 
 const STOPPED_SPEED_TTC: f64 = 5e-3;
 const STOPPED_SPEED_COLLISION: f64 = 5e-2;
@@ -179,16 +181,18 @@ impl Track {
     }
 }
 
-/// Per-thread buffers of the reactive re-simulation, reused across evaluations.
+/// Per-thread buffers of an evaluation (the ego's headings as unit vectors, the reactive
+/// re-simulation), reused across evaluations.
 #[derive(Default)]
-struct ReactiveBuffers {
+struct ScoringBuffers {
+    directions: Vec<Vec2>,
     scratch: ReactiveScratch,
     states: Vec<Vec<AgentState>>,
     tracks: Vec<Track>,
 }
 
 thread_local! {
-    static REACTIVE_BUFFERS: std::cell::Cell<Option<Box<ReactiveBuffers>>> =
+    static SCORING_BUFFERS: std::cell::Cell<Option<Box<ScoringBuffers>>> =
         const { std::cell::Cell::new(None) };
 }
 
@@ -355,15 +359,20 @@ impl ScoringCache {
         poses: &[Pose],
         needs: Needs,
     ) -> Result<Evaluation, SimError> {
-        let sim = self.simulate_ego(poses)?;
-        let mut buffers = REACTIVE_BUFFERS.take().unwrap_or_default();
-        let result = evaluate_with(scene, self, sim, &mut buffers, needs);
-        REACTIVE_BUFFERS.set(Some(buffers));
-        Ok(result)
+        let mut buffers = SCORING_BUFFERS.take().unwrap_or_default();
+        let result = self
+            .simulate_ego(poses, &mut buffers.directions)
+            .map(|sim| evaluate_with(scene, self, sim, &mut buffers, needs));
+        SCORING_BUFFERS.set(Some(buffers));
+        result
     }
 
-    /// Checks `poses` and simulates the ego.
-    fn simulate_ego(&self, poses: &[Pose]) -> Result<Simulation, SimError> {
+    /// Checks `poses` and simulates the ego (its headings as unit vectors into `directions`).
+    fn simulate_ego(
+        &self,
+        poses: &[Pose],
+        directions: &mut Vec<Vec2>,
+    ) -> Result<Simulation, SimError> {
         if poses.len() != TRAJ_POSES {
             return Err(SimError::TrajectoryLength {
                 expected: TRAJ_POSES,
@@ -381,7 +390,8 @@ impl ScoringCache {
             let value = if p.x.abs() > p.y.abs() { p.x } else { p.y };
             return Err(SimError::TrajectoryOutOfRange { index: i, value });
         }
-        let sim = simulate(&self.initial, poses, TRAJ_DT, &self.vehicle);
+        let sim =
+            simulate_with_directions(&self.initial, poses, TRAJ_DT, &self.vehicle, directions);
         if sim
             .states
             .iter()
@@ -399,7 +409,7 @@ impl ScoringCache {
         scene: &Scene,
         poses: &[Pose],
     ) -> Result<Vec<Vec<AgentState>>, SimError> {
-        let sim = self.simulate_ego(poses)?;
+        let sim = self.simulate_ego(poses, &mut Vec::new())?;
         let mut out: Vec<Vec<AgentState>> = scene.agents.iter().map(|a| a.states.clone()).collect();
         if !self.reactive.is_empty() {
             let mut states = Vec::new();
@@ -428,6 +438,8 @@ pub(crate) struct EgoStep {
     center: Vec2,
     rear: Vec2,
     heading: f64,
+    /// The heading as a unit vector.
+    direction: Vec2,
     speed: f64,
     pub(crate) multiple_lanes: bool,
     pub(crate) non_drivable: bool,
@@ -453,12 +465,19 @@ pub(crate) fn map_index(scene: &Scene) -> PolygonIndex {
     )
 }
 
-/// The ego's footprint and what it touches at each state; `index` is [`map_index`]'s, when
-/// there is one (the answers are the same without it, only slower).
+/// Each state's heading as a unit vector (what [`simulate_with_directions`] also gives).
+pub(crate) fn directions_of(states: &[EgoSimState]) -> Vec<Vec2> {
+    states.iter().map(|s| Vec2::from_angle(s.heading)).collect()
+}
+
+/// The ego's footprint and what it touches at each state, whose headings are `directions`
+/// (unit vectors); `index` is [`map_index`]'s, when there is one (the answers are the same
+/// without it, only slower).
 pub(crate) fn ego_steps(
     scene: &Scene,
     index: Option<&PolygonIndex>,
     states: &[EgoSimState],
+    directions: &[Vec2],
 ) -> Vec<EgoStep> {
     let veh = scene.vehicle;
     let d = veh.rear_axle_to_center();
@@ -487,8 +506,8 @@ pub(crate) fn ego_steps(
     let mut touched: Vec<(usize, usize)> = Vec::new();
     states
         .iter()
-        .map(|s| {
-            let f = Vec2::from_angle(s.heading);
+        .zip(directions)
+        .map(|(s, &f)| {
             let rear = Vec2::new(s.x, s.y);
             let center = rear + f * d;
             let corners = OrientedBox::new(center, s.heading, veh.length(), veh.width).corners();
@@ -521,6 +540,7 @@ pub(crate) fn ego_steps(
                 center,
                 rear,
                 heading: s.heading,
+                direction: f,
                 speed: s.speed.abs(),
                 multiple_lanes: lanes_touched > 1 && !one_lane_has_all,
                 non_drivable: drivable_corners < 4,
@@ -531,14 +551,15 @@ pub(crate) fn ego_steps(
         .collect()
 }
 
-/// Angle (degrees) between the ego heading at `rear` and the direction to `target`.
-fn relative_angle_deg(rear: Vec2, heading: f64, target: Vec2) -> f64 {
+/// Angle (degrees) between the ego heading (`direction`, a unit vector) at `rear` and the
+/// direction to `target`.
+fn relative_angle_deg(rear: Vec2, direction: Vec2, target: Vec2) -> f64 {
     let d = target - rear;
     let n = d.norm();
     if n < 1e-12 {
         return 0.0;
     }
-    let c = (Vec2::from_angle(heading).dot(d) / n).clamp(-1.0, 1.0);
+    let c = (direction.dot(d) / n).clamp(-1.0, 1.0);
     c.acos().to_degrees()
 }
 
@@ -554,7 +575,7 @@ fn at_fault(ego: &EgoStep, class: AgentClass, speed: f64, corners: &[Vec2; 4]) -
         false // STOPPED_EGO
     } else if track_stopped {
         true // STOPPED_TRACK
-    } else if relative_angle_deg(ego.rear, ego.heading, centroid(corners)) > BEHIND_DEG {
+    } else if relative_angle_deg(ego.rear, ego.direction, centroid(corners)) > BEHIND_DEG {
         false // ACTIVE_REAR
     } else if segment_intersects_convex(ego.corners[0], ego.corners[3], corners) {
         true // ACTIVE_FRONT
@@ -572,7 +593,7 @@ pub(crate) fn executed_collision(
     ego: &[EgoSimState],
     agents: &[&[AgentState]],
 ) -> Option<(usize, usize)> {
-    let steps = ego_steps(scene, None, ego);
+    let steps = ego_steps(scene, None, ego, &directions_of(ego));
     let boxes = |i: usize, k: usize| {
         let a = &scene.agents[i];
         let st = agents[i][k.min(agents[i].len() - 1)];
@@ -631,7 +652,7 @@ fn evaluate_with(
     scene: &Scene,
     cache: &ScoringCache,
     sim: Simulation,
-    buffers: &mut ReactiveBuffers,
+    buffers: &mut ScoringBuffers,
     needs: Needs,
 ) -> Evaluation {
     let (v1, v2) = match needs {
@@ -641,7 +662,12 @@ fn evaluate_with(
     };
     // PDMS is NC·DAC·(…): once either is 0 nothing else changes it.
     let stops_at_zero = !v2;
-    let steps = ego_steps(scene, Some(&cache.map_index), &sim.states);
+    let steps = ego_steps(
+        scene,
+        Some(&cache.map_index),
+        &sim.states,
+        &buffers.directions,
+    );
     let dac = if steps.iter().any(|s| s.non_drivable) {
         0.0
     } else {
@@ -654,7 +680,8 @@ fn evaluate_with(
     // Reactive agents' tracks replace their replayed ones for this trajectory.
     let mut tracks: Vec<&Track> = cache.tracks.iter().collect();
     if !cache.reactive.is_empty() {
-        let ReactiveBuffers {
+        let ScoringBuffers {
+            directions: _,
             scratch,
             states,
             tracks: reactive_tracks,
@@ -815,7 +842,7 @@ fn ttc(steps: &[EgoStep], tracks: &[&Track], ignored: &[bool], last: usize) -> f
         if ego.speed < STOPPED_SPEED_TTC {
             continue;
         }
-        let dir = Vec2::from_angle(ego.heading);
+        let dir = ego.direction;
         for off in TTC_OFFSETS {
             let shift = dir * (ego.speed * off as f64 * 0.1);
             let proj = ego.corners.map(|c| c + shift);
@@ -831,7 +858,7 @@ fn ttc(steps: &[EgoStep], tracks: &[&Track], ignored: &[bool], last: usize) -> f
                 if !tr.aabbs[k].overlaps(&aabb) || !convex_intersect(&tr.corners[k], &proj) {
                     continue;
                 }
-                let angle = relative_angle_deg(ego.rear, ego.heading, centroid(&tr.corners[k]));
+                let angle = relative_angle_deg(ego.rear, ego.direction, centroid(&tr.corners[k]));
                 let special = ego.multiple_lanes || ego.non_drivable || ego.in_intersection;
                 if angle < AHEAD_DEG || (special && angle <= BEHIND_DEG) {
                     return 0.0;

@@ -16,6 +16,7 @@ use std::sync::OnceLock;
 
 use toad_kin::{Pose, wrap_angle};
 
+use crate::geometry::Vec2;
 use crate::linalg::solve_spd;
 
 /// Simulated states per trajectory: t = 0, 0.1, …, 4.0 s.
@@ -337,13 +338,30 @@ pub fn simulate(
     dt_in: f64,
     vehicle: &VehicleParams,
 ) -> Simulation {
+    simulate_with_directions(initial, poses, dt_in, vehicle, &mut Vec::new())
+}
+
+/// [`simulate`], also writing into `directions` each state's heading as a unit vector
+/// (`Vec2::from_angle`, bit for bit): the bicycle model computes them for its steps, and the
+/// footprint tests would compute them again.
+pub(crate) fn simulate_with_directions(
+    initial: &EgoSimState,
+    poses: &[Pose],
+    dt_in: f64,
+    vehicle: &VehicleParams,
+    directions: &mut Vec<Vec2>,
+) -> Simulation {
     let refp = interpolate_reference(poses, dt_in);
     let (v_ref, kappa) = fit_profiles(&refp);
     let dt = SIM_DT;
     let lw = vehicle.wheel_base;
     let mut states = Vec::with_capacity(SIM_STATES);
     states.push(*initial);
+    directions.clear();
     let mut s = *initial;
+    // tan of the current steering angle: each step's yaw rate reads it and the next step's
+    // motion reads it again.
+    let mut tan_steering = s.steering.tan();
     for t in 0..SIM_STATES - 1 {
         // Tracking errors with respect to the reference at the current time.
         let r = refp[t];
@@ -367,33 +385,41 @@ pub fn simulate(
             let btqe: f64 = (0..3).map(|i| bm[i] * Q_LAT[i] * e[i]).sum();
             (a, -btqe / (btqb + R_LAT))
         };
-        s = propagate(&s, accel_cmd, steer_rate_cmd, dt, lw);
+        let direction = Vec2::from_angle(s.heading);
+        directions.push(direction);
+        (s, tan_steering) = propagate(&s, direction, tan_steering, accel_cmd, steer_rate_cmd, lw);
         states.push(s);
     }
+    directions.push(Vec2::from_angle(s.heading));
     Simulation { states }
 }
 
-/// One step of nuPlan's kinematic bicycle model (§1.4 of the facts).
+/// One step (`SIM_DT`) of nuPlan's kinematic bicycle model (§1.4 of the facts) from `s`, whose
+/// heading is `direction` (cos, sin) and steering angle's tan is `tan_steering`; returns the
+/// next state and its steering angle's tan.
 fn propagate(
     s: &EgoSimState,
+    direction: Vec2,
+    tan_steering: f64,
     accel_cmd: f64,
     steer_rate_cmd: f64,
-    dt: f64,
     lw: f64,
-) -> EgoSimState {
+) -> (EgoSimState, f64) {
+    let dt = SIM_DT;
     let a_new = s.accel + dt / (dt + ACCEL_TAU) * (accel_cmd - s.accel);
     let ideal = s.steering + dt * steer_rate_cmd;
     let tmp = s.steering + dt / (dt + STEER_TAU) * (ideal - s.steering);
     let steer_rate = (tmp - s.steering) / dt;
-    let (sh, ch) = s.heading.sin_cos();
-    let yaw = s.speed * s.steering.tan() / lw;
+    let (sh, ch) = (direction.y, direction.x);
+    let yaw = s.speed * tan_steering / lw;
     let x = s.x + s.speed * ch * dt;
     let y = s.y + s.speed * sh * dt;
     let heading = wrap_angle(s.heading + yaw * dt);
     let speed = s.speed + a_new * dt;
     let steering = (s.steering + steer_rate * dt).clamp(-MAX_STEERING, MAX_STEERING);
-    let yaw_rate = speed * steering.tan() / lw;
-    EgoSimState {
+    let next_tan = steering.tan();
+    let yaw_rate = speed * next_tan / lw;
+    let next = EgoSimState {
         x,
         y,
         heading,
@@ -403,7 +429,8 @@ fn propagate(
         steering_rate: steer_rate,
         yaw_rate,
         yaw_accel: (yaw_rate - s.yaw_rate) / dt,
-    }
+    };
+    (next, next_tan)
 }
 
 /// The lateral error predicted [`HORIZON`] steps ahead from `x0` = (lateral error, heading
@@ -691,7 +718,15 @@ mod tests {
             heading: 0.3,
             ..Default::default()
         };
-        let n = propagate(&s, 2.0, 0.5, 0.1, 3.089);
+        let n = propagate(
+            &s,
+            Vec2::from_angle(s.heading),
+            s.steering.tan(),
+            2.0,
+            0.5,
+            3.089,
+        )
+        .0;
         let a_new = 1.0 + 0.1 / 0.3 * (2.0 - 1.0);
         assert!((n.accel - a_new).abs() < 1e-12);
         assert!((n.speed - (5.0 + a_new * 0.1)).abs() < 1e-12);
@@ -704,7 +739,15 @@ mod tests {
             steering: 1.04,
             ..Default::default()
         };
-        let n = propagate(&s, 0.0, 10.0, 0.1, 3.089);
+        let n = propagate(
+            &s,
+            Vec2::from_angle(s.heading),
+            s.steering.tan(),
+            0.0,
+            10.0,
+            3.089,
+        )
+        .0;
         assert!((n.steering - MAX_STEERING).abs() < 1e-12);
     }
 }
