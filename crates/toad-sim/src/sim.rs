@@ -224,15 +224,21 @@ fn interpolate_reference(poses: &[Pose], dt_in: f64) -> [Pose; SIM_STATES] {
     out
 }
 
+/// The headings of the first [`NF`] reference poses as unit vectors.
+fn reference_directions(refp: &[Pose; SIM_STATES]) -> [Vec2; NF] {
+    std::array::from_fn(|k| Vec2::from_angle(refp[k].heading))
+}
+
 /// nuPlan's `get_velocity_curvature_profiles_with_derivatives_from_poses` on 41 poses:
 /// returns (speed profile, curvature profile), 40 values each.
-fn fit_profiles(refp: &[Pose; SIM_STATES]) -> ([f64; NF], [f64; NF]) {
+/// `directions[k]` is `refp[k]`'s heading as a unit vector ([`reference_directions`]).
+fn fit_profiles(refp: &[Pose; SIM_STATES], directions: &[Vec2; NF]) -> ([f64; NF], [f64; NF]) {
     let dt = SIM_DT;
     let op = velocity_operator();
     let mut w = [0.0; NF];
     for k in 0..NF {
         let (dx, dy) = (refp[k + 1].x - refp[k].x, refp[k + 1].y - refp[k].y);
-        let (s, c) = refp[k].heading.sin_cos();
+        let (s, c) = (directions[k].y, directions[k].x);
         w[k] = dx * c + dy * s;
     }
     let mut sol = [0.0; NF];
@@ -352,7 +358,9 @@ pub(crate) fn simulate_with_directions(
     directions: &mut Vec<Vec2>,
 ) -> Simulation {
     let refp = interpolate_reference(poses, dt_in);
-    let (v_ref, kappa) = fit_profiles(&refp);
+    // The profile fit and the tracking errors both read them.
+    let ref_directions = reference_directions(&refp);
+    let (v_ref, kappa) = fit_profiles(&refp, &ref_directions);
     let dt = SIM_DT;
     let lw = vehicle.wheel_base;
     let mut states = Vec::with_capacity(SIM_STATES);
@@ -365,7 +373,7 @@ pub(crate) fn simulate_with_directions(
     for t in 0..SIM_STATES - 1 {
         // Tracking errors with respect to the reference at the current time.
         let r = refp[t];
-        let (sr, cr) = r.heading.sin_cos();
+        let (sr, cr) = (ref_directions[t].y, ref_directions[t].x);
         let (ex, ey) = (s.x - r.x, s.y - r.y);
         let lat_err = -ex * sr + ey * cr;
         let head_err = wrap_angle(s.heading - r.heading);
@@ -602,7 +610,7 @@ mod tests {
     fn velocity_fit_recovers_a_constant_speed_and_a_ramp() {
         let p = straight(10.0);
         let refp = interpolate_reference(&p, 0.5);
-        let (v, kappa) = fit_profiles(&refp);
+        let (v, kappa) = fit_profiles(&refp, &reference_directions(&refp));
         for k in 0..NF {
             assert!((v[k] - 10.0).abs() < 1e-6, "v[{k}] = {}", v[k]);
             assert!(kappa[k].abs() < 1e-9);
@@ -613,7 +621,7 @@ mod tests {
             let t = i as f64 * 0.1;
             *r = Pose::new(5.0 * t + t * t, 0.0, 0.0);
         }
-        let (v, _) = fit_profiles(&refp);
+        let (v, _) = fit_profiles(&refp, &reference_directions(&refp));
         for k in 1..NF - 1 {
             let t = k as f64 * 0.1;
             assert!(
@@ -637,7 +645,7 @@ mod tests {
             .collect();
         let r = model.rollout(&u, 7.0).unwrap();
         let refp = interpolate_reference(r.poses(), 0.5);
-        let (v, _) = fit_profiles(&refp);
+        let (v, _) = fit_profiles(&refp, &reference_directions(&refp));
         let fast = fit_curvature(&refp, &v);
         let dense = fit_curvature_dense(&refp, &v);
         for k in 0..NF {
@@ -662,7 +670,7 @@ mod tests {
             let th = v * i as f64 * 0.1 / r;
             *p = Pose::new(r * th.sin(), r * (1.0 - th.cos()), th);
         }
-        let (_, kappa) = fit_profiles(&refp);
+        let (_, kappa) = fit_profiles(&refp, &reference_directions(&refp));
         for k in 2..NF - 2 {
             assert!((kappa[k] - 1.0 / r).abs() < 2e-4, "κ[{k}] = {}", kappa[k]);
         }
