@@ -479,6 +479,17 @@ pub(crate) fn ego_steps(
     states: &[EgoSimState],
     directions: &[Vec2],
 ) -> Vec<EgoStep> {
+    ego_steps_until(scene, index, states, directions, false)
+}
+
+/// [`ego_steps`], ending after the first step off the drivable area when `stop_off_road`.
+fn ego_steps_until(
+    scene: &Scene,
+    index: Option<&PolygonIndex>,
+    states: &[EgoSimState],
+    directions: &[Vec2],
+    stop_off_road: bool,
+) -> Vec<EgoStep> {
     let veh = scene.vehicle;
     let d = veh.rear_axle_to_center();
     let lanes = &scene.map.lanes;
@@ -504,10 +515,9 @@ pub(crate) fn ego_steps(
         };
     // (lane, corners of this state inside it)
     let mut touched: Vec<(usize, usize)> = Vec::new();
-    states
-        .iter()
-        .zip(directions)
-        .map(|(s, &f)| {
+    let mut steps = Vec::with_capacity(states.len());
+    for (s, &f) in states.iter().zip(directions) {
+        let step = {
             let rear = Vec2::new(s.x, s.y);
             let center = rear + f * d;
             let corners = OrientedBox::new(center, s.heading, veh.length(), veh.width).corners();
@@ -547,8 +557,13 @@ pub(crate) fn ego_steps(
                 oncoming,
                 in_intersection,
             }
-        })
-        .collect()
+        };
+        steps.push(step);
+        if stop_off_road && step.non_drivable {
+            break;
+        }
+    }
+    steps
 }
 
 /// Angle (degrees) between the ego heading (`direction`, a unit vector) at `rear` and the
@@ -662,11 +677,13 @@ fn evaluate_with(
     };
     // PDMS is NC·DAC·(…): once either is 0 nothing else changes it.
     let stops_at_zero = !v2;
-    let steps = ego_steps(
+    let index = Some(&cache.map_index);
+    let steps = ego_steps_until(
         scene,
-        Some(&cache.map_index),
+        index,
         &sim.states,
         &buffers.directions,
+        stops_at_zero,
     );
     let dac = if steps.iter().any(|s| s.non_drivable) {
         0.0

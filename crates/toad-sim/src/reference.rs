@@ -5,7 +5,7 @@
 
 use toad_kin::Trajectory;
 
-use crate::evaluation::{Evaluation, MetricKind, ScoringCache};
+use crate::evaluation::{Evaluation, MetricKind, Needs, ScoringCache};
 use crate::geometry::Vec2;
 use crate::idm::{
     IdmParams, Obstacle, ProjectedObstacles, idm_rollout_projected, lane_change_path, offset_path,
@@ -134,10 +134,16 @@ fn pick_best(
     metric: MetricKind,
     penalty: impl Fn(usize) -> f64,
 ) -> Pick {
-    let mut evals: Vec<Option<Evaluation>> = candidates
+    // Only what `metric` reads (the picked one is evaluated in full below).
+    let evals: Vec<Option<Evaluation>> = candidates
         .iter()
-        .map(|t| cache.evaluate(scene, t.poses()).ok())
+        .map(|t| {
+            let needs = Needs::Aggregate(metric);
+            cache.evaluate_for(scene, t.poses(), needs).ok()
+        })
         .collect();
+    // PDMS's evaluation stops at DAC = 0 or NC = 0, where the aggregate is +0.
+    let stopped = |e: &Evaluation| metric == MetricKind::Pdms && (e.dac == 0.0 || e.nc == 0.0);
     let multiplier = |e: &Evaluation| match metric {
         MetricKind::Pdms => e.multi_v1(),
         MetricKind::Epdms => e.multi_v2(),
@@ -145,12 +151,18 @@ fn pick_best(
     let best_raw = evals
         .iter()
         .flatten()
+        .filter(|e| !stopped(e))
         .map(|e| e.progress * multiplier(e))
         .fold(0.0, f64::max);
     let mut best = (f64::NEG_INFINITY, 0usize);
     for (i, e) in evals.iter().enumerate() {
         if let Some(e) = e {
-            let s = metric.of(&e.metrics(best_raw, 1.0, 1.0)) - penalty(i);
+            let aggregate = if stopped(e) {
+                0.0
+            } else {
+                metric.of(&e.metrics(best_raw, 1.0, 1.0))
+            };
+            let s = aggregate - penalty(i);
             if s > best.0 + 1e-12 {
                 best = (s, i);
             }
@@ -158,7 +170,7 @@ fn pick_best(
     }
     Pick {
         index: best.1,
-        evaluation: evals.swap_remove(best.1),
+        evaluation: cache.evaluate(scene, candidates[best.1].poses()).ok(),
     }
 }
 
