@@ -280,6 +280,9 @@ pub(crate) struct ReactiveBaseline {
     /// Per reactive agent and step: the index (in the step's bodies, the ego's slot 0 unused)
     /// and gap of the nearest leader, `None` and ∞ when there was none.
     leader: Vec<Vec<(Option<usize>, f64)>>,
+    /// Per reactive agent and step, its heading as a unit vector (every re-simulation that
+    /// keeps to the baseline would compute it again).
+    forward: Vec<Vec<Vec2>>,
 }
 
 impl ReactiveBaseline {
@@ -300,6 +303,11 @@ impl ReactiveBaseline {
             &mut scratch,
             &mut base.states,
         );
+        base.forward = base
+            .states
+            .iter()
+            .map(|states| states.iter().map(|s| Vec2::from_angle(s.heading)).collect())
+            .collect();
         base
     }
 
@@ -437,7 +445,13 @@ fn run(
         scratch.step.clear();
         for (r, p) in paths.iter().enumerate() {
             let pr = scratch.progress[r];
-            let follower = Follower::new(p, &agents[p.agent], out[r][k], pr);
+            let here = out[r][k];
+            // Still on the baseline, the agent is where the baseline had it.
+            let forward = match &source {
+                Source::Baseline(base) if !scratch.deviated[r] => base.forward[r][k],
+                _ => Vec2::from_angle(here.heading),
+            };
+            let follower = Follower::new(p, &agents[p.agent], here, forward, pr);
             if let Source::Baseline(base) = &source
                 && !scratch.deviated[r]
             {
@@ -533,13 +547,20 @@ struct Follower<'a> {
 }
 
 impl<'a> Follower<'a> {
-    fn new(path: &'a ReactivePath, me: &Agent, here: AgentState, pr: Progress) -> Follower<'a> {
+    /// `forward` is `here`'s heading as a unit vector.
+    fn new(
+        path: &'a ReactivePath,
+        me: &Agent,
+        here: AgentState,
+        forward: Vec2,
+        pr: Progress,
+    ) -> Follower<'a> {
         let lookahead = LOOKAHEAD.max(LOOKAHEAD_TIME * pr.v);
         Follower {
             path,
             half_length: 0.5 * me.length,
             pos: Vec2::new(here.x, here.y),
-            forward: Vec2::from_angle(here.heading),
+            forward,
             lookahead,
             // fl(√d²) > lookahead whenever d² exceeds lookahead² by a relative 1e-12, far above
             // the few roundings of either side.
@@ -710,7 +731,7 @@ mod tests {
             let path = ReactivePath::of(0, &agent).unwrap();
             let here = agent.states[step];
             let progress = Progress { s: path.arc_at(step), v: speed, on_replay: true };
-            let f = Follower::new(&path, &agent, here, progress);
+            let f = Follower::new(&path, &agent, here, Vec2::from_angle(here.heading), progress);
             let forward = Vec2::from_angle(here.heading);
             let left = forward.perp();
             let pos = Vec2::new(here.x, here.y);
