@@ -134,7 +134,49 @@ const ALL_OK: ComfortChecks = ComfortChecks {
 ///
 /// Sequences shorter than 4 states (too short for a degree-3 fit) count as comfortable.
 pub fn is_comfortable(s: &[ComfortInput], rear_to_center: f64) -> bool {
-    comfort_checks(s, rear_to_center).all()
+    // `comfort_checks(..).all()`, one check at a time, stopping at the first that fails (a
+    // search scores many uncomfortable trajectories). The cheap checks on the heading and the
+    // acceleration go first; the jerks need two filters each.
+    let n = s.len();
+    if n < 4 {
+        return true;
+    }
+    with_filters(n, |f| {
+        let d = rear_to_center;
+        let mut out = vec![0.0; n];
+        let mut second = vec![0.0; n];
+        // Whether `filter` on `input` (into `out`) keeps `bound` at every step. `None` would
+        // mean the filter cannot run, which never happens from 4 states on (every window is at
+        // most n long); it keeps the function total, answering as `comfort_checks` does.
+        let holds = |filter: &SavGol,
+                     input: &[f64],
+                     out: &mut [f64],
+                     bound: &dyn Fn(f64) -> bool|
+         -> Option<bool> {
+            filter.apply(input, out).ok()?;
+            Some(out.iter().all(|&v| bound(round8(v))))
+        };
+        let heading = unwrap_headings(s);
+        let ax: Vec<f64> = s
+            .iter()
+            .map(|x| x.accel_x - x.yaw_rate * x.yaw_rate * d)
+            .collect();
+        let ay: Vec<f64> = s.iter().map(|x| x.accel_y + x.yaw_accel * d).collect();
+        let in_lon = |a: f64| a > LON_ACCEL.0 && a < LON_ACCEL.1;
+        let comfortable = holds(&f.yaw_rate, &heading, &mut out, &|y| y.abs() < YAW_RATE)?
+            && holds(&f.yaw_accel, &heading, &mut out, &|y| y.abs() < YAW_ACCEL)?
+            && holds(&f.accel, &ay, &mut out, &|a| a.abs() < LAT_ACCEL)?
+            && holds(&f.accel, &ax, &mut second, &in_lon)?
+            && holds(&f.jerk, &second, &mut out, &|j| j.abs() < LON_JERK)?
+            && {
+                let mag: Vec<f64> = s.iter().map(|x| x.accel_x.hypot(x.accel_y)).collect();
+                holds(&f.accel, &mag, &mut second, &|_| true)?
+                    && holds(&f.jerk, &second, &mut out, &|j| j.abs() < JERK)?
+            };
+        Some(comfortable)
+    })
+    .flatten()
+    .unwrap_or(true)
 }
 
 /// The six checks of [`is_comfortable`] separately.
@@ -271,6 +313,59 @@ mod tests {
             x.accel_x = -3.0 * ((i as f64 - 10.0) / 20.0).clamp(0.0, 1.0);
         }
         assert!(is_comfortable(&s, 1.461));
+    }
+
+    /// The short-circuiting check answers as the six checks together, on 20 000 random
+    /// smooth sequences of 4–60 states around the bounds (sums of sinusoids in every input);
+    /// and each of the six is at some point the only one that fails, so every check's bound
+    /// and filter is exercised.
+    #[test]
+    fn is_comfortable_is_all_six_checks() {
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut uniform = |lo: f64, hi: f64| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            lo + (hi - lo) * (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut only_failure = [0usize; 6];
+        for _ in 0..20_000 {
+            let n = uniform(4.0, 61.0) as usize;
+            // (amplitude, angular frequency, phase) of one input's swing.
+            let mut wave = |amplitude: f64| {
+                let (a, w, p) = (uniform(0.0, amplitude), uniform(0.0, 12.0), uniform(0.0, 6.3));
+                move |t: f64| a * (w * t + p).sin()
+            };
+            let (ax, ay, yr) = (wave(4.0), wave(5.0), wave(0.8));
+            let (a0, y0) = (uniform(-4.5, 2.8), uniform(-1.0, 1.0));
+            let s: Vec<ComfortInput> = (0..n)
+                .map(|i| {
+                    let t = 0.1 * i as f64;
+                    ComfortInput {
+                        heading: y0 * t + yr(t) * 0.1,
+                        accel_x: a0 + ax(t),
+                        accel_y: ay(t),
+                        yaw_rate: y0 + yr(t),
+                        yaw_accel: 0.5 * yr(t),
+                    }
+                })
+                .collect();
+            let d = 1.461;
+            let checks = comfort_checks(&s, d);
+            assert_eq!(is_comfortable(&s, d), checks.all(), "{s:?}");
+            let held = [
+                checks.lon_accel,
+                checks.lat_accel,
+                checks.jerk,
+                checks.lon_jerk,
+                checks.yaw_accel,
+                checks.yaw_rate,
+            ];
+            if held.iter().filter(|&&h| !h).count() == 1 {
+                only_failure[held.iter().position(|&h| !h).unwrap()] += 1;
+            }
+        }
+        assert!(only_failure.iter().all(|&k| k > 20), "{only_failure:?}");
     }
 
     #[test]
