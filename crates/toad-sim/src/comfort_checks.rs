@@ -333,7 +333,11 @@ mod tests {
             let n = uniform(4.0, 61.0) as usize;
             // (amplitude, angular frequency, phase) of one input's swing.
             let mut wave = |amplitude: f64| {
-                let (a, w, p) = (uniform(0.0, amplitude), uniform(0.0, 12.0), uniform(0.0, 6.3));
+                let (a, w, p) = (
+                    uniform(0.0, amplitude),
+                    uniform(0.0, 12.0),
+                    uniform(0.0, 6.3),
+                );
                 move |t: f64| a * (w * t + p).sin()
             };
             let (ax, ay, yr) = (wave(4.0), wave(5.0), wave(0.8));

@@ -7,10 +7,13 @@ use toad_kin::Pose;
 use crate::SimError;
 use crate::comfort_checks::{ComfortInput, extended_comfort, is_comfortable};
 use crate::geometry::{
-    Aabb, MAX_COORD, OrientedBox, PolygonIndex, Vec2, convex_intersect, segment_intersects_convex,
+    Aabb, MAX_COORD, OrientedBox, Polygon, PolygonIndex, Vec2, convex_intersect,
+    segment_intersects_convex,
 };
 use crate::reactive::{ReactiveBaseline, ReactivePath, ReactiveScratch, resimulate};
-use crate::scene::{Agent, AgentClass, AgentState, AreaKind, Scene, TRAJ_DT, TRAJ_POSES};
+use crate::scene::{
+    Agent, AgentClass, AgentState, Area, AreaKind, Lane, Scene, TRAJ_DT, TRAJ_POSES,
+};
 use crate::sim::{
     EgoSimState, SIM_STATES, Simulation, VehicleParams, initial_state, simulate_with_directions,
 };
@@ -441,10 +444,99 @@ pub(crate) struct EgoStep {
     /// The heading as a unit vector.
     direction: Vec2,
     speed: f64,
-    pub(crate) multiple_lanes: bool,
+    /// The box touches more than one lane and no lane holds all four corners; `None` until a
+    /// rule reads it (see [`Footprint`]).
+    pub(crate) multiple_lanes: Option<bool>,
     pub(crate) non_drivable: bool,
-    pub(crate) oncoming: bool,
+    /// No lane holding the centre is on the route (also when no lane holds it); `None` until
+    /// read.
+    pub(crate) oncoming: Option<bool>,
     pub(crate) in_intersection: bool,
+}
+
+impl EgoStep {
+    /// [`EgoStep::multiple_lanes`], computed on `map` when the step did not compute it.
+    fn multiple_lanes(&self, map: &Footprint) -> bool {
+        self.multiple_lanes
+            .unwrap_or_else(|| map.multiple_lanes(&self.corners, &mut Vec::new()))
+    }
+
+    /// [`EgoStep::oncoming`], computed on `map` when the step did not compute it.
+    fn oncoming(&self, map: &Footprint) -> bool {
+        self.oncoming.unwrap_or_else(|| map.oncoming(self.center))
+    }
+}
+
+/// A scene's lanes and areas as the ego's footprint meets them. Most trajectories never ask
+/// which lanes their box touches (only the at-fault and TTC rules read it, on contact), so a
+/// one-aggregate evaluation leaves the lane tests, the bulk of the point-in-polygon work near
+/// lane markings, until a rule asks.
+#[derive(Clone, Copy)]
+pub(crate) struct Footprint<'a> {
+    lanes: &'a [Lane],
+    areas: &'a [Area],
+    index: Option<&'a PolygonIndex>,
+}
+
+impl<'a> Footprint<'a> {
+    /// `scene`'s map, through `index` ([`map_index`]'s) when there is one.
+    pub(crate) fn new(scene: &'a Scene, index: Option<&'a PolygonIndex>) -> Footprint<'a> {
+        Footprint {
+            lanes: &scene.map.lanes,
+            areas: &scene.map.areas,
+            index,
+        }
+    }
+
+    /// Polygon `i` of the lanes followed by the areas.
+    fn polygon(&self, i: usize) -> &'a Polygon {
+        match self.lanes.get(i) {
+            Some(l) => &l.polygon,
+            None => &self.areas[i - self.lanes.len()].polygon,
+        }
+    }
+
+    /// Calls `f` with the position (lanes first) of every lane containing `p` when `lanes`,
+    /// else of every area containing it.
+    fn each_containing(&self, p: Vec2, lanes: bool, f: &mut dyn FnMut(usize)) {
+        let n = self.lanes.len();
+        let wanted = if lanes { 0..n } else { n..n + self.areas.len() };
+        match self.index.and_then(|x| x.candidates(p)) {
+            Some(entries) => {
+                for e in entries {
+                    let i = e.polygon as usize;
+                    if wanted.contains(&i) && (e.inside || self.polygon(i).contains(p)) {
+                        f(i);
+                    }
+                }
+            }
+            None => wanted.filter(|&i| self.polygon(i).contains(p)).for_each(f),
+        }
+    }
+
+    /// A box with `corners` touches more than one lane and no lane holds all four;
+    /// `touched` is scratch.
+    fn multiple_lanes(&self, corners: &[Vec2; 4], touched: &mut Vec<(usize, usize)>) -> bool {
+        // (lane, corners inside it)
+        touched.clear();
+        for &c in corners {
+            self.each_containing(c, true, &mut |i| {
+                if let Some(t) = touched.iter_mut().find(|t| t.0 == i) {
+                    t.1 += 1;
+                } else {
+                    touched.push((i, 1));
+                }
+            });
+        }
+        touched.len() > 1 && !touched.iter().any(|t| t.1 == 4)
+    }
+
+    /// No lane holding `center` is on the route (also when none holds it).
+    fn oncoming(&self, center: Vec2) -> bool {
+        let mut oncoming = true;
+        self.each_containing(center, true, &mut |i| oncoming &= !self.lanes[i].on_route);
+        oncoming
+    }
 }
 
 /// The index of `scene`'s lanes and areas (in that order) over the square the ego can reach in
@@ -471,92 +563,59 @@ pub(crate) fn directions_of(states: &[EgoSimState]) -> Vec<Vec2> {
 }
 
 /// The ego's footprint and what it touches at each state, whose headings are `directions`
-/// (unit vectors); `index` is [`map_index`]'s, when there is one (the answers are the same
-/// without it, only slower).
+/// (unit vectors), every flag computed; `index` is [`map_index`]'s, when there is one (the
+/// answers are the same without it, only slower).
 pub(crate) fn ego_steps(
     scene: &Scene,
     index: Option<&PolygonIndex>,
     states: &[EgoSimState],
     directions: &[Vec2],
 ) -> Vec<EgoStep> {
-    ego_steps_until(scene, index, states, directions, false)
+    let map = Footprint::new(scene, index);
+    ego_steps_until(scene, &map, states, directions, false, true)
 }
 
-/// [`ego_steps`], ending after the first step off the drivable area when `stop_off_road`.
+/// [`ego_steps`], ending after the first step off the drivable area when `stop_off_road`, and
+/// leaving the lane flags for later ([`EgoStep::multiple_lanes`], [`EgoStep::oncoming`])
+/// unless `lanes`.
 fn ego_steps_until(
     scene: &Scene,
-    index: Option<&PolygonIndex>,
+    map: &Footprint,
     states: &[EgoSimState],
     directions: &[Vec2],
     stop_off_road: bool,
+    lanes: bool,
 ) -> Vec<EgoStep> {
     let veh = scene.vehicle;
     let d = veh.rear_axle_to_center();
-    let lanes = &scene.map.lanes;
-    let areas = &scene.map.areas;
-    let polygon = |i: usize| match lanes.get(i) {
-        Some(l) => &l.polygon,
-        None => &areas[i - lanes.len()].polygon,
-    };
-    // Calls `f` with every lane and area (lanes first) containing `p`.
-    let each_containing =
-        |p: Vec2, f: &mut dyn FnMut(usize)| match index.and_then(|x| x.candidates(p)) {
-            Some(entries) => {
-                for e in entries {
-                    let i = e.polygon as usize;
-                    if e.inside || polygon(i).contains(p) {
-                        f(i);
-                    }
-                }
-            }
-            None => (0..lanes.len() + areas.len())
-                .filter(|&i| polygon(i).contains(p))
-                .for_each(f),
-        };
-    // (lane, corners of this state inside it)
     let mut touched: Vec<(usize, usize)> = Vec::new();
     let mut steps = Vec::with_capacity(states.len());
     for (s, &f) in states.iter().zip(directions) {
-        let step = {
-            let rear = Vec2::new(s.x, s.y);
-            let center = rear + f * d;
-            let corners = OrientedBox::new(center, s.heading, veh.length(), veh.width).corners();
-            let aabb = Aabb::of(&corners);
-            touched.clear();
-            let mut drivable_corners = 0;
-            for c in corners {
-                let mut drivable = false;
-                each_containing(c, &mut |i| {
-                    if i >= lanes.len() {
-                        drivable = true;
-                    } else if let Some(t) = touched.iter_mut().find(|t| t.0 == i) {
-                        t.1 += 1;
-                    } else {
-                        touched.push((i, 1));
-                    }
-                });
-                drivable_corners += usize::from(drivable);
-            }
-            let lanes_touched = touched.len();
-            let one_lane_has_all = touched.iter().any(|t| t.1 == 4);
-            let (mut oncoming, mut in_intersection) = (true, false);
-            each_containing(center, &mut |i| match lanes.get(i) {
-                Some(l) => oncoming &= !l.on_route,
-                None => in_intersection |= areas[i - lanes.len()].kind == AreaKind::Intersection,
-            });
-            EgoStep {
-                corners,
-                aabb,
-                center,
-                rear,
-                heading: s.heading,
-                direction: f,
-                speed: s.speed.abs(),
-                multiple_lanes: lanes_touched > 1 && !one_lane_has_all,
-                non_drivable: drivable_corners < 4,
-                oncoming,
-                in_intersection,
-            }
+        let rear = Vec2::new(s.x, s.y);
+        let center = rear + f * d;
+        let corners = OrientedBox::new(center, s.heading, veh.length(), veh.width).corners();
+        let mut drivable_corners = 0;
+        for c in corners {
+            let mut drivable = false;
+            map.each_containing(c, false, &mut |_| drivable = true);
+            drivable_corners += usize::from(drivable);
+        }
+        let mut in_intersection = false;
+        map.each_containing(center, false, &mut |i| {
+            in_intersection |= map.areas[i - map.lanes.len()].kind == AreaKind::Intersection;
+        });
+        let step = EgoStep {
+            corners,
+            aabb: Aabb::of(&corners),
+            center,
+            rear,
+            heading: s.heading,
+            direction: f,
+            speed: s.speed.abs(),
+            multiple_lanes: lanes.then(|| map.multiple_lanes(&corners, &mut touched)),
+            non_drivable: drivable_corners < 4,
+            oncoming: lanes.then(|| map.oncoming(center)),
+            in_intersection,
         };
         steps.push(step);
         if stop_off_road && step.non_drivable {
@@ -584,7 +643,13 @@ fn centroid(c: &[Vec2; 4]) -> Vec2 {
 
 /// NAVSIM's at-fault rules for an ego step overlapping an agent of `class` moving at `speed`
 /// with box `corners`.
-fn at_fault(ego: &EgoStep, class: AgentClass, speed: f64, corners: &[Vec2; 4]) -> bool {
+fn at_fault(
+    ego: &EgoStep,
+    map: &Footprint,
+    class: AgentClass,
+    speed: f64,
+    corners: &[Vec2; 4],
+) -> bool {
     let track_stopped = class == AgentClass::Static || speed <= STOPPED_SPEED_COLLISION;
     if ego.speed <= STOPPED_SPEED_COLLISION {
         false // STOPPED_EGO
@@ -595,7 +660,7 @@ fn at_fault(ego: &EgoStep, class: AgentClass, speed: f64, corners: &[Vec2; 4]) -
     } else if segment_intersects_convex(ego.corners[0], ego.corners[3], corners) {
         true // ACTIVE_FRONT
     } else {
-        ego.multiple_lanes || ego.non_drivable // ACTIVE_LATERAL
+        ego.non_drivable || ego.multiple_lanes(map) // ACTIVE_LATERAL
     }
 }
 
@@ -608,6 +673,7 @@ pub(crate) fn executed_collision(
     ego: &[EgoSimState],
     agents: &[&[AgentState]],
 ) -> Option<(usize, usize)> {
+    let map = Footprint::new(scene, None);
     let steps = ego_steps(scene, None, ego, &directions_of(ego));
     let boxes = |i: usize, k: usize| {
         let a = &scene.agents[i];
@@ -625,7 +691,7 @@ pub(crate) fn executed_collision(
                 continue;
             }
             let st = agents[i][k.min(agents[i].len() - 1)];
-            if at_fault(step, a.class, st.speed, &boxes(i, k)) {
+            if at_fault(step, &map, a.class, st.speed, &boxes(i, k)) {
                 return Some((k, i));
             }
         }
@@ -677,14 +743,10 @@ fn evaluate_with(
     };
     // PDMS is NC·DAC·(…): once either is 0 nothing else changes it.
     let stops_at_zero = !v2;
-    let index = Some(&cache.map_index);
-    let steps = ego_steps_until(
-        scene,
-        index,
-        &sim.states,
-        &buffers.directions,
-        stops_at_zero,
-    );
+    let map = Footprint::new(scene, Some(&cache.map_index));
+    // The lane flags are computed where a rule reads them.
+    let directions = &buffers.directions;
+    let steps = ego_steps_until(scene, &map, &sim.states, directions, stops_at_zero, false);
     let dac = if steps.iter().any(|s| s.non_drivable) {
         0.0
     } else {
@@ -749,7 +811,7 @@ fn evaluate_with(
             if ignored[i] || !overlaps(i, t, ego) {
                 continue;
             }
-            if at_fault(ego, tr.class, tr.speeds[t], &tr.corners[t]) {
+            if at_fault(ego, &map, tr.class, tr.speeds[t], &tr.corners[t]) {
                 nc = nc.min(tr.class.at_fault_score());
             } else {
                 ignored[i] = true;
@@ -761,14 +823,14 @@ fn evaluate_with(
         return stopped_early(nc, dac, sim);
     }
 
-    let ddc = if v2 { ddc(&steps) } else { f64::NAN };
+    let ddc = if v2 { ddc(&steps, &map) } else { f64::NAN };
     let ttc_v1 = if v1 {
-        ttc(&steps, tracks, &ignored, SIM_STATES - 1)
+        ttc(&steps, &map, tracks, &ignored, SIM_STATES - 1)
     } else {
         f64::NAN
     };
     let ttc = if v2 {
-        ttc(&steps, tracks, &ignored, TTC_LAST_V2)
+        ttc(&steps, &map, tracks, &ignored, TTC_LAST_V2)
     } else {
         f64::NAN
     };
@@ -811,10 +873,10 @@ fn evaluate_with(
 
 /// DDC: rolling 1 s sums of the centre's displacement while against traffic (outside
 /// intersections).
-fn ddc(steps: &[EgoStep]) -> f64 {
+fn ddc(steps: &[EgoStep], map: &Footprint) -> f64 {
     let mut disp = vec![0.0; steps.len()];
     for t in 1..steps.len() {
-        if steps[t].oncoming && !steps[t].in_intersection {
+        if !steps[t].in_intersection && steps[t].oncoming(map) {
             disp[t] = (steps[t].center - steps[t - 1].center).norm();
         }
     }
@@ -852,7 +914,13 @@ fn lk(scene: &Scene, steps: &[EgoStep]) -> f64 {
 }
 
 /// TTC over steps 0..=last (agents are looked up at t + offset, clamped to their horizon).
-fn ttc(steps: &[EgoStep], tracks: &[&Track], ignored: &[bool], last: usize) -> f64 {
+fn ttc(
+    steps: &[EgoStep],
+    map: &Footprint,
+    tracks: &[&Track],
+    ignored: &[bool],
+    last: usize,
+) -> f64 {
     let mut temp = ignored.to_vec();
     for t in 0..=last.min(steps.len() - 1) {
         let ego = &steps[t];
@@ -876,8 +944,8 @@ fn ttc(steps: &[EgoStep], tracks: &[&Track], ignored: &[bool], last: usize) -> f
                     continue;
                 }
                 let angle = relative_angle_deg(ego.rear, ego.direction, centroid(&tr.corners[k]));
-                let special = ego.multiple_lanes || ego.non_drivable || ego.in_intersection;
-                if angle < AHEAD_DEG || (special && angle <= BEHIND_DEG) {
+                let special = || ego.non_drivable || ego.in_intersection || ego.multiple_lanes(map);
+                if angle < AHEAD_DEG || (angle <= BEHIND_DEG && special()) {
                     return 0.0;
                 }
                 temp[i] = true;

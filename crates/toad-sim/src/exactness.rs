@@ -182,9 +182,9 @@ fn the_map_index_changes_no_footprint_test() {
             assert_eq!(fast, plain, "{:?}", scene.id);
             for step in &plain {
                 let flags = [
-                    step.multiple_lanes,
+                    step.multiple_lanes.unwrap(),
                     step.non_drivable,
-                    step.oncoming,
+                    step.oncoming.unwrap(),
                     step.in_intersection,
                 ];
                 for (f, seen) in flags.iter().zip(&mut seen) {
