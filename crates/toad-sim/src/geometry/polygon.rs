@@ -1,6 +1,7 @@
 //! [`Polygon`]: a validated simple polygon, with chained edges and a coarse occupancy grid
 //! that make point-in-polygon cheap.
 
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 
 use serde::{Deserialize, Serialize};
@@ -13,7 +14,7 @@ use crate::SimError;
 ///
 /// Containment uses the even-odd rule, so a self-intersecting input (not checked, as that costs
 /// O(n²)) is interpreted that way rather than rejected.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(try_from = "Vec<Vec2>", into = "Vec<Vec2>")]
 pub struct Polygon {
     vertices: Vec<Vec2>,
@@ -22,8 +23,16 @@ pub struct Polygon {
     /// point-in-polygon skips the runs a horizontal ray cannot cross.
     chains: Vec<(Aabb, u32, u32)>,
     /// A coarse occupancy grid over the bounding box: cells the boundary does not touch are
-    /// wholly inside or outside, so most queries need no edge test at all.
-    grid: Grid,
+    /// wholly inside or outside, so most queries need no edge test at all. Built by the first
+    /// query: a closed-loop frame's map holds the whole route, most of it never asked about.
+    grid: OnceLock<Grid>,
+}
+
+/// Polygons are equal when their vertices are (the rest is derived from them).
+impl PartialEq for Polygon {
+    fn eq(&self, o: &Polygon) -> bool {
+        self.vertices == o.vertices
+    }
 }
 
 const CELL_OUT: u8 = 0;
@@ -374,13 +383,18 @@ impl Polygon {
             chains.push((Aabb::of(&pts), start as u32, end as u32));
             start = end;
         }
-        let grid = Grid::build(&vertices, &aabb);
         Ok(Self {
             vertices,
             aabb,
             chains,
-            grid,
+            grid: OnceLock::new(),
         })
+    }
+
+    /// The occupancy grid, built on first use.
+    fn grid(&self) -> &Grid {
+        self.grid
+            .get_or_init(|| Grid::build(&self.vertices, &self.aabb))
     }
 
     /// The vertices, counter-clockwise.
@@ -403,10 +417,11 @@ impl Polygon {
         if !self.aabb.contains(p) {
             return false;
         }
-        let mut lookup = self.grid.lookup(p);
+        let grid = self.grid();
+        let mut lookup = grid.lookup(p);
         if let Lookup::Unrefined { cell, ix, iy } = lookup {
             self.refine(cell, ix, iy);
-            lookup = self.grid.lookup(p);
+            lookup = grid.lookup(p);
         }
         match lookup {
             Lookup::Inside => true,
@@ -426,7 +441,7 @@ impl Polygon {
     /// located by the arithmetic of the queries. Threads that refine the same cell at once
     /// write the same marks, and only marks (never over a memoised side).
     fn refine(&self, cell: usize, ix: usize, iy: usize) {
-        let g = &self.grid;
+        let g = self.grid();
         let sub = g.sub;
         let at = cell * sub * sub;
         // The cell, with a margin well above the padding and the arithmetic's rounding.
