@@ -428,11 +428,12 @@ fn closed_loop_section(root: &Path) -> Result<String> {
          One 20 s episode per iteration (toad's benches/closed_loop.rs): 40 key frames, each the\n\
          scene the ego is in, 16 imitation proposals ranked by the noisy oracle, TOAD's search\n\
          (K = 5, M = 64, E = 8: 322 oracle scorings), 0.5 s of tracker and bicycle model, the\n\
-         reactive world, and HUGSIM's scores at the end; one thread. Almost all of it is the\n\
-         oracle's scoring: the ego's simulation, its footprint against the lanes and the drivable\n\
-         area, the comfort filters, and the reactive agents a plan can reach (the highway's dense\n\
-         traffic); each frame also builds its scene (the map in the ego's frame, the reference\n\
-         planners' rollouts).\n\n{}\n",
+         reactive world, and HUGSIM's scores at the end; one thread. Most of it is the oracle's\n\
+         scoring of PDMS alone (`SceneEval::aggregate`, which skips what PDMS does not read and\n\
+         stops where it is 0): the ego's simulation, its footprint against the drivable area,\n\
+         the comfort filters, and the reactive agents a plan can reach (the highway's dense\n\
+         traffic, whose leader searches dominate there); each frame also builds its scene (the\n\
+         map in the ego's frame, the expert's and the reference planner's rollouts).\n\n{}\n",
         bench_table(root, CLOSED_LOOP)?
     ))
 }
