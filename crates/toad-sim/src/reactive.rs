@@ -39,7 +39,16 @@ pub(crate) struct ReactivePath {
     arc: Vec<f64>,
     /// Heading at each point (the replayed headings; the extension keeps the last one).
     headings: Vec<f64>,
+    /// Where a search for an arc length starts: `bucket_start[b]` is the first point whose arc
+    /// length exceeds `b · bucket` (`bucket` = the path's length / [`ARC_BUCKETS`]).
+    bucket_start: Vec<u32>,
+    /// 1 / `bucket` (0 for a path of zero length).
+    inv_bucket: f64,
 }
+
+/// Buckets of [`ReactivePath::bucket_start`]: a path has `AGENT_STEPS + 1` points, so a search
+/// from its bucket's start walks a point or two.
+const ARC_BUCKETS: usize = 64;
 
 impl ReactivePath {
     /// The path of agent `index`, or `None` when it is not reactive. The scene is validated
@@ -60,12 +69,22 @@ impl ReactivePath {
             s += (w[1] - w[0]).norm();
             arc.push(s);
         }
+        let total = arc[arc.len() - 1];
+        let bucket = total / ARC_BUCKETS as f64;
+        let bucket_start = (0..ARC_BUCKETS)
+            .map(|b| {
+                let threshold = b as f64 * bucket;
+                arc.partition_point(|&a| a <= threshold) as u32
+            })
+            .collect();
         Some(ReactivePath {
             agent: index,
             params,
             points,
             arc,
             headings,
+            bucket_start,
+            inv_bucket: if bucket > 0.0 { 1.0 / bucket } else { 0.0 },
         })
     }
 
@@ -149,10 +168,26 @@ impl ReactivePath {
 
     /// The segment holding arc length `s` (the extension for anything beyond the replay).
     fn segment(&self, s: f64) -> usize {
-        self.arc
-            .partition_point(|&a| a <= s)
+        self.first_beyond(s)
             .saturating_sub(1)
             .min(self.points.len() - 2)
+    }
+
+    /// The first point whose arc length exceeds `s` (`arc.partition_point(|&a| a <= s)`).
+    /// The search starts at the bucket below `s`'s own, whose threshold is below `s` by a whole
+    /// bucket whatever the roundings, so the walk from there ends where the binary search does.
+    fn first_beyond(&self, s: f64) -> usize {
+        let b = s * self.inv_bucket;
+        if b.is_nan() || b < 2.0 {
+            // Before the second bucket, and NaN.
+            return self.arc.partition_point(|&a| a <= s);
+        }
+        let b = (b as usize - 1).min(ARC_BUCKETS - 1);
+        let mut i = self.bucket_start[b] as usize;
+        while i < self.arc.len() && self.arc[i] <= s {
+            i += 1;
+        }
+        i
     }
 
     /// Centre and heading at arc length `s`.
@@ -703,6 +738,43 @@ mod tests {
             states,
             reaction: Reaction::Idm(IdmReaction::follower(3.5)),
             past: Vec::new(),
+        }
+    }
+
+    proptest! {
+        /// The bucketed search finds the binary search's point for any arc length: paths with
+        /// stops (zero-length segments), slow crawls and fast stretches; lengths drawn at,
+        /// one ulp beside and between the points' arc lengths, before the start, past the end,
+        /// infinite and NaN.
+        #[test]
+        fn the_bucketed_search_is_the_binary_search(
+            speeds in proptest::collection::vec(
+                prop_oneof![Just(0.0f64), 0.0f64..0.5, 0.0f64..40.0], AGENT_STEPS),
+            picks in proptest::collection::vec((0usize..AGENT_STEPS + 1, 0u8..6, -1.0f64..1.0), 64),
+        ) {
+            let mut x = 0.0;
+            let states = speeds
+                .iter()
+                .map(|&v| {
+                    x += v * SCENE_DT;
+                    AgentState { x, y: 0.1 * x.sin(), heading: 0.0, speed: v }
+                })
+                .collect();
+            let agent = Agent { states, ..curving_agent(1.0, 0.0) };
+            let path = ReactivePath::of(0, &agent).unwrap();
+            let total = path.arc[path.arc.len() - 1];
+            for (i, kind, f) in picks {
+                let a = path.arc[i.min(path.arc.len() - 1)];
+                let s = match kind {
+                    0 => a,
+                    1 => f64::from_bits(a.to_bits() + 1),
+                    2 => if a > 0.0 { f64::from_bits(a.to_bits() - 1) } else { -1e-300 },
+                    3 => (f + 1.0) * 0.5 * total,
+                    4 => -5.0 + f * 60.0 + if f > 0.0 { total } else { 0.0 },
+                    _ => [f64::INFINITY, f64::NAN, f64::NEG_INFINITY][(f.abs() * 2.99) as usize],
+                };
+                prop_assert_eq!(path.first_beyond(s), path.arc.partition_point(|&a| a <= s), "s = {}", s);
+            }
         }
     }
 
