@@ -215,7 +215,8 @@ pub enum Cmd {
         only: Option<String>,
         /// Closing-in hard negatives per scene (source 12) in the generalising scorer's round-0
         /// sets, in place of as many position-space perturbations: the base's controls with an
-        /// acceleration bias, failing TTC where something is ahead (0: the committed recipe).
+        /// acceleration bias, failing TTC where something is ahead (0: the committed recipe; at
+        /// most 7, the scene's position-space rows).
         #[arg(long, default_value_t = 0)]
         closing_negatives: usize,
         /// An experiment on the recipe (choose it on validation scenes): the rounds, their search

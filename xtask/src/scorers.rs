@@ -135,7 +135,17 @@ pub fn dataset(
     subset: Subset,
     n_scenes: usize,
     closing_negatives: usize,
-) -> DatasetConfig {
+) -> Result<DatasetConfig> {
+    // The generalising scorer's rows left for position-space perturbations, which closing
+    // negatives replace one for one.
+    let positions = PER_SCENE - GENERALISING_VOCABULARY_ROWS - IMITATION_PROPOSALS - 8 - 16 - 8 - 1;
+    if closing_negatives > positions {
+        anyhow::bail!(
+            "--closing-negatives {closing_negatives}: closing negatives take the place of the \
+             {positions} position-space perturbations of a scene's {PER_SCENE} rows, so at most \
+             {positions}"
+        );
+    }
     let common = DatasetConfig {
         split,
         n_scenes,
@@ -143,7 +153,7 @@ pub fn dataset(
         perception_seed: PERCEPTION_SEED,
         ..DatasetConfig::default()
     };
-    if kind == "vocabulary" {
+    Ok(if kind == "vocabulary" {
         DatasetConfig {
             from_vocabulary: PER_SCENE,
             control_perturbations: 0,
@@ -165,18 +175,11 @@ pub fn dataset(
             search_samples: 16,
             hard_negatives: 8,
             closing_negatives,
-            position_perturbations: PER_SCENE
-                - GENERALISING_VOCABULARY_ROWS
-                - IMITATION_PROPOSALS
-                - 8
-                - 16
-                - 8
-                - closing_negatives
-                - 1,
+            position_perturbations: positions - closing_negatives,
             include_expert: true,
             ..common
         }
-    }
+    })
 }
 
 fn split_name(split: Split) -> &'static str {
@@ -244,7 +247,7 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
                 (Subset::Val, recipe.val_scenes, "val"),
             ] {
                 let path = data.join(format!("{kind}.{}.{tag}.safetensors", split_name(split)));
-                let cfg = dataset(kind, split, subset, n, recipe.closing_negatives);
+                let cfg = dataset(kind, split, subset, n, recipe.closing_negatives)?;
                 assert_eq!(
                     cfg.per_scene(),
                     PER_SCENE,
@@ -377,6 +380,20 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
 mod tests {
     use super::*;
 
+    /// Closing negatives replace position perturbations one for one: up to the seven a
+    /// generalising scene has, every set keeps 64 rows; one more is a typed error (it used to
+    /// wrap around to billions of rows and exhaust memory).
+    #[test]
+    fn closing_negatives_beyond_the_position_rows_are_refused() {
+        for closing in 0..=7 {
+            let cfg = dataset("generalising", Split::Navhard, Subset::Train, 1, closing).unwrap();
+            assert_eq!(cfg.per_scene(), PER_SCENE);
+            assert_eq!(cfg.closing_negatives, closing);
+        }
+        let err = dataset("generalising", Split::Navhard, Subset::Train, 1, 8).unwrap_err();
+        assert!(err.to_string().contains("at most 7"), "{err}");
+    }
+
     /// A set is reused for the same config and build only: another build (changed scene or
     /// label code) or another config exports it afresh.
     #[test]
@@ -384,8 +401,8 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("toad-export-once-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("set.safetensors");
-        let cfg = dataset("vocabulary", Split::Navtest, Subset::Val, 1, 0);
-        let other = dataset("vocabulary", Split::Navtest, Subset::Val, 2, 0);
+        let cfg = dataset("vocabulary", Split::Navtest, Subset::Val, 1, 0).unwrap();
+        let other = dataset("vocabulary", Split::Navtest, Subset::Val, 2, 0).unwrap();
         let exports = std::cell::Cell::new(0);
         let export = |cfg: &DatasetConfig, build: u64| {
             export_unless_current(&path, cfg, build, || {

@@ -368,6 +368,9 @@ fn search_like(
         .collect()
 }
 
+/// The most rows [`export_dataset`] writes per scene.
+pub const MAX_ROWS_PER_SCENE: usize = 4096;
+
 /// Generates `config.n_scenes` scenes, draws the trajectories, scores them, and writes one
 /// safetensors file at `path`. Returns the number of rows (S·M).
 pub fn export_dataset(
@@ -379,6 +382,21 @@ pub fn export_dataset(
         return Err(SimError::InvalidArgument(
             "a dataset needs at least one scene and one trajectory per scene".into(),
         ));
+    }
+    // Counts that cannot be meant (a wrapped-around subtraction upstream) would exhaust memory.
+    let counts = [
+        config.from_vocabulary,
+        config.control_perturbations,
+        config.position_perturbations,
+        config.search_samples,
+        config.hard_negatives,
+        config.closing_negatives,
+    ];
+    if counts.iter().any(|&c| c > MAX_ROWS_PER_SCENE) || config.per_scene() > MAX_ROWS_PER_SCENE {
+        return Err(SimError::InvalidArgument(format!(
+            "a dataset scene holds at most {MAX_ROWS_PER_SCENE} rows; the config asks for {counts:?} \
+             (vocabulary, control, position, search-like, hard and closing negatives)"
+        )));
     }
     if config.from_vocabulary > 0 && vocabulary.is_empty() {
         return Err(SimError::InvalidArgument(

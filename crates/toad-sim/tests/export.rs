@@ -4,7 +4,7 @@ use toad_kin::{ComfortLimits, Horizon, KinematicModel, Pose, Trajectory};
 use toad_sim::{
     Benchmark, ImitationFlaws, ImitationPlanner, MetricKind, OracleScorer, Planner, SceneEval,
     SimError, Split, Vocabulary,
-    export::{DatasetConfig, PerturbationBases, export_dataset},
+    export::{DatasetConfig, MAX_ROWS_PER_SCENE, PerturbationBases, export_dataset},
     planners::SceneRanker,
 };
 
@@ -182,6 +182,34 @@ fn empty_datasets_are_typed_errors() {
         export_dataset(&path, &no_bases, &vocab),
         Err(SimError::InvalidArgument(_))
     ));
+    assert!(!path.exists(), "nothing is written on error");
+}
+
+/// A row count no one means (a subtraction that wrapped around upstream) is a typed error at
+/// once, not an export that fills the memory; the largest allowed count is not refused for its
+/// size.
+#[test]
+fn absurd_row_counts_are_typed_errors() {
+    let vocab = Vocabulary::cluster(8, 1, 2).unwrap();
+    let path = temp("absurd.safetensors");
+    for wrapped in [usize::MAX, usize::MAX - 6, MAX_ROWS_PER_SCENE + 1] {
+        let cfg = DatasetConfig {
+            position_perturbations: wrapped,
+            ..DatasetConfig::default()
+        };
+        let err = export_dataset(&path, &cfg, &vocab).unwrap_err();
+        assert!(
+            matches!(&err, SimError::InvalidArgument(m) if m.contains("at most 4096 rows")),
+            "{err}"
+        );
+    }
+    // Counts that each fit but sum beyond the bound.
+    let cfg = DatasetConfig {
+        control_perturbations: MAX_ROWS_PER_SCENE,
+        position_perturbations: MAX_ROWS_PER_SCENE,
+        ..DatasetConfig::default()
+    };
+    assert!(export_dataset(&path, &cfg, &vocab).is_err());
     assert!(!path.exists(), "nothing is written on error");
 }
 
