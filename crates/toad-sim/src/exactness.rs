@@ -14,10 +14,29 @@ use crate::idm::{IdmParams, ProjectedObstacles, idm_rollout, idm_rollout_project
 use crate::planners::{ImitationFlaws, imitation_proposals};
 use crate::reactive::{ReactiveBaseline, ReactivePath, resimulate};
 use crate::reference::true_obstacles;
-use crate::scene::{AgentState, TRAJ_DT};
+use crate::scene::{AgentState, Scene, TRAJ_DT};
 use crate::scene_eval::SceneEval;
 use crate::sim::{initial_state, simulate};
 use crate::{Split, Subset};
+
+/// 30 validation scenes of each split and the first frames of its 9 validation episodes (long
+/// curved maps).
+fn val_scenes_and_first_frames() -> Vec<Scene> {
+    let mut scenes = Vec::new();
+    for split in [Split::Navtest, Split::Navhard] {
+        scenes.extend(
+            Benchmark::subset(split, Subset::Val, 30)
+                .generate_all()
+                .unwrap(),
+        );
+        let episodes = Episodes::subset(split, Subset::Val, 9, 20.0);
+        for i in 0..9 {
+            let episode = episodes.episode(i).unwrap();
+            scenes.push(episode.frame(&episode.start()).unwrap());
+        }
+    }
+    scenes
+}
 
 /// The baseline shortcut is exact: for every reactive scene of both validation subsets and
 /// trajectories that stand, crawl, follow the imitation planner or rush ahead, the states
@@ -139,19 +158,7 @@ fn rollouts_among_projected_obstacles_are_the_plain_rollouts() {
 /// without it; and every kind of flag occurs both ways.
 #[test]
 fn the_map_index_changes_no_footprint_test() {
-    let mut scenes = Vec::new();
-    for split in [Split::Navtest, Split::Navhard] {
-        scenes.extend(
-            Benchmark::subset(split, Subset::Val, 30)
-                .generate_all()
-                .unwrap(),
-        );
-        let episodes = Episodes::subset(split, Subset::Val, 9, 20.0);
-        for i in 0..9 {
-            let episode = episodes.episode(i).unwrap();
-            scenes.push(episode.frame(&episode.start()).unwrap());
-        }
-    }
+    let scenes = val_scenes_and_first_frames();
     let mut seen = [[0usize; 2]; 4];
     for scene in scenes {
         let scene = SceneEval::new(scene).unwrap();
@@ -203,19 +210,7 @@ fn the_map_index_changes_no_footprint_test() {
 /// full evaluations occur.
 #[test]
 fn an_aggregate_alone_is_the_full_scorings_aggregate() {
-    let mut scenes = Vec::new();
-    for split in [Split::Navtest, Split::Navhard] {
-        scenes.extend(
-            Benchmark::subset(split, Subset::Val, 30)
-                .generate_all()
-                .unwrap(),
-        );
-        let episodes = Episodes::subset(split, Subset::Val, 9, 20.0);
-        for i in 0..9 {
-            let episode = episodes.episode(i).unwrap();
-            scenes.push(episode.frame(&episode.start()).unwrap());
-        }
-    }
+    let scenes = val_scenes_and_first_frames();
     // Full evaluations, stops at DAC = 0, stops at NC = 0 (under PDMS).
     let mut seen = [0usize; 3];
     for scene in scenes {
