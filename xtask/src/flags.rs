@@ -215,8 +215,12 @@ pub enum Cmd {
         only: Option<String>,
         /// Closing-in hard negatives per scene (source 12) in the generalising scorer's round-0
         /// sets, in place of as many position-space perturbations: the base's controls with an
-        /// acceleration bias, failing TTC where something is ahead (0: the committed recipe; at
-        /// most 7, the scene's position-space rows).
+        /// acceleration bias, failing TTC where something is ahead (at most 7, the scene's
+        /// position-space rows). On validation scenes (round 0, 2 members × 3000 steps, 2
+        /// seeds) 4 raised navhard's own-search ρ (0.458 ± 0.006 against 0.429 ± 0.017) and
+        /// left navtest's level (0.478 ± 0.003 against 0.473 ± 0.007), but raised the top-1
+        /// regret on both (10.4 / 6.1 against 8.8 / 5.0) and lowered navtest's TOAD gain (7.3
+        /// against 8.0), so it is off (0, the committed recipe).
         #[arg(long, default_value_t = 0)]
         closing_negatives: usize,
         /// An experiment on the recipe (choose it on validation scenes): the rounds, their search
