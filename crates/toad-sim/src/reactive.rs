@@ -288,6 +288,17 @@ impl ReactiveScratch {
 
 /// The ego box at step `k` of the agents' horizon; past the simulation's 4 s the last state is
 /// extrapolated at constant speed and heading (TTC looks agents up to 0.9 s beyond it).
+/// `agent`'s box at state `s`.
+fn agent_body(agent: &Agent, s: AgentState) -> Body {
+    Body {
+        center: Vec2::new(s.x, s.y),
+        heading: s.heading,
+        speed: s.speed,
+        half_length: 0.5 * agent.length,
+        half_width: 0.5 * agent.width,
+    }
+}
+
 fn ego_body(sim: &[EgoSimState], k: usize, veh: &VehicleParams) -> Body {
     let last = sim.len() - 1;
     let s = sim[k.min(last)];
@@ -318,6 +329,9 @@ pub(crate) struct ReactiveBaseline {
     /// Per reactive agent and step, its heading as a unit vector (every re-simulation that
     /// keeps to the baseline would compute it again).
     forward: Vec<Vec<Vec2>>,
+    /// Per step, every agent's box as the baseline has it, after an unused ego slot: a
+    /// re-simulation copies them and replaces only the ego's and the deviated agents'.
+    bodies: Vec<Vec<Body>>,
 }
 
 impl ReactiveBaseline {
@@ -342,6 +356,20 @@ impl ReactiveBaseline {
             .states
             .iter()
             .map(|states| states.iter().map(|s| Vec2::from_angle(s.heading)).collect())
+            .collect();
+        let mut slot = vec![None; agents.len()];
+        for (r, p) in paths.iter().enumerate() {
+            slot[p.agent] = Some(r);
+        }
+        base.bodies = (0..AGENT_STEPS - 1)
+            .map(|k| {
+                let mut bodies = vec![Body::NONE];
+                bodies.extend(agents.iter().zip(&slot).map(|(a, slot)| match slot {
+                    Some(r) => agent_body(a, base.states[*r][k]),
+                    None => agent_body(a, a.states[k]),
+                }));
+                bodies
+            })
             .collect();
         base
     }
@@ -459,22 +487,28 @@ fn run(
         // Everything at step k: the ego, then every agent (reactive ones at their simulated
         // state), indexed like `agents` after the ego. Without an ego its slot is never read.
         scratch.bodies.clear();
-        scratch.bodies.push(match ego {
+        let ego_now = match ego {
             Some((sim, vehicle)) => ego_body(sim, k, vehicle),
             None => Body::NONE,
-        });
-        for (i, a) in agents.iter().enumerate() {
-            let s = match scratch.slot[i] {
-                Some(r) => out[r][k],
-                None => a.states[k],
-            };
-            scratch.bodies.push(Body {
-                center: Vec2::new(s.x, s.y),
-                heading: s.heading,
-                speed: s.speed,
-                half_length: 0.5 * a.length,
-                half_width: 0.5 * a.width,
-            });
+        };
+        if let Source::Baseline(base) = &source {
+            // An agent that has not deviated is where the baseline has it.
+            scratch.bodies.extend_from_slice(&base.bodies[k]);
+            scratch.bodies[0] = ego_now;
+            for (r, p) in paths.iter().enumerate() {
+                if scratch.deviated[r] {
+                    scratch.bodies[p.agent + 1] = agent_body(&agents[p.agent], out[r][k]);
+                }
+            }
+        } else {
+            scratch.bodies.push(ego_now);
+            for (i, a) in agents.iter().enumerate() {
+                let s = match scratch.slot[i] {
+                    Some(r) => out[r][k],
+                    None => a.states[k],
+                };
+                scratch.bodies.push(agent_body(a, s));
+            }
         }
         // Simultaneous update: every acceleration from the states at step k.
         scratch.step.clear();
