@@ -147,20 +147,25 @@ impl Default for DatasetConfig {
 }
 
 impl DatasetConfig {
-    /// Trajectories per scene (M).
+    /// Trajectories per scene (M), saturating at `usize::MAX` (which [`export_dataset`]
+    /// refuses).
     pub fn per_scene(&self) -> usize {
         let imitation = match self.bases {
             PerturbationBases::PdmClosed => 0,
             PerturbationBases::Imitation { proposals, .. } => proposals,
         };
-        self.from_vocabulary
-            + imitation
-            + self.control_perturbations
-            + self.position_perturbations
-            + self.search_samples
-            + self.hard_negatives
-            + self.closing_negatives
-            + usize::from(self.include_expert)
+        [
+            self.from_vocabulary,
+            imitation,
+            self.control_perturbations,
+            self.position_perturbations,
+            self.search_samples,
+            self.hard_negatives,
+            self.closing_negatives,
+            usize::from(self.include_expert),
+        ]
+        .into_iter()
+        .fold(0, usize::saturating_add)
     }
 }
 
