@@ -234,6 +234,11 @@ pub(crate) struct Evaluation {
 }
 
 impl Evaluation {
+    /// NC or DAC is 0, so PDMS is +0 whatever the rest (where a PDMS-only evaluation stops).
+    pub(crate) fn pdms_is_zero(&self) -> bool {
+        self.dac == 0.0 || self.nc == 0.0
+    }
+
     pub(crate) fn multi_v1(&self) -> f64 {
         self.nc * self.dac
     }
@@ -440,7 +445,6 @@ pub(crate) struct EgoStep {
     aabb: Aabb,
     center: Vec2,
     rear: Vec2,
-    heading: f64,
     /// The heading as a unit vector.
     direction: Vec2,
     speed: f64,
@@ -562,17 +566,16 @@ pub(crate) fn directions_of(states: &[EgoSimState]) -> Vec<Vec2> {
     states.iter().map(|s| Vec2::from_angle(s.heading)).collect()
 }
 
-/// The ego's footprint and what it touches at each state, whose headings are `directions`
-/// (unit vectors), every flag computed; `index` is [`map_index`]'s, when there is one (the
-/// answers are the same without it, only slower).
+/// The ego's footprint and what it touches at each state on `map`, whose headings are
+/// `directions` (unit vectors), every flag computed (the answers are the same with and without
+/// the map's index, only slower without).
 pub(crate) fn ego_steps(
     scene: &Scene,
-    index: Option<&PolygonIndex>,
+    map: &Footprint,
     states: &[EgoSimState],
     directions: &[Vec2],
 ) -> Vec<EgoStep> {
-    let map = Footprint::new(scene, index);
-    ego_steps_until(scene, &map, states, directions, false, true)
+    ego_steps_until(scene, map, states, directions, false, true)
 }
 
 /// [`ego_steps`], ending after the first step off the drivable area when `stop_off_road`, and
@@ -609,7 +612,6 @@ fn ego_steps_until(
             aabb: Aabb::of(&corners),
             center,
             rear,
-            heading: s.heading,
             direction: f,
             speed: s.speed.abs(),
             multiple_lanes: lanes.then(|| map.multiple_lanes(&corners, &mut touched)),
@@ -674,7 +676,7 @@ pub(crate) fn executed_collision(
     agents: &[&[AgentState]],
 ) -> Option<(usize, usize)> {
     let map = Footprint::new(scene, None);
-    let steps = ego_steps(scene, None, ego, &directions_of(ego));
+    let steps = ego_steps(scene, &map, ego, &directions_of(ego));
     let boxes = |i: usize, k: usize| {
         let a = &scene.agents[i];
         let st = agents[i][k.min(agents[i].len() - 1)];

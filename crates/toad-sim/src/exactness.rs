@@ -7,7 +7,7 @@ use toad_kin::{Pose, Trajectory};
 
 use crate::SimError;
 use crate::closed_loop::{Driver, FrameInput, run_episode};
-use crate::evaluation::{MetricKind, directions_of, ego_steps, map_index};
+use crate::evaluation::{Footprint, MetricKind, directions_of, ego_steps, map_index};
 use crate::generate::{Benchmark, Episodes};
 use crate::geometry::Vec2;
 use crate::idm::{IdmParams, ProjectedObstacles, idm_rollout, idm_rollout_projected, offset_path};
@@ -184,8 +184,14 @@ fn the_map_index_changes_no_footprint_test() {
                 .collect();
             let sim = simulate(&start, &poses, TRAJ_DT, &scene.vehicle);
             let directions = directions_of(&sim.states);
-            let fast = ego_steps(&scene, Some(&index), &sim.states, &directions);
-            let plain = ego_steps(&scene, None, &sim.states, &directions);
+            let indexed = Footprint::new(&scene, Some(&index));
+            let fast = ego_steps(&scene, &indexed, &sim.states, &directions);
+            let plain = ego_steps(
+                &scene,
+                &Footprint::new(&scene, None),
+                &sim.states,
+                &directions,
+            );
             assert_eq!(fast, plain, "{:?}", scene.id);
             for step in &plain {
                 let flags = [

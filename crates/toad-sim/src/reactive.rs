@@ -286,8 +286,6 @@ impl ReactiveScratch {
     }
 }
 
-/// The ego box at step `k` of the agents' horizon; past the simulation's 4 s the last state is
-/// extrapolated at constant speed and heading (TTC looks agents up to 0.9 s beyond it).
 /// `agent`'s box at state `s`.
 fn agent_body(agent: &Agent, s: AgentState) -> Body {
     Body {
@@ -299,6 +297,8 @@ fn agent_body(agent: &Agent, s: AgentState) -> Body {
     }
 }
 
+/// The ego box at step `k` of the agents' horizon; past the simulation's 4 s the last state is
+/// extrapolated at constant speed and heading (TTC looks agents up to 0.9 s beyond it).
 fn ego_body(sim: &[EgoSimState], k: usize, veh: &VehicleParams) -> Body {
     let last = sim.len() - 1;
     let s = sim[k.min(last)];

@@ -135,15 +135,13 @@ fn pick_best(
     penalty: impl Fn(usize) -> f64,
 ) -> Pick {
     // Only what `metric` reads (the picked one is evaluated in full below).
+    let needs = Needs::Aggregate(metric);
     let evals: Vec<Option<Evaluation>> = candidates
         .iter()
-        .map(|t| {
-            let needs = Needs::Aggregate(metric);
-            cache.evaluate_for(scene, t.poses(), needs).ok()
-        })
+        .map(|t| cache.evaluate_for(scene, t.poses(), needs).ok())
         .collect();
-    // PDMS's evaluation stops at DAC = 0 or NC = 0, where the aggregate is +0.
-    let stopped = |e: &Evaluation| metric == MetricKind::Pdms && (e.dac == 0.0 || e.nc == 0.0);
+    // PDMS's evaluation stops where the aggregate is +0.
+    let stopped = |e: &Evaluation| metric == MetricKind::Pdms && e.pdms_is_zero();
     let multiplier = |e: &Evaluation| match metric {
         MetricKind::Pdms => e.multi_v1(),
         MetricKind::Epdms => e.multi_v2(),

@@ -133,7 +133,7 @@ impl SceneEval {
             self.inner
                 .scoring
                 .evaluate_for(&self.inner.scene, poses, Needs::Aggregate(kind))?;
-        if kind == MetricKind::Pdms && (e.dac == 0.0 || e.nc == 0.0) {
+        if kind == MetricKind::Pdms && e.pdms_is_zero() {
             // The evaluation stopped there: NC·DAC·(a finite non-negative sum) is +0.
             return Ok(0.0);
         }
