@@ -22,6 +22,9 @@ use crate::sim::{EgoSimState, VehicleParams};
 const LOOKAHEAD: f64 = 60.0;
 /// See [`LOOKAHEAD`] (s).
 const LOOKAHEAD_TIME: f64 = 4.0;
+/// What [`Follower::lead_gap`]'s trigonometry-free bound on an angle's cosine and sine adds for
+/// the roundings it does not share with the library's `cos` and `sin`.
+const ANGLE_SLACK: f64 = 1e-9;
 /// The path is extended straight past the replay's end by this much (m), for leader detection.
 const EXTENSION: f64 = 100.0;
 /// Time constant of the tracking of the replayed speed (s).
@@ -39,6 +42,8 @@ pub(crate) struct ReactivePath {
     arc: Vec<f64>,
     /// Heading at each point (the replayed headings; the extension keeps the last one).
     headings: Vec<f64>,
+    /// Each segment's direction as a unit vector (NaN for a segment of zero length).
+    units: Vec<Vec2>,
     /// Where a search for an arc length starts: `bucket_start[b]` is the first point whose arc
     /// length exceeds `b · bucket` (`bucket` = the path's length / [`ARC_BUCKETS`]).
     bucket_start: Vec<u32>,
@@ -69,6 +74,13 @@ impl ReactivePath {
             s += (w[1] - w[0]).norm();
             arc.push(s);
         }
+        let units = points
+            .windows(2)
+            .map(|w| {
+                let d = w[1] - w[0];
+                d * (1.0 / d.norm())
+            })
+            .collect();
         let total = arc[arc.len() - 1];
         let bucket = total / ARC_BUCKETS as f64;
         let bucket_start = (0..ARC_BUCKETS)
@@ -83,6 +95,7 @@ impl ReactivePath {
             points,
             arc,
             headings,
+            units,
             bucket_start,
             inv_bucket: if bucket > 0.0 { 1.0 / bucket } else { 0.0 },
         })
@@ -204,11 +217,12 @@ impl ReactivePath {
         (a + (b - a) * f, ha + f * toad_kin::wrap_angle(hb - ha))
     }
 
-    /// Arc length, lateral offset and path direction (the segment's, not normalised; its
-    /// heading is `d.y.atan2(d.x)`, left to the caller that needs it) of `p` projected on the
-    /// path, searching forward from where the straight-line distance `chord` from arc length
-    /// `from` can reach (an arc is never shorter than its chord, up to the lateral offset).
-    fn project_ahead(&self, from: f64, chord: f64, p: Vec2) -> (f64, f64, Vec2) {
+    /// Arc length, lateral offset and path direction (the segment's `d`, not normalised; its
+    /// heading is `d.y.atan2(d.x)`, left to the caller that needs it; and `d`'s unit vector) of
+    /// `p` projected on the path, searching forward from where the straight-line distance
+    /// `chord` from arc length `from` can reach (an arc is never shorter than its chord, up to
+    /// the lateral offset).
+    fn project_ahead(&self, from: f64, chord: f64, p: Vec2) -> (f64, f64, Vec2, Vec2) {
         let n = self.points.len() - 1;
         let mut j = self.segment(from + (chord - 4.0).max(0.0));
         loop {
@@ -219,11 +233,17 @@ impl ReactivePath {
                 let t = (p - a).dot(d) / (len * len);
                 if t <= 1.0 || j + 1 == n {
                     let t = t.max(0.0);
-                    return (self.arc[j] + t * len, d.cross(p - a) / len, d);
+                    return (
+                        self.arc[j] + t * len,
+                        d.cross(p - a) / len,
+                        d,
+                        self.units[j],
+                    );
                 }
             }
             if j + 1 == n {
-                return (self.arc[j], f64::INFINITY, Vec2::new(1.0, 0.0));
+                let east = Vec2::new(1.0, 0.0);
+                return (self.arc[j], f64::INFINITY, east, east);
             }
             j += 1;
         }
@@ -235,6 +255,8 @@ impl ReactivePath {
 struct Body {
     center: Vec2,
     heading: f64,
+    /// `heading` as a unit vector.
+    forward: Vec2,
     speed: f64,
     half_length: f64,
     half_width: f64,
@@ -245,6 +267,7 @@ impl Body {
     const NONE: Body = Body {
         center: Vec2::new(f64::INFINITY, f64::INFINITY),
         heading: 0.0,
+        forward: Vec2::new(1.0, 0.0),
         speed: 0.0,
         half_length: 0.0,
         half_width: 0.0,
@@ -269,6 +292,11 @@ pub(crate) struct ReactiveScratch {
     bodies: Vec<Body>,
     /// Per agent: it has left the baseline (its leader changed at some step).
     deviated: Vec<bool>,
+    /// The agents whose `deviated` is set, in the order they deviated (few, where the flags
+    /// are many).
+    deviated_list: Vec<usize>,
+    /// [`Follower::nearest_leader`]'s buffer.
+    near: Vec<u32>,
     /// Per scene agent: its index among the reactive ones.
     slot: Vec<Option<usize>>,
 }
@@ -286,11 +314,12 @@ impl ReactiveScratch {
     }
 }
 
-/// `agent`'s box at state `s`.
-fn agent_body(agent: &Agent, s: AgentState) -> Body {
+/// `agent`'s box at state `s`; `forward` is `s.heading` as a unit vector.
+fn agent_body(agent: &Agent, s: AgentState, forward: Vec2) -> Body {
     Body {
         center: Vec2::new(s.x, s.y),
         heading: s.heading,
+        forward,
         speed: s.speed,
         half_length: 0.5 * agent.length,
         half_width: 0.5 * agent.width,
@@ -307,6 +336,7 @@ fn ego_body(sim: &[EgoSimState], k: usize, veh: &VehicleParams) -> Body {
     Body {
         center: Vec2::new(s.x, s.y) + dir * (veh.rear_axle_to_center() + extra),
         heading: s.heading,
+        forward: dir,
         speed: s.speed,
         half_length: 0.5 * veh.length(),
         half_width: 0.5 * veh.width,
@@ -365,8 +395,8 @@ impl ReactiveBaseline {
             .map(|k| {
                 let mut bodies = vec![Body::NONE];
                 bodies.extend(agents.iter().zip(&slot).map(|(a, slot)| match slot {
-                    Some(r) => agent_body(a, base.states[*r][k]),
-                    None => agent_body(a, a.states[k]),
+                    Some(r) => agent_body(a, base.states[*r][k], base.forward[*r][k]),
+                    None => agent_body(a, a.states[k], Vec2::from_angle(a.states[k].heading)),
                 }));
                 bodies
             })
@@ -463,6 +493,7 @@ fn run(
     scratch.progress.clear();
     scratch.deviated.clear();
     scratch.deviated.resize(paths.len(), false);
+    scratch.deviated_list.clear();
     for (r, p) in paths.iter().enumerate() {
         let first = agents[p.agent].states[0];
         out[r].clear();
@@ -495,10 +526,10 @@ fn run(
             // An agent that has not deviated is where the baseline has it.
             scratch.bodies.extend_from_slice(&base.bodies[k]);
             scratch.bodies[0] = ego_now;
-            for (r, p) in paths.iter().enumerate() {
-                if scratch.deviated[r] {
-                    scratch.bodies[p.agent + 1] = agent_body(&agents[p.agent], out[r][k]);
-                }
+            for &r in &scratch.deviated_list {
+                let (agent, here) = (paths[r].agent, out[r][k]);
+                scratch.bodies[agent + 1] =
+                    agent_body(&agents[agent], here, Vec2::from_angle(here.heading));
             }
         } else {
             scratch.bodies.push(ego_now);
@@ -507,7 +538,9 @@ fn run(
                     Some(r) => out[r][k],
                     None => a.states[k],
                 };
-                scratch.bodies.push(agent_body(a, s));
+                scratch
+                    .bodies
+                    .push(agent_body(a, s, Vec2::from_angle(s.heading)));
             }
         }
         // Simultaneous update: every acceleration from the states at step k.
@@ -515,11 +548,8 @@ fn run(
         for (r, p) in paths.iter().enumerate() {
             let pr = scratch.progress[r];
             let here = out[r][k];
-            // Still on the baseline, the agent is where the baseline had it.
-            let forward = match &source {
-                Source::Baseline(base) if !scratch.deviated[r] => base.forward[r][k],
-                _ => Vec2::from_angle(here.heading),
-            };
+            // Its own box carries its heading's unit vector.
+            let forward = scratch.bodies[p.agent + 1].forward;
             let follower = Follower::new(p, &agents[p.agent], here, forward, pr);
             if let Source::Baseline(base) = &source
                 && !scratch.deviated[r]
@@ -529,10 +559,11 @@ fn run(
                     continue;
                 }
                 scratch.deviated[r] = true;
+                scratch.deviated_list.push(r);
             }
             let first = if ego.is_some() { 0 } else { 1 };
             let (leader, gap, v_lead) =
-                follower.nearest_leader(&scratch.bodies, first, p.agent + 1);
+                follower.nearest_leader(&scratch.bodies, first, p.agent + 1, &mut scratch.near);
             if let Source::Record(leaders, _) = &mut source {
                 leaders[r].push((leader, gap));
             }
@@ -640,18 +671,32 @@ impl<'a> Follower<'a> {
 
     /// The gap to box `b` and `b`'s speed along the path, when `b` is ahead on the path within
     /// the look-ahead and overlaps the agent's lane.
-    fn lead_gap(&self, b: &Body) -> Option<(f64, f64)> {
-        // The cheap rejections first, each one the exact test's answer: behind, then far by
-        // the squared distance, then far by the chord itself.
-        let d = b.center - self.pos;
-        if d.dot(self.forward) <= 0.0 || d.norm2() > self.far_squared {
+    /// A box whose gap is certainly above `bound` may be answered `None` early (∞ keeps
+    /// every leader).
+    fn lead_gap(&self, b: &Body, bound: f64) -> Option<(f64, f64)> {
+        if self.is_behind_or_far(b) {
             return None;
         }
+        self.lead_gap_near(b, bound)
+    }
+
+    /// The cheap rejections of [`Follower::lead_gap`], each one the exact test's answer:
+    /// behind, or far by the squared distance.
+    fn is_behind_or_far(&self, b: &Body) -> bool {
+        let d = b.center - self.pos;
+        // Both computed, no branch: `|`, not `||`.
+        (d.dot(self.forward) <= 0.0) | (d.norm2() > self.far_squared)
+    }
+
+    /// [`Follower::lead_gap`] for a box that [`Follower::is_behind_or_far`] kept.
+    fn lead_gap_near(&self, b: &Body, bound: f64) -> Option<(f64, f64)> {
+        // Far by the chord itself, then the projection on the path.
+        let d = b.center - self.pos;
         let chord = d.norm();
         if chord > self.lookahead {
             return None;
         }
-        let (s_b, lat, dir) = self.path.project_ahead(self.s, chord, b.center);
+        let (s_b, lat, dir, unit) = self.path.project_ahead(self.s, chord, b.center);
         if s_b <= self.s || s_b - self.s > self.lookahead {
             return None;
         }
@@ -660,6 +705,32 @@ impl<'a> Follower<'a> {
         // monotonic), so the angles are not computed for it.
         let half_lane = 0.5 * self.path.params.lane_width;
         if lat.abs() > half_lane + (b.half_width + b.half_length) * (1.0 + 1e-12) {
+            return None;
+        }
+        // A box in the next lane, about parallel, is within that bound; the angle's cosine and
+        // sine from the unit vectors (no trigonometry) bound `across` closely enough to reject
+        // it. They are within 1e-14 of the library's cos and sin of `rel` below, whose
+        // subtraction is exact to 1.5e-14 for headings up to 64 rad (unwrapped ones beyond
+        // get the trivial bounds 1); the slack is far above both, and the relative 1e-12 above the
+        // products' and sum's roundings, so this only rejects what the exact test rejects.
+        let (cos_max, sin_max) = if b.heading.abs() <= 64.0 {
+            (
+                (unit.dot(b.forward).abs() + ANGLE_SLACK).min(1.0),
+                (unit.cross(b.forward).abs() + ANGLE_SLACK).min(1.0),
+            )
+        } else {
+            (1.0, 1.0)
+        };
+        let across_max = b.half_width * cos_max + b.half_length * sin_max;
+        if lat.abs() > half_lane + across_max * (1.0 + 1e-12) {
+            return None;
+        }
+        // The same bounds make `along` below at most `along_max`, so the gap is at least
+        // `gap_min` (subtraction is monotonic): a box that cannot come within `bound` is
+        // dropped before the angles.
+        let along_max = b.half_length * cos_max + b.half_width * sin_max;
+        let gap_min = s_b - self.s - along_max * (1.0 + 1e-12) - self.half_length;
+        if gap_min > bound {
             return None;
         }
         let rel = b.heading - dir.y.atan2(dir.x);
@@ -674,18 +745,27 @@ impl<'a> Follower<'a> {
 
     /// The nearest leader among `bodies[first..]`, `me` (this agent's slot) skipped: its
     /// index, the gap and its speed along the path; `None`, ∞ and 0 when there is none.
+    /// `near` is a buffer.
     fn nearest_leader(
         &self,
         bodies: &[Body],
         first: usize,
         me: usize,
+        near: &mut Vec<u32>,
     ) -> (Option<usize>, f64, f64) {
-        let mut best = (None, f64::INFINITY, 0.0);
+        // Most boxes are behind or far, a coin toss for the branch predictor: the cheap
+        // rejections run first without branches, compacting the kept indices, in order.
+        near.clear();
+        near.resize(bodies.len(), 0);
+        let mut kept = 0;
         for (b_index, b) in bodies.iter().enumerate().skip(first) {
-            if b_index == me {
-                continue;
-            }
-            if let Some((g, v_lead)) = self.lead_gap(b)
+            near[kept] = b_index as u32;
+            kept += usize::from(!self.is_behind_or_far(b) & (b_index != me));
+        }
+        let mut best = (None, f64::INFINITY, 0.0);
+        for &b_index in &near[..kept] {
+            let b_index = b_index as usize;
+            if let Some((g, v_lead)) = self.lead_gap_near(&bodies[b_index], best.1)
                 && g < best.1
             {
                 best = (Some(b_index), g, v_lead);
@@ -704,15 +784,14 @@ impl<'a> Follower<'a> {
         paths: &[ReactivePath],
         scratch: &ReactiveScratch,
     ) -> bool {
-        let nearer = |b: &Body| self.lead_gap(b).is_some_and(|(g, _)| g <= gap);
+        let nearer = |b: &Body| self.lead_gap(b, gap).is_some_and(|(g, _)| g <= gap);
         if nearer(&scratch.bodies[0]) {
             return false;
         }
-        paths.iter().zip(&scratch.deviated).all(|(q, &deviated)| {
-            let body = q.agent + 1;
-            !deviated
-                || q.agent == self.path.agent
-                || (leader != Some(body) && !nearer(&scratch.bodies[body]))
+        scratch.deviated_list.iter().all(|&q| {
+            let agent = paths[q].agent;
+            let body = agent + 1;
+            agent == self.path.agent || (leader != Some(body) && !nearer(&scratch.bodies[body]))
         })
     }
 }
@@ -731,7 +810,7 @@ mod tests {
         if chord > f.lookahead || d.dot(f.forward) <= 0.0 {
             return None;
         }
-        let (s_b, lat, dir) = f.path.project_ahead(f.s, chord, b.center);
+        let (s_b, lat, dir, _) = f.path.project_ahead(f.s, chord, b.center);
         if s_b <= f.s || s_b - f.s > f.lookahead {
             return None;
         }
@@ -822,7 +901,9 @@ mod tests {
             speed in 0.0f64..35.0,
             curvature in -0.02f64..0.02,
             step in 0usize..40,
-            place in 0u8..3,
+            place in 0u8..4,
+            bound_pick in 0u8..3,
+            bound_offset in -3.0f64..3.0,
             along in -10.0f64..90.0,
             lateral in -8.0f64..8.0,
             hair in -1.0f64..1.0,
@@ -846,20 +927,39 @@ mod tests {
                 0 => pos + forward * along + left * lateral,
                 // At the look-ahead distance, a hair inside or outside.
                 1 => pos + Vec2::from_angle(here.heading + lateral * 0.05) * f.lookahead * (1.0 + tiny),
-                // Beside the path at the lane test's bound, a hair inside or outside.
+                // Beside the path at the lane test's bound for this heading (the path's
+                // direction taken as the follower's), a hair inside or outside.
+                3 => {
+                    let rel = heading - here.heading;
+                    let across = half_width * rel.cos().abs() + half_length * rel.sin().abs();
+                    let bound = 0.5 * path.params.lane_width + across;
+                    let sign = if lateral < 0.0 { -1.0 } else { 1.0 };
+                    pos + forward * along.abs() + left * (sign * bound * (1.0 + tiny))
+                }
+                // Beside the path at the coarse lane bound, a hair inside or outside.
                 _ => {
                     let bound = 0.5 * path.params.lane_width + half_width + half_length;
                     let sign = if lateral < 0.0 { -1.0 } else { 1.0 };
                     pos + forward * along.abs() + left * (sign * bound * (1.0 + tiny))
                 }
             };
-            let b = Body { center, heading, speed: 10.0, half_length, half_width };
-            let ours = f.lead_gap(&b);
+            let forward_b = Vec2::from_angle(heading);
+            let b = Body { center, heading, forward: forward_b, speed: 10.0, half_length, half_width };
+            let bits = |r: Option<(f64, f64)>| r.map(|(g, v)| (g.to_bits(), v.to_bits()));
             let reference = lead_gap_reference(&f, &b);
-            prop_assert_eq!(
-                ours.map(|(g, v)| (g.to_bits(), v.to_bits())),
-                reference.map(|(g, v)| (g.to_bits(), v.to_bits()))
-            );
+            prop_assert_eq!(bits(f.lead_gap(&b, f64::INFINITY)), bits(reference));
+            // With a bound: every answer is the reference's, and a leader within the bound is
+            // always answered (bounds at the reference's gap, a hair beside it, and anywhere).
+            let bound = match (bound_pick, reference) {
+                (0, Some((g, _))) => g,
+                (1, Some((g, _))) => g + tiny * g.abs().max(1.0),
+                _ => bound_offset * 30.0,
+            };
+            let pruned = f.lead_gap(&b, bound);
+            prop_assert!(pruned.is_none() || bits(pruned) == bits(reference));
+            if reference.is_some_and(|(g, _)| g <= bound) {
+                prop_assert_eq!(bits(pruned), bits(reference));
+            }
         }
     }
 }
