@@ -29,7 +29,13 @@ pub struct Polyline {
     cumulative: Vec<f64>,
     /// Runs of up to [`CHAIN`] segments with their bounding boxes, for pruning projections.
     chains: Vec<(Aabb, u32, u32)>,
+    /// Runs of up to [`GROUP`] chains (indices into `chains`) with the boxes around theirs: a
+    /// long route's projection skips most chains a group at a time.
+    groups: Vec<(Aabb, u32, u32)>,
 }
+
+/// Chains per group of [`Polyline`]'s second level of boxes.
+const GROUP: usize = 8;
 
 impl TryFrom<Vec<Vec2>> for Polyline {
     type Error = SimError;
@@ -72,10 +78,25 @@ impl Polyline {
             chains.push((Aabb::of(&points[start..=end]), start as u32, end as u32));
             start = end;
         }
+        let groups = (0..chains.len())
+            .step_by(GROUP)
+            .map(|first| {
+                let end = (first + GROUP).min(chains.len());
+                let mut bb = chains[first].0;
+                for (c, _, _) in &chains[first + 1..end] {
+                    bb.min.x = bb.min.x.min(c.min.x);
+                    bb.min.y = bb.min.y.min(c.min.y);
+                    bb.max.x = bb.max.x.max(c.max.x);
+                    bb.max.y = bb.max.y.max(c.max.y);
+                }
+                (bb, first as u32, end as u32)
+            })
+            .collect();
         Ok(Self {
             points,
             cumulative,
             chains,
+            groups,
         })
     }
 
@@ -91,41 +112,69 @@ impl Polyline {
 
     /// The closest point of the polyline to `p`.
     pub fn project(&self, p: Vec2) -> Projection {
-        // Squared distance from p to a chain's box: a lower bound for its segments.
-        let lower = |bb: &Aabb| {
-            let dx = (bb.min.x - p.x).max(p.x - bb.max.x).max(0.0);
-            let dy = (bb.min.y - p.y).max(p.y - bb.max.y).max(0.0);
-            dx * dx + dy * dy
-        };
-        let mut best_d2 = f64::INFINITY;
-        let mut best_i = 0;
-        let mut best_t = 0.0;
-        let mut scan = |i0: usize, i1: usize, best_d2: &mut f64| {
-            for i in i0..i1 {
-                let (a, b) = (self.points[i], self.points[i + 1]);
-                let d = b - a;
-                let len = self.cumulative[i + 1] - self.cumulative[i];
-                let t = ((p - a).dot(d) / (len * len)).clamp(0.0, 1.0);
-                let d2 = (p - (a + d * t)).norm2();
-                if d2 < *best_d2 {
-                    *best_d2 = d2;
-                    best_i = i;
-                    best_t = t;
+        if self.groups.len() <= 1 || !(p.x.is_finite() && p.y.is_finite()) {
+            return self.project_by_chains(p);
+        }
+        // The chain boxes' search of `project_by_chains`, the same chains visited in the same
+        // order, with the groups' boxes skipping runs of chains it would skip one by one: a
+        // group's box holds its chains' boxes, so its lower bound is at most theirs (the
+        // roundings of the bound are monotonic in the box).
+        let lower = |bb: &Aabb| box_lower_bound(bb, p);
+        // The chain of least bound (the first of equals), from the group of least bound on.
+        let nearest_group = (0..self.groups.len())
+            .min_by(|&a, &b| lower(&self.groups[a].0).total_cmp(&lower(&self.groups[b].0)))
+            .unwrap_or(0);
+        let (mut first, mut first_lower) = (usize::MAX, f64::INFINITY);
+        let visit = |g: usize, first: &mut usize, first_lower: &mut f64| {
+            let (_, c0, c1) = self.groups[g];
+            for c in c0 as usize..c1 as usize {
+                let l = lower(&self.chains[c].0);
+                if l < *first_lower || (l == *first_lower && c < *first) {
+                    (*first, *first_lower) = (c, l);
                 }
             }
         };
-        // Start with the nearest box, then visit the others that could still hold a closer point
-        // (ties go to the earlier segment, as a plain scan would give).
-        let first = (0..self.chains.len())
-            .min_by(|&a, &b| lower(&self.chains[a].0).total_cmp(&lower(&self.chains[b].0)))
-            .unwrap_or(0);
-        let (_, s0, e0) = self.chains[first];
-        scan(s0 as usize, e0 as usize, &mut best_d2);
-        for (k, (bb, s, e)) in self.chains.iter().enumerate() {
-            if k != first && lower(bb) <= best_d2 {
-                scan(*s as usize, *e as usize, &mut best_d2);
+        visit(nearest_group, &mut first, &mut first_lower);
+        for g in 0..self.groups.len() {
+            // A group whose bound equals the least may hold an earlier chain of that bound.
+            if g != nearest_group && lower(&self.groups[g].0) <= first_lower {
+                visit(g, &mut first, &mut first_lower);
             }
         }
+        let mut best = Nearest::default();
+        let (_, s0, e0) = self.chains[first];
+        self.scan_segments(p, s0 as usize, e0 as usize, &mut best);
+        for (group_box, c0, c1) in &self.groups {
+            if lower(group_box) > best.d2 {
+                continue;
+            }
+            for k in *c0 as usize..*c1 as usize {
+                let (bb, s, e) = &self.chains[k];
+                if k != first && lower(bb) <= best.d2 {
+                    self.scan_segments(p, *s as usize, *e as usize, &mut best);
+                }
+            }
+        }
+        self.projection_at(p, best)
+    }
+
+    /// Segments `i0..i1`'s closest point to `p` where nearer than `best` (the first of equals).
+    fn scan_segments(&self, p: Vec2, i0: usize, i1: usize, best: &mut Nearest) {
+        for i in i0..i1 {
+            let (a, b) = (self.points[i], self.points[i + 1]);
+            let d = b - a;
+            let len = self.cumulative[i + 1] - self.cumulative[i];
+            let t = ((p - a).dot(d) / (len * len)).clamp(0.0, 1.0);
+            let d2 = (p - (a + d * t)).norm2();
+            if d2 < best.d2 {
+                *best = Nearest { d2, segment: i, t };
+            }
+        }
+    }
+
+    /// The projection of `p` at its nearest segment and fraction.
+    fn projection_at(&self, p: Vec2, best: Nearest) -> Projection {
+        let (best_i, best_t, best_d2) = (best.segment, best.t, best.d2);
         let (a, b) = (self.points[best_i], self.points[best_i + 1]);
         let d = b - a;
         let len = self.cumulative[best_i + 1] - self.cumulative[best_i];
@@ -135,6 +184,25 @@ impl Polyline {
             lateral: d.cross(p - a) / len,
             heading: d.y.atan2(d.x),
         }
+    }
+
+    /// [`Polyline::project`] from the chains' boxes alone.
+    fn project_by_chains(&self, p: Vec2) -> Projection {
+        let lower = |bb: &Aabb| box_lower_bound(bb, p);
+        // Start with the nearest box, then visit the others that could still hold a closer
+        // point, in order (ties go to the nearest box's segment, then the earliest).
+        let first = (0..self.chains.len())
+            .min_by(|&a, &b| lower(&self.chains[a].0).total_cmp(&lower(&self.chains[b].0)))
+            .unwrap_or(0);
+        let mut best = Nearest::default();
+        let (_, s0, e0) = self.chains[first];
+        self.scan_segments(p, s0 as usize, e0 as usize, &mut best);
+        for (k, (bb, s, e)) in self.chains.iter().enumerate() {
+            if k != first && lower(bb) <= best.d2 {
+                self.scan_segments(p, *s as usize, *e as usize, &mut best);
+            }
+        }
+        self.projection_at(p, best)
     }
 
     /// The point and heading at arc length `s`; beyond the ends it extends the end segments
@@ -204,4 +272,83 @@ pub(crate) fn densify(pts: &[Vec2], step: f64) -> Vec<Vec2> {
         out.push(*l);
     }
     out
+}
+
+/// The squared distance from `p` to box `bb`: a lower bound for anything inside.
+fn box_lower_bound(bb: &Aabb, p: Vec2) -> f64 {
+    let dx = (bb.min.x - p.x).max(p.x - bb.max.x).max(0.0);
+    let dy = (bb.min.y - p.y).max(p.y - bb.max.y).max(0.0);
+    dx * dx + dy * dy
+}
+
+/// The nearest segment found so far in a projection.
+#[derive(Debug, Clone, Copy)]
+struct Nearest {
+    /// Squared distance.
+    d2: f64,
+    segment: usize,
+    /// Fraction along the segment.
+    t: f64,
+}
+
+impl Default for Nearest {
+    fn default() -> Self {
+        Nearest {
+            d2: f64::INFINITY,
+            segment: 0,
+            t: 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn bits(p: Projection) -> [u64; 4] {
+        [p.s, p.distance, p.lateral, p.heading].map(f64::to_bits)
+    }
+
+    proptest! {
+        /// The groups' search is the chains' search, bit for bit: long random walks (many
+        /// groups) with sharp turns, and out-and-back routes whose legs are equally far from
+        /// points midway (ties between chains of different groups); queries anywhere around,
+        /// on vertices and midway between the legs.
+        #[test]
+        fn the_grouped_projection_is_the_chained_one(
+            turns in proptest::collection::vec((-1.5f64..1.5, 0.5f64..6.0), 70..400),
+            out_and_back in any::<bool>(),
+            queries in proptest::collection::vec((0u8..3, -1.0f64..1.0, -1.0f64..1.0), 32),
+        ) {
+            let (mut at, mut heading) = (Vec2::new(0.0, 0.0), 0.0);
+            let mut points = vec![at];
+            if out_and_back {
+                // Straight out along x, a turn, and straight back 8 m to the left.
+                let n = turns.len() / 2;
+                points = (0..=n).map(|i| Vec2::new(3.0 * i as f64, 0.0)).collect();
+                points.extend((0..=n).rev().map(|i| Vec2::new(3.0 * i as f64, 8.0)));
+            } else {
+                for &(turn, step) in &turns {
+                    heading += turn;
+                    at = at + Vec2::from_angle(heading) * step;
+                    points.push(at);
+                }
+            }
+            let line = Polyline::new(points).unwrap();
+            prop_assert!(line.groups.len() > 1);
+            let bb = Aabb::of(&line.points);
+            for (kind, u, v) in queries {
+                let p = match kind {
+                    0 => Vec2::new(
+                        bb.min.x - 20.0 + (u + 1.0) * 0.5 * (bb.max.x - bb.min.x + 40.0),
+                        bb.min.y - 20.0 + (v + 1.0) * 0.5 * (bb.max.y - bb.min.y + 40.0),
+                    ),
+                    1 => line.points[((u + 1.0) * 0.5 * (line.points.len() - 1) as f64) as usize],
+                    _ => Vec2::new((u + 1.0) * 0.5 * (bb.max.x - bb.min.x) + bb.min.x, 4.0),
+                };
+                prop_assert_eq!(bits(line.project(p)), bits(line.project_by_chains(p)), "p = {:?}", p);
+            }
+        }
+    }
 }
