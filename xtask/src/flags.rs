@@ -220,7 +220,9 @@ pub enum Cmd {
         /// seeds) 4 raised navhard's own-search ρ (0.458 ± 0.006 against 0.429 ± 0.017) and
         /// left navtest's level (0.478 ± 0.003 against 0.473 ± 0.007), but raised the top-1
         /// regret on both (10.4 / 6.1 against 8.8 / 5.0) and lowered navtest's TOAD gain (7.3
-        /// against 8.0), so it is off (0, the committed recipe).
+        /// against 8.0); 2 did the same (navhard ρ 0.459 ± 0.022, regret 10.4 / 5.5, navhard's
+        /// gain up, 8.2 ± 0.4 against 7.2 ± 0.3, navtest's down, 7.0 ± 0.4 against 8.0 ± 0.7),
+        /// so it is off (0, the committed recipe).
         #[arg(long, default_value_t = 0)]
         closing_negatives: usize,
         /// An experiment on the recipe (choose it on validation scenes): the rounds, their search
