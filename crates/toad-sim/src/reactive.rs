@@ -356,11 +356,9 @@ pub(crate) struct ReactiveBaseline {
     /// Per reactive agent and step: the index (in the step's bodies, the ego's slot 0 unused)
     /// and gap of the nearest leader, `None` and ∞ when there was none.
     leader: Vec<Vec<(Option<usize>, f64)>>,
-    /// Per reactive agent and step, its heading as a unit vector (every re-simulation that
-    /// keeps to the baseline would compute it again).
-    forward: Vec<Vec<Vec2>>,
-    /// Per step, every agent's box as the baseline has it, after an unused ego slot: a
-    /// re-simulation copies them and replaces only the ego's and the deviated agents'.
+    /// Per step, every agent's box as the baseline has it (its heading's unit vector
+    /// included), after an unused ego slot: a re-simulation copies them and replaces only the
+    /// ego's and the deviated agents'.
     bodies: Vec<Vec<Body>>,
 }
 
@@ -382,11 +380,6 @@ impl ReactiveBaseline {
             &mut scratch,
             &mut base.states,
         );
-        base.forward = base
-            .states
-            .iter()
-            .map(|states| states.iter().map(|s| Vec2::from_angle(s.heading)).collect())
-            .collect();
         let mut slot = vec![None; agents.len()];
         for (r, p) in paths.iter().enumerate() {
             slot[p.agent] = Some(r);
@@ -394,9 +387,12 @@ impl ReactiveBaseline {
         base.bodies = (0..AGENT_STEPS - 1)
             .map(|k| {
                 let mut bodies = vec![Body::NONE];
-                bodies.extend(agents.iter().zip(&slot).map(|(a, slot)| match slot {
-                    Some(r) => agent_body(a, base.states[*r][k], base.forward[*r][k]),
-                    None => agent_body(a, a.states[k], Vec2::from_angle(a.states[k].heading)),
+                bodies.extend(agents.iter().zip(&slot).map(|(a, slot)| {
+                    let s = match slot {
+                        Some(r) => base.states[*r][k],
+                        None => a.states[k],
+                    };
+                    agent_body(a, s, Vec2::from_angle(s.heading))
                 }));
                 bodies
             })

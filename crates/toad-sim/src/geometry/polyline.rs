@@ -82,14 +82,9 @@ impl Polyline {
             .step_by(GROUP)
             .map(|first| {
                 let end = (first + GROUP).min(chains.len());
-                let mut bb = chains[first].0;
-                for (c, _, _) in &chains[first + 1..end] {
-                    bb.min.x = bb.min.x.min(c.min.x);
-                    bb.min.y = bb.min.y.min(c.min.y);
-                    bb.max.x = bb.max.x.max(c.max.x);
-                    bb.max.y = bb.max.y.max(c.max.y);
-                }
-                (bb, first as u32, end as u32)
+                // The box of the chains' points: the same minima and maxima as theirs.
+                let (from, to) = (chains[first].1 as usize, chains[end - 1].2 as usize);
+                (Aabb::of(&points[from..=to]), first as u32, end as u32)
             })
             .collect();
         Ok(Self {
