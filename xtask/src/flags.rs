@@ -230,6 +230,12 @@ pub enum Cmd {
         /// round-0 sets already exported with the same settings are reused.
         #[arg(long, value_name = "NAME")]
         experiment: Option<String>,
+        /// With --experiment and --only generalising: start from experiment NAME's round-0
+        /// ensemble (its files are copied, its validation report kept) instead of training
+        /// round 0 again, so that variations of the later rounds cost only those rounds. NAME
+        /// must have been run with the same round-0 settings and member count.
+        #[arg(long, value_name = "NAME", requires = "experiment")]
+        round0_from: Option<String>,
         /// Base seed of the members' initialisation and batches (train.py's own by default):
         /// experiments repeat a recipe over seeds to tell its effect from the seed's.
         #[arg(long)]

@@ -131,6 +131,7 @@ fn dispatch(root: &Path, command: Cmd) -> Result<()> {
             only,
             closing_negatives,
             experiment,
+            round0_from,
             seed,
         } => scorers::train(
             &root,
@@ -148,6 +149,7 @@ fn dispatch(root: &Path, command: Cmd) -> Result<()> {
                 only,
                 closing_negatives,
                 experiment,
+                round0_from,
                 seed,
             },
         ),

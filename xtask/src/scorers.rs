@@ -72,6 +72,8 @@ pub struct Recipe {
     /// An experiment on the recipe: its rounds, search data and validation reports go to
     /// target/experiments/NAME and nothing is published.
     pub experiment: Option<String>,
+    /// Another experiment whose round-0 generalising ensemble this one starts from.
+    pub round0_from: Option<String>,
     /// The members' base seed, when not train.py's.
     pub seed: Option<u64>,
 }
@@ -274,7 +276,24 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
         } else {
             0
         };
+        let reused_round0 = match (&recipe.round0_from, kind) {
+            (Some(from), "generalising") => {
+                copy_round_zero(
+                    &root.join("target/experiments").join(from),
+                    &work,
+                    recipe.members,
+                )?;
+                true
+            }
+            (Some(_), _) => anyhow::bail!(
+                "--round0-from applies to the generalising scorer only: add --only generalising"
+            ),
+            (None, _) => false,
+        };
         for round in 0..=rounds {
+            if round == 0 && reused_round0 {
+                continue;
+            }
             if round > 0 {
                 // Search in the loop with the previous round's ensemble: label what it visits.
                 let stem = work.join(format!("search.r{round}"));
@@ -376,6 +395,31 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
     Ok(())
 }
 
+/// Copies the round-0 generalising ensemble of the experiment in `from` (module, normaliser,
+/// members' states, record and validation report) into `work`.
+fn copy_round_zero(from: &Path, work: &Path, members: usize) -> Result<()> {
+    let mut files: Vec<String> = ["pt", "norm.pt", "json", "report.json"]
+        .iter()
+        .map(|ext| format!("generalising.r0.{ext}"))
+        .collect();
+    files.extend((0..members).map(|m| format!("generalising.r0.m{m}.state")));
+    for name in &files {
+        let source = from.join(name);
+        if !source.is_file() {
+            anyhow::bail!(
+                "--round0-from: {} is missing; run that experiment's round 0 with --members \
+                 {members} first",
+                source.display()
+            );
+        }
+    }
+    for name in &files {
+        std::fs::copy(from.join(name), work.join(name))?;
+    }
+    eprintln!("train-scorers: round 0 from {}", from.display());
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -427,5 +471,44 @@ mod tests {
         export(&other, 2);
         assert_eq!(exports.get(), 4, "a record without its set: exported again");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// `--round0-from` copies every file round 1 reads (the members' states among them) and
+    /// refuses, naming the file, an experiment that lacks one (e.g. run with fewer members).
+    #[test]
+    fn round_zero_is_copied_whole_or_refused() {
+        let root = std::env::temp_dir().join(format!("toad-round0-{}", std::process::id()));
+        let (from, work) = (root.join("from"), root.join("work"));
+        std::fs::create_dir_all(&from).unwrap();
+        std::fs::create_dir_all(&work).unwrap();
+        for name in [
+            "pt",
+            "norm.pt",
+            "json",
+            "report.json",
+            "m0.state",
+            "m1.state",
+        ] {
+            std::fs::write(from.join(format!("generalising.r0.{name}")), name).unwrap();
+        }
+        copy_round_zero(&from, &work, 2).unwrap();
+        for name in [
+            "pt",
+            "norm.pt",
+            "json",
+            "report.json",
+            "m0.state",
+            "m1.state",
+        ] {
+            let copied = std::fs::read_to_string(work.join(format!("generalising.r0.{name}")));
+            assert_eq!(copied.unwrap(), name);
+        }
+        let err = copy_round_zero(&from, &root.join("other"), 3).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("generalising.r0.m2.state is missing"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&root).unwrap();
     }
 }
