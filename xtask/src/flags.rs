@@ -174,13 +174,25 @@ pub enum Cmd {
         /// Round-0 training steps per member (batches of 16 scenes × 64 trajectories).
         #[arg(long, default_value_t = 3000)]
         steps: usize,
-        /// Rounds of search in the loop (generalising scorer). One: on validation scenes the
-        /// first round cut the own-search top-1 regret and every head's Brier score while ρ
-        /// stayed level, and a round costs about 25 minutes on 2 cores, which a second round
-        /// would take past the 90-minute budget for both scorers.
+        /// Rounds of search in the loop (generalising scorer). One (the committed scorers): on
+        /// validation scenes the first round cut the own-search top-1 regret and every head's
+        /// Brier score while ρ stayed level, and a round costs about 25 minutes on 2 cores. A
+        /// second round was measured later (2 members, round 0 of 3000 steps, 2 seeds, from the
+        /// same round-0 ensembles via --round0-from; own-search figures on 250 val scenes per
+        /// split, round 1 → round 2): navtest's ρ 0.481 ± 0.013 → 0.500 ± 0.015, regret 3.82 →
+        /// 2.64 and TOAD gain 8.48 → 9.47, up on both seeds; navhard's ρ level (0.469 → 0.469),
+        /// regret 6.39 → 5.90, gain 10.50 ± 0.68 → 9.60 ± 0.89 (one seed up, one down).
+        /// It is the candidate for the next retrain, but not yet the default: with the
+        /// committed four members a round's search of 2000 scenes per split alone took 13.0
+        /// minutes (AMD EPYC, 2 cores), so a second round (with its fine-tuning and report,
+        /// about 22 minutes) would put both scorers at about 90 minutes, the budget's edge.
         #[arg(long, default_value_t = 1)]
         rounds: usize,
-        /// Training scenes per split searched per round.
+        /// Training scenes per split searched per round. On validation scenes (as for
+        /// --rounds, 2 seeds) one round of 4000 against 2000 lowered navhard's own-search ρ
+        /// (0.451 ± 0.008 against 0.469 ± 0.003) and TOAD gain (8.97 against 10.50), left
+        /// navtest's level (ρ 0.483 against 0.481) and cut the regret on both: the same search
+        /// budget spent on a second round did better, so 2000 stays.
         #[arg(long, default_value_t = 2000)]
         search_scenes: usize,
         /// Fine-tuning steps per member per round.
