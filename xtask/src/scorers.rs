@@ -481,25 +481,20 @@ mod tests {
         let (from, work) = (root.join("from"), root.join("work"));
         std::fs::create_dir_all(&from).unwrap();
         std::fs::create_dir_all(&work).unwrap();
-        for name in [
+        // Round 0 of a two-member run.
+        let files = [
             "pt",
             "norm.pt",
             "json",
             "report.json",
             "m0.state",
             "m1.state",
-        ] {
+        ];
+        for name in files {
             std::fs::write(from.join(format!("generalising.r0.{name}")), name).unwrap();
         }
         copy_round_zero(&from, &work, 2).unwrap();
-        for name in [
-            "pt",
-            "norm.pt",
-            "json",
-            "report.json",
-            "m0.state",
-            "m1.state",
-        ] {
+        for name in files {
             let copied = std::fs::read_to_string(work.join(format!("generalising.r0.{name}")));
             assert_eq!(copied.unwrap(), name);
         }
