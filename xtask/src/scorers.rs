@@ -220,6 +220,11 @@ fn strings(items: &[&str]) -> Vec<String> {
 /// Exports the data, trains both scorers round by round, and publishes them.
 pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
     let start = Instant::now();
+    if recipe.round0_from.is_some() && recipe.only.as_deref() != Some("generalising") {
+        anyhow::bail!(
+            "--round0-from applies to the generalising scorer only: add --only generalising"
+        );
+    }
     let data = root.join("target/learned-data");
     let work = match &recipe.experiment {
         Some(name) => root.join("target/experiments").join(name),
@@ -276,24 +281,17 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
         } else {
             0
         };
-        let reused_round0 = match (&recipe.round0_from, kind) {
-            (Some(from), "generalising") => {
-                copy_round_zero(
-                    &root.join("target/experiments").join(from),
-                    &work,
-                    recipe.members,
-                )?;
-                true
+        // With --round0-from (checked above to be the generalising scorer's alone) round 0 is
+        // copied, not trained.
+        let first_round = match &recipe.round0_from {
+            Some(from) => {
+                let from = root.join("target/experiments").join(from);
+                copy_round_zero(&from, &work, recipe.members)?;
+                1
             }
-            (Some(_), _) => anyhow::bail!(
-                "--round0-from applies to the generalising scorer only: add --only generalising"
-            ),
-            (None, _) => false,
+            None => 0,
         };
-        for round in 0..=rounds {
-            if round == 0 && reused_round0 {
-                continue;
-            }
+        for round in first_round..=rounds {
             if round > 0 {
                 // Search in the loop with the previous round's ensemble: label what it visits.
                 let stem = work.join(format!("search.r{round}"));
