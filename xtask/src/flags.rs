@@ -58,7 +58,7 @@ pub enum Cmd {
     /// each with its defaults: with --retrain first `train-scorers`, then `ablate` (and its
     /// closed-loop table), `scorers`, `inverse`, `vocabulary-settings` and `two-stage`. What a
     /// change to the scorers or the metric must be followed by, so that no page is left from an
-    /// older run; about 75 minutes on 2 cores, plus about 75 with --retrain. Stops at the first
+    /// older run; about 60 minutes on 2 cores, plus about 100 with --retrain. Stops at the first
     /// failure.
     Regenerate {
         /// Retrain both learned scorers first (`cargo xtask train-scorers` with its defaults).
@@ -160,7 +160,7 @@ pub enum Cmd {
     /// sets, then rounds of search in the loop for the generalising scorer (TOAD with the current
     /// scorer on training scenes, its samples labelled and added), a validation report of every
     /// round's own-search figures, and the final ensembles with goldens and manifest. Writes
-    /// target/learned-data, target/learned-work and fixtures/learned; about an hour on 2 cores.
+    /// target/learned-data, target/learned-work and fixtures/learned; about 100 minutes on 2 cores.
     TrainScorers {
         /// Training scenes per split (train subsets) of the round-0 sets.
         #[arg(long, default_value_t = 5000)]
@@ -174,19 +174,17 @@ pub enum Cmd {
         /// Round-0 training steps per member (batches of 16 scenes × 64 trajectories).
         #[arg(long, default_value_t = 3000)]
         steps: usize,
-        /// Rounds of search in the loop (generalising scorer). One (the committed scorers): on
-        /// validation scenes the first round cut the own-search top-1 regret and every head's
-        /// Brier score while ρ stayed level, and a round costs about 25 minutes on 2 cores. A
-        /// second round was measured later (2 members, round 0 of 3000 steps, 2 seeds, from the
-        /// same round-0 ensembles via --round0-from; own-search figures on 250 val scenes per
-        /// split, round 1 → round 2): navtest's ρ 0.481 ± 0.013 → 0.500 ± 0.015, regret 3.82 →
-        /// 2.64 and TOAD gain 8.48 → 9.47, up on both seeds; navhard's ρ level (0.469 → 0.469),
-        /// regret 6.39 → 5.90, gain 10.50 ± 0.68 → 9.60 ± 0.89 (one seed up, one down).
-        /// It is the candidate for the next retrain, but not yet the default: with the
-        /// committed four members a round's search of 2000 scenes per split alone took 13.0
-        /// minutes (AMD EPYC, 2 cores), so a second round (with its fine-tuning and report,
-        /// about 22 minutes) would put both scorers at about 90 minutes, the budget's edge.
-        #[arg(long, default_value_t = 1)]
+        /// Rounds of search in the loop (generalising scorer). Two, chosen on validation scenes:
+        /// the first round cut the own-search top-1 regret and every head's Brier score while ρ
+        /// stayed level; a second one (measured with 2 members, round 0 of 3000 steps, 2 seeds,
+        /// from the same round-0 ensembles via --round0-from; own-search figures on 250 val
+        /// scenes per split, round 1 → round 2) raised navtest's ρ 0.481 ± 0.013 → 0.500 ±
+        /// 0.015, cut its regret 3.82 → 2.64 and raised its TOAD gain 8.48 → 9.47, up on both
+        /// seeds; on navhard ρ stayed level (0.469 → 0.469), the regret fell 6.39 → 5.90 and the
+        /// gain moved 10.50 ± 0.68 → 9.60 ± 0.89 (one seed up, one down). With four members on
+        /// 2 cores (AMD EPYC) the second round took 28.6 minutes (search of 2000 scenes per
+        /// split, fine-tuning, report) and both scorers 96.8 (76.7 + 20.1; docs/scorers.md).
+        #[arg(long, default_value_t = 2)]
         rounds: usize,
         /// Training scenes per split searched per round. On validation scenes (as for
         /// --rounds, 2 seeds) one round of 4000 against 2000 lowered navhard's own-search ρ
