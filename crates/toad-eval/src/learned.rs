@@ -265,6 +265,50 @@ impl<S: Scorer> Scorer for Recording<S> {
     }
 }
 
+/// One value per rayon worker, made on that worker's first use and kept for the run: what a
+/// scorer needs when loading it costs more than the work it does per item.
+#[derive(Debug)]
+pub struct PerWorker<T> {
+    slots: Vec<Mutex<Option<T>>>,
+}
+
+impl<T> Default for PerWorker<T> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<T> PerWorker<T> {
+    /// One empty slot per worker of the current rayon pool.
+    pub fn new() -> Self {
+        Self {
+            slots: (0..rayon::current_num_threads().max(1))
+                .map(|_| Mutex::new(None))
+                .collect(),
+        }
+    }
+
+    /// Runs `f` with the calling worker's value, made by `make` if this worker has none yet (a
+    /// failed `make` leaves the slot empty and is returned). `f` must not wait on other rayon
+    /// work: a worker that waits may be handed another item, which would need the slot it holds.
+    pub fn with<R>(
+        &self,
+        make: impl FnOnce() -> Result<T>,
+        f: impl FnOnce(&mut T) -> R,
+    ) -> Result<R> {
+        let slot = rayon::current_thread_index().unwrap_or(0) % self.slots.len();
+        // A worker only ever takes its own slot, so the lock is never contended; a poisoned one
+        // (a panic mid-call) still holds a valid value.
+        let mut guard = self.slots[slot]
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if guard.is_none() {
+            *guard = Some(make()?);
+        }
+        Ok(f(guard.as_mut().expect("made above")))
+    }
+}
+
 /// The learned scorers for every worker thread, each loaded on its first use (loading a module and its
 /// dry run cost far more than a scoring call, so an experiment loads each once per thread).
 #[derive(Debug)]
@@ -272,7 +316,7 @@ pub struct ScorerPool {
     root: PathBuf,
     weights: [f32; 6],
     perception_seed: u64,
-    slots: Vec<Mutex<[Option<SceneScorer>; 3]>>,
+    slots: PerWorker<[Option<SceneScorer>; 3]>,
 }
 
 impl ScorerPool {
@@ -282,25 +326,25 @@ impl ScorerPool {
             root: root.to_path_buf(),
             weights: *weights,
             perception_seed,
-            slots: (0..rayon::current_num_threads().max(1))
-                .map(|_| Mutex::new([None, None, None]))
-                .collect(),
+            slots: PerWorker::new(),
         })
     }
 
     /// Runs `f` with the calling worker's scorer `which`.
     pub fn with<T>(&self, which: Learned, f: impl FnOnce(&mut SceneScorer) -> T) -> Result<T> {
-        let slot = rayon::current_thread_index().unwrap_or(0) % self.slots.len();
-        // A worker only ever takes its own slot, so the lock is never contended; a poisoned one
-        // (a panic mid-call) still holds valid scorers.
-        let mut guard = self.slots[slot]
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let slot = &mut guard[which as usize];
-        if slot.is_none() {
-            *slot = Some(which.load(&self.root, &self.weights, self.perception_seed)?);
-        }
-        Ok(f(slot.as_mut().expect("loaded above")))
+        self.slots
+            .with(
+                || Ok([None, None, None]),
+                |scorers| -> Result<T> {
+                    let slot = &mut scorers[which as usize];
+                    if slot.is_none() {
+                        *slot =
+                            Some(which.load(&self.root, &self.weights, self.perception_seed)?);
+                    }
+                    Ok(f(slot.as_mut().expect("loaded above")))
+                },
+            )
+            .and_then(|r| r)
     }
 }
 

@@ -29,8 +29,8 @@ pub use ablate::{
     vocabulary_settings, write_csv, write_jsonl,
 };
 pub use learned::{
-    Learned, LearnedRanker, PooledRanker, Recording, SceneScorer, ScorerPool, TRAINED_SET_SIZE,
-    WEIGHTS_V1, WEIGHTS_V2,
+    Learned, LearnedRanker, PerWorker, PooledRanker, Recording, SceneScorer, ScorerPool,
+    TRAINED_SET_SIZE, WEIGHTS_V1, WEIGHTS_V2,
 };
 pub use quality::report as scorer_report;
 pub use search_data::{ROWS_PER_SCENE, SearchData, search_data, split_path};

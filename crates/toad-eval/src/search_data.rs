@@ -28,7 +28,7 @@ use toad_sim::{
 
 use crate::ablate::frame_problem;
 use crate::ablate::{IMITATION_PROPOSALS, metric_of};
-use crate::learned::{Recording, SceneScorer};
+use crate::learned::{PerWorker, Recording, SceneScorer};
 use crate::quality::{SceneQuality, evaluate_set, summarise};
 use crate::reward_quality::mean_se;
 
@@ -245,38 +245,43 @@ fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Re
         .map(SceneEval::new)
         .collect::<Result<Vec<_>, _>>()?;
     let evaluate = cfg.report.is_some();
+    // One scorer per worker for the whole split: loading a module, its dry run and the JIT's
+    // first calls cost more than a scene's search.
+    let scorers = PerWorker::new();
+    let load = || SceneScorer::load(&cfg.module, None, weights, cfg.perception_seed);
     let per_scene = scenes
         .par_iter()
         .enumerate()
-        .map_init(
-            || SceneScorer::load(&cfg.module, None, weights, cfg.perception_seed),
-            |scorer, (i, scene)| -> Result<(SceneRows, Option<(SceneQuality, SceneGain)>)> {
-                let scorer = scorer.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
-                let start = proposals_for(i, scorer, scene, vocabulary, cfg.planner_seed)?;
-                let iterations = if planner_of(i) == "vocabulary" { 10 } else { 5 };
-                let searched = search(scorer, scene, &start.proposals, iterations)?;
-                let rows = pick_rows(&searched, &start.vocabulary_top, scene.id.seed ^ 0x5EA4);
-                let labelled = SceneRows::label(scene, cfg.perception_seed, &rows)?;
-                let eval = if evaluate {
-                    let poses: Vec<Pose> = searched
-                        .samples
-                        .iter()
-                        .flat_map(|t| t.poses().iter().copied())
-                        .collect();
-                    let quality = evaluate_set(scorer, scene, &poses, metric)?;
-                    let base = &start.proposals.trajectories[start.proposals.base];
-                    let gain = SceneGain {
-                        planner: planner_of(i),
-                        base: metric.of(&scene.score(base)?),
-                        result: metric.of(&scene.score(&searched.result)?),
+        .map(|(i, scene)| {
+            scorers.with(
+                load,
+                |scorer| -> Result<(SceneRows, Option<(SceneQuality, SceneGain)>)> {
+                    let start = proposals_for(i, scorer, scene, vocabulary, cfg.planner_seed)?;
+                    let iterations = if planner_of(i) == "vocabulary" { 10 } else { 5 };
+                    let searched = search(scorer, scene, &start.proposals, iterations)?;
+                    let rows = pick_rows(&searched, &start.vocabulary_top, scene.id.seed ^ 0x5EA4);
+                    let labelled = SceneRows::label(scene, cfg.perception_seed, &rows)?;
+                    let eval = if evaluate {
+                        let poses: Vec<Pose> = searched
+                            .samples
+                            .iter()
+                            .flat_map(|t| t.poses().iter().copied())
+                            .collect();
+                        let quality = evaluate_set(scorer, scene, &poses, metric)?;
+                        let base = &start.proposals.trajectories[start.proposals.base];
+                        let gain = SceneGain {
+                            planner: planner_of(i),
+                            base: metric.of(&scene.score(base)?),
+                            result: metric.of(&scene.score(&searched.result)?),
+                        };
+                        Some((quality, gain))
+                    } else {
+                        None
                     };
-                    Some((quality, gain))
-                } else {
-                    None
-                };
-                Ok((labelled, eval))
-            },
-        )
+                    Ok((labelled, eval))
+                },
+            )?
+        })
         .collect::<Result<Vec<_>>>()?;
     let (rows, evals): (Vec<_>, Vec<_>) = per_scene.into_iter().unzip();
     Ok((rows, evals.into_iter().flatten().collect()))
@@ -284,6 +289,9 @@ fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Re
 
 /// Runs the searches, writes the rows and the report.
 pub fn search_data(cfg: &SearchData) -> Result<()> {
+    // Every worker's scorer meets a handful of batch shapes a few hundred times each: profiling
+    // them costs time and changes no score (see `set_jit_profiling`).
+    toad_scorer_torch::set_jit_profiling(false)?;
     let vocabulary = Arc::new(Vocabulary::standard()?);
     let mut report = serde_json::Map::new();
     report.insert("module".into(), cfg.module.display().to_string().into());

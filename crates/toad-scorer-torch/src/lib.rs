@@ -55,7 +55,7 @@ mod select;
 pub use error::TorchScorerError;
 pub use scorer::{
     LoadOptions, MAX_MEMBERS, MAX_POSES, ScoreStats, TorchFeatures, TorchScorer,
-    set_intra_op_threads,
+    set_intra_op_threads, set_jit_profiling,
 };
 pub use select::{SelectOptions, Selection, Variant, VariantReport, select_fastest};
 /// The tch version this crate is built on, for making observation tensors.

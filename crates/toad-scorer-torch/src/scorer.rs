@@ -246,3 +246,17 @@ pub fn set_intra_op_threads(threads: usize) -> Result<(), Error> {
     tch::set_num_threads(threads as i32);
     Ok(())
 }
+
+/// Turns libtorch's profiling TorchScript executor on (libtorch's default) or off
+/// (process-wide).
+///
+/// With profiling, each loaded module profiles its first calls for every new input shape and
+/// re-optimises its graph for them: a fixed cost per module and shape, which buys nothing on
+/// CPU and, where modules are loaded often (one per worker and batch of scenes), costs more than
+/// the scoring calls. Without it, a module runs the graph it was loaded with.
+/// On CPU libtorch fuses no kernels by default, so both run the same operators and the scores
+/// are the same to the bit (tests/executor.rs checks this on the learned scorer).
+pub fn set_jit_profiling(enabled: bool) -> Result<(), Error> {
+    tch::jit::f_set_profiling_mode(enabled)
+        .map_err(|e| Error::Setting(format!("setting the TorchScript profiling mode: {e}")))
+}
