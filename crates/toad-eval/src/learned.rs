@@ -294,7 +294,7 @@ impl<T> PerWorker<T> {
     pub fn with<R>(
         &self,
         make: impl FnOnce() -> Result<T>,
-        f: impl FnOnce(&mut T) -> R,
+        f: impl FnOnce(&mut T) -> Result<R>,
     ) -> Result<R> {
         let slot = rayon::current_thread_index().unwrap_or(0) % self.slots.len();
         // A worker only ever takes its own slot, so the lock is never contended; a poisoned one
@@ -305,7 +305,7 @@ impl<T> PerWorker<T> {
         if guard.is_none() {
             *guard = Some(make()?);
         }
-        Ok(f(guard.as_mut().expect("made above")))
+        f(guard.as_mut().expect("made above"))
     }
 }
 
@@ -316,7 +316,8 @@ pub struct ScorerPool {
     root: PathBuf,
     weights: [f32; 6],
     perception_seed: u64,
-    slots: PerWorker<[Option<SceneScorer>; 3]>,
+    /// One pool of workers' scorers per [`Learned`] scorer.
+    slots: [PerWorker<SceneScorer>; 3],
 }
 
 impl ScorerPool {
@@ -326,25 +327,16 @@ impl ScorerPool {
             root: root.to_path_buf(),
             weights: *weights,
             perception_seed,
-            slots: PerWorker::new(),
+            slots: [PerWorker::new(), PerWorker::new(), PerWorker::new()],
         })
     }
 
     /// Runs `f` with the calling worker's scorer `which`.
     pub fn with<T>(&self, which: Learned, f: impl FnOnce(&mut SceneScorer) -> T) -> Result<T> {
-        self.slots
-            .with(
-                || Ok([None, None, None]),
-                |scorers| -> Result<T> {
-                    let slot = &mut scorers[which as usize];
-                    if slot.is_none() {
-                        *slot =
-                            Some(which.load(&self.root, &self.weights, self.perception_seed)?);
-                    }
-                    Ok(f(slot.as_mut().expect("loaded above")))
-                },
-            )
-            .and_then(|r| r)
+        self.slots[which as usize].with(
+            || which.load(&self.root, &self.weights, self.perception_seed),
+            |scorer| Ok(f(scorer)),
+        )
     }
 }
 

@@ -280,7 +280,7 @@ fn run_split(cfg: &SearchData, split: Split, vocabulary: &Arc<Vocabulary>) -> Re
                     };
                     Ok((labelled, eval))
                 },
-            )?
+            )
         })
         .collect::<Result<Vec<_>>>()?;
     let (rows, evals): (Vec<_>, Vec<_>) = per_scene.into_iter().unzip();

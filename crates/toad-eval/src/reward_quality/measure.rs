@@ -1,10 +1,9 @@
 //! The measurement loop: each reward's own search on each scene from both planners'
 //! proposals, the per-scene outcomes (ρ, error s.d., gain) and their summaries per planner.
 
-use std::sync::Mutex;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use rayon::prelude::*;
 use toad::{Choice, Pose, Scorer, ToadConfig, Trajectory, WarmStart};
 use toad_sim::{
@@ -15,7 +14,7 @@ use toad_sim::{
 use super::{DynSceneScorer, PlannerKind, QualityConfig, RewardClass, RewardSource};
 use crate::ablate::{IMITATION_PROPOSALS, PLANNER_SEED, metric_of};
 use crate::ablate::{frame_problem, timed_search};
-use crate::learned::Recording;
+use crate::learned::{PerWorker, Recording};
 use crate::predicted::{Motion, PredictedOracle};
 use crate::synthetic::SyntheticFeatures;
 use toad_reward::spearman;
@@ -197,17 +196,11 @@ pub(crate) fn search_frame(
 
 /// One scorer per rayon worker, made on first use (a TorchScript module costs far more to load
 /// than to call, so each worker loads it once per split).
-pub(crate) struct PerThread {
-    slots: Vec<Mutex<Option<Box<DynSceneScorer>>>>,
-}
+pub(crate) struct PerThread(PerWorker<Box<DynSceneScorer>>);
 
 impl PerThread {
     pub(crate) fn new() -> Self {
-        Self {
-            slots: (0..rayon::current_num_threads().max(1))
-                .map(|_| Mutex::new(None))
-                .collect(),
-        }
+        Self(PerWorker::new())
     }
 
     pub(crate) fn with<T>(
@@ -215,19 +208,7 @@ impl PerThread {
         make: impl FnOnce() -> Result<Box<DynSceneScorer>>,
         f: impl FnOnce(&mut DynSceneScorer) -> Result<T>,
     ) -> Result<T> {
-        let slot = rayon::current_thread_index().unwrap_or(0) % self.slots.len();
-        // A worker only takes its own slot; a poisoned lock (a panic mid-call) still holds a
-        // usable scorer.
-        let mut guard = self.slots[slot]
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        if guard.is_none() {
-            *guard = Some(make()?);
-        }
-        match guard.as_deref_mut() {
-            Some(scorer) => f(scorer),
-            None => bail!("no scorer in this worker's slot"),
-        }
+        self.0.with(make, |scorer| f(scorer.as_mut()))
     }
 }
 
