@@ -193,6 +193,12 @@ pub enum Cmd {
         /// budget spent on a second round did better, so 2000 stays.
         #[arg(long, default_value_t = 2000)]
         search_scenes: usize,
+        /// Validation scenes per split of the reports of the rounds before the last (the
+        /// last round's, and every report of an --experiment, use --val-scenes): they are the
+        /// rounds' diagnostics, not the published scorer's figures nor how a recipe is chosen,
+        /// and half the scenes keep the whole run inside its 90-minute budget on 2 cores.
+        #[arg(long, default_value_t = 125)]
+        round_report_scenes: usize,
         /// Fine-tuning steps per member per round.
         #[arg(long, default_value_t = 1000)]
         round_steps: usize,

@@ -56,6 +56,9 @@ pub struct Recipe {
     pub rounds: usize,
     /// Train scenes per split searched in each round.
     pub search_scenes: usize,
+    /// Validation scenes per split of the reports before the last round's (experiments use
+    /// `val_scenes` for every report).
+    pub round_report_scenes: usize,
     /// Fine-tuning steps per round.
     pub round_steps: usize,
     /// Weight of the pairwise ranking term next to the BCEs (0: none).
@@ -346,6 +349,11 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
             args.extend(["--steps".into(), steps.to_string()]);
             train_py(root, &python, &args)?;
             // How the round's scorer judges its own search's samples on validation scenes.
+            let report_scenes = if round == rounds || recipe.experiment.is_some() {
+                recipe.val_scenes
+            } else {
+                recipe.round_report_scenes
+            };
             let mut report = vec![
                 "--module".to_string(),
                 work.join(format!("{kind}.r{round}.pt"))
@@ -354,7 +362,7 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
                 "--subset".into(),
                 "val".into(),
                 "--scenes".into(),
-                recipe.val_scenes.to_string(),
+                report_scenes.to_string(),
                 "--report".into(),
                 work.join(format!("{kind}.r{round}.report.json"))
                     .display()
@@ -384,6 +392,13 @@ pub fn train(root: &Path, recipe: &Recipe) -> Result<()> {
             "--total-seconds".into(),
             format!("{:.0}", kind_start.elapsed().as_secs_f64()),
         ]);
+        if recipe.only.is_none() && Some(&kind) == kinds.last() {
+            // The whole run so far (exports, every scorer): what the time budget is about.
+            args.extend([
+                "--run-seconds".into(),
+                format!("{:.0}", start.elapsed().as_secs_f64()),
+            ]);
+        }
         train_py(root, &python, &args)?;
     }
     eprintln!(

@@ -473,7 +473,8 @@ fn training_section(root: &Path, out: &mut String) -> Result<()> {
     writeln!(out, "## Training (from fixtures/learned/manifest.json)\n")?;
     writeln!(
         out,
-        "Command: `{}` (observation layout `{}`). Architecture: {}. Training: {}. Heads learn {} \
+        "Command: `{}` (observation layout `{}`). Architecture: {}. Training (every round; its steps \
+         in the table): {}. Heads learn {} \
          (v1-style TTC and EP, as DrivoR's targets). Round 0 trains every member from scratch on \
          the exported sets; each later round (generalising scorer only) adds the samples TOAD \
          visited with the previous round's scorer on training scenes, labelled with the true \
@@ -535,8 +536,9 @@ fn training_section(root: &Path, out: &mut String) -> Result<()> {
                     .collect();
                 writeln!(
                     searched,
-                    "| {} | {round} | {split:?} | {:.3} | {:.1} | {} |",
+                    "| {} | {round} | {split:?} | {} | {:.3} | {:.1} | {} |",
                     which.label(),
+                    r["scenes_in_rho"],
                     r["spearman"].as_f64().unwrap_or(f64::NAN),
                     r["top1_regret"].as_f64().unwrap_or(f64::NAN),
                     brier.join(" | ")
@@ -552,18 +554,29 @@ fn training_section(root: &Path, out: &mut String) -> Result<()> {
             )?;
         }
     }
+    if let Some(run) = m["run"].as_object() {
+        writeln!(
+            out,
+            "| both scorers | the whole `cargo xtask train-scorers` (the sets' export, every \
+             round, publishing) on {}, {} cores | | | {:.1} min | | |",
+            run["cpu"].as_str().unwrap_or("?"),
+            run["cores"],
+            run["seconds"].as_f64().unwrap_or(f64::NAN) / 60.0
+        )?;
+    }
     writeln!(
         out,
         "\nEach round's scorer judged on its own search's samples, on **validation** scenes \
          (the recipe, its sizes and its round count were chosen on these; `toad-eval search-data \
          --subset val`): Spearman's ρ with the true metric, top-1 regret and the Brier score of \
-         each head (×100).\n"
+         each head (×100). The rounds before the last are judged on fewer scenes \
+         (`--round-report-scenes`), as diagnostics.\n"
     )?;
     writeln!(
         out,
-        "| scorer | round | split | ρ | top-1 regret | Brier NC | DAC | TTC | EP | C |"
+        "| scorer | round | split | scenes (in ρ) | ρ | top-1 regret | Brier NC | DAC | TTC | EP | C |"
     )?;
-    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|")?;
     out.push_str(&searched);
     writeln!(out)?;
     Ok(())

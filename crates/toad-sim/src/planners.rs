@@ -5,6 +5,7 @@ use std::sync::Arc;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
 use toad_kin::{Control, Horizon, KinematicModel, Pose, Trajectory};
 use toad_reward::{RewardError, Scorer, TrajectoryBatch};
 
@@ -360,7 +361,10 @@ impl Vocabulary {
         let mut centres: Vec<[f64; 24]> = (0..size).map(|i| samples[i * 4]).collect();
         let mut assign = vec![0usize; n];
         for _ in 0..iterations {
-            for (i, s) in samples.iter().enumerate() {
+            // Each sample's nearest centre on its own (in parallel: the same assignment on any
+            // thread count); the sums below stay sequential, so the centres are the same to the
+            // bit.
+            assign.par_iter_mut().zip(&samples).for_each(|(slot, s)| {
                 let mut best = (f64::INFINITY, 0);
                 for (j, c) in centres.iter().enumerate() {
                     let d: f64 = s.iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum();
@@ -368,8 +372,8 @@ impl Vocabulary {
                         best = (d, j);
                     }
                 }
-                assign[i] = best.1;
-            }
+                *slot = best.1;
+            });
             let mut sums = vec![[0.0; 24]; size];
             let mut counts = vec![0usize; size];
             for (i, s) in samples.iter().enumerate() {
@@ -400,7 +404,7 @@ impl Vocabulary {
     }
 
     /// The project's standard vocabulary: 4 096 trajectories, 6 Lloyd iterations, seed
-    /// 0x70AD (about 2 s in a release build; store it if used often).
+    /// 0x70AD (about 3 s in a release build on 2 cores; store it if used often).
     pub fn standard() -> Result<Vocabulary, SimError> {
         Self::cluster(4096, 6, 0x70AD)
     }
