@@ -160,7 +160,8 @@ pub enum Cmd {
     /// sets, then rounds of search in the loop for the generalising scorer (TOAD with the current
     /// scorer on training scenes, its samples labelled and added), a validation report of every
     /// round's own-search figures, and the final ensembles with goldens and manifest. Writes
-    /// target/learned-data, target/learned-work and fixtures/learned; about 100 minutes on 2 cores.
+    /// target/learned-data, target/learned-work and fixtures/learned; about 90 minutes on 2 cores
+    /// (89.4 measured on an AMD EPYC, 2026-12-24; the manifest records each run's).
     TrainScorers {
         /// Training scenes per split (train subsets) of the round-0 sets.
         #[arg(long, default_value_t = 5000)]
@@ -183,7 +184,8 @@ pub enum Cmd {
         /// seeds; on navhard ρ stayed level (0.469 → 0.469), the regret fell 6.39 → 5.90 and the
         /// gain moved 10.50 ± 0.68 → 9.60 ± 0.89 (one seed up, one down). With four members on
         /// 2 cores (AMD EPYC) the second round took 28.6 minutes (search of 2000 scenes per
-        /// split, fine-tuning, report) and both scorers 96.8 (76.7 + 20.1; docs/scorers.md).
+        /// split, fine-tuning, report) and both scorers 96.8 (76.7 + 20.1), before the
+        /// speed-ups that brought the whole run to 89.4 (docs/scorers.md).
         #[arg(long, default_value_t = 2)]
         rounds: usize,
         /// Training scenes per split searched per round. On validation scenes (as for

@@ -558,7 +558,7 @@ fn training_section(root: &Path, out: &mut String) -> Result<()> {
         writeln!(
             out,
             "| both scorers | the whole `cargo xtask train-scorers` (the sets' export, every \
-             round, publishing) on {}, {} cores | | | {:.1} min | | |",
+             round, up to the last publish) on {}, {} cores | | | {:.1} min | | |",
             run["cpu"].as_str().unwrap_or("?"),
             run["cores"],
             run["seconds"].as_f64().unwrap_or(f64::NAN) / 60.0
