@@ -619,7 +619,7 @@ fn report(root: &Path) -> Result<()> {
     let mut frames = String::new();
     writeln!(
         frames,
-        "| head | B | time per call | frames / s | vs B = 1 (target at B = 16, DrivoR size: ≥ 3×) |"
+        "| head | B | time per call | frames / s | vs B = 1 |"
     )?;
     writeln!(frames, "|---|---|---|---|---|")?;
     for (name, what) in FRAME_HEADS {
@@ -680,7 +680,9 @@ fn report(root: &Path) -> Result<()> {
          same function, 16 % fewer multiply-adds). The bf16 head (fixtures/scorers/make_bf16.py)\n\
          runs its network in bfloat16 and aggregates the scores in float32; the int8 head\n\
          (fixtures/scorers/make_int8.py) quantises every product's inputs per call, so its\n\
-         `forward_frames` runs the frames one by one (docs/scorer-contract.md).\n\n{frames}\n\
+         `forward_frames` runs the frames one by one (docs/scorer-contract.md). The speed-up over\n\
+         B = 1 depends on how well this CPU runs B = 1, so the batched target is stated against the\n\
+         machine's roofline instead (\"The batched target against the roofline\", below).\n\n{frames}\n\
          {peer}\
          {choices}\
          {ablation}",

@@ -27,9 +27,18 @@ const PEER_HEADS: &[(&str, &str, &str)] = &[
     ("drivor_int8", "DrivoR-size head, int8 products", "int8"),
 ];
 
-/// Precisions without a roofline: PyTorch's flop counter does not see quantised products, so
-/// a head computing in them has no FLOP count to set against a rate.
-const NO_ROOFLINE: &[&str] = &["int8"];
+/// The batched target: a DrivoR-size head's search over B = 16 frames at this share of the
+/// machine's roofline in the head's precision (a share means the same on both CPU kinds, where a
+/// speed-up over B = 1 does not).
+const BATCHED_TARGET: f64 = 0.80;
+/// The frames and iterations of the search the batched target is stated for.
+const BATCHED_FRAMES: f64 = 16.0;
+const BATCHED_ITERATIONS: f64 = 5.0;
+
+/// The unit of a rate in `dtype`: int8 products are integer operations, not floating-point ones.
+fn rate_unit(dtype: &str) -> &'static str {
+    if dtype == "int8" { "GOP/s" } else { "GFLOP/s" }
+}
 
 /// The peer head's description and network precision.
 fn peer_head(name: &str) -> (&str, &str) {
@@ -182,7 +191,11 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
          Each call timed alone, back to back (so warmer than inside a search that alternates with \
          the PyTorch loop). The roofline is this machine's matmul rate in the head's precision, [B × 64, 256] @ [256, 1024] \
          (a DrivoR-size head's MLP shape) on the same threads; the FLOPs of a call are PyTorch's own \
-         count (torch.utils.flop_counter, 2 per multiply-add) of the same file on the same shapes.\n\n\
+         count (torch.utils.flop_counter, 2 per multiply-add) of the same file on the same shapes. \
+         For the int8 head the roofline is the rate of the product it calls, PyTorch's \
+         quantized::linear_dynamic (activations quantised per call, an int8 weight), at the same \
+         shape, in G operations/s; its calls are counted the same way (2 per multiply-add, its \
+         int8 products and its float32 attention together).\n\n\
          | head | B | GFLOP per call | call | achieved | roofline | fraction of roofline |\n\
          |---|---|---|---|---|---|---|\n",
     );
@@ -192,40 +205,132 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
         }
         let head = c["head"].as_str().unwrap_or_default();
         let (what, dtype) = peer_head(head);
-        if NO_ROOFLINE.contains(&dtype) {
-            continue;
-        }
         let frames = field(c, "frames")?;
         let rows = 64.0 * frames;
         let peak = roofline_rate(roofline, dtype, rows)?;
         let (flops, t) = (field(c, "flops")?, field(c, "forward_s")?);
         let achieved = flops / t * 1e-9;
+        let unit = rate_unit(dtype);
         let (peak_text, fraction) = match peak {
             Some(p) => (
-                format!("{p:.0} GFLOP/s ({dtype})"),
+                format!("{p:.0} {unit} ({dtype})"),
                 format!("{:.0} %", 100.0 * achieved / p),
             ),
             None => ("—".into(), "—".into()),
         };
         writeln!(
             s,
-            "| {what} | {frames} | {:.3} | {} | {achieved:.0} GFLOP/s | {peak_text} | {fraction} |",
+            "| {what} | {frames} | {:.3} | {} | {achieved:.0} {unit} | {peak_text} | {fraction} |",
             flops * 1e-9,
             human(t * 1e9),
         )?;
     }
-    if calls
-        .iter()
-        .any(|c| NO_ROOFLINE.contains(&peer_head(c["head"].as_str().unwrap_or_default()).1))
-    {
-        s.push_str(
-            "\nThe int8 head has no row: PyTorch's flop counter does not count quantised products, \
-             and no int8 rate is measured.\n",
-        );
-    }
     s.push('\n');
+    s.push_str(&batched_target(calls, cells, roofline)?);
     s.push_str(&moonshot_floor(calls, cells, roofline)?);
     Ok(s)
+}
+
+/// A head's timed-alone call on `frames` × `trajectories`, if the bench made it.
+fn call_of<'a>(
+    calls: &'a [serde_json::Value],
+    head: &str,
+    frames: f64,
+    trajectories: f64,
+) -> Option<&'a serde_json::Value> {
+    calls.iter().find(|c| {
+        c["head"] == head
+            && c["frames"].as_f64() == Some(frames)
+            && c["trajectories"].as_f64() == Some(trajectories)
+    })
+}
+
+/// The Rust search call of `head` at `iterations` and `frames` in the side-by-side grid, seconds.
+fn search_of(
+    cells: &[serde_json::Value],
+    head: &str,
+    iterations: f64,
+    frames: f64,
+) -> Result<Option<f64>> {
+    cells
+        .iter()
+        .find(|x| {
+            x["head"] == head
+                && x["frames"].as_f64() == Some(frames)
+                && x["iterations"].as_f64() == Some(iterations)
+        })
+        .map(|x| field(x, "rust_s"))
+        .transpose()
+}
+
+/// The batched target per DrivoR-size head: its whole K = 5 search over B = 16 frames (the
+/// side-by-side grid's Rust call: K calls on B × 64 samples and one on B × 2, and the search's
+/// own work) as a share of the roofline at B × 64 rows, against [`BATCHED_TARGET`].
+fn batched_target(
+    calls: &[serde_json::Value],
+    cells: &[serde_json::Value],
+    roofline: &[serde_json::Value],
+) -> Result<String> {
+    let (b, k) = (BATCHED_FRAMES, BATCHED_ITERATIONS);
+    let mut rows = String::new();
+    let (mut met, mut missed) = (Vec::new(), Vec::new());
+    for (head, what, dtype) in PEER_HEADS {
+        if !head.starts_with("drivor") {
+            continue;
+        }
+        let (Some(big), Some(small)) =
+            (call_of(calls, head, b, 64.0), call_of(calls, head, b, 2.0))
+        else {
+            continue;
+        };
+        let (Some(search), Some(peak)) = (
+            search_of(cells, head, k, b)?,
+            roofline_rate(roofline, dtype, 64.0 * b)?,
+        ) else {
+            continue;
+        };
+        let flops = k * field(big, "flops")? + field(small, "flops")?;
+        let achieved = flops / search * 1e-9;
+        let share = achieved / peak;
+        let unit = rate_unit(dtype);
+        let verdict = if share >= BATCHED_TARGET {
+            met.push(*what);
+            "✓"
+        } else {
+            missed.push(*what);
+            "✗"
+        };
+        writeln!(
+            rows,
+            "| {what} | {} | {:.2} | {achieved:.0} {unit} | {peak:.0} {unit} ({dtype}) | {:.0} % {verdict} |",
+            human(search * 1e9),
+            flops * 1e-9,
+            100.0 * share,
+        )?;
+    }
+    if rows.is_empty() {
+        return Ok(String::new());
+    }
+    let list = |names: &[&str]| {
+        if names.is_empty() {
+            "none".to_string()
+        } else {
+            names.join("; ")
+        }
+    };
+    Ok(format!(
+        "### The batched target against the roofline
+
+         The target of the batched search, stated so that it means the same on both CPU kinds:          a DrivoR-size head's K = {k} search over B = {b} frames (the Rust call of the first          table: {k} scorer calls on B × 64 samples, one on B × 2, and the search's own work) at          ≥ {target:.0} % of this machine's roofline in the head's precision at B × 64 rows.          Achieved: the FLOPs of its scorer calls (the counts above) over the whole call's time.          Met on this machine by: {met}. Missed by: {missed}.
+
+         | head | search (K = {k}, B = {b}) | GFLOP in its calls | achieved | roofline | share (target ≥ {target:.0} %) |
+         |---|---|---|---|---|---|
+{rows}
+",
+        target = 100.0 * BATCHED_TARGET,
+        met = list(&met),
+        missed = list(&missed),
+    ))
 }
 
 /// The machine's matmul rate (GFLOP/s) in `dtype` at `rows` rows, if the bench measured it.
@@ -247,13 +352,7 @@ fn moonshot_floor(
     roofline: &[serde_json::Value],
 ) -> Result<String> {
     const K: f64 = 5.0;
-    let call = |head: &str, rows: f64| {
-        calls.iter().find(|c| {
-            c["head"] == head
-                && c["frames"].as_f64() == Some(1.0)
-                && c["trajectories"].as_f64() == Some(rows)
-        })
-    };
+    let call = |head: &str, rows: f64| call_of(calls, head, 1.0, rows);
     let mut rows = String::new();
     for c in calls {
         let head = c["head"].as_str().unwrap_or_default();
@@ -274,15 +373,7 @@ fn moonshot_floor(
         let flops = K * field(big, "flops")? + field(small, "flops")?;
         let alone = K * field(big, "forward_s")? + field(small, "forward_s")?;
         let fixed = field(small, "forward_s")?;
-        let search = cells
-            .iter()
-            .find(|x| {
-                x["head"] == head
-                    && x["frames"].as_f64() == Some(1.0)
-                    && x["iterations"].as_f64() == Some(K)
-            })
-            .map(|x| field(x, "rust_s"))
-            .transpose()?;
+        let search = search_of(cells, head, K, 1.0)?;
         writeln!(
             rows,
             "| {what} | {} | {} | {} | {} | {:.0} % |",
@@ -301,7 +392,9 @@ fn moonshot_floor(
          A K = 5 search on one frame makes 5 scorer calls on 64 samples and one on 2. \
          **Calls alone**: those six calls timed alone (the table above; what the search would take \
          with no work of its own). **FLOPs at the roofline**: their FLOPs at this machine's matmul \
-         rate at 64 rows, the bound no implementation of this network beats here. **Per-call \
+         rate at 64 rows in the head's precision (for the int8 head, its operations at the int8 \
+         product's rate), the bound no implementation of this network in that precision beats \
+         here. **Per-call \
          cost × 6**: six times the 2-sample call, the part of every call that does not shrink \
          with the rows (weights streamed from memory, one oneDNN call per layer, the \
          interpreter). The last column: the roofline bound as a share of 10 ms, the efficiency \
@@ -416,25 +509,69 @@ mod tests {
                 .unwrap()
                 .contains("picks on this machine")
         );
-        // The int8 head has no roofline row (its products are not counted), and says why.
+        // The int8 head is set against the int8 product's rate, in operations.
         let mut with_int8 = drivor.clone();
         with_int8["calls"]
             .as_array_mut()
             .unwrap()
             .push(serde_json::json!(
                 {"head": "drivor_int8", "frames": 1, "trajectories": 64, "forward_s": 0.002,
-                 "flops": 3.0e7}
+                 "flops": 3.0e8}
             ));
+        with_int8["roofline"]
+            .as_array_mut()
+            .unwrap()
+            .push(serde_json::json!({"dtype": "int8", "rows": 64, "gflops": 300.0}));
         let s = peer_section(&with_int8).unwrap();
         assert!(
-            !s.contains("| DrivoR-size head, int8 products | 1 |"),
+            s.contains(
+                "| DrivoR-size head, int8 products | 1 | 0.300 | 2.000 ms | 150 GOP/s | 300 GOP/s (int8) | 50 % |"
+            ),
             "{s}"
         );
-        assert!(s.contains("The int8 head has no row"), "{s}");
         assert!(
-            !peer_section(&drivor)
-                .unwrap()
-                .contains("The int8 head has no row")
+            !s.contains("The batched target against the roofline"),
+            "no B = 16 search, no batched-target table"
+        );
+        // The batched target: the K = 5, B = 16 search's scorer FLOPs (5 × 10 GFLOP + 0.2) over
+        // its whole call (0.1 s) is 502 GFLOP/s: 84 % of a 600 GFLOP/s float32 roofline at
+        // 1 024 rows (met), 50 % of a 1 000 GOP/s int8 one (missed).
+        let mut batched = drivor.clone();
+        batched["cells"] = serde_json::json!([
+            {"head": "drivor", "iterations": 5, "frames": 16, "rust_s": 0.1,
+             "rust_in_scorer_s": 0.0995, "pytorch_s": 0.12, "rounds": 10},
+            {"head": "drivor_int8", "iterations": 5, "frames": 16, "rust_s": 0.1,
+             "rust_in_scorer_s": 0.0995, "pytorch_s": 0.12, "rounds": 10},
+        ]);
+        let mut calls = Vec::new();
+        for head in ["drivor", "drivor_int8"] {
+            calls.push(serde_json::json!(
+                {"head": head, "frames": 16, "trajectories": 64, "forward_s": 0.019, "flops": 1e10}
+            ));
+            calls.push(serde_json::json!(
+                {"head": head, "frames": 16, "trajectories": 2, "forward_s": 0.002, "flops": 2e8}
+            ));
+        }
+        batched["calls"] = serde_json::json!(calls);
+        batched["roofline"] = serde_json::json!([
+            {"dtype": "float32", "rows": 1024, "gflops": 600.0},
+            {"dtype": "int8", "rows": 1024, "gflops": 1000.0},
+        ]);
+        let s = peer_section(&batched).unwrap();
+        assert!(
+            s.contains(
+                "| DrivoR-size head, float32 | 100.000 ms | 50.20 | 502 GFLOP/s | 600 GFLOP/s (float32) | 84 % ✓ |"
+            ) && s.contains(
+                "| DrivoR-size head, int8 products | 100.000 ms | 50.20 | 502 GOP/s | 1000 GOP/s (int8) | 50 % ✗ |"
+            ),
+            "{s}"
+        );
+        assert!(
+            s.contains(
+                "Met on this machine by: DrivoR-size head, float32. Missed by: DrivoR-size head, \
+                 int8 products."
+            ),
+            "{s}"
         );
         // A head the machine could not load is named, with the reason, and has no rows.
         let mut without_bf16 = drivor.clone();

@@ -8,11 +8,13 @@
 //!
 //! Run through `cargo xtask bench-latency`, which provides the Python (target/torch-venv, with
 //! the PyTorch that matches libtorch) and libtorch: `TOAD_PEER_PYTHON=<python>` is required.
-//! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_folded,drivor_bf16,drivor_int8`; `none` is a scorer that returns 0,
-//! the search work alone) picks the heads and
-//! Then, per head, its calls timed alone (no search around them) with PyTorch's FLOP count of each,
-//! and the machine's float32 and bfloat16 matmul rates at the head's shapes (its roofline).
-//! `TOAD_PEER_BUDGET_S` (default 20) the seconds per cell, spent on 3 to 30 rounds after one warm-up round.
+//! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_folded,drivor_bf16,drivor_int8`; `none`
+//! is a scorer that returns 0, the search work alone) picks the heads, and `TOAD_PEER_BUDGET_S`
+//! (default 20) the seconds per cell, spent on 3 to 30 rounds after one warm-up round.
+//!
+//! Then, per head, its calls timed alone (no search around them) with PyTorch's FLOP count of
+//! each, and the machine's float32 and bfloat16 matmul rates and its int8 quantised-linear rate
+//! at the head's shapes (its roofline).
 
 #![allow(missing_docs)]
 
@@ -82,6 +84,14 @@ impl Peer {
             "the PyTorch loop exited (its error is above)"
         );
         line.trim().to_string()
+    }
+
+    /// The int8 product's rate at `rows` rows (G operations/s), measured in the PyTorch process.
+    fn int8_rate(&mut self, rows: i64) -> f64 {
+        let reply = self.ask(&json!({"cmd": "rate", "rows": rows}));
+        reply
+            .parse::<f64>()
+            .unwrap_or_else(|_| panic!("the PyTorch loop answered {reply:?}"))
     }
 
     /// One search of the first `frames` frames; its own time in seconds.
@@ -411,6 +421,15 @@ fn main() {
             roofline.push(json!({"dtype": name, "rows": rows, "gflops": rate}));
         }
     }
+    // The int8 head's products are PyTorch's quantised linear, which tch does not expose: its
+    // rate comes from the PyTorch process (the same libtorch, the same threads).
+    let mut peer = Peer::spawn(&python);
+    for rows in [64, 1024] {
+        let rate = peer.int8_rate(rows);
+        eprintln!("peer: int8 quantised linear [{rows}, 256] @ [256, 1024]: {rate:.0} GOP/s");
+        roofline.push(json!({"dtype": "int8", "rows": rows, "gflops": rate}));
+    }
+    drop(peer);
     let selection = select_export(&heads);
     let summary = json!({
         "threads": THREADS, "samples": 64, "proposals": 16, "cells": cells, "calls": calls,

@@ -20,6 +20,9 @@ Protocol (one JSON object per line on stdin, one line back on stdout):
      (the FLOPs, by torch.utils.flop_counter, of one call on B × N trajectories for (B, N) =
       (1, 64), (16, 64), (1, 2), (16, 2); 0 for the zero scorer)
   {"cmd": "run", "k": K, "frames": B}  -> nanoseconds of one search of the first B frames
+  {"cmd": "rate", "rows": R}  -> the machine's rate (G operations/s, 2 per multiply-add) of the
+     int8 head's product, quantized::linear_dynamic, on [R, 256] activations and a [1024, 256]
+     int8 weight (its roofline; the float32 and bf16 rates are measured on the Rust side)
   {"cmd": "quit"}
 The time is taken inside this process (perf_counter_ns around the search only), as the Rust side
 times its own call.
@@ -107,6 +110,51 @@ def linear_flops(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
     return 2 * rows * w_shape[0] * w_shape[1]
 
 
+def quantized_linear_ops(x_shape, packed, *args, out_shape=None, **kwargs) -> int:
+    """The int8 head's product, quantized::linear_dynamic(x, packed weight): 2 operations per
+    multiply-add, as for float32 (the packed weight's shape comes from unpacking it)."""
+    weight, _ = torch.ops.quantized.linear_unpack(packed)
+    return linear_flops(x_shape, weight.shape)
+
+
+# Products PyTorch's flop counter has no formula for: oneDNN's fused linear (the bf16 head) and
+# the dynamically quantised linear (the int8 head).
+UNCOUNTED = {}
+for _op, _formula in ((torch.ops.mkldnn._linear_pointwise, linear_flops),
+                      (torch.ops.quantized.linear_dynamic, quantized_linear_ops)):
+    UNCOUNTED[_op] = _formula
+    UNCOUNTED[_op.default] = _formula
+
+
+def median_seconds(call, work: float) -> float:
+    """Median seconds of one `call` over 15 timings of enough calls for about 0.2 G of `work`
+    each, after 5 warm-up calls (the Rust side's `matmul_rate` protocol)."""
+    for _ in range(5):
+        call()
+    repeats = max(int(0.2e9 / work), 3)
+    times = []
+    for _ in range(15):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            call()
+        times.append((time.perf_counter() - start) / repeats)
+    return sorted(times)[len(times) // 2]
+
+
+def int8_rate(rows: int) -> float:
+    """G operations/s of quantized::linear_dynamic on [rows, 256] @ an int8 [1024, 256]ᵀ with
+    bias: the int8 head's product at the shape of its MLP, activations quantised per call."""
+    gen = torch.Generator().manual_seed(rows)
+    # One scale for the whole weight, as quantize_dynamic gives drivor_int8.pt's layers.
+    weight = torch.quantize_per_tensor(torch.randn(1024, 256, generator=gen), 0.02, 0, torch.qint8)
+    packed = torch.ops.quantized.linear_prepack(weight, torch.randn(1024, generator=gen))
+    x = torch.randn(rows, 256, generator=gen)
+    ops = 2.0 * rows * 256 * 1024
+    with torch.no_grad():
+        seconds = median_seconds(lambda: torch.ops.quantized.linear_dynamic(x, packed), ops)
+    return ops / seconds * 1e-9
+
+
 class ZeroHead:
     """A scorer that returns 0 (the search work alone), like toad's `ZeroScorer`."""
 
@@ -150,10 +198,7 @@ class Head:
         from torch.utils.flop_counter import FlopCounterMode
         poses = torch.zeros(frames, n, 8, 3)
         poses[..., 0] = torch.linspace(0.5, 20.0, 8)
-        # oneDNN's fused linear (the bf16 head's products) is not in PyTorch's table.
-        op = torch.ops.mkldnn._linear_pointwise
-        fused = {op: linear_flops, op.default: linear_flops}
-        with torch.no_grad(), FlopCounterMode(display=False, custom_mapping=fused) as counter:
+        with torch.no_grad(), FlopCounterMode(display=False, custom_mapping=UNCOUNTED) as counter:
             self.score(poses)
         return int(counter.get_total_flops())
 
@@ -228,6 +273,8 @@ def main() -> None:
             if not bool(torch.isfinite(out).all()):
                 raise SystemExit("the reference loop produced a non-finite trajectory")
             reply = str(elapsed)
+        elif msg["cmd"] == "rate":
+            reply = f"{int8_rate(int(msg['rows'])):.6g}"
         else:
             raise SystemExit(f"unknown command {msg['cmd']!r}")
         sys.stdout.write(reply + "\n")
