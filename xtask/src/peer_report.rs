@@ -159,14 +159,19 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
     if calls.is_empty() || roofline.is_empty() {
         return Ok(String::new());
     }
+    let encodes = summary["encodes"].as_array().unwrap_or(&empty);
     let mut s = String::from(
         "### Where the time goes\n\n\
-         Each Rust search call above, split into the time inside its scorer calls (`TorchScorer`: \
-         the tensor conversion, the module call, reading the scores back; K calls on B × 64 samples \
-         and one on B × 2) and the rest (the search's own work: sampling, rollouts, costs, elites, \
-         refit, selection). Target: call ≤ 1.01 × its scorer calls.\n\n\
-         | head | K | B | search call | in scorer calls | rest | call / scorer calls |\n\
-         |---|---|---|---|---|---|---|\n",
+         Each Rust search call above, split into the time inside the head's module (the \
+         TorchScript methods themselves, `TorchScorer::stats().module_time`; K calls on B × 64 \
+         samples and one on B × 2), the wrapper around it (`TorchScorer`: staging the poses as a \
+         float32 tensor, stacking the frames' features, checking and reading back the scores) and \
+         the search's own work (sampling, rollouts, costs, elites, refit, selection). Encoding \
+         each frame's observation happens before the call, once per frame; its column is the B \
+         frames' `encode` calls timed alone. Target: call ≤ 1.01 × its module time, the part no \
+         wrapper can avoid.\n\n\
+         | head | K | B | search call | in the module | wrapper | search's own work | encode (B frames, before the call) | call / module time |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
     );
     for cell in cells {
         let head = cell["head"].as_str().unwrap_or_default();
@@ -174,16 +179,26 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
             continue;
         }
         let (whole, inside) = (field(cell, "rust_s")?, field(cell, "rust_in_scorer_s")?);
+        let frames = field(cell, "frames")?;
+        // Summaries from before the module time was recorded have no split of the scorer calls.
+        let module = cell["rust_in_module_s"].as_f64();
+        let encode = encodes
+            .iter()
+            .find(|e| e["head"] == head)
+            .map(|e| field(e, "encode_s"))
+            .transpose()?;
+        let dash = || "—".to_string();
         writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {:.3} |",
+            "| {} | {} | {frames} | {} | {} | {} | {} | {} | {} |",
             peer_head(head).0,
             field(cell, "iterations")?,
-            field(cell, "frames")?,
             human(whole * 1e9),
-            human(inside * 1e9),
+            module.map_or_else(dash, |m| human(m * 1e9)),
+            module.map_or_else(dash, |m| human((inside - m) * 1e9)),
             human((whole - inside) * 1e9),
-            whole / inside
+            encode.map_or_else(dash, |e| human(frames * e * 1e9)),
+            module.map_or_else(dash, |m| format!("{:.3}", whole / m)),
         )?;
     }
     s.push_str(
@@ -319,14 +334,15 @@ fn batched_target(
         }
     };
     Ok(format!(
-        "### The batched target against the roofline
-
-         The target of the batched search, stated so that it means the same on both CPU kinds:          a DrivoR-size head's K = {k} search over B = {b} frames (the Rust call of the first          table: {k} scorer calls on B × 64 samples, one on B × 2, and the search's own work) at          ≥ {target:.0} % of this machine's roofline in the head's precision at B × 64 rows.          Achieved: the FLOPs of its scorer calls (the counts above) over the whole call's time.          Met on this machine by: {met}. Missed by: {missed}.
-
-         | head | search (K = {k}, B = {b}) | GFLOP in its calls | achieved | roofline | share (target ≥ {target:.0} %) |
-         |---|---|---|---|---|---|
-{rows}
-",
+        "### The batched target against the roofline\n\n\
+         The target of the batched search, stated so that it means the same on both CPU kinds: \
+         a DrivoR-size head's K = {k} search over B = {b} frames (the Rust call of the first \
+         table: {k} scorer calls on B × 64 samples, one on B × 2, and the search's own work) at \
+         ≥ {target:.0} % of this machine's roofline in the head's precision at B × 64 rows. \
+         Achieved: the FLOPs of its scorer calls (the counts above) over the whole call's time. \
+         Met on this machine by: {met}. Missed by: {missed}.\n\n\
+         | head | search (K = {k}, B = {b}) | GFLOP in its calls | achieved | roofline | share (target ≥ {target:.0} %) |\n\
+         |---|---|---|---|---|---|\n{rows}\n",
         target = 100.0 * BATCHED_TARGET,
         met = list(&met),
         missed = list(&missed),
@@ -435,8 +451,10 @@ mod tests {
         let mut full = summary.clone();
         full["cells"] = serde_json::json!([
             {"head": "small", "iterations": 5, "frames": 16, "rust_s": 0.0106,
-             "rust_in_scorer_s": 0.0105, "pytorch_s": 0.02, "rounds": 10},
+             "rust_in_scorer_s": 0.0105, "rust_in_module_s": 0.0104, "pytorch_s": 0.02,
+             "rounds": 10},
         ]);
+        full["encodes"] = serde_json::json!([{"head": "small", "encode_s": 2e-5}]);
         full["calls"] = serde_json::json!([
             {"head": "small", "frames": 16, "trajectories": 64, "forward_s": 0.002, "flops": 1e9},
             {"head": "small", "frames": 16, "trajectories": 2, "forward_s": 0.0005, "flops": 4e7},
@@ -445,10 +463,24 @@ mod tests {
             {"dtype": "float32", "rows": 1024, "gflops": 1000.0},
         ]);
         let s = peer_section(&full).unwrap();
-        // 10.5 ms of the 10.6 ms call inside the scorer.
+        // 10.4 ms of the 10.6 ms call in the module, 0.1 ms in the wrapper, 0.1 ms the search's
+        // own; 16 encodes of 20 µs before it.
         assert!(
             s.contains(
-                "| small head, float32 | 5 | 16 | 10.600 ms | 10.500 ms | 100.00 µs | 1.010 |"
+                "| small head, float32 | 5 | 16 | 10.600 ms | 10.400 ms | 100.00 µs | 100.00 µs | 320.00 µs | 1.019 |"
+            ),
+            "{s}"
+        );
+        // A summary without the module split shows the rest of the row.
+        let mut old = full.clone();
+        old["cells"][0]
+            .as_object_mut()
+            .unwrap()
+            .remove("rust_in_module_s");
+        old.as_object_mut().unwrap().remove("encodes");
+        assert!(
+            peer_section(&old).unwrap().contains(
+                "| small head, float32 | 5 | 16 | 10.600 ms | — | — | 100.00 µs | — | — |"
             ),
             "{s}"
         );
@@ -568,8 +600,11 @@ mod tests {
         );
         assert!(
             s.contains(
+                "### The batched target against the roofline\n\nThe target of the batched \
+                 search, stated so that it means the same on both CPU kinds: a DrivoR-size head's"
+            ) && s.contains(
                 "Met on this machine by: DrivoR-size head, float32. Missed by: DrivoR-size head, \
-                 int8 products."
+                 int8 products.\n\n| head | search (K = 5, B = 16) |"
             ),
             "{s}"
         );

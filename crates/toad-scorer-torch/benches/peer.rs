@@ -30,6 +30,7 @@ use toad::{
     FrameRequest, Optimizer, Pose, Problem, RewardError, Scorer, ToadConfig, Trajectory,
     TrajectoryBatch, ZeroScorer,
 };
+use toad_scorer_torch::TorchScorer;
 use toad_scorer_torch::tch::{Kind, Tensor};
 
 use support::{fixture, observation, proposal_controls, proposals, speed, try_load};
@@ -171,10 +172,14 @@ impl<S: Scorer> Scorer for Timed<S> {
     }
 }
 
-/// Every (K, B) cell of one head: Rust and the PyTorch loop alternating.
+/// Every (K, B) cell of one head: Rust and the PyTorch loop alternating. `module_time` reads
+/// the scorer's time inside its module so far (zero for a scorer without one): the part of its
+/// calls that is the network, as opposed to the wrapper around it.
+#[allow(clippy::too_many_arguments)]
 fn measure<S: Scorer>(
     head: &str,
     scorer: &mut S,
+    module_time: fn(&S) -> Duration,
     features: &[S::Features],
     plans: &[Vec<Trajectory>],
     peer: &mut Peer,
@@ -199,9 +204,10 @@ fn measure<S: Scorer>(
                 inner: &mut *scorer,
                 spent: Duration::ZERO,
             };
-            let mut in_scorer = Vec::new();
-            let mut rust_call = |in_scorer: &mut Vec<f64>| {
+            let (mut in_scorer, mut in_module) = (Vec::new(), Vec::new());
+            let mut rust_call = |in_scorer: &mut Vec<f64>, in_module: &mut Vec<f64>| {
                 timed.spent = Duration::ZERO;
+                let before = module_time(&*timed.inner);
                 let start = Instant::now();
                 let results = optimizer.optimize_frames(&mut timed, &requests);
                 let t = start.elapsed().as_secs_f64();
@@ -211,11 +217,12 @@ fn measure<S: Scorer>(
                         .all(|r| r.as_ref().is_ok_and(|o| o.scorer_error.is_none()))
                 );
                 in_scorer.push(timed.spent.as_secs_f64());
+                in_module.push((module_time(&*timed.inner) - before).as_secs_f64());
                 t
             };
             let (mut rust, mut torch) = (Vec::new(), Vec::new());
             for _ in 0..WARM_UP {
-                rust.push(rust_call(&mut in_scorer));
+                rust.push(rust_call(&mut in_scorer, &mut in_module));
                 torch.push(peer.run(iterations, b));
             }
             let per_round = rust.iter().chain(&torch).sum::<f64>() / WARM_UP as f64;
@@ -223,11 +230,13 @@ fn measure<S: Scorer>(
             rust.clear();
             torch.clear();
             in_scorer.clear();
+            in_module.clear();
             for _ in 0..rounds {
-                rust.push(rust_call(&mut in_scorer));
+                rust.push(rust_call(&mut in_scorer, &mut in_module));
                 torch.push(peer.run(iterations, b));
             }
-            let (r, t, inside) = (median(rust), median(torch), median(in_scorer));
+            let (r, t) = (median(rust), median(torch));
+            let (inside, module) = (median(in_scorer), median(in_module));
             eprintln!(
                 "peer: {head} K = {iterations} B = {b}: Rust {:.3} ms, PyTorch {:.3} ms, \
                  PyTorch / Rust {:.2} ({rounds} rounds)",
@@ -237,7 +246,8 @@ fn measure<S: Scorer>(
             );
             cells.push(json!({
                 "head": head, "iterations": iterations, "frames": b,
-                "rust_s": r, "rust_in_scorer_s": inside, "pytorch_s": t, "rounds": rounds,
+                "rust_s": r, "rust_in_scorer_s": inside, "rust_in_module_s": module,
+                "pytorch_s": t, "rounds": rounds,
             }));
         }
     }
@@ -328,6 +338,19 @@ fn forward_alone<S: Scorer>(
     median((0..rounds).map(|_| call()).collect())
 }
 
+/// Median time of one `encode` of the head's observation, alone: the once-per-frame part of a
+/// search that stays outside `optimize_frames` (the caller encodes each frame's observation).
+fn encode_alone(scorer: &mut TorchScorer, observation: &[Tensor], budget: f64) -> f64 {
+    let mut call = || {
+        let start = Instant::now();
+        scorer.encode(observation).expect("the head encodes");
+        start.elapsed().as_secs_f64()
+    };
+    let first = call();
+    let rounds = ((budget / first.max(1e-6)) as usize).clamp(MIN_ROUNDS, 200);
+    median((0..rounds).map(|_| call()).collect())
+}
+
 /// The machine's matmul rate (GFLOP/s) for [rows, 256] @ [256, 1024] in `kind` on the bench's
 /// threads: the shapes of a DrivoR-size head's MLP over B × 64 trajectories.
 fn matmul_rate(kind: Kind, rows: i64) -> f64 {
@@ -370,13 +393,20 @@ fn main() {
     let mut cells = Vec::new();
     let mut calls = Vec::new();
     let mut skipped = Vec::new();
+    let mut encodes = Vec::new();
     for head in heads.split(',') {
         if head == ZERO_HEAD {
             let (mut peer, _) = start_peer(&python, head, &plans);
             let features = vec![(); max_frames];
-            let scorer = &mut ZeroScorer;
             measure(
-                head, scorer, &features, &plans, &mut peer, budget, &mut cells,
+                head,
+                &mut ZeroScorer,
+                |_| Duration::ZERO,
+                &features,
+                &plans,
+                &mut peer,
+                budget,
+                &mut cells,
             );
             continue;
         }
@@ -393,6 +423,7 @@ fn main() {
         measure(
             head,
             &mut scorer,
+            |s| s.stats().module_time,
             &features,
             &plans,
             &mut peer,
@@ -400,6 +431,9 @@ fn main() {
             &mut cells,
         );
         drop(peer);
+        let encode_s = encode_alone(&mut scorer, &observation(head), budget / 8.0);
+        eprintln!("peer: {head} encode alone: {:.3} ms", encode_s * 1e3);
+        encodes.push(json!({"head": head, "encode_s": encode_s}));
         for (&(frames, n), flops) in FLOP_SHAPES.iter().zip(flops) {
             let t = forward_alone(&mut scorer, &features, &plans, frames, n, budget / 4.0);
             eprintln!(
@@ -433,6 +467,7 @@ fn main() {
     let selection = select_export(&heads);
     let summary = json!({
         "threads": THREADS, "samples": 64, "proposals": 16, "cells": cells, "calls": calls,
+        "encodes": encodes,
         "roofline": roofline, "selection": selection, "skipped": skipped,
     });
     match std::env::var("TOAD_PEER_SUMMARY") {

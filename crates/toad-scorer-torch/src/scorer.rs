@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicU64;
+use std::time::{Duration, Instant};
 
 use tch::Tensor;
 use tch::jit::{CModule, IValue};
@@ -104,6 +105,10 @@ pub struct ScoreStats {
     pub non_finite: u64,
     /// Trajectories whose input poses were not finite (scored NaN without reaching the module).
     pub non_finite_inputs: u64,
+    /// Wall time spent inside the module's scoring methods, from the call into libtorch to its
+    /// return, summed over those calls: a caller's time in [`TorchScorer`] beyond this is the
+    /// wrapper's (staging the poses, stacking features, checking and reading back the scores).
+    pub module_time: Duration,
 }
 
 /// A TorchScript scorer head run on CPU through libtorch: the reward of TOAD's search.
@@ -142,6 +147,14 @@ pub struct TorchScorer {
 }
 
 impl TorchScorer {
+    /// Calls scoring method `method` of the module, adding its time to `stats.module_time`.
+    fn call_scoring(&mut self, method: &str, args: &[IValue]) -> Result<IValue, tch::TchError> {
+        let start = Instant::now();
+        let out = self.module.method_is(method, args);
+        self.stats.module_time += start.elapsed();
+        out
+    }
+
     fn call_required(
         &self,
         method: &'static str,

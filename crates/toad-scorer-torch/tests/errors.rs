@@ -439,3 +439,42 @@ fn non_finite_poses_score_nan_without_spoiling_the_others() {
     s.reset_stats();
     assert_eq!(s.stats(), Default::default());
 }
+
+#[test]
+fn module_time_counts_the_scoring_calls_and_nothing_else() {
+    let (mut s, f) = small();
+    assert_eq!(
+        s.stats().module_time,
+        std::time::Duration::ZERO,
+        "the dry run at load is not counted"
+    );
+    let g = golden("small");
+    let poses = poses(&g["trajectories"]);
+    let m = poses.len() / 8;
+    let mut scores = vec![0.0; m];
+    let start = std::time::Instant::now();
+    for _ in 0..3 {
+        s.score_batch(&f, TrajectoryBatch::new(&poses, 8).unwrap(), &mut scores)
+            .unwrap();
+    }
+    let wall = start.elapsed();
+    let inside = s.stats().module_time;
+    assert!(
+        inside > std::time::Duration::ZERO && inside <= wall,
+        "module time {inside:?} against {wall:?} around the calls"
+    );
+    // A refused call (wrong n_p) never reaches the module: no time added.
+    let seven = &poses[..7 * (poses.len() / 7)];
+    let mut seven_scores = vec![0.0; seven.len() / 7];
+    assert!(
+        s.score_batch(
+            &f,
+            TrajectoryBatch::new(seven, 7).unwrap(),
+            &mut seven_scores
+        )
+        .is_err()
+    );
+    assert_eq!(s.stats().module_time, inside);
+    s.reset_stats();
+    assert_eq!(s.stats().module_time, std::time::Duration::ZERO);
+}

@@ -111,8 +111,7 @@ impl TorchScorer {
         let _guard = tch::no_grad_guard();
         let traj = self.stage(batch, &[m as i64, self.steps as i64, 3])?;
         let value = self
-            .module
-            .method_is(
+            .call_scoring(
                 "member_scores",
                 &[features.to_value(), IValue::Tensor(traj)],
             )
@@ -165,8 +164,7 @@ impl TorchScorer {
         let b = features.len();
         let traj = self.stage(batch, &[b as i64, per_frame as i64, self.steps as i64, 3])?;
         let value = self
-            .module
-            .method_is("member_scores_frames", &[value, IValue::Tensor(traj)])
+            .call_scoring("member_scores_frames", &[value, IValue::Tensor(traj)])
             .map_err(|e| module_error("member_scores_frames", e))?;
         let t = output_tensor("member_scores_frames", value)?;
         check_members_shape("member_scores_frames", &t, n, Some(b), per_frame)?;

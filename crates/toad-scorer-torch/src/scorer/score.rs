@@ -96,8 +96,7 @@ impl TorchScorer {
         let _guard = tch::no_grad_guard();
         let traj = self.stage(batch, &[m as i64, self.steps as i64, 3])?;
         let out = self
-            .module
-            .method_is("forward", &[features.to_value(), IValue::Tensor(traj)])
+            .call_scoring("forward", &[features.to_value(), IValue::Tensor(traj)])
             .map_err(|e| {
                 if is_missing_method(&e, "forward") {
                     Error::MissingMethod {
@@ -154,8 +153,7 @@ impl TorchScorer {
         let b = features.len() as i64;
         let traj = self.stage(batch, &[b, per_frame as i64, self.steps as i64, 3])?;
         let out = self
-            .module
-            .method_is("forward_frames", &[value, IValue::Tensor(traj)])
+            .call_scoring("forward_frames", &[value, IValue::Tensor(traj)])
             .map_err(|e| module_error("forward_frames", e))?;
         let t = output_tensor("forward_frames", out)?;
         check_shape("forward_frames", &t, &[b, per_frame as i64], "[B, M]")?;
