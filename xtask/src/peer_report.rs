@@ -205,7 +205,9 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
         "\n### Each head call against the machine's roofline\n\n\
          Each call timed alone, back to back (so warmer than inside a search that alternates with \
          the PyTorch loop). The roofline is this machine's matmul rate in the head's precision, [B × 64, 256] @ [256, 1024] \
-         (a DrivoR-size head's MLP shape) on the same threads; the FLOPs of a call are PyTorch's own \
+         (a DrivoR-size head's MLP shape) on the same threads, timed once after each call and \
+         taken as the median of those timings, so that a call and its roofline see the same load \
+         from the rest of the machine; the FLOPs of a call are PyTorch's own \
          count (torch.utils.flop_counter, 2 per multiply-add) of the same file on the same shapes. \
          For the int8 head the roofline is the rate of the product it calls, PyTorch's \
          quantized::linear_dynamic (activations quantised per call, an int8 weight), at the same \
@@ -222,7 +224,7 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
         let (what, dtype) = peer_head(head);
         let frames = field(c, "frames")?;
         let rows = 64.0 * frames;
-        let peak = roofline_rate(roofline, dtype, rows)?;
+        let peak = entry_roofline(c, roofline, dtype, rows)?;
         let (flops, t) = (field(c, "flops")?, field(c, "forward_s")?);
         let achieved = flops / t * 1e-9;
         let unit = rate_unit(dtype);
@@ -260,22 +262,33 @@ fn call_of<'a>(
     })
 }
 
-/// The Rust search call of `head` at `iterations` and `frames` in the side-by-side grid, seconds.
-fn search_of(
-    cells: &[serde_json::Value],
+/// The side-by-side grid's cell of `head` at `iterations` and `frames`.
+fn cell_of<'a>(
+    cells: &'a [serde_json::Value],
     head: &str,
     iterations: f64,
     frames: f64,
+) -> Option<&'a serde_json::Value> {
+    cells.iter().find(|x| {
+        x["head"] == head
+            && x["frames"].as_f64() == Some(frames)
+            && x["iterations"].as_f64() == Some(iterations)
+    })
+}
+
+/// The roofline (GFLOP/s, G operations/s for int8) an entry of the summary (a call timed alone
+/// or a search cell) is set against: its own, sampled between its calls, or else the rate in
+/// `dtype` at `rows` rows measured once after every head (summaries from before the sampling).
+fn entry_roofline(
+    entry: &serde_json::Value,
+    roofline: &[serde_json::Value],
+    dtype: &str,
+    rows: f64,
 ) -> Result<Option<f64>> {
-    cells
-        .iter()
-        .find(|x| {
-            x["head"] == head
-                && x["frames"].as_f64() == Some(frames)
-                && x["iterations"].as_f64() == Some(iterations)
-        })
-        .map(|x| field(x, "rust_s"))
-        .transpose()
+    match entry["roofline"]["gflops"].as_f64() {
+        Some(rate) => Ok(Some(rate)),
+        None => roofline_rate(roofline, dtype, rows),
+    }
 }
 
 /// The batched target per DrivoR-size head: its whole K = 5 search over B = 16 frames (the
@@ -298,10 +311,14 @@ fn batched_target(
         else {
             continue;
         };
-        let (Some(search), Some(peak)) = (
-            search_of(cells, head, k, b)?,
-            roofline_rate(roofline, dtype, 64.0 * b)?,
-        ) else {
+        let Some(cell) = cell_of(cells, head, k, b) else {
+            continue;
+        };
+        let (search, peak) = (
+            field(cell, "rust_s")?,
+            entry_roofline(cell, roofline, dtype, 64.0 * b)?,
+        );
+        let Some(peak) = peak else {
             continue;
         };
         let flops = k * field(big, "flops")? + field(small, "flops")?;
@@ -338,8 +355,9 @@ fn batched_target(
          The target of the batched search, stated so that it means the same on both CPU kinds: \
          a DrivoR-size head's K = {k} search over B = {b} frames (the Rust call of the first \
          table: {k} scorer calls on B × 64 samples, one on B × 2, and the search's own work) at \
-         ≥ {target:.0} % of this machine's roofline in the head's precision at B × 64 rows. \
-         Achieved: the FLOPs of its scorer calls (the counts above) over the whole call's time. \
+         ≥ {target:.0} % of this machine's roofline in the head's precision at B × 64 rows \
+         (timed once after each round of the first table's grid, the median). Achieved: the \
+         FLOPs of its scorer calls (the counts above) over the whole call's time. \
          Met on this machine by: {met}. Missed by: {missed}.\n\n\
          | head | search (K = {k}, B = {b}) | GFLOP in its calls | achieved | roofline | share (target ≥ {target:.0} %) |\n\
          |---|---|---|---|---|---|\n{rows}\n",
@@ -382,14 +400,16 @@ fn moonshot_floor(
             continue;
         };
         let (what, dtype) = peer_head(head);
-        let Some(peak) = roofline_rate(roofline, dtype, 64.0)? else {
+        let Some(peak) = entry_roofline(big, roofline, dtype, 64.0)? else {
             continue;
         };
         let peak = peak * 1e9;
         let flops = K * field(big, "flops")? + field(small, "flops")?;
         let alone = K * field(big, "forward_s")? + field(small, "forward_s")?;
         let fixed = field(small, "forward_s")?;
-        let search = search_of(cells, head, K, 1.0)?;
+        let search = cell_of(cells, head, K, 1.0)
+            .map(|x| field(x, "rust_s"))
+            .transpose()?;
         writeln!(
             rows,
             "| {what} | {} | {} | {} | {} | {:.0} % |",
@@ -606,6 +626,18 @@ mod tests {
                 "Met on this machine by: DrivoR-size head, float32. Missed by: DrivoR-size head, \
                  int8 products.\n\n| head | search (K = 5, B = 16) |"
             ),
+            "{s}"
+        );
+        // A rate sampled beside the search (its own roofline) replaces the one measured at the
+        // end: 502 GFLOP/s against 1 004 is 50 %, missed; likewise for a call timed alone.
+        let mut sampled = batched.clone();
+        sampled["cells"][0]["roofline"] = serde_json::json!({"dtype": "float32", "gflops": 1004.0});
+        sampled["calls"][0]["roofline"] = serde_json::json!({"dtype": "float32", "gflops": 2000.0});
+        let s = peer_section(&sampled).unwrap();
+        assert!(
+            s.contains(
+                "| DrivoR-size head, float32 | 100.000 ms | 50.20 | 502 GFLOP/s | 1004 GFLOP/s (float32) | 50 % ✗ |"
+            ) && s.contains("| DrivoR-size head, float32 | 16 | 10.000 | 19.000 ms | 526 GFLOP/s | 2000 GFLOP/s (float32) | 26 % |"),
             "{s}"
         );
         // A head the machine could not load is named, with the reason, and has no rows.

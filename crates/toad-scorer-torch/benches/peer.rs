@@ -13,8 +13,10 @@
 //! (default 20) the seconds per cell, spent on 3 to 30 rounds after one warm-up round.
 //!
 //! Then, per head, its calls timed alone (no search around them) with PyTorch's FLOP count of
-//! each, and the machine's float32 and bfloat16 matmul rates and its int8 quantised-linear rate
-//! at the head's shapes (its roofline).
+//! each. The machine's roofline at the head's shapes (float32 and bfloat16 matmul rates, the int8
+//! quantised linear's) is sampled between the head's calls, in the grid and alone, so that each
+//! figure is set against the rate of the same moment; the rates measured once at the end are
+//! kept too.
 
 #![allow(missing_docs)]
 
@@ -87,9 +89,10 @@ impl Peer {
         line.trim().to_string()
     }
 
-    /// The int8 product's rate at `rows` rows (G operations/s), measured in the PyTorch process.
-    fn int8_rate(&mut self, rows: i64) -> f64 {
-        let reply = self.ask(&json!({"cmd": "rate", "rows": rows}));
+    /// The int8 product's rate at `rows` rows (G operations/s), the median of `samples`
+    /// timings in the PyTorch process.
+    fn int8_rate(&mut self, rows: i64, samples: usize) -> f64 {
+        let reply = self.ask(&json!({"cmd": "rate", "rows": rows, "samples": samples}));
         reply
             .parse::<f64>()
             .unwrap_or_else(|_| panic!("the PyTorch loop answered {reply:?}"))
@@ -183,6 +186,7 @@ fn measure<S: Scorer>(
     features: &[S::Features],
     plans: &[Vec<Trajectory>],
     peer: &mut Peer,
+    mut roofline: Option<&mut Roofline>,
     budget: f64,
     cells: &mut Vec<Value>,
 ) {
@@ -231,12 +235,19 @@ fn measure<S: Scorer>(
             torch.clear();
             in_scorer.clear();
             in_module.clear();
+            let mut rates = Vec::new();
             for _ in 0..rounds {
                 rust.push(rust_call(&mut in_scorer, &mut in_module));
                 torch.push(peer.run(iterations, b));
+                if let Some(roofline) = roofline.as_deref_mut() {
+                    rates.push(roofline.sample(64 * b as i64, peer));
+                }
             }
             let (r, t) = (median(rust), median(torch));
             let (inside, module) = (median(in_scorer), median(in_module));
+            let own_roofline = roofline
+                .as_deref()
+                .map(|roofline| roofline.record(median(rates)));
             eprintln!(
                 "peer: {head} K = {iterations} B = {b}: Rust {:.3} ms, PyTorch {:.3} ms, \
                  PyTorch / Rust {:.2} ({rounds} rounds)",
@@ -247,7 +258,7 @@ fn measure<S: Scorer>(
             cells.push(json!({
                 "head": head, "iterations": iterations, "frames": b,
                 "rust_s": r, "rust_in_scorer_s": inside, "rust_in_module_s": module,
-                "pytorch_s": t, "rounds": rounds,
+                "pytorch_s": t, "rounds": rounds, "roofline": own_roofline,
             }));
         }
     }
@@ -309,7 +320,8 @@ fn start_peer(python: &str, head: &str, plans: &[Vec<Trajectory>]) -> (Peer, Vec
 /// search's calls on M samples and its final call on (τ_mean, τ_base), at B = 1 and 16.
 const FLOP_SHAPES: [(usize, usize); 4] = [(1, 64), (16, 64), (1, 2), (16, 2)];
 
-/// Median time of one head call on `frames` × `n` trajectories, alone (no search around it).
+/// Median time of one head call on `frames` × `n` trajectories, alone (no search around it);
+/// with a roofline, also the median of its samples at `frames` × 64 rows, one after each call.
 fn forward_alone<S: Scorer>(
     scorer: &mut S,
     features: &[S::Features],
@@ -317,7 +329,8 @@ fn forward_alone<S: Scorer>(
     frames: usize,
     n: usize,
     budget: f64,
-) -> f64 {
+    mut roofline: Option<(&mut Roofline, &mut Peer)>,
+) -> (f64, Option<f64>) {
     let poses: Vec<Pose> = (0..frames)
         .flat_map(|f| {
             (0..n).flat_map(move |i| plans[f][i % plans[f].len()].poses().iter().copied())
@@ -335,7 +348,14 @@ fn forward_alone<S: Scorer>(
     };
     let first = call();
     let rounds = ((budget / first.max(1e-6)) as usize).clamp(MIN_ROUNDS, 200);
-    median((0..rounds).map(|_| call()).collect())
+    let (mut times, mut rates) = (Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        times.push(call());
+        if let Some((roofline, peer)) = roofline.as_mut() {
+            rates.push(roofline.sample(64 * frames as i64, peer));
+        }
+    }
+    (median(times), (!rates.is_empty()).then(|| median(rates)))
 }
 
 /// Median time of one `encode` of the head's observation, alone: the once-per-frame part of a
@@ -351,27 +371,100 @@ fn encode_alone(scorer: &mut TorchScorer, observation: &[Tensor], budget: f64) -
     median((0..rounds).map(|_| call()).collect())
 }
 
-/// The machine's matmul rate (GFLOP/s) for [rows, 256] @ [256, 1024] in `kind` on the bench's
-/// threads: the shapes of a DrivoR-size head's MLP over B × 64 trajectories.
-fn matmul_rate(kind: Kind, rows: i64) -> f64 {
-    let options = (kind, toad_scorer_torch::tch::Device::Cpu);
-    let a = Tensor::randn([rows, 256], options);
-    let b = Tensor::randn([256, 1024], options);
-    let flops = 2.0 * rows as f64 * 256.0 * 1024.0;
-    for _ in 0..5 {
-        let _ = a.matmul(&b);
+/// The precision a fixture head's network computes in, which its roofline is measured in.
+fn precision(head: &str) -> &'static str {
+    match head {
+        "drivor_bf16" => "bfloat16",
+        "drivor_int8" => "int8",
+        _ => "float32",
     }
-    let repeats = ((0.2e9 / flops) as usize).max(3);
-    let times: Vec<f64> = (0..15)
-        .map(|_| {
-            let start = Instant::now();
-            for _ in 0..repeats {
-                let _ = a.matmul(&b);
-            }
-            start.elapsed().as_secs_f64() / repeats as f64
-        })
-        .collect();
-    flops / median(times) * 1e-9
+}
+
+/// The product [rows, 256] @ [256, 1024] in `kind` (a DrivoR-size head's MLP over `rows`
+/// trajectories), warmed up, and how many of it make one timing (about 0.2 GFLOP).
+struct Matmul {
+    a: Tensor,
+    b: Tensor,
+    flops: f64,
+    repeats: usize,
+}
+
+impl Matmul {
+    fn new(kind: Kind, rows: i64) -> Matmul {
+        let options = (kind, toad_scorer_torch::tch::Device::Cpu);
+        let (a, b) = (
+            Tensor::randn([rows, 256], options),
+            Tensor::randn([256, 1024], options),
+        );
+        for _ in 0..5 {
+            let _ = a.matmul(&b);
+        }
+        let flops = 2.0 * rows as f64 * 256.0 * 1024.0;
+        let repeats = ((0.2e9 / flops) as usize).max(3);
+        Matmul {
+            a,
+            b,
+            flops,
+            repeats,
+        }
+    }
+
+    /// GFLOP/s of one timing.
+    fn rate(&self) -> f64 {
+        let start = Instant::now();
+        for _ in 0..self.repeats {
+            let _ = self.a.matmul(&self.b);
+        }
+        self.flops * self.repeats as f64 / start.elapsed().as_secs_f64() * 1e-9
+    }
+}
+
+/// The machine's matmul rate (GFLOP/s) for [rows, 256] @ [256, 1024] in `kind` on the bench's
+/// threads: the shapes of a DrivoR-size head's MLP over B × 64 trajectories; the median of 15
+/// timings.
+fn matmul_rate(kind: Kind, rows: i64) -> f64 {
+    let product = Matmul::new(kind, rows);
+    median((0..15).map(|_| product.rate()).collect())
+}
+
+/// A head's roofline sampled between its calls (one timing after each), so that a call and the
+/// rate it is set against see the same load from the rest of the machine: matmuls in the head's
+/// precision from Rust, or the int8 product from the PyTorch process.
+struct Roofline {
+    dtype: &'static str,
+    products: Vec<(i64, Matmul)>,
+}
+
+impl Roofline {
+    fn new(head: &str) -> Roofline {
+        Roofline {
+            dtype: precision(head),
+            products: Vec::new(),
+        }
+    }
+
+    /// One timing at `rows` rows, in GFLOP/s (G operations/s for int8).
+    fn sample(&mut self, rows: i64, peer: &mut Peer) -> f64 {
+        let kind = match self.dtype {
+            "int8" => return peer.int8_rate(rows, 1),
+            "bfloat16" => Kind::BFloat16,
+            _ => Kind::Float,
+        };
+        if !self.products.iter().any(|(r, _)| *r == rows) {
+            self.products.push((rows, Matmul::new(kind, rows)));
+        }
+        let (_, product) = self
+            .products
+            .iter()
+            .find(|(r, _)| *r == rows)
+            .expect("just added");
+        product.rate()
+    }
+
+    /// The summary's record of a sampled rate.
+    fn record(&self, gflops: f64) -> Value {
+        json!({"dtype": self.dtype, "gflops": gflops})
+    }
 }
 
 fn main() {
@@ -405,6 +498,7 @@ fn main() {
                 &features,
                 &plans,
                 &mut peer,
+                None,
                 budget,
                 &mut cells,
             );
@@ -420,6 +514,7 @@ fn main() {
             }
         };
         let (mut peer, flops) = start_peer(&python, head, &plans);
+        let mut roofline = Roofline::new(head);
         measure(
             head,
             &mut scorer,
@@ -427,24 +522,37 @@ fn main() {
             &features,
             &plans,
             &mut peer,
+            Some(&mut roofline),
             budget,
             &mut cells,
         );
-        drop(peer);
         let encode_s = encode_alone(&mut scorer, &observation(head), budget / 8.0);
         eprintln!("peer: {head} encode alone: {:.3} ms", encode_s * 1e3);
         encodes.push(json!({"head": head, "encode_s": encode_s}));
         for (&(frames, n), flops) in FLOP_SHAPES.iter().zip(flops) {
-            let t = forward_alone(&mut scorer, &features, &plans, frames, n, budget / 4.0);
+            // The roofline is set against the calls on 64 trajectories per frame only.
+            let sampler = (n == 64).then_some((&mut roofline, &mut peer));
+            let (t, rate) = forward_alone(
+                &mut scorer,
+                &features,
+                &plans,
+                frames,
+                n,
+                budget / 4.0,
+                sampler,
+            );
             eprintln!(
-                "peer: {head} alone on {frames} × {n}: {:.3} ms, {:.1} GFLOP/s",
+                "peer: {head} alone on {frames} × {n}: {:.3} ms, {:.1} GFLOP/s{}",
                 t * 1e3,
-                flops / t * 1e-9
+                flops / t * 1e-9,
+                rate.map_or(String::new(), |r| format!(" (roofline beside it {r:.0})"))
             );
             calls.push(json!({
                 "head": head, "frames": frames, "trajectories": n, "forward_s": t, "flops": flops,
+                "roofline": rate.map(|r| roofline.record(r)),
             }));
         }
+        drop(peer);
     }
     toad_scorer_torch::tch::set_num_threads(THREADS as i32);
     let mut roofline = Vec::new();
@@ -459,7 +567,7 @@ fn main() {
     // rate comes from the PyTorch process (the same libtorch, the same threads).
     let mut peer = Peer::spawn(&python);
     for rows in [64, 1024] {
-        let rate = peer.int8_rate(rows);
+        let rate = peer.int8_rate(rows, 15);
         eprintln!("peer: int8 quantised linear [{rows}, 256] @ [256, 1024]: {rate:.0} GOP/s");
         roofline.push(json!({"dtype": "int8", "rows": rows, "gflops": rate}));
     }

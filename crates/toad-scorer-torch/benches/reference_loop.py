@@ -20,9 +20,11 @@ Protocol (one JSON object per line on stdin, one line back on stdout):
      (the FLOPs, by torch.utils.flop_counter, of one call on B × N trajectories for (B, N) =
       (1, 64), (16, 64), (1, 2), (16, 2); 0 for the zero scorer)
   {"cmd": "run", "k": K, "frames": B}  -> nanoseconds of one search of the first B frames
-  {"cmd": "rate", "rows": R}  -> the machine's rate (G operations/s, 2 per multiply-add) of the
-     int8 head's product, quantized::linear_dynamic, on [R, 256] activations and a [1024, 256]
-     int8 weight (its roofline; the float32 and bf16 rates are measured on the Rust side)
+  {"cmd": "rate", "rows": R, "samples": n}  -> the machine's rate (G operations/s, 2 per
+     multiply-add) of the int8 head's product, quantized::linear_dynamic, on [R, 256]
+     activations and a [1024, 256] int8 weight: the median of n timings (its roofline; the
+     float32 and bf16 rates are measured on the Rust side). The bench asks for one timing
+     between its head calls, so that a call and its roofline see the same load.
   {"cmd": "quit"}
 The time is taken inside this process (perf_counter_ns around the search only), as the Rust side
 times its own call.
@@ -126,33 +128,43 @@ for _op, _formula in ((torch.ops.mkldnn._linear_pointwise, linear_flops),
     UNCOUNTED[_op.default] = _formula
 
 
-def median_seconds(call, work: float) -> float:
-    """Median seconds of one `call` over 15 timings of enough calls for about 0.2 G of `work`
-    each, after 5 warm-up calls (the Rust side's `matmul_rate` protocol)."""
-    for _ in range(5):
-        call()
+def timings(call, work: float, samples: int) -> List[float]:
+    """`samples` timings (seconds per call) of enough calls of `call` for about 0.2 G of `work`
+    each: the Rust side's `matmul_rate` protocol (its warm-up is the caller's)."""
     repeats = max(int(0.2e9 / work), 3)
     times = []
-    for _ in range(15):
+    for _ in range(samples):
         start = time.perf_counter()
         for _ in range(repeats):
             call()
         times.append((time.perf_counter() - start) / repeats)
-    return sorted(times)[len(times) // 2]
+    return times
 
 
-def int8_rate(rows: int) -> float:
-    """G operations/s of quantized::linear_dynamic on [rows, 256] @ an int8 [1024, 256]ᵀ with
-    bias: the int8 head's product at the shape of its MLP, activations quantised per call."""
-    gen = torch.Generator().manual_seed(rows)
-    # One scale for the whole weight, as quantize_dynamic gives drivor_int8.pt's layers.
-    weight = torch.quantize_per_tensor(torch.randn(1024, 256, generator=gen), 0.02, 0, torch.qint8)
-    packed = torch.ops.quantized.linear_prepack(weight, torch.randn(1024, generator=gen))
-    x = torch.randn(rows, 256, generator=gen)
-    ops = 2.0 * rows * 256 * 1024
-    with torch.no_grad():
-        seconds = median_seconds(lambda: torch.ops.quantized.linear_dynamic(x, packed), ops)
-    return ops / seconds * 1e-9
+class Int8Product:
+    """quantized::linear_dynamic on [rows, 256] @ an int8 [1024, 256]ᵀ with bias: the int8
+    head's product at the shape of its MLP, activations quantised per call. Built and warmed up
+    (5 calls) once per row count."""
+
+    def __init__(self, rows: int):
+        gen = torch.Generator().manual_seed(rows)
+        # One scale for the whole weight, as quantize_dynamic gives drivor_int8.pt's layers.
+        weight = torch.quantize_per_tensor(torch.randn(1024, 256, generator=gen), 0.02, 0,
+                                           torch.qint8)
+        self.packed = torch.ops.quantized.linear_prepack(weight, torch.randn(1024, generator=gen))
+        self.x = torch.randn(rows, 256, generator=gen)
+        self.ops = 2.0 * rows * 256 * 1024
+        for _ in range(5):
+            self.call()
+
+    def call(self) -> Tensor:
+        with torch.no_grad():
+            return torch.ops.quantized.linear_dynamic(self.x, self.packed)
+
+    def rate(self, samples: int) -> float:
+        """G operations/s: the median of `samples` timings."""
+        times = sorted(timings(self.call, self.ops, samples))
+        return self.ops / times[len(times) // 2] * 1e-9
 
 
 class ZeroHead:
@@ -243,6 +255,7 @@ def main() -> None:
     head = None
     proposals = v0 = past = None
     gen = torch.Generator().manual_seed(0)
+    products: Dict[int, Int8Product] = {}
     for line in sys.stdin:
         msg = json.loads(line)
         if msg["cmd"] == "quit":
@@ -274,7 +287,10 @@ def main() -> None:
                 raise SystemExit("the reference loop produced a non-finite trajectory")
             reply = str(elapsed)
         elif msg["cmd"] == "rate":
-            reply = f"{int8_rate(int(msg['rows'])):.6g}"
+            rows = int(msg["rows"])
+            if rows not in products:
+                products[rows] = Int8Product(rows)
+            reply = f"{products[rows].rate(int(msg.get('samples', 15))):.6g}"
         else:
             raise SystemExit(f"unknown command {msg['cmd']!r}")
         sys.stdout.write(reply + "\n")
