@@ -409,8 +409,12 @@ impl Matmul {
         }
     }
 
-    /// GFLOP/s of one timing.
+    /// GFLOP/s of one timing, after as many products untimed: those wake the thread pool and
+    /// bring the operands back into cache after the head (or the other process) ran.
     fn rate(&self) -> f64 {
+        for _ in 0..self.repeats {
+            let _ = self.a.matmul(&self.b);
+        }
         let start = Instant::now();
         for _ in 0..self.repeats {
             let _ = self.a.matmul(&self.b);

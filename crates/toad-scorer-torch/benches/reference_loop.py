@@ -130,8 +130,11 @@ for _op, _formula in ((torch.ops.mkldnn._linear_pointwise, linear_flops),
 
 def timings(call, work: float, samples: int) -> List[float]:
     """`samples` timings (seconds per call) of enough calls of `call` for about 0.2 G of `work`
-    each: the Rust side's `matmul_rate` protocol (its warm-up is the caller's)."""
+    each, after as many calls untimed: the Rust side's `Matmul` protocol. The untimed calls wake
+    this process's threads and bring the weight back into cache after the other process ran."""
     repeats = max(int(0.2e9 / work), 3)
+    for _ in range(repeats):
+        call()
     times = []
     for _ in range(samples):
         start = time.perf_counter()
