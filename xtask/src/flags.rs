@@ -132,8 +132,9 @@ pub enum Cmd {
     /// side with a PyTorch loop of the reference's semantics on the same heads, in
     /// target/torch-venv, installed on first use) and regenerates this CPU kind's performance
     /// page from target/criterion (docs/performance.md with AMX, docs/performance-avx2.md on a
-    /// CPU without AVX-512, …; each links the others); about half an hour on 2 cores (the
-    /// machine should be otherwise idle). A head this CPU cannot run is reported as not run.
+    /// CPU without AVX-512, …; each links the others); about half an hour on 2 cores (32.9 min
+    /// on an AMD EPYC, 2026-12-25; the machine should be otherwise idle). A head this CPU cannot
+    /// run is reported as not run.
     BenchLatency {
         /// Shorter measurement (noisier figures).
         #[arg(long)]
@@ -145,9 +146,9 @@ pub enum Cmd {
         /// rewrite only their section of this CPU kind's page.
         #[arg(long, conflicts_with = "report_only")]
         libraries_only: bool,
-        /// Run only the side-by-side bench against the PyTorch loop (about 4 minutes on 2 cores;
-        /// installs target/torch-venv on first use) and rewrite only its section of
-        /// this CPU kind's page.
+        /// Run only the side-by-side bench against the PyTorch loop (about 10 minutes on 2
+        /// cores, 10.1 measured on an AMD EPYC, 2026-12-25; installs target/torch-venv on first
+        /// use) and rewrite only its section of this CPU kind's page.
         #[arg(long, conflicts_with_all = ["report_only", "libraries_only"])]
         peer_only: bool,
         /// Run only the closed-loop episode benches (about 1 minute) and rewrite only their
