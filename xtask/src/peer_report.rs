@@ -248,18 +248,28 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
     Ok(s)
 }
 
-/// A head's timed-alone call on `frames` × `trajectories`, if the bench made it.
+/// The entry of `head` at `frames` frames whose field `key` is `value`, if the bench made it:
+/// a call timed alone (`key` "trajectories") or a cell of the side-by-side grid ("iterations").
+fn entry_of<'a>(
+    entries: &'a [serde_json::Value],
+    head: &str,
+    frames: f64,
+    key: &str,
+    value: f64,
+) -> Option<&'a serde_json::Value> {
+    entries.iter().find(|e| {
+        e["head"] == head && e["frames"].as_f64() == Some(frames) && e[key].as_f64() == Some(value)
+    })
+}
+
+/// A head's timed-alone call on `frames` × `trajectories`.
 fn call_of<'a>(
     calls: &'a [serde_json::Value],
     head: &str,
     frames: f64,
     trajectories: f64,
 ) -> Option<&'a serde_json::Value> {
-    calls.iter().find(|c| {
-        c["head"] == head
-            && c["frames"].as_f64() == Some(frames)
-            && c["trajectories"].as_f64() == Some(trajectories)
-    })
+    entry_of(calls, head, frames, "trajectories", trajectories)
 }
 
 /// The side-by-side grid's cell of `head` at `iterations` and `frames`.
@@ -269,11 +279,7 @@ fn cell_of<'a>(
     iterations: f64,
     frames: f64,
 ) -> Option<&'a serde_json::Value> {
-    cells.iter().find(|x| {
-        x["head"] == head
-            && x["frames"].as_f64() == Some(frames)
-            && x["iterations"].as_f64() == Some(iterations)
-    })
+    entry_of(cells, head, frames, "iterations", iterations)
 }
 
 /// The roofline (GFLOP/s, G operations/s for int8) an entry of the summary (a call timed alone
