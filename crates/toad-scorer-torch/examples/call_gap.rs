@@ -1,0 +1,85 @@
+//! How much of a multi-frame scoring call is spent outside the module: one TorchScript fixture
+//! head (default `drivor_folded`) scoring 16 frames × 64 trajectories per call, 3 calls of
+//! warm-up then 9 timed, each call's wall time against its `stats().module_time`.
+//!
+//! ```text
+//! cargo run --release -p toad-scorer-torch --example call_gap [head]
+//! MALLOC_TRIM_THRESHOLD_=4000000000 cargo run --release -p toad-scorer-torch --example call_gap
+//! ```
+//! (docs/scorer-contract.md, "Memory between calls", says what the second line changes.)
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use toad_kin::{Control, Horizon, KinematicModel, Pose};
+use toad_reward::TrajectoryBatch;
+use toad_scorer_torch::tch::Tensor;
+use toad_scorer_torch::{TorchFeatures, TorchScorer};
+
+const FRAMES: usize = 16;
+const PER_FRAME: usize = 64;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let head = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "drivor_folded".into());
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scorers");
+    let golden: HashMap<String, Tensor> =
+        Tensor::read_safetensors(dir.join(format!("{head}.golden.safetensors")))?
+            .into_iter()
+            .collect();
+    let observation: Vec<Tensor> = (0..)
+        .map_while(|i| {
+            golden
+                .get(&format!("observation.{i}"))
+                .map(Tensor::shallow_clone)
+        })
+        .collect();
+    let mut scorer = TorchScorer::options()
+        .intra_op_threads(2)
+        .load(dir.join(format!("{head}.pt")))?;
+    let mut features: Vec<TorchFeatures> = Vec::with_capacity(FRAMES);
+    for _ in 0..FRAMES {
+        features.push(scorer.encode_observation(&observation)?);
+    }
+    let frames: Vec<&TorchFeatures> = features.iter().collect();
+    // Each frame: a fan of constant accelerations and yaw rates from 5 m/s.
+    let model = KinematicModel::new(Horizon::NAVSIM);
+    let mut poses: Vec<Pose> = Vec::with_capacity(FRAMES * PER_FRAME * 8);
+    for f in 0..FRAMES {
+        for i in 0..PER_FRAME {
+            let accel = -1.5 + 0.05 * i as f64 + 0.01 * f as f64;
+            let yaw_rate = 0.005 * (i as f64 - 32.0);
+            let controls = vec![Control::new(accel, yaw_rate); 8];
+            poses.extend(model.rollout(&controls, 5.0)?.into_parts().0);
+        }
+    }
+    let batch = TrajectoryBatch::new(&poses, 8)?;
+    let mut scores = vec![0.0; FRAMES * PER_FRAME];
+    for _ in 0..3 {
+        scorer.score_frames_batch(&frames, batch, &mut scores)?;
+    }
+    let mut gaps = Vec::new();
+    for call in 0..9 {
+        let module_before = scorer.stats().module_time;
+        let start = Instant::now();
+        scorer.score_frames_batch(&frames, batch, &mut scores)?;
+        let wall = start.elapsed();
+        let module = scorer.stats().module_time - module_before;
+        let gap = (wall - module).as_secs_f64() * 1e3;
+        println!(
+            "call {call}: {:.3} ms, in the module {:.3} ms, outside it {gap:.3} ms",
+            wall.as_secs_f64() * 1e3,
+            module.as_secs_f64() * 1e3
+        );
+        gaps.push(gap);
+    }
+    gaps.sort_by(f64::total_cmp);
+    println!(
+        "{head}, {FRAMES} × {PER_FRAME} per call: outside the module, median {:.3} ms, largest {:.3} ms",
+        gaps[gaps.len() / 2],
+        gaps[gaps.len() - 1]
+    );
+    Ok(())
+}
