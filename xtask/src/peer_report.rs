@@ -282,6 +282,29 @@ fn cell_of<'a>(
     entry_of(cells, head, frames, "iterations", iterations)
 }
 
+/// A head's two timed-alone calls that a search over `frames` frames makes: on 64 samples per
+/// frame (each iteration) and on 2 (τ_mean and τ_base, once).
+fn search_calls<'a>(
+    calls: &'a [serde_json::Value],
+    head: &str,
+    frames: f64,
+) -> Option<(&'a serde_json::Value, &'a serde_json::Value)> {
+    Some((
+        call_of(calls, head, frames, 64.0)?,
+        call_of(calls, head, frames, 2.0)?,
+    ))
+}
+
+/// Field `key` of a K-iteration search's calls summed: K times the 64-sample call's and once the
+/// 2-sample call's.
+fn search_total(
+    (big, small): (&serde_json::Value, &serde_json::Value),
+    iterations: f64,
+    key: &str,
+) -> Result<f64> {
+    Ok(iterations * field(big, key)? + field(small, key)?)
+}
+
 /// The roofline (GFLOP/s, G operations/s for int8) an entry of the summary (a call timed alone
 /// or a search cell) is set against: its own, sampled between its calls, or else the rate in
 /// `dtype` at `rows` rows measured once after every head (summaries from before the sampling).
@@ -312,9 +335,7 @@ fn batched_target(
         if !head.starts_with("drivor") {
             continue;
         }
-        let (Some(big), Some(small)) =
-            (call_of(calls, head, b, 64.0), call_of(calls, head, b, 2.0))
-        else {
+        let Some(pair) = search_calls(calls, head, b) else {
             continue;
         };
         let Some(cell) = cell_of(cells, head, k, b) else {
@@ -327,7 +348,7 @@ fn batched_target(
         let Some(peak) = peak else {
             continue;
         };
-        let flops = k * field(big, "flops")? + field(small, "flops")?;
+        let flops = search_total(pair, k, "flops")?;
         let achieved = flops / search * 1e-9;
         let share = achieved / peak;
         let unit = rate_unit(dtype);
@@ -392,7 +413,6 @@ fn moonshot_floor(
     roofline: &[serde_json::Value],
 ) -> Result<String> {
     const K: f64 = 5.0;
-    let call = |head: &str, rows: f64| call_of(calls, head, 1.0, rows);
     let mut rows = String::new();
     for c in calls {
         let head = c["head"].as_str().unwrap_or_default();
@@ -402,7 +422,7 @@ fn moonshot_floor(
         {
             continue;
         }
-        let (Some(big), Some(small)) = (call(head, 64.0), call(head, 2.0)) else {
+        let Some(pair @ (big, small)) = search_calls(calls, head, 1.0) else {
             continue;
         };
         let (what, dtype) = peer_head(head);
@@ -410,8 +430,8 @@ fn moonshot_floor(
             continue;
         };
         let peak = peak * 1e9;
-        let flops = K * field(big, "flops")? + field(small, "flops")?;
-        let alone = K * field(big, "forward_s")? + field(small, "forward_s")?;
+        let flops = search_total(pair, K, "flops")?;
+        let alone = search_total(pair, K, "forward_s")?;
         let fixed = field(small, "forward_s")?;
         let search = cell_of(cells, head, K, 1.0)
             .map(|x| field(x, "rust_s"))

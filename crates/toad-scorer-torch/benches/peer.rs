@@ -338,7 +338,7 @@ fn forward_alone<S: Scorer>(
         .collect();
     let refs: Vec<&S::Features> = features[..frames].iter().collect();
     let mut scores = vec![0.0; frames * n];
-    let mut call = || {
+    let call = || {
         let batch = TrajectoryBatch::new(&poses, 8).expect("8 poses each");
         let start = Instant::now();
         scorer
@@ -346,29 +346,39 @@ fn forward_alone<S: Scorer>(
             .expect("the head scores");
         start.elapsed().as_secs_f64()
     };
-    let first = call();
-    let rounds = ((budget / first.max(1e-6)) as usize).clamp(MIN_ROUNDS, 200);
-    let (mut times, mut rates) = (Vec::new(), Vec::new());
-    for _ in 0..rounds {
-        times.push(call());
+    let mut rates = Vec::new();
+    let t = median_of_rounds(budget, call, || {
         if let Some((roofline, peer)) = roofline.as_mut() {
             rates.push(roofline.sample(64 * frames as i64, peer));
         }
-    }
-    (median(times), (!rates.is_empty()).then(|| median(rates)))
+    });
+    (t, (!rates.is_empty()).then(|| median(rates)))
 }
 
 /// Median time of one `encode` of the head's observation, alone: the once-per-frame part of a
 /// search that stays outside `optimize_frames` (the caller encodes each frame's observation).
 fn encode_alone(scorer: &mut TorchScorer, observation: &[Tensor], budget: f64) -> f64 {
-    let mut call = || {
+    let call = || {
         let start = Instant::now();
         scorer.encode(observation).expect("the head encodes");
         start.elapsed().as_secs_f64()
     };
+    median_of_rounds(budget, call, || {})
+}
+
+/// The median of `call`'s times (seconds) over as many rounds as `budget` seconds buy at the
+/// first call's time (3 to 200, the first not counted), `between` run after each timed call.
+fn median_of_rounds(budget: f64, mut call: impl FnMut() -> f64, mut between: impl FnMut()) -> f64 {
     let first = call();
     let rounds = ((budget / first.max(1e-6)) as usize).clamp(MIN_ROUNDS, 200);
-    median((0..rounds).map(|_| call()).collect())
+    let times = (0..rounds)
+        .map(|_| {
+            let t = call();
+            between();
+            t
+        })
+        .collect();
+    median(times)
 }
 
 /// The precision a fixture head's network computes in, which its roofline is measured in.
@@ -381,7 +391,7 @@ fn precision(head: &str) -> &'static str {
 }
 
 /// The product [rows, 256] @ [256, 1024] in `kind` (a DrivoR-size head's MLP over `rows`
-/// trajectories), warmed up, and how many of it make one timing (about 0.2 GFLOP).
+/// trajectories), and how many of it make one timing (about 0.2 GFLOP).
 struct Matmul {
     a: Tensor,
     b: Tensor,
@@ -396,9 +406,6 @@ impl Matmul {
             Tensor::randn([rows, 256], options),
             Tensor::randn([256, 1024], options),
         );
-        for _ in 0..5 {
-            let _ = a.matmul(&b);
-        }
         let flops = 2.0 * rows as f64 * 256.0 * 1024.0;
         let repeats = ((0.2e9 / flops) as usize).max(3);
         Matmul {
@@ -454,15 +461,14 @@ impl Roofline {
             "bfloat16" => Kind::BFloat16,
             _ => Kind::Float,
         };
-        if !self.products.iter().any(|(r, _)| *r == rows) {
-            self.products.push((rows, Matmul::new(kind, rows)));
-        }
-        let (_, product) = self
-            .products
-            .iter()
-            .find(|(r, _)| *r == rows)
-            .expect("just added");
-        product.rate()
+        let i = match self.products.iter().position(|(r, _)| *r == rows) {
+            Some(i) => i,
+            None => {
+                self.products.push((rows, Matmul::new(kind, rows)));
+                self.products.len() - 1
+            }
+        };
+        self.products[i].1.rate()
     }
 
     /// The summary's record of a sampled rate.

@@ -146,8 +146,8 @@ def timings(call, work: float, samples: int) -> List[float]:
 
 class Int8Product:
     """quantized::linear_dynamic on [rows, 256] @ an int8 [1024, 256]ᵀ with bias: the int8
-    head's product at the shape of its MLP, activations quantised per call. Built and warmed up
-    (5 calls) once per row count."""
+    head's product at the shape of its MLP, activations quantised per call. Built once per row
+    count; each timing warms up first (`timings`)."""
 
     def __init__(self, rows: int):
         gen = torch.Generator().manual_seed(rows)
@@ -157,8 +157,6 @@ class Int8Product:
         self.packed = torch.ops.quantized.linear_prepack(weight, torch.randn(1024, generator=gen))
         self.x = torch.randn(rows, 256, generator=gen)
         self.ops = 2.0 * rows * 256 * 1024
-        for _ in range(5):
-            self.call()
 
     def call(self) -> Tensor:
         with torch.no_grad():

@@ -8,14 +8,14 @@
 //! ```
 //! (docs/scorer-contract.md, "Memory between calls", says what the second line changes.)
 
-use std::collections::HashMap;
-use std::path::PathBuf;
+#[path = "../benches/support.rs"]
+mod support;
+
 use std::time::Instant;
 
 use toad_kin::{Control, Horizon, KinematicModel, Pose};
 use toad_reward::TrajectoryBatch;
-use toad_scorer_torch::tch::Tensor;
-use toad_scorer_torch::{TorchFeatures, TorchScorer};
+use toad_scorer_torch::TorchFeatures;
 
 const FRAMES: usize = 16;
 const PER_FRAME: usize = 64;
@@ -24,25 +24,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let head = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "drivor_folded".into());
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scorers");
-    let golden: HashMap<String, Tensor> =
-        Tensor::read_safetensors(dir.join(format!("{head}.golden.safetensors")))?
-            .into_iter()
-            .collect();
-    let observation: Vec<Tensor> = (0..)
-        .map_while(|i| {
-            golden
-                .get(&format!("observation.{i}"))
-                .map(Tensor::shallow_clone)
-        })
-        .collect();
-    let mut scorer = TorchScorer::options()
-        .intra_op_threads(2)
-        .load(dir.join(format!("{head}.pt")))?;
-    let mut features: Vec<TorchFeatures> = Vec::with_capacity(FRAMES);
-    for _ in 0..FRAMES {
-        features.push(scorer.encode_observation(&observation)?);
-    }
+    // The benches' loading: 2 intra-op threads, the golden observation encoded once per frame.
+    let (mut scorer, features) = support::try_load(&head, FRAMES)?;
     let frames: Vec<&TorchFeatures> = features.iter().collect();
     // Each frame: a fan of constant accelerations and yaw rates from 5 m/s.
     let model = KinematicModel::new(Horizon::NAVSIM);
