@@ -398,7 +398,8 @@ fn run_benches(root: &Path, quick: bool) -> Result<()> {
         "--",
     ]);
     run(&mut cmd)?;
-    run_peer_bench(root, quick)
+    run_peer_bench(root, quick)?;
+    crate::heap_trim::run_processes(root, quick)
 }
 
 /// The PyTorch peer bench, in the venv whose torch matches libtorch (installed on first use).
@@ -645,6 +646,7 @@ fn report(root: &Path) -> Result<()> {
         }
     }
     let peer = peer_section(&read_peer_summary(root)?)?;
+    let heap_trim = crate::heap_trim::section_of_last_run(root)?;
     let deadline_quiet = deadline_table(root, DEADLINE_RUNS[0].1)?;
     let deadline_loaded = deadline_table(root, DEADLINE_RUNS[1].1)?;
     let doc = format!(
@@ -684,6 +686,7 @@ fn report(root: &Path) -> Result<()> {
          B = 1 depends on how well this CPU runs B = 1, so the batched target is stated against the\n\
          machine's roofline instead (\"The batched target against the roofline\", below).\n\n{frames}\n\
          {peer}\
+         {heap_trim}\
          {choices}\
          {ablation}",
         choices = choices_section(root)?,

@@ -132,9 +132,10 @@ pub enum Cmd {
     /// side with a PyTorch loop of the reference's semantics on the same heads, in
     /// target/torch-venv, installed on first use) and regenerates this CPU kind's performance
     /// page from target/criterion (docs/performance.md with AMX, docs/performance-avx2.md on a
-    /// CPU without AVX-512, …; each links the others); about half an hour on 2 cores (32.9 min
-    /// on an AMD EPYC, 2026-12-25; the machine should be otherwise idle). A head this CPU cannot
-    /// run is reported as not run.
+    /// CPU without AVX-512, …; each links the others); about three quarters of an hour on 2 cores
+    /// (on an AMD EPYC, 2026-12-25: 32.9 min measured before the malloc-settings stage, which
+    /// adds 9.5; the machine should be otherwise idle). A head this CPU cannot run is reported
+    /// as not run.
     BenchLatency {
         /// Shorter measurement (noisier figures).
         #[arg(long)]
@@ -155,6 +156,13 @@ pub enum Cmd {
         /// section of this CPU kind's page.
         #[arg(long, conflicts_with_all = ["report_only", "libraries_only", "peer_only"])]
         closed_loop_only: bool,
+        /// Run only the comparison of glibc's malloc settings (the side-by-side grid at K = 5
+        /// in 9 processes rotating between glibc's default, MALLOC_TRIM_THRESHOLD_ alone, and
+        /// it with MALLOC_MMAP_THRESHOLD_, for the Rust bench and its PyTorch child alike; times
+        /// and page faults per search; 9.5 minutes on 2 cores, AMD EPYC, 2026-12-25) and rewrite
+        /// only its section of this CPU kind's page.
+        #[arg(long, conflicts_with_all = ["report_only", "libraries_only", "peer_only", "closed_loop_only"])]
+        heap_trim_only: bool,
     },
     /// Exports toad-sim training sets and trains the generalising and the fixed-vocabulary
     /// scorers (fixtures/learned/) with PyTorch in target/torch-venv: round 0 on the exported

@@ -6,6 +6,7 @@ mod eval;
 mod fixtures;
 mod flags;
 mod fuzz;
+mod heap_trim;
 mod isa;
 mod libtorch;
 mod peer_report;
@@ -106,8 +107,11 @@ fn dispatch(root: &Path, command: Cmd) -> Result<()> {
             libraries_only,
             peer_only,
             closed_loop_only,
+            heap_trim_only,
         } => {
-            if closed_loop_only {
+            if heap_trim_only {
+                heap_trim::heap_trim_only(&root, quick)
+            } else if closed_loop_only {
                 bench_latency::closed_loop_only(&root, quick)
             } else if peer_only {
                 bench_latency::peer_only(&root, quick)

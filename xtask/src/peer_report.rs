@@ -32,8 +32,8 @@ const PEER_HEADS: &[(&str, &str, &str)] = &[
 /// speed-up over B = 1 does not).
 const BATCHED_TARGET: f64 = 0.80;
 /// The frames and iterations of the search the batched target is stated for.
-const BATCHED_FRAMES: f64 = 16.0;
-const BATCHED_ITERATIONS: f64 = 5.0;
+pub(crate) const BATCHED_FRAMES: f64 = 16.0;
+pub(crate) const BATCHED_ITERATIONS: f64 = 5.0;
 
 /// The unit of a rate in `dtype`: int8 products are integer operations, not floating-point ones.
 fn rate_unit(dtype: &str) -> &'static str {
@@ -41,7 +41,7 @@ fn rate_unit(dtype: &str) -> &'static str {
 }
 
 /// The peer head's description and network precision.
-fn peer_head(name: &str) -> (&str, &str) {
+pub(crate) fn peer_head(name: &str) -> (&str, &str) {
     PEER_HEADS
         .iter()
         .find(|(n, _, _)| *n == name)

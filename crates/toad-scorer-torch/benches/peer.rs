@@ -11,6 +11,12 @@
 //! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_folded,drivor_bf16,drivor_int8`; `none`
 //! is a scorer that returns 0, the search work alone) picks the heads, and `TOAD_PEER_BUDGET_S`
 //! (default 20) the seconds per cell, spent on 3 to 30 rounds after one warm-up round.
+//! `TOAD_PEER_ITERATIONS` (default `5,100`) picks the grid's K, and `TOAD_PEER_GRID_ONLY=1` runs
+//! the grid alone (no calls timed alone, no end-of-run rates, no export selection): the form
+//! `cargo xtask bench-latency --heap-trim-only` runs in alternating processes under different
+//! glibc malloc settings (`MALLOC_TRIM_THRESHOLD_`, `MALLOC_MMAP_THRESHOLD_`, which the summary
+//! records as glibc read them at the process's start). Each cell also records the minor page
+//! faults per search call on both sides.
 //!
 //! Then, per head, its calls timed alone (no search around them) with PyTorch's FLOP count of
 //! each. The machine's roofline at the head's shapes (float32 and bfloat16 matmul rates, the int8
@@ -37,9 +43,10 @@ use toad_scorer_torch::tch::{Kind, Tensor};
 
 use support::{fixture, observation, proposal_controls, proposals, speed, try_load};
 
-/// The frame counts and iteration counts of the grid.
+/// The frame counts and (unless `TOAD_PEER_ITERATIONS` says otherwise) iteration counts of the
+/// grid.
 const FRAMES: [usize; 2] = [1, 16];
-const ITERATIONS: [usize; 2] = [5, 100];
+const ITERATIONS: &str = "5,100";
 /// Rounds before timing starts (the first calls load kernels and grow buffers).
 const WARM_UP: usize = 1;
 /// At least this many timed rounds: the DrivoR-size head at K = 100 and B = 16 takes about half a
@@ -48,6 +55,8 @@ const MIN_ROUNDS: usize = 3;
 const MAX_ROUNDS: usize = 30;
 /// Intra-op threads on both sides.
 const THREADS: usize = 2;
+/// glibc's malloc settings the summary records (read by glibc at the process's start).
+const MALLOC_ENV: [&str; 2] = ["MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_"];
 /// The head name of a scorer that returns 0: the search work alone.
 const ZERO_HEAD: &str = "none";
 
@@ -98,13 +107,15 @@ impl Peer {
             .unwrap_or_else(|_| panic!("the PyTorch loop answered {reply:?}"))
     }
 
-    /// One search of the first `frames` frames; its own time in seconds.
-    fn run(&mut self, iterations: usize, frames: usize) -> f64 {
+    /// One search of the first `frames` frames: its own time in seconds and the minor page
+    /// faults the PyTorch process took during it.
+    fn run(&mut self, iterations: usize, frames: usize) -> (f64, f64) {
         let reply = self.ask(&json!({"cmd": "run", "k": iterations, "frames": frames}));
-        reply
-            .parse::<f64>()
-            .unwrap_or_else(|_| panic!("the PyTorch loop answered {reply:?}"))
-            * 1e-9
+        let numbers: Vec<f64> = reply.split(' ').filter_map(|x| x.parse().ok()).collect();
+        match numbers[..] {
+            [nanoseconds, faults] => (nanoseconds * 1e-9, faults),
+            _ => panic!("the PyTorch loop answered {reply:?}"),
+        }
     }
 }
 
@@ -175,6 +186,15 @@ impl<S: Scorer> Scorer for Timed<S> {
     }
 }
 
+/// What each timed Rust search call of a cell spent inside its scorer and its module (seconds),
+/// and the minor page faults it took.
+#[derive(Default)]
+struct Split {
+    in_scorer: Vec<f64>,
+    in_module: Vec<f64>,
+    faults: Vec<f64>,
+}
+
 /// Every (K, B) cell of one head: Rust and the PyTorch loop alternating. `module_time` reads
 /// the scorer's time inside its module so far (zero for a scorer without one): the part of its
 /// calls that is the network, as opposed to the wrapper around it.
@@ -187,10 +207,11 @@ fn measure<S: Scorer>(
     plans: &[Vec<Trajectory>],
     peer: &mut Peer,
     mut roofline: Option<&mut Roofline>,
-    budget: f64,
+    grid: &Grid,
     cells: &mut Vec<Value>,
 ) {
-    for &iterations in &ITERATIONS {
+    let budget = grid.budget;
+    for &iterations in &grid.iterations {
         for &b in &FRAMES {
             let requests: Vec<FrameRequest<'_, S::Features>> = (0..b)
                 .map(|f| FrameRequest {
@@ -208,43 +229,59 @@ fn measure<S: Scorer>(
                 inner: &mut *scorer,
                 spent: Duration::ZERO,
             };
-            let (mut in_scorer, mut in_module) = (Vec::new(), Vec::new());
-            let mut rust_call = |in_scorer: &mut Vec<f64>, in_module: &mut Vec<f64>| {
+            // Per timed call: its time inside the scorer and inside the module, and its minor
+            // page faults (memory glibc had handed back to the OS, mapped in again).
+            let mut split = Split::default();
+            let mut rust_call = |split: &mut Split| {
                 timed.spent = Duration::ZERO;
                 let before = module_time(&*timed.inner);
+                let faults_before = support::minor_faults();
                 let start = Instant::now();
                 let results = optimizer.optimize_frames(&mut timed, &requests);
                 let t = start.elapsed().as_secs_f64();
+                let faults = support::minor_faults()
+                    .zip(faults_before)
+                    .map(|(a, b)| a - b);
                 assert!(
                     results
                         .iter()
                         .all(|r| r.as_ref().is_ok_and(|o| o.scorer_error.is_none()))
                 );
-                in_scorer.push(timed.spent.as_secs_f64());
-                in_module.push((module_time(&*timed.inner) - before).as_secs_f64());
+                split.in_scorer.push(timed.spent.as_secs_f64());
+                split
+                    .in_module
+                    .push((module_time(&*timed.inner) - before).as_secs_f64());
+                split.faults.extend(faults.map(|f| f as f64));
                 t
             };
-            let (mut rust, mut torch) = (Vec::new(), Vec::new());
+            let (mut rust, mut torch, mut torch_faults) = (Vec::new(), Vec::new(), Vec::new());
+            let torch_call =
+                |peer: &mut Peer, torch: &mut Vec<f64>, torch_faults: &mut Vec<f64>| {
+                    let (t, faults) = peer.run(iterations, b);
+                    torch.push(t);
+                    torch_faults.push(faults);
+                };
             for _ in 0..WARM_UP {
-                rust.push(rust_call(&mut in_scorer, &mut in_module));
-                torch.push(peer.run(iterations, b));
+                rust.push(rust_call(&mut split));
+                torch_call(peer, &mut torch, &mut torch_faults);
             }
             let per_round = rust.iter().chain(&torch).sum::<f64>() / WARM_UP as f64;
             let rounds = ((budget / per_round) as usize).clamp(MIN_ROUNDS, MAX_ROUNDS);
             rust.clear();
             torch.clear();
-            in_scorer.clear();
-            in_module.clear();
+            torch_faults.clear();
+            split = Split::default();
             let mut rates = Vec::new();
             for _ in 0..rounds {
-                rust.push(rust_call(&mut in_scorer, &mut in_module));
-                torch.push(peer.run(iterations, b));
+                rust.push(rust_call(&mut split));
+                torch_call(peer, &mut torch, &mut torch_faults);
                 if let Some(roofline) = roofline.as_deref_mut() {
                     rates.push(roofline.sample(64 * b as i64, peer));
                 }
             }
             let (r, t) = (median(rust), median(torch));
-            let (inside, module) = (median(in_scorer), median(in_module));
+            let (inside, module) = (median(split.in_scorer), median(split.in_module));
+            let rust_faults = (!split.faults.is_empty()).then(|| median(split.faults));
             let own_roofline = roofline
                 .as_deref()
                 .map(|roofline| roofline.record(median(rates)));
@@ -259,6 +296,7 @@ fn measure<S: Scorer>(
                 "head": head, "iterations": iterations, "frames": b,
                 "rust_s": r, "rust_in_scorer_s": inside, "rust_in_module_s": module,
                 "pytorch_s": t, "rounds": rounds, "roofline": own_roofline,
+                "rust_minor_faults": rust_faults, "pytorch_minor_faults": median(torch_faults),
             }));
         }
     }
@@ -477,6 +515,62 @@ impl Roofline {
     }
 }
 
+/// What the grid covers and how long each cell may take, from the environment.
+struct Grid {
+    /// The K of the grid (`TOAD_PEER_ITERATIONS`, default [`ITERATIONS`]).
+    iterations: Vec<usize>,
+    /// Seconds per cell (`TOAD_PEER_BUDGET_S`, default 20).
+    budget: f64,
+    /// The grid alone (`TOAD_PEER_GRID_ONLY=1`): no calls timed alone, no end-of-run rates, no
+    /// export selection.
+    only: bool,
+}
+
+impl Grid {
+    fn from_env() -> Grid {
+        let var = |name: &str| std::env::var(name).ok();
+        let iterations = var("TOAD_PEER_ITERATIONS")
+            .unwrap_or_else(|| ITERATIONS.into())
+            .split(',')
+            .map(|k| {
+                k.trim()
+                    .parse()
+                    .expect("TOAD_PEER_ITERATIONS: K, comma-separated")
+            })
+            .collect();
+        let budget = var("TOAD_PEER_BUDGET_S")
+            .map_or(20.0, |s| s.parse().expect("TOAD_PEER_BUDGET_S: seconds"));
+        Grid {
+            iterations,
+            budget,
+            only: var("TOAD_PEER_GRID_ONLY").is_some_and(|v| v == "1"),
+        }
+    }
+}
+
+/// The machine's rates at the heads' shapes, each measured once after every head ran: float32
+/// and bfloat16 matmuls from Rust, the int8 quantised linear from a PyTorch process.
+fn end_of_run_rates(python: &str) -> Vec<Value> {
+    toad_scorer_torch::tch::set_num_threads(THREADS as i32);
+    let mut roofline = Vec::new();
+    for (kind, name) in [(Kind::Float, "float32"), (Kind::BFloat16, "bfloat16")] {
+        for rows in [64, 1024] {
+            let rate = matmul_rate(kind, rows);
+            eprintln!("peer: {name} matmul [{rows}, 256] @ [256, 1024]: {rate:.0} GFLOP/s");
+            roofline.push(json!({"dtype": name, "rows": rows, "gflops": rate}));
+        }
+    }
+    // The int8 head's products are PyTorch's quantised linear, which tch does not expose: its
+    // rate comes from the PyTorch process (the same libtorch, the same threads).
+    let mut peer = Peer::spawn(python);
+    for rows in [64, 1024] {
+        let rate = peer.int8_rate(rows, 15);
+        eprintln!("peer: int8 quantised linear [{rows}, 256] @ [256, 1024]: {rate:.0} GOP/s");
+        roofline.push(json!({"dtype": "int8", "rows": rows, "gflops": rate}));
+    }
+    roofline
+}
+
 fn main() {
     let python = std::env::var("TOAD_PEER_PYTHON").unwrap_or_else(|_| {
         eprintln!(
@@ -488,13 +582,13 @@ fn main() {
     let heads = std::env::var("TOAD_PEER_HEADS").unwrap_or_else(|_| {
         format!("{ZERO_HEAD},small,drivor,drivor_folded,drivor_bf16,drivor_int8")
     });
-    let budget: f64 = std::env::var("TOAD_PEER_BUDGET_S")
-        .map(|s| s.parse().expect("TOAD_PEER_BUDGET_S: seconds"))
-        .unwrap_or(20.0);
+    let grid = Grid::from_env();
+    let budget = grid.budget;
     let max_frames = FRAMES[FRAMES.len() - 1];
     let plans: Vec<Vec<Trajectory>> = (0..max_frames).map(|b| proposals(speed(b), b)).collect();
     let mut cells = Vec::new();
     let mut calls = Vec::new();
+    let mut head_flops = Vec::new();
     let mut skipped = Vec::new();
     let mut encodes = Vec::new();
     for head in heads.split(',') {
@@ -509,7 +603,7 @@ fn main() {
                 &plans,
                 &mut peer,
                 None,
-                budget,
+                &grid,
                 &mut cells,
             );
             continue;
@@ -524,6 +618,11 @@ fn main() {
             }
         };
         let (mut peer, flops) = start_peer(&python, head, &plans);
+        for (&(frames, n), &flops) in FLOP_SHAPES.iter().zip(&flops) {
+            head_flops.push(json!({
+                "head": head, "frames": frames, "trajectories": n, "flops": flops,
+            }));
+        }
         let mut roofline = Roofline::new(head);
         measure(
             head,
@@ -533,9 +632,12 @@ fn main() {
             &plans,
             &mut peer,
             Some(&mut roofline),
-            budget,
+            &grid,
             &mut cells,
         );
+        if grid.only {
+            continue;
+        }
         let encode_s = encode_alone(&mut scorer, &observation(head), budget / 8.0);
         eprintln!("peer: {head} encode alone: {:.3} ms", encode_s * 1e3);
         encodes.push(json!({"head": head, "encode_s": encode_s}));
@@ -564,29 +666,20 @@ fn main() {
         }
         drop(peer);
     }
-    toad_scorer_torch::tch::set_num_threads(THREADS as i32);
-    let mut roofline = Vec::new();
-    for (kind, name) in [(Kind::Float, "float32"), (Kind::BFloat16, "bfloat16")] {
-        for rows in [64, 1024] {
-            let rate = matmul_rate(kind, rows);
-            eprintln!("peer: {name} matmul [{rows}, 256] @ [256, 1024]: {rate:.0} GFLOP/s");
-            roofline.push(json!({"dtype": name, "rows": rows, "gflops": rate}));
-        }
-    }
-    // The int8 head's products are PyTorch's quantised linear, which tch does not expose: its
-    // rate comes from the PyTorch process (the same libtorch, the same threads).
-    let mut peer = Peer::spawn(&python);
-    for rows in [64, 1024] {
-        let rate = peer.int8_rate(rows, 15);
-        eprintln!("peer: int8 quantised linear [{rows}, 256] @ [256, 1024]: {rate:.0} GOP/s");
-        roofline.push(json!({"dtype": "int8", "rows": rows, "gflops": rate}));
-    }
-    drop(peer);
-    let selection = select_export(&heads);
+    let (roofline, selection) = if grid.only {
+        (Vec::new(), json!([]))
+    } else {
+        (end_of_run_rates(&python), select_export(&heads))
+    };
     let summary = json!({
         "threads": THREADS, "samples": 64, "proposals": 16, "cells": cells, "calls": calls,
-        "encodes": encodes,
+        "head_flops": head_flops, "encodes": encodes,
         "roofline": roofline, "selection": selection, "skipped": skipped,
+        // glibc reads these once, when the process starts; the PyTorch child inherits them.
+        "malloc_env": MALLOC_ENV
+            .iter()
+            .map(|name| (name.to_string(), json!(std::env::var(name).ok())))
+            .collect::<serde_json::Map<_, _>>(),
     });
     match std::env::var("TOAD_PEER_SUMMARY") {
         Ok(path) => std::fs::write(&path, format!("{summary:#}\n"))

@@ -19,7 +19,9 @@ Protocol (one JSON object per line on stdin, one line back on stdout):
       -> "ok <largest |rollout(controls) − proposals|> <FLOPs of one head call> × 4"
      (the FLOPs, by torch.utils.flop_counter, of one call on B × N trajectories for (B, N) =
       (1, 64), (16, 64), (1, 2), (16, 2); 0 for the zero scorer)
-  {"cmd": "run", "k": K, "frames": B}  -> nanoseconds of one search of the first B frames
+  {"cmd": "run", "k": K, "frames": B}  -> "<nanoseconds> <minor page faults>" of one search of
+     the first B frames (the faults: pages this process had handed back to the OS, mapped in
+     again during the search)
   {"cmd": "rate", "rows": R, "samples": n}  -> the machine's rate (G operations/s, 2 per
      multiply-add) of the int8 head's product, quantized::linear_dynamic, on [R, 256]
      activations and a [1024, 256] int8 weight: the median of n timings (its roofline; the
@@ -31,6 +33,7 @@ times its own call.
 """
 
 import json
+import resource
 import sys
 import time
 from typing import Dict, List, Tuple
@@ -281,12 +284,14 @@ def main() -> None:
         elif msg["cmd"] == "run":
             b = int(msg["frames"])
             with torch.no_grad():
+                faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
                 start = time.perf_counter_ns()
                 out = search(head, proposals[:b], v0[:b], past[:b], int(msg["k"]), gen)
                 elapsed = time.perf_counter_ns() - start
+                faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
             if not bool(torch.isfinite(out).all()):
                 raise SystemExit("the reference loop produced a non-finite trajectory")
-            reply = str(elapsed)
+            reply = f"{elapsed} {faults}"
         elif msg["cmd"] == "rate":
             rows = int(msg["rows"])
             if rows not in products:

@@ -119,3 +119,13 @@ pub fn proposals(speed: f64, frame: usize) -> Vec<Trajectory> {
         })
         .collect()
 }
+
+/// The process's minor page faults so far (field 10 of /proc/self/stat, Linux), each a page the
+/// kernel mapped in on first touch: what memory handed back to the OS costs when it is used
+/// again. `None` where /proc is not there.
+pub fn minor_faults() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // The command name (field 2) is in parentheses and may hold spaces: count after it.
+    let after_name = &stat[stat.rfind(')')? + 1..];
+    after_name.split_whitespace().nth(7)?.parse().ok()
+}

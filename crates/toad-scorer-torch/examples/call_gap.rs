@@ -1,10 +1,12 @@
 //! How much of a multi-frame scoring call is spent outside the module: one TorchScript fixture
 //! head (default `drivor_folded`) scoring 16 frames × 64 trajectories per call, 3 calls of
-//! warm-up then 9 timed, each call's wall time against its `stats().module_time`.
+//! warm-up then 9 timed, each call's wall time against its `stats().module_time`, and the minor
+//! page faults each call takes (memory the process had returned to the OS, mapped in again).
 //!
 //! ```text
 //! cargo run --release -p toad-scorer-torch --example call_gap [head]
-//! MALLOC_TRIM_THRESHOLD_=4000000000 cargo run --release -p toad-scorer-torch --example call_gap
+//! MALLOC_TRIM_THRESHOLD_=4000000000 MALLOC_MMAP_THRESHOLD_=33554432 \
+//!     cargo run --release -p toad-scorer-torch --example call_gap
 //! ```
 //! (docs/scorer-contract.md, "Memory between calls", says what the second line changes.)
 
@@ -43,26 +45,46 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for _ in 0..3 {
         scorer.score_frames_batch(&frames, batch, &mut scores)?;
     }
-    let mut gaps = Vec::new();
+    let (mut gaps, mut walls, mut faults) = (Vec::new(), Vec::new(), Vec::new());
     for call in 0..9 {
         let module_before = scorer.stats().module_time;
+        let faults_before = support::minor_faults();
         let start = Instant::now();
         scorer.score_frames_batch(&frames, batch, &mut scores)?;
         let wall = start.elapsed();
+        let call_faults = support::minor_faults()
+            .zip(faults_before)
+            .map(|(a, b)| a - b);
         let module = scorer.stats().module_time - module_before;
         let gap = (wall - module).as_secs_f64() * 1e3;
         println!(
-            "call {call}: {:.3} ms, in the module {:.3} ms, outside it {gap:.3} ms",
+            "call {call}: {:.3} ms, in the module {:.3} ms, outside it {gap:.3} ms, {} page faults",
             wall.as_secs_f64() * 1e3,
-            module.as_secs_f64() * 1e3
+            module.as_secs_f64() * 1e3,
+            call_faults.map_or("?".into(), |f| f.to_string()),
         );
         gaps.push(gap);
+        walls.push(wall.as_secs_f64() * 1e3);
+        faults.extend(call_faults);
     }
-    gaps.sort_by(f64::total_cmp);
     println!(
-        "{head}, {FRAMES} × {PER_FRAME} per call: outside the module, median {:.3} ms, largest {:.3} ms",
-        gaps[gaps.len() / 2],
-        gaps[gaps.len() - 1]
+        "{head}, {FRAMES} × {PER_FRAME} per call: median {:.3} ms; outside the module, median \
+         {:.3} ms, largest {:.3} ms; minor page faults per call, median {}",
+        median(&mut walls),
+        median(&mut gaps),
+        gaps[gaps.len() - 1],
+        if faults.is_empty() {
+            "?".into()
+        } else {
+            faults.sort();
+            faults[faults.len() / 2].to_string()
+        }
     );
     Ok(())
+}
+
+/// The median of `values` (sorted in place).
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
 }
