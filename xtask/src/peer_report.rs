@@ -68,19 +68,46 @@ pub(crate) fn peer_section(summary: &serde_json::Value) -> Result<String> {
         proposals = summary["proposals"],
         samples = summary["samples"],
     )?;
+    // The malloc settings both processes ran under (summaries from before they were recorded
+    // have none; those runs used glibc's defaults).
+    let settings: Vec<String> = summary["malloc_env"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter_map(|(k, v)| v.as_str().map(|v| format!("`{k}={v}`")))
+        .collect();
+    let settings = if settings.is_empty() {
+        "glibc's default malloc settings".to_string()
+    } else {
+        settings.join(" and ")
+    };
     writeln!(
         s,
-        "| head | K | B | Rust per call | PyTorch per call | PyTorch / Rust | rounds |"
+        "Both processes ran with {settings}. Page faults are each side's minor page faults per search (the median over the rounds; \
+         counted by the kernel): memory its allocator had handed back to the OS and maps in \
+         again, as glibc's defaults allow (\"glibc's malloc settings, side by side\", below).\n"
     )?;
-    writeln!(s, "|---|---|---|---|---|---|---|")?;
+    writeln!(
+        s,
+        "| head | K | B | Rust per call | PyTorch per call | PyTorch / Rust | page faults, Rust / PyTorch | rounds |"
+    )?;
+    writeln!(s, "|---|---|---|---|---|---|---|---|")?;
     for cell in cells {
         let head = cell["head"].as_str().context("peer cell without head")?;
         let (what, _) = peer_head(head);
         let get = |k: &str| field(cell, k);
         let (rust, torch) = (get("rust_s")?, get("pytorch_s")?);
+        // Summaries from before the faults were counted have none.
+        let faults = match (
+            cell["rust_minor_faults"].as_f64(),
+            cell["pytorch_minor_faults"].as_f64(),
+        ) {
+            (Some(r), Some(t)) => format!("{r:.0} / {t:.0}"),
+            _ => "—".into(),
+        };
         writeln!(
             s,
-            "| {what} | {} | {} | {} | {} | {:.2}× | {} |",
+            "| {what} | {} | {} | {} | {} | {:.2}× | {faults} | {} |",
             get("iterations")?,
             get("frames")?,
             human(rust * 1e9),
@@ -478,17 +505,28 @@ mod tests {
                 {"head": "none", "iterations": 5, "frames": 1, "rust_s": 2e-5,
                  "pytorch_s": 2.1e-3, "rounds": 30},
                 {"head": "drivor_bf16", "iterations": 100, "frames": 16, "rust_s": 2.0,
-                 "pytorch_s": 1.5, "rounds": 5},
+                 "pytorch_s": 1.5, "rounds": 5, "rust_minor_faults": 0.0,
+                 "pytorch_minor_faults": 102816.0},
             ],
         });
         let s = peer_section(&summary).unwrap();
         assert!(s.starts_with("## Side by side with a PyTorch loop"));
         assert!(s.contains("PyTorch 2 threads"));
+        assert!(s.contains("Both processes ran with glibc's default malloc settings."));
+        let mut set = summary.clone();
+        set["malloc_env"] = serde_json::json!({
+            "MALLOC_TRIM_THRESHOLD_": "4000000000", "MALLOC_MMAP_THRESHOLD_": null,
+        });
+        assert!(
+            peer_section(&set)
+                .unwrap()
+                .contains("Both processes ran with `MALLOC_TRIM_THRESHOLD_=4000000000`.")
+        );
         assert!(s.contains(
-            "| no scorer (returns 0): the search work alone | 5 | 1 | 20.00 µs | 2.100 ms | 105.00× | 30 |"
+            "| no scorer (returns 0): the search work alone | 5 | 1 | 20.00 µs | 2.100 ms | 105.00× | — | 30 |"
         ));
         assert!(s.contains(
-            "| DrivoR-size head, bfloat16 network | 100 | 16 | 2.00 s | 1.50 s | 0.75× | 5 |"
+            "| DrivoR-size head, bfloat16 network | 100 | 16 | 2.00 s | 1.50 s | 0.75× | 0 / 102816 | 5 |"
         ));
         assert!(
             !s.contains("Where the time goes"),
