@@ -1,10 +1,10 @@
 //! How much of a multi-frame scoring call is spent outside the module: one TorchScript fixture
-//! head (default `drivor_folded`) scoring 16 frames × 64 trajectories per call, 3 calls of
+//! head (default `drivor_folded`) scoring B frames (default 16) × 64 trajectories per call, 3 calls of
 //! warm-up then 9 timed, each call's wall time against its `stats().module_time`, and the minor
 //! page faults each call takes (memory the process had returned to the OS, mapped in again).
 //!
 //! ```text
-//! cargo run --release -p toad-scorer-torch --example call_gap [head]
+//! cargo run --release -p toad-scorer-torch --example call_gap [head] [B]
 //! MALLOC_TRIM_THRESHOLD_=4000000000 MALLOC_MMAP_THRESHOLD_=33554432 \
 //!     cargo run --release -p toad-scorer-torch --example call_gap
 //! ```
@@ -19,20 +19,25 @@ use toad_kin::{Control, Horizon, KinematicModel, Pose};
 use toad_reward::TrajectoryBatch;
 use toad_scorer_torch::TorchFeatures;
 
-const FRAMES: usize = 16;
 const PER_FRAME: usize = 64;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let head = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "drivor_folded".into());
+    let frames_per_call: usize = match std::env::args().nth(2) {
+        Some(b) => b
+            .parse()
+            .map_err(|_| format!("frames per call: a count, not {b:?}"))?,
+        None => 16,
+    };
     // The benches' loading: 2 intra-op threads, the golden observation encoded once per frame.
-    let (mut scorer, features) = support::try_load(&head, FRAMES)?;
+    let (mut scorer, features) = support::try_load(&head, frames_per_call)?;
     let frames: Vec<&TorchFeatures> = features.iter().collect();
     // Each frame: a fan of constant accelerations and yaw rates from 5 m/s.
     let model = KinematicModel::new(Horizon::NAVSIM);
-    let mut poses: Vec<Pose> = Vec::with_capacity(FRAMES * PER_FRAME * 8);
-    for f in 0..FRAMES {
+    let mut poses: Vec<Pose> = Vec::with_capacity(frames_per_call * PER_FRAME * 8);
+    for f in 0..frames_per_call {
         for i in 0..PER_FRAME {
             let accel = -1.5 + 0.05 * i as f64 + 0.01 * f as f64;
             let yaw_rate = 0.005 * (i as f64 - 32.0);
@@ -41,7 +46,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let batch = TrajectoryBatch::new(&poses, 8)?;
-    let mut scores = vec![0.0; FRAMES * PER_FRAME];
+    let mut scores = vec![0.0; frames_per_call * PER_FRAME];
     for _ in 0..3 {
         scorer.score_frames_batch(&frames, batch, &mut scores)?;
     }
@@ -68,7 +73,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         faults.extend(call_faults);
     }
     println!(
-        "{head}, {FRAMES} × {PER_FRAME} per call: median {:.3} ms; outside the module, median \
+        "{head}, {frames_per_call} × {PER_FRAME} per call: median {:.3} ms; outside the module, median \
          {:.3} ms, largest {:.3} ms; minor page faults per call, median {}",
         median(&mut walls),
         median(&mut gaps),
