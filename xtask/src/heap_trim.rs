@@ -17,7 +17,7 @@ use anyhow::{Context, Result};
 use serde_json::Value;
 
 use crate::bench_latency::{human, performance_doc, replace_section};
-use crate::peer_report::{BATCHED_FRAMES, BATCHED_ITERATIONS, peer_head};
+use crate::peer_report::{BATCHED_FRAMES, BATCHED_ITERATIONS, entry_of, field, peer_head};
 use crate::{cargo, run};
 
 /// Heading of the section, which `--heap-trim-only` replaces in place.
@@ -183,11 +183,6 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-fn field(v: &Value, k: &str) -> Result<f64> {
-    v[k].as_f64()
-        .with_context(|| format!("heap-trim summary entry without {k}"))
-}
-
 /// One (head, B) cell's figures in every process of one variant.
 #[derive(Default)]
 struct Across {
@@ -212,16 +207,11 @@ impl Across {
         self.pytorch_faults
             .extend(cell["pytorch_minor_faults"].as_f64());
         let head = cell["head"].as_str().unwrap_or_default();
+        let all = summary["head_flops"]
+            .as_array()
+            .map_or(&[][..], Vec::as_slice);
         let flops = |n: f64| {
-            summary["head_flops"].as_array().and_then(|all| {
-                all.iter()
-                    .find(|f| {
-                        f["head"] == head
-                            && f["frames"].as_f64() == Some(frames)
-                            && f["trajectories"].as_f64() == Some(n)
-                    })
-                    .and_then(|f| f["flops"].as_f64())
-            })
+            entry_of(all, head, frames, "trajectories", n).and_then(|f| f["flops"].as_f64())
         };
         let k = field(cell, "iterations")?;
         if let (Some(big), Some(small), Some(rate)) =

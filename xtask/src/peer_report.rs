@@ -170,7 +170,7 @@ fn selection_section(summary: &serde_json::Value) -> Result<String> {
 }
 
 /// A number field of a peer-summary object.
-fn field(v: &serde_json::Value, k: &str) -> Result<f64> {
+pub(crate) fn field(v: &serde_json::Value, k: &str) -> Result<f64> {
     v[k].as_f64()
         .with_context(|| format!("peer summary entry without {k}"))
 }
@@ -277,7 +277,7 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
 
 /// The entry of `head` at `frames` frames whose field `key` is `value`, if the bench made it:
 /// a call timed alone (`key` "trajectories") or a cell of the side-by-side grid ("iterations").
-fn entry_of<'a>(
+pub(crate) fn entry_of<'a>(
     entries: &'a [serde_json::Value],
     head: &str,
     frames: f64,
