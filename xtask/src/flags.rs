@@ -130,12 +130,12 @@ pub enum Cmd {
     /// Runs the latency benchmarks (criterion: the search, the deadline grid quiet and under load,
     /// toad-sim's scoring, the TorchScript heads, the lockstep frames; then the search side by
     /// side with a PyTorch loop of the reference's semantics on the same heads, in
-    /// target/torch-venv, installed on first use) and regenerates this CPU kind's performance
+    /// target/torch-venv, installed on first use, and that grid at K = 5 under three glibc malloc
+    /// settings) and regenerates this CPU kind's performance
     /// page from target/criterion (docs/performance.md with AMX, docs/performance-avx2.md on a
-    /// CPU without AVX-512, …; each links the others); about three quarters of an hour on 2 cores
-    /// (on an AMD EPYC, 2026-12-25: 32.9 min measured before the malloc-settings stage, which
-    /// adds 9.5; the machine should be otherwise idle). A head this CPU cannot run is reported
-    /// as not run.
+    /// CPU without AVX-512, …; each links the others); about 40 minutes on 2 cores (38.9 min on
+    /// an AMD EPYC, 2026-12-25, the malloc-settings stage included; the machine should be
+    /// otherwise idle). A head this CPU cannot run is reported as not run.
     BenchLatency {
         /// Shorter measurement (noisier figures).
         #[arg(long)]
