@@ -17,7 +17,9 @@ use anyhow::{Context, Result};
 use serde_json::Value;
 
 use crate::bench_latency::{human, performance_doc, replace_section};
-use crate::peer_report::{BATCHED_FRAMES, BATCHED_ITERATIONS, entry_of, field, peer_head};
+use crate::peer_report::{
+    BATCHED_FRAMES, BATCHED_ITERATIONS, field, peer_head, search_calls, search_total,
+};
 use crate::{cargo, run};
 
 /// Heading of the section, which `--heap-trim-only` replaces in place.
@@ -71,13 +73,14 @@ fn schedule(rounds: usize) -> Vec<usize> {
 
 /// A variant's name on the page: the settings it makes, or glibc's default.
 fn label(env: &[(&str, &str)]) -> String {
-    if env.is_empty() {
-        return "glibc's default".into();
-    }
-    env.iter()
-        .map(|(k, v)| format!("`{k}={v}`"))
-        .collect::<Vec<_>>()
-        .join(" and ")
+    settings_text(env.iter().copied()).unwrap_or_else(|| "glibc's default".into())
+}
+
+/// Malloc settings as the page writes them (`` `NAME=value` ``, joined by "and"); `None` for
+/// none set.
+pub(crate) fn settings_text<'a>(set: impl Iterator<Item = (&'a str, &'a str)>) -> Option<String> {
+    let parts: Vec<String> = set.map(|(k, v)| format!("`{k}={v}`")).collect();
+    (!parts.is_empty()).then(|| parts.join(" and "))
 }
 
 /// Runs the rotating processes, each writing its summary to [`summary_dir`].
@@ -207,17 +210,17 @@ impl Across {
         self.pytorch_faults
             .extend(cell["pytorch_minor_faults"].as_f64());
         let head = cell["head"].as_str().unwrap_or_default();
-        let all = summary["head_flops"]
+        // The head's FLOPs per call have the keys of the calls timed alone (head, frames,
+        // trajectories), so the batched target's sum of the search's calls reads them as is.
+        let head_flops = summary["head_flops"]
             .as_array()
             .map_or(&[][..], Vec::as_slice);
-        let flops = |n: f64| {
-            entry_of(all, head, frames, "trajectories", n).and_then(|f| f["flops"].as_f64())
-        };
-        let k = field(cell, "iterations")?;
-        if let (Some(big), Some(small), Some(rate)) =
-            (flops(64.0), flops(2.0), cell["roofline"]["gflops"].as_f64())
-        {
-            self.share.push((k * big + small) / rust * 1e-9 / rate);
+        if let (Some(pair), Some(rate)) = (
+            search_calls(head_flops, head, frames),
+            cell["roofline"]["gflops"].as_f64(),
+        ) {
+            let flops = search_total(pair, field(cell, "iterations")?, "flops")?;
+            self.share.push(flops / rust * 1e-9 / rate);
         }
         Ok(())
     }

@@ -70,17 +70,14 @@ pub(crate) fn peer_section(summary: &serde_json::Value) -> Result<String> {
     )?;
     // The malloc settings both processes ran under (summaries from before they were recorded
     // have none; those runs used glibc's defaults).
-    let settings: Vec<String> = summary["malloc_env"]
-        .as_object()
-        .into_iter()
-        .flatten()
-        .filter_map(|(k, v)| v.as_str().map(|v| format!("`{k}={v}`")))
-        .collect();
-    let settings = if settings.is_empty() {
-        "glibc's default malloc settings".to_string()
-    } else {
-        settings.join(" and ")
-    };
+    let settings = crate::heap_trim::settings_text(
+        summary["malloc_env"]
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter_map(|(k, v)| Some((k.as_str(), v.as_str()?))),
+    )
+    .unwrap_or_else(|| "glibc's default malloc settings".into());
     writeln!(
         s,
         "Both processes ran with {settings}. Page faults are each side's minor page faults per search (the median over the rounds; \
@@ -277,7 +274,7 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
 
 /// The entry of `head` at `frames` frames whose field `key` is `value`, if the bench made it:
 /// a call timed alone (`key` "trajectories") or a cell of the side-by-side grid ("iterations").
-pub(crate) fn entry_of<'a>(
+fn entry_of<'a>(
     entries: &'a [serde_json::Value],
     head: &str,
     frames: f64,
@@ -311,7 +308,7 @@ fn cell_of<'a>(
 
 /// A head's two timed-alone calls that a search over `frames` frames makes: on 64 samples per
 /// frame (each iteration) and on 2 (τ_mean and τ_base, once).
-fn search_calls<'a>(
+pub(crate) fn search_calls<'a>(
     calls: &'a [serde_json::Value],
     head: &str,
     frames: f64,
@@ -324,7 +321,7 @@ fn search_calls<'a>(
 
 /// Field `key` of a K-iteration search's calls summed: K times the 64-sample call's and once the
 /// 2-sample call's.
-fn search_total(
+pub(crate) fn search_total(
     (big, small): (&serde_json::Value, &serde_json::Value),
     iterations: f64,
     key: &str,

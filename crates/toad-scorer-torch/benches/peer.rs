@@ -239,9 +239,7 @@ fn measure<S: Scorer>(
                 let start = Instant::now();
                 let results = optimizer.optimize_frames(&mut timed, &requests);
                 let t = start.elapsed().as_secs_f64();
-                let faults = support::minor_faults()
-                    .zip(faults_before)
-                    .map(|(a, b)| a - b);
+                let faults = support::faults_since(faults_before);
                 assert!(
                     results
                         .iter()
@@ -254,31 +252,27 @@ fn measure<S: Scorer>(
                 split.faults.extend(faults.map(|f| f as f64));
                 t
             };
-            let (mut rust, mut torch, mut torch_faults) = (Vec::new(), Vec::new(), Vec::new());
-            let torch_call =
-                |peer: &mut Peer, torch: &mut Vec<f64>, torch_faults: &mut Vec<f64>| {
-                    let (t, faults) = peer.run(iterations, b);
-                    torch.push(t);
-                    torch_faults.push(faults);
-                };
+            // The PyTorch side's (time, page faults) per search.
+            let (mut rust, mut torch) = (Vec::new(), Vec::<(f64, f64)>::new());
             for _ in 0..WARM_UP {
                 rust.push(rust_call(&mut split));
-                torch_call(peer, &mut torch, &mut torch_faults);
+                torch.push(peer.run(iterations, b));
             }
-            let per_round = rust.iter().chain(&torch).sum::<f64>() / WARM_UP as f64;
+            let per_round = (rust.iter().sum::<f64>() + torch.iter().map(|(t, _)| t).sum::<f64>())
+                / WARM_UP as f64;
             let rounds = ((budget / per_round) as usize).clamp(MIN_ROUNDS, MAX_ROUNDS);
             rust.clear();
             torch.clear();
-            torch_faults.clear();
             split = Split::default();
             let mut rates = Vec::new();
             for _ in 0..rounds {
                 rust.push(rust_call(&mut split));
-                torch_call(peer, &mut torch, &mut torch_faults);
+                torch.push(peer.run(iterations, b));
                 if let Some(roofline) = roofline.as_deref_mut() {
                     rates.push(roofline.sample(64 * b as i64, peer));
                 }
             }
+            let (torch, torch_faults): (Vec<f64>, Vec<f64>) = torch.into_iter().unzip();
             let (r, t) = (median(rust), median(torch));
             let (inside, module) = (median(split.in_scorer), median(split.in_module));
             let rust_faults = (!split.faults.is_empty()).then(|| median(split.faults));

@@ -129,3 +129,8 @@ pub fn minor_faults() -> Option<u64> {
     let after_name = &stat[stat.rfind(')')? + 1..];
     after_name.split_whitespace().nth(7)?.parse().ok()
 }
+
+/// The minor page faults since `before` (a [`minor_faults`] reading), where both are known.
+pub fn faults_since(before: Option<u64>) -> Option<u64> {
+    Some(minor_faults()? - before?)
+}

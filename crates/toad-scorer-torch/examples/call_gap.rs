@@ -57,9 +57,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let start = Instant::now();
         scorer.score_frames_batch(&frames, batch, &mut scores)?;
         let wall = start.elapsed();
-        let call_faults = support::minor_faults()
-            .zip(faults_before)
-            .map(|(a, b)| a - b);
+        let call_faults = support::faults_since(faults_before);
         let module = scorer.stats().module_time - module_before;
         let gap = (wall - module).as_secs_f64() * 1e3;
         println!(
@@ -70,7 +68,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
         gaps.push(gap);
         walls.push(wall.as_secs_f64() * 1e3);
-        faults.extend(call_faults);
+        faults.extend(call_faults.map(|f| f as f64));
     }
     println!(
         "{head}, {frames_per_call} × {PER_FRAME} per call: median {:.3} ms; outside the module, median \
@@ -81,8 +79,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if faults.is_empty() {
             "?".into()
         } else {
-            faults.sort();
-            faults[faults.len() / 2].to_string()
+            format!("{:.0}", median(&mut faults))
         }
     );
     Ok(())
