@@ -190,10 +190,14 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
 }
 
 #[test]
-fn unsafe_lives_in_its_one_module() {
-    // Library code: only the run-time ISA dispatch of the population pass. Tests: only the
-    // counting allocators that prove the hot loops allocate nothing (GlobalAlloc is unsafe).
-    let allowed_src = root().join("crates/toad/src/population_pass.rs");
+fn unsafe_lives_in_its_two_modules() {
+    // Library code: the run-time ISA dispatch of the population pass, and glibc's mallopt
+    // behind MallocSettings::apply (an FFI call has no safe form). Tests: only the counting
+    // allocators that prove the hot loops allocate nothing (GlobalAlloc is unsafe).
+    let allowed_src = [
+        root().join("crates/toad/src/population_pass.rs"),
+        root().join("crates/toad-scorer-torch/src/malloc.rs"),
+    ];
     let mut files = Vec::new();
     for dir in crates().into_iter().chain([root().join("xtask")]) {
         rust_files(&dir, &mut files);
@@ -204,14 +208,15 @@ fn unsafe_lives_in_its_one_module() {
             let code = l.split("//").next().unwrap_or_default();
             code.contains("unsafe ") || code.contains("unsafe{")
         });
-        if !code_uses_unsafe || file == allowed_src {
+        if !code_uses_unsafe || allowed_src.contains(&file) {
             continue;
         }
         let is_test = file.components().any(|c| c.as_os_str() == "tests");
         assert!(
             is_test && text.contains("#[global_allocator]"),
-            "{}: `unsafe` belongs in crates/toad/src/population_pass.rs (library) or in a test's \
-             counting allocator only",
+            "{}: `unsafe` belongs in crates/toad/src/population_pass.rs or \
+             crates/toad-scorer-torch/src/malloc.rs (library) or in a test's counting allocator \
+             only",
             file.display()
         );
     }

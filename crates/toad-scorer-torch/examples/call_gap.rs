@@ -4,11 +4,13 @@
 //! page faults each call takes (memory the process had returned to the OS, mapped in again).
 //!
 //! ```text
-//! cargo run --release -p toad-scorer-torch --example call_gap [head] [B]
+//! cargo run --release -p toad-scorer-torch --example call_gap [--keep-freed] [head] [B]
 //! MALLOC_TRIM_THRESHOLD_=4000000000 MALLOC_MMAP_THRESHOLD_=33554432 \
 //!     cargo run --release -p toad-scorer-torch --example call_gap
 //! ```
-//! (docs/scorer-contract.md, "Memory between calls", says what the second line changes.)
+//! `--keep-freed` applies `MallocSettings::KEEP_FREED` in the process before the head loads, the
+//! in-process form of the second line's settings (docs/scorer-contract.md, "Memory between
+//! calls", says what they change).
 
 #[path = "../benches/support.rs"]
 mod support;
@@ -17,15 +19,23 @@ use std::time::Instant;
 
 use toad_kin::{Control, Horizon, KinematicModel, Pose};
 use toad_reward::TrajectoryBatch;
-use toad_scorer_torch::TorchFeatures;
+use toad_scorer_torch::{MallocSettings, TorchFeatures};
 
 const PER_FRAME: usize = 64;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let head = std::env::args()
-        .nth(1)
+    let (flags, positional): (Vec<String>, Vec<String>) =
+        std::env::args().skip(1).partition(|a| a.starts_with("--"));
+    match flags.as_slice() {
+        [] => {}
+        [flag] if flag == "--keep-freed" => MallocSettings::KEEP_FREED.apply()?,
+        other => return Err(format!("unknown options {other:?}: only --keep-freed").into()),
+    }
+    let head = positional
+        .first()
+        .cloned()
         .unwrap_or_else(|| "drivor_folded".into());
-    let frames_per_call: usize = match std::env::args().nth(2) {
+    let frames_per_call: usize = match positional.get(1) {
         Some(b) => b
             .parse()
             .map_err(|_| format!("frames per call: a count, not {b:?}"))?,
@@ -71,8 +81,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         faults.extend(call_faults.map(|f| f as f64));
     }
     println!(
-        "{head}, {frames_per_call} × {PER_FRAME} per call: median {:.3} ms; outside the module, median \
+        "{head}, {frames_per_call} × {PER_FRAME} per call{}: median {:.3} ms; outside the module, median \
          {:.3} ms, largest {:.3} ms; minor page faults per call, median {}",
+        if flags.is_empty() {
+            ""
+        } else {
+            ", KEEP_FREED applied"
+        },
         median(&mut walls),
         median(&mut gaps),
         gaps[gaps.len() - 1],

@@ -195,6 +195,9 @@ pub enum TorchScorerError {
          member_scores(features, trajectories) -> Tensor[N, M] (see docs/scorer-contract.md)"
     )]
     NoMembers,
+    /// glibc's malloc thresholds could not be set (`MallocSettings::apply`).
+    #[error("malloc settings: {0}")]
+    Malloc(String),
     /// An invalid setting (a thread count of zero, a malformed digest, …).
     #[error("invalid setting: {0}")]
     Setting(String),

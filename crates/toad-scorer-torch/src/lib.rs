@@ -22,6 +22,11 @@
 //! as an rpath, so they start without `LD_LIBRARY_PATH`; a binary of another crate that links
 //! this one needs `LD_LIBRARY_PATH` (or an rpath of its own).
 //!
+//! On glibc, [`MallocSettings::KEEP_FREED`]`.apply()` at start-up keeps a big call's freed
+//! intermediates mapped for the next call, where glibc's default may return them to the
+//! operating system and fault them in again page by page (docs/scorer-contract.md, "Memory
+//! between calls").
+//!
 //! Calls run under `no_grad` (tch 0.27 has no inference-mode guard) with the module in eval
 //! mode. Errors are [`TorchScorerError`]s; through the [`toad_reward::Scorer`] trait they become
 //! `RewardError::Scorer` with the typed error as their source.
@@ -49,10 +54,12 @@
 //! ```
 
 mod error;
+mod malloc;
 mod scorer;
 mod select;
 
 pub use error::TorchScorerError;
+pub use malloc::{MAX_MMAP_THRESHOLD, MAX_TRIM_THRESHOLD, MallocSettings};
 pub use scorer::{
     LoadOptions, MAX_MEMBERS, MAX_POSES, ScoreStats, TorchFeatures, TorchScorer,
     set_intra_op_threads, set_jit_profiling,
