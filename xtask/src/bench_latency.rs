@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
+use crate::heap_trim::{RECOMMENDED, recorded_settings, with_malloc_settings};
 use crate::peer_report::peer_section;
 use crate::{cargo, run};
 
@@ -382,6 +383,7 @@ fn run_benches(root: &Path, quick: bool) -> Result<()> {
     run(&mut cmd)?;
     let lt = crate::libtorch::ensure(root)?;
     let mut cmd = cargo(root);
+    with_malloc_settings(&mut cmd, RECOMMENDED);
     lt.apply(&mut cmd)
         .args(["bench", "-p", "toad-scorer-torch", "--bench", "score", "--"]);
     if quick {
@@ -389,6 +391,7 @@ fn run_benches(root: &Path, quick: bool) -> Result<()> {
     }
     run(&mut cmd)?;
     let mut cmd = cargo(root);
+    with_malloc_settings(&mut cmd, RECOMMENDED);
     lt.apply(&mut cmd).args([
         "bench",
         "-p",
@@ -409,6 +412,7 @@ fn run_peer_bench(root: &Path, quick: bool) -> Result<()> {
     // interpreter without the venv's packages.
     let python = crate::fixtures::venv(root)?;
     let mut cmd = cargo(root);
+    with_malloc_settings(&mut cmd, RECOMMENDED);
     lt.apply(&mut cmd)
         .args(["bench", "-p", "toad-scorer-torch", "--bench", "peer"])
         .env("TOAD_PEER_PYTHON", &python)
@@ -418,6 +422,9 @@ fn run_peer_bench(root: &Path, quick: bool) -> Result<()> {
     }
     run(&mut cmd)
 }
+
+/// Where the frames bench records its malloc settings (its `MALLOC_ENV_FILE`).
+const FRAMES_MALLOC_ENV: &str = "target/criterion/frames_malloc_env.json";
 
 /// Heading of the closed-loop section, which `--closed-loop-only` replaces in place.
 const CLOSED_LOOP_HEADING: &str = "## A closed-loop episode (toad-sim's runner with TOAD)";
@@ -600,12 +607,15 @@ fn report(root: &Path) -> Result<()> {
         "| head | module forward | TorchScorer::score | wrapper overhead (target ≤ 2 %) | rounds |"
     )?;
     writeln!(torch, "|---|---|---|---|---|")?;
+    // One process times every head, so the first head's record holds for all.
+    let mut score_malloc = None;
     for (name, what) in HEADS {
         let path = root
             .join("target/criterion")
             .join(format!("score_64_{name}/interleaved.json"));
         let json: serde_json::Value = serde_json::from_str(&fs::read_to_string(&path)?)
             .with_context(|| format!("malformed {}", path.display()))?;
+        score_malloc.get_or_insert_with(|| recorded_settings(&json["malloc_env"]));
         let get = |k: &str| json[k].as_f64().context("malformed interleaved.json");
         let (module, wrapper) = (get("module_ns")?, get("wrapper_ns")?);
         writeln!(
@@ -645,6 +655,15 @@ fn report(root: &Path) -> Result<()> {
             )?;
         }
     }
+    let frames_malloc = match fs::read_to_string(root.join(FRAMES_MALLOC_ENV)) {
+        Ok(text) => recorded_settings(
+            &serde_json::from_str(&text)
+                .with_context(|| format!("malformed {FRAMES_MALLOC_ENV}"))?,
+        ),
+        // Runs from before the bench recorded its settings used glibc's default.
+        Err(_) => recorded_settings(&serde_json::Value::Null),
+    };
+    let score_malloc = score_malloc.context("no TorchScript head was timed")?;
     let peer = peer_section(&read_peer_summary(root)?)?;
     let heap_trim = crate::heap_trim::section_of_last_run(root)?;
     let deadline_quiet = deadline_table(root, DEADLINE_RUNS[0].1)?;
@@ -674,7 +693,8 @@ fn report(root: &Path) -> Result<()> {
          ## Scoring 64 trajectories with a TorchScript head (toad-scorer-torch)\n\n\
          The module's own `forward` on a prebuilt float32 tensor, and `TorchScorer::score` (pose\n\
          conversion, the call, reading the scores back): medians of calls alternated one by one in\n\
-         the same run (robust to load from other processes), libtorch 2.15.0 on 2 intra-op threads.\n\n{torch}\n\
+         the same run (robust to load from other processes), libtorch 2.15.0 on 2 intra-op threads.\n\
+         The bench process ran with {score_malloc} (docs/scorer-contract.md, \"Memory between calls\").\n\n{torch}\n\
          ## Frames in lockstep (Optimizer::optimize_frames with a TorchScript scorer)\n\n\
          B frames optimised together, K = 5, M = 64, 16 proposals each: every iteration makes one\n\
          `forward_frames` call for all B × 64 samples. The folded head (fixtures/scorers/make_folded.py)\n\
@@ -684,7 +704,8 @@ fn report(root: &Path) -> Result<()> {
          (fixtures/scorers/make_int8.py) quantises every product's inputs per call, so its\n\
          `forward_frames` runs the frames one by one (docs/scorer-contract.md). The speed-up over\n\
          B = 1 depends on how well this CPU runs B = 1, so the batched target is stated against the\n\
-         machine's roofline instead (\"The batched target against the roofline\", below).\n\n{frames}\n\
+         machine's roofline instead (\"The batched target against the roofline\", below). The bench\n\
+         process ran with {frames_malloc}.\n\n{frames}\n\
          {peer}\
          {heap_trim}\
          {choices}\

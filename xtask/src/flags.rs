@@ -131,7 +131,8 @@ pub enum Cmd {
     /// toad-sim's scoring, the TorchScript heads, the lockstep frames; then the search side by
     /// side with a PyTorch loop of the reference's semantics on the same heads, in
     /// target/torch-venv, installed on first use, and that grid at K = 5 under three glibc malloc
-    /// settings) and regenerates this CPU kind's performance
+    /// settings; the other TorchScript benches run with both of glibc's thresholds set, as
+    /// docs/scorer-contract.md advises) and regenerates this CPU kind's performance
     /// page from target/criterion (docs/performance.md with AMX, docs/performance-avx2.md on a
     /// CPU without AVX-512, …; each links the others); about 40 minutes on 2 cores (38.9 min on
     /// an AMD EPYC, 2026-12-25, the malloc-settings stage included; the machine should be

@@ -12,6 +12,7 @@
 use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::process::Command;
 
 use anyhow::{Context, Result};
 use serde_json::Value;
@@ -45,6 +46,11 @@ const VARIANTS: [&[(&str, &str)]; 3] = [
 ];
 /// The names the bench records (its summary's `malloc_env`), in this order.
 const NAMES: [&str; 2] = ["MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_"];
+/// The settings docs/scorer-contract.md advises (both thresholds; what
+/// `toad_scorer_torch::MallocSettings::KEEP_FREED` sets in-process), under which
+/// `bench-latency` runs its other TorchScript benches: the figures a planner that follows the
+/// contract gets. This stage compares them with glibc's default.
+pub(crate) const RECOMMENDED: &[(&str, &str)] = VARIANTS[2];
 /// Rounds of the rotation (each runs every variant once) of a full run, and of `--quick`.
 const ROUNDS: usize = 3;
 const QUICK_ROUNDS: usize = 1;
@@ -83,6 +89,35 @@ pub(crate) fn settings_text<'a>(set: impl Iterator<Item = (&'a str, &'a str)>) -
     (!parts.is_empty()).then(|| parts.join(" and "))
 }
 
+/// `cmd` with exactly the malloc settings `env` (a bench's PyTorch child inherits them), none
+/// inherited from the caller's environment.
+pub(crate) fn with_malloc_settings<'a>(
+    cmd: &'a mut Command,
+    env: &[(&str, &str)],
+) -> &'a mut Command {
+    // glibc's tunables can set the same thresholds; no process should inherit them.
+    cmd.env_remove("GLIBC_TUNABLES");
+    for name in NAMES {
+        cmd.env_remove(name);
+    }
+    for (name, value) in env {
+        cmd.env(name, value);
+    }
+    cmd
+}
+
+/// The malloc settings a bench recorded (`malloc_env`: each name with its value or null) as
+/// the page writes them; results from before the benches recorded them ran with glibc's
+/// default.
+pub(crate) fn recorded_settings(malloc_env: &Value) -> String {
+    settings_text(
+        NAMES
+            .iter()
+            .filter_map(|&name| Some((name, malloc_env[name].as_str()?))),
+    )
+    .unwrap_or_else(|| "glibc's default malloc settings".into())
+}
+
 /// Runs the rotating processes, each writing its summary to [`summary_dir`].
 pub(crate) fn run_processes(root: &Path, quick: bool) -> Result<()> {
     let lt = crate::libtorch::ensure(root)?;
@@ -108,15 +143,8 @@ pub(crate) fn run_processes(root: &Path, quick: bool) -> Result<()> {
             .env("TOAD_PEER_HEADS", HEADS)
             .env("TOAD_PEER_ITERATIONS", ITERATIONS)
             .env("TOAD_PEER_GRID_ONLY", "1")
-            .env("TOAD_PEER_BUDGET_S", budget)
-            // glibc's tunables can set the same thresholds; no variant should inherit them.
-            .env_remove("GLIBC_TUNABLES");
-        for name in NAMES {
-            cmd.env_remove(name);
-        }
-        for (name, value) in VARIANTS[variant] {
-            cmd.env(name, value);
-        }
+            .env("TOAD_PEER_BUDGET_S", budget);
+        with_malloc_settings(&mut cmd, VARIANTS[variant]);
         eprintln!(
             "malloc settings: process {} of {} ({})",
             place + 1,
@@ -518,6 +546,54 @@ mod tests {
         assert!(
             s.contains("Not run: DrivoR-size head, bfloat16 network"),
             "{s}"
+        );
+    }
+
+    #[test]
+    fn a_process_gets_exactly_the_settings_asked_for() {
+        let mut cmd = Command::new("true");
+        cmd.env("MALLOC_TRIM_THRESHOLD_", "1")
+            .env("GLIBC_TUNABLES", "x");
+        with_malloc_settings(&mut cmd, RECOMMENDED);
+        let envs: Vec<(String, Option<String>)> = cmd
+            .get_envs()
+            .map(|(k, v)| {
+                let text = |s: &std::ffi::OsStr| s.to_string_lossy().into_owned();
+                (text(k), v.map(text))
+            })
+            .collect();
+        for (name, value) in [
+            ("MALLOC_TRIM_THRESHOLD_", Some(TRIM)),
+            ("MALLOC_MMAP_THRESHOLD_", Some(MMAP)),
+            ("GLIBC_TUNABLES", None),
+        ] {
+            let got = envs
+                .iter()
+                .find(|(k, _)| k == name)
+                .map(|(_, v)| v.as_deref());
+            assert_eq!(got, Some(value), "{name} in {envs:?}");
+        }
+        with_malloc_settings(&mut cmd, VARIANTS[0]);
+        assert!(
+            cmd.get_envs()
+                .filter(|(k, _)| NAMES.iter().any(|n| k == n))
+                .all(|(_, v)| v.is_none()),
+            "glibc's default removes both"
+        );
+    }
+
+    #[test]
+    fn recorded_settings_read_as_the_page_writes_them() {
+        assert_eq!(
+            recorded_settings(&Value::Null),
+            "glibc's default malloc settings"
+        );
+        let unset = json!({"MALLOC_TRIM_THRESHOLD_": null, "MALLOC_MMAP_THRESHOLD_": null});
+        assert_eq!(recorded_settings(&unset), "glibc's default malloc settings");
+        let both = json!({"MALLOC_TRIM_THRESHOLD_": TRIM, "MALLOC_MMAP_THRESHOLD_": MMAP});
+        assert_eq!(
+            recorded_settings(&both),
+            "`MALLOC_TRIM_THRESHOLD_=4000000000` and `MALLOC_MMAP_THRESHOLD_=33554432`"
         );
     }
 

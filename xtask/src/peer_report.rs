@@ -68,16 +68,7 @@ pub(crate) fn peer_section(summary: &serde_json::Value) -> Result<String> {
         proposals = summary["proposals"],
         samples = summary["samples"],
     )?;
-    // The malloc settings both processes ran under (summaries from before they were recorded
-    // have none; those runs used glibc's defaults).
-    let settings = crate::heap_trim::settings_text(
-        summary["malloc_env"]
-            .as_object()
-            .into_iter()
-            .flatten()
-            .filter_map(|(k, v)| Some((k.as_str(), v.as_str()?))),
-    )
-    .unwrap_or_else(|| "glibc's default malloc settings".into());
+    let settings = crate::heap_trim::recorded_settings(&summary["malloc_env"]);
     writeln!(
         s,
         "Both processes ran with {settings}. Page faults are each side's minor page faults per search (the median over the rounds; \

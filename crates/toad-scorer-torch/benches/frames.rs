@@ -118,6 +118,10 @@ fn interleaved(rounds: usize, heads: &[&str]) {
 
 criterion_group!(benches, bench);
 
+/// The file under target/criterion that records this bench's malloc settings
+/// (`cargo xtask bench-latency` reads it).
+const MALLOC_ENV_FILE: &str = "frames_malloc_env.json";
+
 fn main() {
     if let Ok(rounds) = std::env::var("TOAD_FRAMES_INTERLEAVED") {
         let rounds = rounds
@@ -127,6 +131,11 @@ fn main() {
         interleaved(rounds, &heads.split(',').collect::<Vec<_>>());
         return;
     }
+    // Beside criterion's results: the malloc settings they were measured under.
+    let env_file = support::criterion_dir(MALLOC_ENV_FILE);
+    std::fs::create_dir_all(env_file.parent().expect("under target/criterion"))
+        .and_then(|()| std::fs::write(&env_file, format!("{:#}\n", support::malloc_env())))
+        .unwrap_or_else(|e| panic!("writing {}: {e}", env_file.display()));
     benches();
     Criterion::default().configure_from_args().final_summary();
 }

@@ -55,8 +55,6 @@ const MIN_ROUNDS: usize = 3;
 const MAX_ROUNDS: usize = 30;
 /// Intra-op threads on both sides.
 const THREADS: usize = 2;
-/// glibc's malloc settings the summary records (read by glibc at the process's start).
-const MALLOC_ENV: [&str; 2] = ["MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_"];
 /// The head name of a scorer that returns 0: the search work alone.
 const ZERO_HEAD: &str = "none";
 
@@ -670,10 +668,7 @@ fn main() {
         "head_flops": head_flops, "encodes": encodes,
         "roofline": roofline, "selection": selection, "skipped": skipped,
         // glibc reads these once, when the process starts; the PyTorch child inherits them.
-        "malloc_env": MALLOC_ENV
-            .iter()
-            .map(|name| (name.to_string(), json!(std::env::var(name).ok())))
-            .collect::<serde_json::Map<_, _>>(),
+        "malloc_env": support::malloc_env(),
     });
     match std::env::var("TOAD_PEER_SUMMARY") {
         Ok(path) => std::fs::write(&path, format!("{summary:#}\n"))

@@ -8,6 +8,8 @@
 
 #![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
 
+mod support;
+
 use std::collections::HashMap;
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -142,10 +144,11 @@ fn interleaved(case: &mut Case) {
         .join("../../target/criterion")
         .join(format!("score_64_{}", case.name));
     let json = format!(
-        "{{\"module_ns\": {}, \"wrapper_ns\": {}, \"rounds\": {rounds}, \"threads\": {}}}\n",
-        a.as_nanos(),
-        b.as_nanos(),
-        threads()
+        "{:#}\n",
+        serde_json::json!({
+            "module_ns": a.as_nanos() as u64, "wrapper_ns": b.as_nanos() as u64,
+            "rounds": rounds, "threads": threads(), "malloc_env": support::malloc_env(),
+        })
     );
     if let Err(e) = std::fs::create_dir_all(&dir)
         .and_then(|()| std::fs::write(dir.join("interleaved.json"), json))

@@ -134,3 +134,22 @@ pub fn minor_faults() -> Option<u64> {
 pub fn faults_since(before: Option<u64>) -> Option<u64> {
     Some(minor_faults()? - before?)
 }
+
+/// glibc's malloc settings a bench records beside its results: read by glibc once, when the
+/// process starts (`cargo xtask bench-latency` sets both for its TorchScript benches, as
+/// docs/scorer-contract.md advises, and compares them with glibc's default in a stage of its own).
+pub const MALLOC_ENV: [&str; 2] = ["MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_"];
+
+/// [`MALLOC_ENV`] as this process got them: each name with its value, or null where unset.
+pub fn malloc_env() -> serde_json::Value {
+    MALLOC_ENV
+        .iter()
+        .map(|name| {
+            (
+                name.to_string(),
+                serde_json::json!(std::env::var(name).ok()),
+            )
+        })
+        .collect::<serde_json::Map<_, _>>()
+        .into()
+}
