@@ -48,6 +48,18 @@ impl MallocSettings {
     /// follow them, in every thread and arena. Call it once at start-up, before the first
     /// scorer call; calling it again replaces the settings.
     ///
+    /// ```
+    /// use toad_scorer_torch::{MAX_MMAP_THRESHOLD, MallocSettings, TorchScorerError};
+    ///
+    /// // At start-up, before the first scorer call (Linux with glibc).
+    /// MallocSettings::KEEP_FREED.apply()?;
+    ///
+    /// // Out of glibc's range: refused, with the limit in the message, and nothing changed.
+    /// let too_wide = MallocSettings { mmap_threshold: 2 * MAX_MMAP_THRESHOLD, ..MallocSettings::KEEP_FREED };
+    /// assert!(matches!(too_wide.apply(), Err(TorchScorerError::Malloc(_))));
+    /// # Ok::<(), TorchScorerError>(())
+    /// ```
+    ///
     /// # Errors
     ///
     /// [`TorchScorerError::Malloc`] when a threshold is out of glibc's range, when `mallopt`
