@@ -701,8 +701,8 @@ fn report(root: &Path) -> Result<()> {
          is the float32 head with its attention projections folded and its score heads fused (the\n\
          same function, 16 % fewer multiply-adds). The bf16 head (fixtures/scorers/make_bf16.py)\n\
          runs its network in bfloat16 and aggregates the scores in float32; the int8 head\n\
-         (fixtures/scorers/make_int8.py) quantises every product's inputs per call, so its\n\
-         `forward_frames` runs the frames one by one (docs/scorer-contract.md). The speed-up over\n\
+         (fixtures/scorers/make_int8.py) rounds every product's inputs to uint8 on a range fixed at\n\
+         export, row by row, so its `forward_frames` batches frames too (docs/scorer-contract.md). The speed-up over\n\
          B = 1 depends on how well this CPU runs B = 1, so the batched target is stated against the\n\
          machine's roofline instead (\"The batched target against the roofline\", below). The bench\n\
          process ran with {frames_malloc}.\n\n{frames}\n\

@@ -225,8 +225,8 @@ fn time_and_roofline(summary: &serde_json::Value) -> Result<String> {
          from the rest of the machine; the FLOPs of a call are PyTorch's own \
          count (torch.utils.flop_counter, 2 per multiply-add) of the same file on the same shapes. \
          For the int8 head the roofline is the rate of the product it calls, PyTorch's \
-         quantized::linear_dynamic (activations quantised per call, an int8 weight), at the same \
-         shape, in G operations/s; its calls are counted the same way (2 per multiply-add, its \
+         quantized::linear_with_input_q_dq_qweight_dq_output_fp32 (activations rounded to uint8 \
+         on a fixed range, an int8 weight, float32 out), at the same shape, in G operations/s; its calls are counted the same way (2 per multiply-add, its \
          int8 products and its float32 attention together).\n\n\
          | head | B | GFLOP per call | call | achieved | roofline | fraction of roofline |\n\
          |---|---|---|---|---|---|---|\n",

@@ -23,8 +23,9 @@ Protocol (one JSON object per line on stdin, one line back on stdout):
      the first B frames (the faults: pages this process had handed back to the OS, mapped in
      again during the search)
   {"cmd": "rate", "rows": R, "samples": n}  -> the machine's rate (G operations/s, 2 per
-     multiply-add) of the int8 head's product, quantized::linear_dynamic, on [R, 256]
-     activations and a [1024, 256] int8 weight: the median of n timings (its roofline; the
+     multiply-add) of the int8 head's product, quantized::linear_with_input_q_dq_qweight_dq_
+     output_fp32 (fixed input range, float32 out), on [R, 256] activations and a [1024, 256]
+     int8 weight: the median of n timings (its roofline; the
      float32 and bf16 rates are measured on the Rust side). The bench asks for one timing
      between its head calls, so that a call and its roofline see the same load.
   {"cmd": "quit"}
@@ -116,16 +117,27 @@ def linear_flops(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
 
 
 def quantized_linear_ops(x_shape, packed, *args, out_shape=None, **kwargs) -> int:
-    """The int8 head's product, quantized::linear_dynamic(x, packed weight): 2 operations per
-    multiply-add, as for float32 (the packed weight's shape comes from unpacking it)."""
+    """A dynamically quantised product, quantized::linear_dynamic(x, packed weight): 2
+    operations per multiply-add, as for float32 (the packed weight's shape comes from unpacking
+    it)."""
     weight, _ = torch.ops.quantized.linear_unpack(packed)
     return linear_flops(x_shape, weight.shape)
 
 
-# Products PyTorch's flop counter has no formula for: oneDNN's fused linear (the bf16 head) and
-# the dynamically quantised linear (the int8 head).
+def fixed_range_linear_ops(x_shape, x_scale, x_zero_point, packed, *args, out_shape=None,
+                           **kwargs) -> int:
+    """The int8 head's product, quantized::linear_with_input_q_dq_qweight_dq_output_fp32(x,
+    scale, zero point, packed weight): counted as quantized_linear_ops."""
+    return quantized_linear_ops(x_shape, packed)
+
+
+INT8_PRODUCT = torch.ops.quantized.linear_with_input_q_dq_qweight_dq_output_fp32
+
+# Products PyTorch's flop counter has no formula for: oneDNN's fused linear (the bf16 head), the
+# int8 head's product on fixed input ranges, and the dynamically quantised linear.
 UNCOUNTED = {}
 for _op, _formula in ((torch.ops.mkldnn._linear_pointwise, linear_flops),
+                      (INT8_PRODUCT, fixed_range_linear_ops),
                       (torch.ops.quantized.linear_dynamic, quantized_linear_ops)):
     UNCOUNTED[_op] = _formula
     UNCOUNTED[_op.default] = _formula
@@ -148,22 +160,25 @@ def timings(call, work: float, samples: int) -> List[float]:
 
 
 class Int8Product:
-    """quantized::linear_dynamic on [rows, 256] @ an int8 [1024, 256]ᵀ with bias: the int8
-    head's product at the shape of its MLP, activations quantised per call. Built once per row
-    count; each timing warms up first (`timings`)."""
+    """The int8 head's product (INT8_PRODUCT) on [rows, 256] @ an int8 [1024, 256]ᵀ with bias,
+    at the shape of its MLP: activations rounded to uint8 on a fixed range (here their own),
+    float32 out. Built once per row count; each timing warms up first (`timings`)."""
 
     def __init__(self, rows: int):
         gen = torch.Generator().manual_seed(rows)
-        # One scale for the whole weight, as quantize_dynamic gives drivor_int8.pt's layers.
+        # One scale for the whole weight, as make_int8.py gives drivor_int8.pt's layers.
         weight = torch.quantize_per_tensor(torch.randn(1024, 256, generator=gen), 0.02, 0,
                                            torch.qint8)
         self.packed = torch.ops.quantized.linear_prepack(weight, torch.randn(1024, generator=gen))
         self.x = torch.randn(rows, 256, generator=gen)
+        lo, hi = min(float(self.x.min()), 0.0), max(float(self.x.max()), 0.0)
+        self.scale = (hi - lo) / 255
+        self.zero_point = int(round(-lo / self.scale))
         self.ops = 2.0 * rows * 256 * 1024
 
     def call(self) -> Tensor:
         with torch.no_grad():
-            return torch.ops.quantized.linear_dynamic(self.x, self.packed)
+            return INT8_PRODUCT(self.x, self.scale, self.zero_point, self.packed)
 
     def rate(self, samples: int) -> float:
         """G operations/s: the median of `samples` timings."""

@@ -7,7 +7,7 @@ mod common;
 use common::{
     fixture, golden, golden_frames_scores, golden_scores, observation, poses, spearman, values,
 };
-use toad_reward::TrajectoryBatch;
+use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::{SelectOptions, TorchScorer, Variant, select_fastest};
 
 fn rms(a: &[f64], b: &[f32]) -> f64 {
@@ -70,6 +70,38 @@ fn the_int8_head_reproduces_its_golden_outputs() {
     assert!(
         off <= bound,
         "frame scores off PyTorch's by RMS {off:.4} (bound {bound:.4})"
+    );
+}
+
+#[test]
+fn frames_scored_together_score_as_they_do_alone() {
+    // The int8 products round each row on a fixed range, so `forward_frames` runs all frames in
+    // one pass and they still do not move each other's scores: the golden's three frames in one
+    // `score_frames` call against each frame scored alone, to float32's last bits (the
+    // quantisation error itself is an RMS of 0.3). With ranges taken per call (the dynamic
+    // quantisation this head used before) one pass would move them at the quantisation's
+    // scale, which is why that export ran its frames one by one.
+    let g = golden("drivor_int8");
+    let mut scorer = TorchScorer::load(fixture("drivor_int8.pt")).expect("loads");
+    let (features, together) = golden_frames_scores(&mut scorer, &g, 3);
+    let traj = poses(&g["frames.trajectories"]);
+    let per_frame = traj.len() / 3;
+    let mut alone = Vec::new();
+    for (frame, poses) in features.iter().zip(traj.chunks(per_frame)) {
+        let batch = TrajectoryBatch::new(poses, 8).expect("whole trajectories");
+        let mut scores = vec![0.0; batch.len()];
+        scorer.score(frame, batch, &mut scores).expect("scores");
+        alone.extend(scores);
+    }
+    let largest = together
+        .iter()
+        .zip(&alone)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    // Only the float32 parts' summation order may differ with the batch's shape.
+    assert!(
+        largest <= 1e-5,
+        "a frame's scores moved by {largest:e} with the other frames of the call"
     );
 }
 
