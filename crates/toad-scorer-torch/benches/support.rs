@@ -130,6 +130,23 @@ pub fn minor_faults() -> Option<u64> {
     after_name.split_whitespace().nth(7)?.parse().ok()
 }
 
+/// `frames` frames of `per_frame` trajectories each for a multi-frame call: a fan of constant
+/// accelerations and yaw rates from 5 m/s, rolled out by BM over 8 steps (all poses in a row).
+pub fn fan_poses(frames: usize, per_frame: usize) -> Vec<toad_kin::Pose> {
+    let model = KinematicModel::new(Horizon::NAVSIM);
+    let mut poses = Vec::with_capacity(frames * per_frame * 8);
+    for f in 0..frames {
+        for i in 0..per_frame {
+            let accel = -1.5 + 0.05 * i as f64 + 0.01 * f as f64;
+            let yaw_rate = 0.005 * (i as f64 - 32.0);
+            let controls = vec![Control::new(accel, yaw_rate); 8];
+            let rollout = model.rollout(&controls, 5.0).expect("finite controls");
+            poses.extend(rollout.into_parts().0);
+        }
+    }
+    poses
+}
+
 /// The minor page faults since `before` (a [`minor_faults`] reading), where both are known.
 pub fn faults_since(before: Option<u64>) -> Option<u64> {
     Some(minor_faults()? - before?)

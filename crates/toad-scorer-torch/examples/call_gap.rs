@@ -17,7 +17,6 @@ mod support;
 
 use std::time::Instant;
 
-use toad_kin::{Control, Horizon, KinematicModel, Pose};
 use toad_reward::TrajectoryBatch;
 use toad_scorer_torch::{MallocSettings, TorchFeatures};
 
@@ -44,17 +43,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // The benches' loading: 2 intra-op threads, the golden observation encoded once per frame.
     let (mut scorer, features) = support::try_load(&head, frames_per_call)?;
     let frames: Vec<&TorchFeatures> = features.iter().collect();
-    // Each frame: a fan of constant accelerations and yaw rates from 5 m/s.
-    let model = KinematicModel::new(Horizon::NAVSIM);
-    let mut poses: Vec<Pose> = Vec::with_capacity(frames_per_call * PER_FRAME * 8);
-    for f in 0..frames_per_call {
-        for i in 0..PER_FRAME {
-            let accel = -1.5 + 0.05 * i as f64 + 0.01 * f as f64;
-            let yaw_rate = 0.005 * (i as f64 - 32.0);
-            let controls = vec![Control::new(accel, yaw_rate); 8];
-            poses.extend(model.rollout(&controls, 5.0)?.into_parts().0);
-        }
-    }
+    let poses = support::fan_poses(frames_per_call, PER_FRAME);
     let batch = TrajectoryBatch::new(&poses, 8)?;
     let mut scores = vec![0.0; frames_per_call * PER_FRAME];
     for _ in 0..3 {

@@ -7,37 +7,22 @@
 //! planner's calls and `examples/call_gap.rs` run, so this is a test binary without libtest's
 //! harness (`harness = false` in Cargo.toml): its checks run in order, on the main thread.
 
-mod common;
+#[path = "../benches/support.rs"]
+mod support;
 
-use common::{fixture, golden, observation};
-use toad_kin::{Control, Horizon, KinematicModel, Pose};
-use toad_reward::{Scorer, TrajectoryBatch};
-use toad_scorer_torch::{
-    MAX_MMAP_THRESHOLD, MAX_TRIM_THRESHOLD, MallocSettings, TorchScorer, TorchScorerError,
-};
+use toad_reward::TrajectoryBatch;
+use toad_scorer_torch::{MAX_MMAP_THRESHOLD, MAX_TRIM_THRESHOLD, MallocSettings, TorchScorerError};
 
 const FRAMES: usize = 16;
 const PER_FRAME: usize = 64;
-
-/// The process's minor page faults so far (field 10 of /proc/self/stat, after the command
-/// name's closing parenthesis).
-fn minor_faults() -> u64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").expect("/proc/self/stat (Linux)");
-    let after_name = &stat[stat.rfind(')').expect("stat has a command name") + 2..];
-    after_name
-        .split(' ')
-        .nth(7)
-        .and_then(|f| f.parse().ok())
-        .expect("minflt field")
-}
 
 /// The minor page faults of each of `calls` calls of `call`.
 fn faults_per_call(calls: usize, mut call: impl FnMut()) -> Vec<u64> {
     (0..calls)
         .map(|_| {
-            let before = minor_faults();
+            let before = support::minor_faults();
             call();
-            minor_faults() - before
+            support::faults_since(before).expect("/proc/self/stat (Linux)")
         })
         .collect()
 }
@@ -50,37 +35,10 @@ fn main() {
 }
 
 fn keep_freed_stops_a_batched_call_faulting_its_memory_in_again() {
-    let mut scorer = TorchScorer::options()
-        .intra_op_threads(2)
-        .load(fixture("drivor_folded.pt"))
-        .expect("loads");
-    let g = golden("drivor_folded");
-    let observation = observation(&g, "observation.");
-    let features: Vec<_> = (0..FRAMES)
-        .map(|_| scorer.encode(&observation).expect("encodes"))
-        .collect();
+    // The benches' loading: 2 intra-op threads, the golden observation encoded once per frame.
+    let (mut scorer, features) = support::load("drivor_folded", FRAMES);
     let frames: Vec<_> = features.iter().collect();
-    // 16 frames × a fan of 64 constant-control rollouts from 5 m/s.
-    let model = KinematicModel::new(Horizon::NAVSIM);
-    let mut poses: Vec<Pose> = Vec::new();
-    for f in 0..FRAMES {
-        for i in 0..PER_FRAME {
-            let controls = vec![
-                Control::new(
-                    -1.5 + 0.05 * i as f64 + 0.01 * f as f64,
-                    0.005 * (i as f64 - 32.0)
-                );
-                8
-            ];
-            poses.extend(
-                model
-                    .rollout(&controls, 5.0)
-                    .expect("finite")
-                    .into_parts()
-                    .0,
-            );
-        }
-    }
+    let poses = support::fan_poses(FRAMES, PER_FRAME);
     let batch = TrajectoryBatch::new(&poses, 8).expect("whole trajectories");
     let mut scores = vec![0.0; FRAMES * PER_FRAME];
     let mut call = || {
