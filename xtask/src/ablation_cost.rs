@@ -187,7 +187,7 @@ pub fn section_for_kind(root: &Path, kind: &str) -> Result<String> {
 
 /// Replaces the section in this machine's performance page (appends it when absent).
 pub fn refresh(root: &Path) -> Result<()> {
-    let path = crate::bench_latency::performance_doc(root);
+    let path = crate::cpu_pages::performance_doc(root);
     let doc = fs::read_to_string(&path).with_context(|| format!("no {}", path.display()))?;
     let doc = crate::bench_latency::replace_section(&doc, HEADING, &section(root)?);
     fs::write(&path, doc)?;

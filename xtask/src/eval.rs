@@ -13,7 +13,7 @@ use anyhow::{Context, Result, bail};
 /// Runs `toad-eval <args>` in release mode with libtorch on the library path.
 fn toad_eval(root: &Path, args: &[String], capped: bool) -> Result<()> {
     let lt = crate::libtorch::ensure(root)?;
-    let machine = crate::bench_latency::machine_description();
+    let machine = crate::cpu_pages::machine_description();
     let mut cmd = crate::cargo(root);
     lt.apply(&mut cmd)
         .args(["run", "--quiet", "--release", "-p", "toad-eval", "--"])

@@ -13,7 +13,7 @@ use std::process::{Command, Stdio};
 use anyhow::{Context, Result, bail};
 use toad_sim::{Benchmark, Split};
 
-use crate::{bench_latency::machine_description, cargo, run};
+use crate::{cargo, cpu_pages::machine_description, run};
 
 /// The targets, what each one feeds, and where its seed corpus comes from.
 pub const TARGETS: [(&str, &str); 3] = [

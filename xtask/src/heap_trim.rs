@@ -17,7 +17,8 @@ use std::process::Command;
 use anyhow::{Context, Result};
 use serde_json::Value;
 
-use crate::bench_latency::{human, performance_doc, replace_section};
+use crate::bench_latency::{human, replace_section};
+use crate::cpu_pages::performance_doc;
 use crate::peer_report::{
     BATCHED_FRAMES, BATCHED_ITERATIONS, field, peer_head, search_calls, search_total,
 };
@@ -58,7 +59,8 @@ const QUICK_ROUNDS: usize = 1;
 const BUDGET_S: &str = "5";
 const QUICK_BUDGET_S: &str = "1";
 /// The heads compared (a head this CPU cannot run is skipped by the bench) and the grid's K.
-const HEADS: &str = "small,drivor,drivor_folded,drivor_bf16,drivor_int8";
+const HEADS: &str =
+    "small,drivor,drivor_folded,drivor_packed,drivor_bf16,drivor_bf16_packed,drivor_int8";
 const ITERATIONS: &str = "5";
 /// The target of "Where the time goes": a search call within this factor of its module time.
 const MODULE_TARGET: f64 = 1.01;

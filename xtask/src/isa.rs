@@ -23,8 +23,8 @@ const CAPS: [(&str, &str); 3] = [
 ];
 
 /// The test files that compare libtorch's output with goldens made at export.
-pub const GOLDEN_TESTS: [&str; 7] = [
-    "golden", "learned", "bf16", "int8", "folded", "ensemble", "layout",
+pub const GOLDEN_TESTS: [&str; 8] = [
+    "golden", "learned", "bf16", "int8", "folded", "packed", "ensemble", "layout",
 ];
 
 /// Sets the AVX2 caps on `cmd`.

@@ -2,6 +2,7 @@
 
 mod ablation_cost;
 mod bench_latency;
+mod cpu_pages;
 mod eval;
 mod fixtures;
 mod flags;

@@ -20,8 +20,18 @@ const PEER_HEADS: &[(&str, &str, &str)] = &[
         "float32",
     ),
     (
+        "drivor_packed",
+        "DrivoR-size head, packed weights, float32",
+        "float32",
+    ),
+    (
         "drivor_bf16",
         "DrivoR-size head, bfloat16 network",
+        "bfloat16",
+    ),
+    (
+        "drivor_bf16_packed",
+        "DrivoR-size head, bfloat16 network, packed weights",
         "bfloat16",
     ),
     ("drivor_int8", "DrivoR-size head, int8 products", "int8"),

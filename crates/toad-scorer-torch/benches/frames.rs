@@ -32,7 +32,9 @@ fn bench(c: &mut Criterion) {
         "small",
         "drivor",
         "drivor_folded",
+        "drivor_packed",
         "drivor_bf16",
+        "drivor_bf16_packed",
         "drivor_int8",
     ] {
         let (mut scorer, features) = match try_load(head, max_frames) {

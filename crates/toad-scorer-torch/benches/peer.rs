@@ -8,9 +8,10 @@
 //!
 //! Run through `cargo xtask bench-latency`, which provides the Python (target/torch-venv, with
 //! the PyTorch that matches libtorch) and libtorch: `TOAD_PEER_PYTHON=<python>` is required.
-//! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_folded,drivor_bf16,drivor_int8`; `none`
-//! is a scorer that returns 0, the search work alone) picks the heads, and `TOAD_PEER_BUDGET_S`
-//! (default 20) the seconds per cell, spent on 3 to 30 rounds after one warm-up round.
+//! `TOAD_PEER_HEADS` (default `none,small,drivor,drivor_folded,drivor_packed,drivor_bf16,
+//! drivor_bf16_packed,drivor_int8`; `none` is a scorer that returns 0, the search work alone)
+//! picks the heads, and `TOAD_PEER_BUDGET_S` (default 20) the seconds per cell, spent on 3 to 30
+//! rounds after one warm-up round.
 //! `TOAD_PEER_ITERATIONS` (default `5,100`) picks the grid's K, and `TOAD_PEER_GRID_ONLY=1` runs
 //! the grid alone (no calls timed alone, no end-of-run rates, no export selection): the form
 //! `cargo xtask bench-latency --heap-trim-only` runs in alternating processes under different
@@ -414,7 +415,7 @@ fn median_of_rounds(budget: f64, mut call: impl FnMut() -> f64, mut between: imp
 /// The precision a fixture head's network computes in, which its roofline is measured in.
 fn precision(head: &str) -> &'static str {
     match head {
-        "drivor_bf16" => "bfloat16",
+        "drivor_bf16" | "drivor_bf16_packed" => "bfloat16",
         "drivor_int8" => "int8",
         _ => "float32",
     }
@@ -572,7 +573,10 @@ fn main() {
         std::process::exit(2)
     });
     let heads = std::env::var("TOAD_PEER_HEADS").unwrap_or_else(|_| {
-        format!("{ZERO_HEAD},small,drivor,drivor_folded,drivor_bf16,drivor_int8")
+        format!(
+            "{ZERO_HEAD},small,drivor,drivor_folded,drivor_packed,drivor_bf16,\
+             drivor_bf16_packed,drivor_int8"
+        )
     });
     let grid = Grid::from_env();
     let budget = grid.budget;
@@ -712,7 +716,9 @@ fn select_export(heads: &str) -> Value {
         for (name, file) in [
             ("float32", "drivor.pt"),
             ("folded float32", "drivor_folded.pt"),
+            ("packed float32", "drivor_packed.pt"),
             ("bf16 network", "drivor_bf16.pt"),
+            ("packed bf16 network", "drivor_bf16_packed.pt"),
             ("int8 products", "drivor_int8.pt"),
         ] {
             match toad_scorer_torch::TorchScorer::options()

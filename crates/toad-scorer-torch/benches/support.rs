@@ -18,10 +18,16 @@ pub fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// The golden observation of a fixture head (the inputs of its `encode`).
+/// The golden observation of a fixture head (the inputs of its `encode`). The packed bf16 head
+/// has no golden of its own (make_packed.py scripts it on any CPU, but can run it only where
+/// oneDNN has bf16 products); it computes drivor_bf16's function and reads that golden.
 pub fn observation(head: &str) -> Vec<Tensor> {
+    let golden = match head {
+        "drivor_bf16_packed" => "drivor_bf16",
+        other => other,
+    };
     let golden: HashMap<String, Tensor> =
-        Tensor::read_safetensors(fixture(&format!("{head}.golden.safetensors")))
+        Tensor::read_safetensors(fixture(&format!("{golden}.golden.safetensors")))
             .expect("golden file")
             .into_iter()
             .collect();
@@ -43,11 +49,11 @@ pub fn load(head: &str, frames: usize) -> (TorchScorer, Vec<TorchFeatures>) {
 /// where oneDNN has no bf16 inner product, below AVX-512): the benches then skip the head and
 /// say so in their results ([`record_skipped`]) rather than fail.
 pub fn try_load(head: &str, frames: usize) -> Result<(TorchScorer, Vec<TorchFeatures>), String> {
-    let observation = observation(head);
     let mut scorer = TorchScorer::options()
         .intra_op_threads(2)
         .load(fixture(&format!("{head}.pt")))
         .map_err(|e| load_failure(&e.to_string()))?;
+    let observation = observation(head);
     let features = (0..frames)
         .map(|_| scorer.encode(&observation).expect("encodes"))
         .collect();

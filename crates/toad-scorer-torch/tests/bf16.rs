@@ -4,32 +4,12 @@
 mod common;
 
 use common::{
-    DRIVOR, drivor_golden_errors, fixture, golden, golden_scores, observation,
-    own_log_pdms_tolerance, perturb_first_trajectory_layer, poses, spearman, values, worst,
+    BF16_STAGES, DRIVOR, assert_drivor_golden, bf16_inner_products_available, fixture, golden,
+    golden_scores, observation, own_log_pdms_tolerance, perturb_first_trajectory_layer, poses,
+    spearman, values, worst,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::{TorchFeatures, TorchScorer, TorchScorerError};
-
-/// Products whose outputs are rounded to bfloat16 along the deepest path of make_bf16.py's
-/// module: the scene neck, the two trajectory-embedding layers, per block the fused
-/// self-attention product, its scores and weighted sum, the cross-attention query, scores and
-/// weighted sum and the two MLP layers (8), and the two layers of the fused score heads.
-const BF16_STAGES: usize = 3 + 8 * 4 + 2;
-
-/// Whether oneDNN can run this head's bf16 inner products here: it needs AVX-512 (emulated bf16
-/// on AVX-512F, native with AVX512-BF16 or AMX), so neither a CPU without AVX-512 nor a run with
-/// `ONEDNN_MAX_CPU_ISA` capped below it (as `cargo xtask test`'s AVX2 pass does) has them.
-fn bf16_inner_products_available() -> bool {
-    let capped = std::env::var("ONEDNN_MAX_CPU_ISA").is_ok_and(|isa| {
-        let isa = isa.to_ascii_uppercase();
-        isa.starts_with("SSE") || isa.starts_with("AVX2") || isa == "AVX"
-    });
-    #[cfg(target_arch = "x86_64")]
-    let avx512 = std::arch::is_x86_feature_detected!("avx512f");
-    #[cfg(not(target_arch = "x86_64"))]
-    let avx512 = false;
-    avx512 && !capped
-}
 
 /// The bf16 head, or `None` where oneDNN cannot run it: there the module must be refused at
 /// load, by the dry run, with a typed error naming `forward` (checked here), never run.
@@ -65,10 +45,7 @@ fn the_bf16_head_reproduces_its_golden_outputs() {
         return;
     };
     assert!(scorer.supports_frames());
-    let (err, frames) = drivor_golden_errors(&mut scorer, &g, DRIVOR.bf16_relative(BF16_STAGES));
-    eprintln!("bf16: scores off by {err:.2e} tolerances");
-    assert!(err <= 1.0, "scores off by {err:.3} tolerances");
-    assert!(frames <= 1.0, "frame scores off by {frames:.3} tolerances");
+    assert_drivor_golden("bf16", &mut scorer, &g, DRIVOR.bf16_relative(BF16_STAGES));
 }
 
 #[test]

@@ -6,7 +6,7 @@
 mod common;
 
 use common::{
-    DRIVOR, drivor_golden_errors, fixture, golden, golden_scores, observation,
+    DRIVOR, assert_drivor_golden, fixture, golden, golden_scores, observation,
     own_log_pdms_tolerance, perturb_first_trajectory_layer, poses, spearman, values, worst,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
@@ -34,10 +34,7 @@ fn the_folded_head_reproduces_its_golden_outputs() {
     let mut scorer = load();
     assert!(scorer.supports_frames());
     // Frames in one call (batched, not one by one) give the golden's per-frame scores too.
-    let (err, frames) = drivor_golden_errors(&mut scorer, &g, DRIVOR.fp32_relative());
-    eprintln!("folded: scores off by {err:.2e} tolerances");
-    assert!(err <= 1.0, "scores off by {err:.3} tolerances");
-    assert!(frames <= 1.0, "frame scores off by {frames:.3} tolerances");
+    assert_drivor_golden("folded", &mut scorer, &g, DRIVOR.fp32_relative());
 }
 
 #[test]

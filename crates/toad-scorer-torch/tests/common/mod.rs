@@ -294,6 +294,23 @@ pub fn drivor_golden_errors(
     (single, worst(&scores, &values(&g["frames.scores"]), &tol))
 }
 
+/// Asserts that `scorer` reproduces the DrivoR-size golden `g` within `relative` (its single
+/// frame, and its frames in one call), and prints how close it came under `label`.
+pub fn assert_drivor_golden(
+    label: &str,
+    scorer: &mut TorchScorer,
+    g: &HashMap<String, Tensor>,
+    relative: f64,
+) {
+    let (err, frames) = drivor_golden_errors(scorer, g, relative);
+    eprintln!("{label}: scores off by {err:.2e} tolerances, frames by {frames:.2e}");
+    assert!(err <= 1.0, "{label}: scores off by {err:.3} tolerances");
+    assert!(
+        frames <= 1.0,
+        "{label}: frame scores off by {frames:.3} tolerances"
+    );
+}
+
 /// The aggregation weights' names, in `set_weights` order (DrivoR's noc, dac, ddc, ttc, ep,
 /// comfort), and whether each enters as a log factor (multiplier) or inside the weighted sum.
 const WEIGHT_NAMES: [(&str, bool); 6] = [
@@ -403,4 +420,25 @@ pub fn perturb_first_trajectory_layer(scorer: &TorchScorer, factor: f64) {
         });
         eprintln!("perturbed {name} by ×{factor}");
     }
+}
+
+/// Products whose outputs are rounded to bfloat16 along the deepest path of make_bf16.py's
+/// module: the scene neck, the two trajectory-embedding layers, per block the fused
+/// self-attention product, its scores and weighted sum, the cross-attention query, scores and
+/// weighted sum and the two MLP layers (8), and the two layers of the fused score heads.
+pub const BF16_STAGES: usize = 3 + 8 * 4 + 2;
+
+/// Whether oneDNN can run this head's bf16 inner products here: it needs AVX-512 (emulated bf16
+/// on AVX-512F, native with AVX512-BF16 or AMX), so neither a CPU without AVX-512 nor a run with
+/// `ONEDNN_MAX_CPU_ISA` capped below it (as `cargo xtask test`'s AVX2 pass does) has them.
+pub fn bf16_inner_products_available() -> bool {
+    let capped = std::env::var("ONEDNN_MAX_CPU_ISA").is_ok_and(|isa| {
+        let isa = isa.to_ascii_uppercase();
+        isa.starts_with("SSE") || isa.starts_with("AVX2") || isa == "AVX"
+    });
+    #[cfg(target_arch = "x86_64")]
+    let avx512 = std::arch::is_x86_feature_detected!("avx512f");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx512 = false;
+    avx512 && !capped
 }
