@@ -166,9 +166,11 @@ class Int8Product:
 
     def __init__(self, rows: int):
         gen = torch.Generator().manual_seed(rows)
-        # One scale for the whole weight, as make_int8.py gives drivor_int8.pt's layers.
-        weight = torch.quantize_per_tensor(torch.randn(1024, 256, generator=gen), 0.02, 0,
-                                           torch.qint8)
+        # A symmetric scale per output row on -63..63, as make_int8.py gives drivor_int8.pt's
+        # layers (its WEIGHT_LEVELS).
+        w = torch.randn(1024, 256, generator=gen)
+        weight = torch.quantize_per_channel(w, w.abs().amax(dim=1).double() / 63,
+                                            torch.zeros(1024, dtype=torch.long), 0, torch.qint8)
         self.packed = torch.ops.quantized.linear_prepack(weight, torch.randn(1024, generator=gen))
         self.x = torch.randn(rows, 256, generator=gen)
         lo, hi = min(float(self.x.min()), 0.0), max(float(self.x.max()), 0.0)
