@@ -417,12 +417,18 @@ fn run_peer_bench(root: &Path, quick: bool) -> Result<()> {
     // Absolute but not canonicalised: the venv's python is a symlink whose target is the
     // interpreter without the venv's packages.
     let python = crate::fixtures::venv(root)?;
+    // Made before the run, not after: on a fresh target (`--peer-only` before any criterion
+    // bench) the bench would otherwise fail at its last step, writing the summary.
+    let summary = root.join(PEER_SUMMARY);
+    if let Some(dir) = summary.parent() {
+        fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     let mut cmd = cargo(root);
     with_malloc_settings(&mut cmd, RECOMMENDED);
     lt.apply(&mut cmd)
         .args(["bench", "-p", "toad-scorer-torch", "--bench", "peer"])
         .env("TOAD_PEER_PYTHON", &python)
-        .env("TOAD_PEER_SUMMARY", root.join(PEER_SUMMARY));
+        .env("TOAD_PEER_SUMMARY", &summary);
     if quick {
         cmd.env("TOAD_PEER_BUDGET_S", "2");
     }
