@@ -6,8 +6,8 @@
 mod common;
 
 use common::{
-    DRIVOR, assert_drivor_golden, fixture, golden, golden_scores, observation,
-    own_log_pdms_tolerance, perturb_first_trajectory_layer, poses, spearman, values, worst,
+    DRIVOR, assert_drivor_golden, assert_scores_like_drivor, fixture, golden, observation,
+    own_log_pdms_tolerance, perturb_first_trajectory_layer, poses, values, worst,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::{SelectOptions, TorchFeatures, TorchScorer, Variant, select_fastest};
@@ -57,26 +57,8 @@ fn the_folded_tolerance_still_catches_a_layer_off_by_a_tenth_of_a_percent() {
 
 #[test]
 fn the_folded_head_scores_like_the_float32_head() {
-    // Two float32 evaluations of one function in two association orders (and weights the
-    // folding rounded once): each within the cross-CPU tolerance of the exact value, so within
-    // twice it of each other. drivor.pt's scores here are PyTorch's, computed at export.
-    let g = golden("drivor_folded");
-    let mut scorer = load();
-    let features = scorer.encode(&observation(&g, "observation.")).unwrap();
-    let traj = poses(&g["trajectories"]);
-    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
-    let tol = tolerance(&mut scorer, &features, batch, 2.0 * DRIVOR.fp32_relative());
-    let folded = golden_scores("drivor_folded.pt", &g);
-    let exact = golden_scores("drivor.pt", &g);
-    assert_ne!(folded, exact, "the folded head is another network");
-    let err = worst(&folded, &values(&g["reference_scores"]), &tol);
-    eprintln!("folded: off drivor.pt's scores by {err:.2e} tolerances");
-    assert!(
-        err <= 1.0,
-        "the folding moved the scores by {err:.3} tolerances"
-    );
-    let rho = spearman(&exact, &folded);
-    assert!(rho >= 0.999, "Spearman against float32 {rho}");
+    // The folding also rounded the weights once.
+    assert_scores_like_drivor("folded", "drivor_folded.pt", "drivor_folded");
 }
 
 #[test]

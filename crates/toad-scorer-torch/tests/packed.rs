@@ -8,8 +8,8 @@
 mod common;
 
 use common::{
-    BF16_STAGES, DRIVOR, assert_drivor_golden, bf16_inner_products_available, fixture, golden,
-    golden_scores, observation, own_log_pdms_tolerance, poses, spearman, values, worst,
+    BF16_STAGES, DRIVOR, assert_drivor_golden, assert_scores_like_drivor,
+    bf16_inner_products_available, fixture, golden, observation, poses,
 };
 use toad_reward::{Scorer, TrajectoryBatch};
 use toad_scorer_torch::{SelectOptions, TorchScorer, TorchScorerError, Variant, select_fastest};
@@ -31,24 +31,7 @@ fn the_packed_head_reproduces_its_golden_outputs() {
 
 #[test]
 fn the_packed_head_scores_like_the_float32_head() {
-    // One function in two association orders: each within the cross-CPU tolerance of the
-    // exact value, so within twice it of each other. drivor.pt's scores here are PyTorch's,
-    // computed at export.
-    let g = golden("drivor_packed");
-    let mut scorer = load();
-    let features = scorer.encode(&observation(&g, "observation.")).unwrap();
-    let traj = poses(&g["trajectories"]);
-    let batch = TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
-    let tol = own_log_pdms_tolerance(&mut scorer, &features, batch, 2.0 * DRIVOR.fp32_relative());
-    let mut packed = vec![0.0; batch.len()];
-    scorer.score(&features, batch, &mut packed).unwrap();
-    let err = worst(&packed, &values(&g["reference_scores"]), &tol);
-    eprintln!("packed: off drivor.pt's scores by {err:.2e} tolerances");
-    assert!(err <= 1.0, "off drivor.pt by {err:.3} tolerances");
-    let exact = golden_scores("drivor.pt", &g);
-    assert_ne!(packed, exact, "the packed head is another network");
-    let rho = spearman(&exact, &packed);
-    assert!(rho >= 0.999, "Spearman against float32 {rho}");
+    assert_scores_like_drivor("packed", "drivor_packed.pt", "drivor_packed");
 }
 
 /// Whether the module's first trajectory layer (`pos_w1`) holds a oneDNN-layout tensor.

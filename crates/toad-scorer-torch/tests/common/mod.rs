@@ -311,6 +311,29 @@ pub fn assert_drivor_golden(
     );
 }
 
+/// Asserts that the re-parameterised float32 export `file` (golden `stem`, which holds
+/// `drivor.pt`'s scores on the same inputs as `reference_scores`, computed by PyTorch at
+/// export) computes `drivor.pt`'s function: one function in two association orders, each within
+/// the cross-CPU tolerance of the exact value, so within twice it of each other; another network
+/// all the same (not bit-identical), ranking like it (ρ ≥ 0.999).
+pub fn assert_scores_like_drivor(label: &str, file: &str, stem: &str) {
+    use toad_reward::Scorer as _;
+    let g = golden(stem);
+    let mut scorer = TorchScorer::load(fixture(file)).expect("loads");
+    let features = scorer.encode(&observation(&g, "observation.")).unwrap();
+    let traj = poses(&g["trajectories"]);
+    let batch = toad_reward::TrajectoryBatch::new(&traj, scorer.steps()).unwrap();
+    let tol = own_log_pdms_tolerance(&mut scorer, &features, batch, 2.0 * DRIVOR.fp32_relative());
+    let scores = golden_scores(file, &g);
+    let exact = golden_scores("drivor.pt", &g);
+    assert_ne!(scores, exact, "the {label} head is another network");
+    let err = worst(&scores, &values(&g["reference_scores"]), &tol);
+    eprintln!("{label}: off drivor.pt's scores by {err:.2e} tolerances");
+    assert!(err <= 1.0, "{label}: off drivor.pt by {err:.3} tolerances");
+    let rho = spearman(&exact, &scores);
+    assert!(rho >= 0.999, "{label}: Spearman against float32 {rho}");
+}
+
 /// The aggregation weights' names, in `set_weights` order (DrivoR's noc, dac, ddc, ttc, ep,
 /// comfort), and whether each enters as a log factor (multiplier) or inside the weighted sum.
 const WEIGHT_NAMES: [(&str, bool); 6] = [
